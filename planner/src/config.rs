@@ -1,0 +1,676 @@
+//! The planner's configuration: one TOML file, validated on load.
+//!
+//! `configs/default.toml` is the shipped file; it carries the values of Table I
+//! of the paper and equals [`PlannerConfig::default`] (a test checks it). Every
+//! section may be left out of a user file, and every field of a section too: what
+//! is missing takes its default. Unknown sections and fields are errors, so a typo
+//! never silently falls back to a default.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+use pgcem_protocol::{CostParams, Workspace, MAX_DOMAINS};
+use serde::{Deserialize, Serialize};
+
+use crate::risk::RiskAggregator;
+
+/// Why a configuration could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config file {path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("cannot parse config file {path}: {source}")]
+    Parse { path: PathBuf, source: toml::de::Error },
+    #[error("invalid config: {field} = {value}: {reason}")]
+    Invalid { field: &'static str, value: String, reason: String },
+}
+
+/// A name that is not one of an enum's CLI spellings.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("unknown {what} `{given}` (expected one of: {expected})")]
+pub struct UnknownName {
+    pub what: &'static str,
+    pub given: String,
+    pub expected: String,
+}
+
+/// Declares an enum whose CLI / TOML spellings are listed once and shared by
+/// `FromStr`, `Display` and serde.
+macro_rules! named_enum {
+    ($(#[$meta:meta])* $name:ident, $what:literal {
+        $($(#[$vmeta:meta])* $variant:ident => $spelling:literal),+ $(,)?
+    }) => {
+        $(#[$meta])*
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+        #[serde(try_from = "String", into = "String")]
+        pub enum $name {
+            $($(#[$vmeta])* $variant),+
+        }
+
+        impl $name {
+            /// Every variant, in declaration order.
+            pub const ALL: &'static [$name] = &[$($name::$variant),+];
+
+            /// The CLI / TOML spelling.
+            pub fn as_str(self) -> &'static str {
+                match self {
+                    $($name::$variant => $spelling),+
+                }
+            }
+        }
+
+        impl fmt::Display for $name {
+            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str(self.as_str())
+            }
+        }
+
+        impl FromStr for $name {
+            type Err = UnknownName;
+            fn from_str(s: &str) -> Result<Self, Self::Err> {
+                Self::ALL.iter().copied().find(|v| v.as_str() == s).ok_or_else(|| UnknownName {
+                    what: $what,
+                    given: s.to_owned(),
+                    expected: Self::ALL.iter().map(|v| v.as_str()).collect::<Vec<_>>().join(", "),
+                })
+            }
+        }
+
+        impl TryFrom<String> for $name {
+            type Error = UnknownName;
+            fn try_from(s: String) -> Result<Self, Self::Error> {
+                s.parse()
+            }
+        }
+
+        impl From<$name> for String {
+            fn from(v: $name) -> String {
+                v.as_str().to_owned()
+            }
+        }
+    };
+}
+
+named_enum! {
+    /// Which controller picks the applied action.
+    ControllerKind, "controller" {
+        /// The RL prior alone: u = mu_pi(x0), no rollouts.
+        Policy => "policy",
+        /// Algorithm 1: CEM over raw controls.
+        Cem => "cem",
+        /// Algorithm 2: CEM over residuals added to the prior.
+        PgCem => "pg-cem",
+        /// Algorithm 2 ranked by the feasibility-aware score of Eq. (14).
+        PgCcem => "pg-ccem",
+    }
+}
+
+named_enum! {
+    /// How the D per-domain values of a sample are combined (Section III-D).
+    RiskKind, "risk strategy" {
+        /// One nominal domain (D = 1, theta = nominal): no randomization.
+        Nominal => "nominal",
+        /// Eq. (15).
+        Average => "average",
+        /// Eq. (17).
+        Cvar => "cvar",
+        /// Eq. (16).
+        WorstCase => "worst-case",
+        /// Eq. (18).
+        ExpWeight => "exp-weight",
+    }
+}
+
+named_enum! {
+    /// Where rollouts run.
+    BackendKind, "backend" {
+        /// Rayon threads inside the planner process.
+        InProcess => "in-process",
+        /// One worker process per domain over iceoryx2 shared memory.
+        Iceoryx2 => "iceoryx2",
+    }
+}
+
+named_enum! {
+    /// What the planner does when a domain's worker stops answering.
+    WorkerLossPolicy, "worker-loss policy" {
+        /// Score the surviving domains and go on.
+        Continue => "continue",
+        /// End the episode with an error.
+        Stop => "stop",
+    }
+}
+
+/// `[planner]`: the sampling controller (Table I).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlannerSection {
+    pub controller: ControllerKind,
+    /// N: candidates per iteration.
+    pub n_samples: usize,
+    /// floor(zeta N): elites per iteration.
+    pub n_elites: usize,
+    /// K: CEM iterations per control step.
+    pub iterations: u32,
+    /// Standard deviation of a fresh sampling distribution, and of exploration samples.
+    pub sigma_start: f64,
+    /// Lower clamp of the elite standard deviation.
+    pub sigma_min: f64,
+    /// Upper clamp of the elite standard deviation.
+    pub sigma_max: f64,
+    /// Share of the N samples drawn at sigma_start around the mean, whatever the
+    /// current sigma (keeps exploring after sigma has shrunk).
+    pub explore_fraction: f64,
+    /// `false`: sigma carries over between control steps (hydrax behaviour);
+    /// `true`: sigma restarts at sigma_start at every control step.
+    pub reset_sigma: bool,
+    /// Residual samples du are clipped to [-residual_limit, residual_limit]; the
+    /// rollout clips the applied u = mu_pi(x) + du to [-1, 1].
+    pub residual_limit: f64,
+    /// Planning horizon in seconds.
+    pub horizon_s: f64,
+    /// Control period in seconds; T = horizon_s / control_dt.
+    pub control_dt: f64,
+}
+
+impl Default for PlannerSection {
+    fn default() -> Self {
+        Self {
+            controller: ControllerKind::PgCem,
+            n_samples: 96,
+            n_elites: 8,
+            iterations: 1,
+            sigma_start: 0.1,
+            sigma_min: 0.05,
+            sigma_max: 0.5,
+            explore_fraction: 0.0,
+            reset_sigma: false,
+            residual_limit: 2.0,
+            horizon_s: 0.5,
+            control_dt: 0.02,
+        }
+    }
+}
+
+/// `[cost]`: the weights of Eq. (19), the KL weight of Eq. (12), the terminal cost.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CostSection {
+    pub w_pos: f64,
+    pub w_grip: f64,
+    pub w_ori: f64,
+    /// eta of Eq. (12); 0 disables the KL penalty.
+    pub eta: f64,
+    /// Weight of phi(x_T), the state part of Eq. (19) at the last state.
+    pub terminal_weight: f64,
+    /// Distance (m) of the approach point behind the object.
+    pub approach_offset: f64,
+}
+
+impl Default for CostSection {
+    fn default() -> Self {
+        Self { w_pos: 10.0, w_grip: 5.0, w_ori: 1.0, eta: 0.01, terminal_weight: 1.0, approach_offset: 0.1 }
+    }
+}
+
+/// `[constraints]`: the workspace of Eq. (20) and the scoring of Eq. (14).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ConstraintsSection {
+    /// Rank by the Eq. (14) score with `cem` / `pg-cem` too (`pg-ccem` always does).
+    pub enabled: bool,
+    /// rho of Eq. (14): margin between the worst feasible and any infeasible score.
+    pub rho: f64,
+    pub x_min: f64,
+    pub x_max: f64,
+    pub y_min: f64,
+    pub y_max: f64,
+}
+
+impl Default for ConstraintsSection {
+    fn default() -> Self {
+        Self { enabled: false, rho: 1.0e-3, x_min: 0.3, x_max: 0.75, y_min: -0.5, y_max: 0.7 }
+    }
+}
+
+/// `[randomization]`: online domain randomization (Section III-D).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RandomizationSection {
+    /// D: physics domains per iteration.
+    pub domains: usize,
+    pub risk: RiskKind,
+    /// beta of Eq. (17), in [0, 1).
+    pub cvar_beta: f64,
+    /// alpha of Eq. (18), >= 0 (0 is the average).
+    pub exp_alpha: f64,
+    /// Object mass multiplier ~ U(mass_range).
+    pub mass_range: [f64; 2],
+    /// Sliding friction multiplier ~ U(friction_range).
+    pub friction_range: [f64; 2],
+    /// Seed of the domain draws; absent: the episode seed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+}
+
+impl Default for RandomizationSection {
+    fn default() -> Self {
+        Self {
+            domains: 1,
+            risk: RiskKind::Nominal,
+            cvar_beta: 0.5,
+            exp_alpha: 1.0,
+            mass_range: [0.5, 2.0],
+            friction_range: [0.3, 2.0],
+            seed: None,
+        }
+    }
+}
+
+/// `[episode]`: one closed-loop run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EpisodeSection {
+    pub duration_s: f64,
+    pub seed: u64,
+}
+
+impl Default for EpisodeSection {
+    fn default() -> Self {
+        Self { duration_s: 10.0, seed: 0 }
+    }
+}
+
+/// `[runtime]`: where rollouts run and what happens when a worker dies.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RuntimeSection {
+    pub backend: BackendKind,
+    /// How long the planner waits for a worker's answer to one batch.
+    pub worker_deadline_ms: u64,
+    pub on_worker_loss: WorkerLossPolicy,
+}
+
+impl Default for RuntimeSection {
+    fn default() -> Self {
+        Self {
+            backend: BackendKind::InProcess,
+            worker_deadline_ms: 2000,
+            on_worker_loss: WorkerLossPolicy::Continue,
+        }
+    }
+}
+
+/// The whole configuration file.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlannerConfig {
+    pub planner: PlannerSection,
+    pub cost: CostSection,
+    pub constraints: ConstraintsSection,
+    pub randomization: RandomizationSection,
+    pub episode: EpisodeSection,
+    pub runtime: RuntimeSection,
+}
+
+/// Relative tolerance for horizon_s / control_dt being a whole number.
+const HORIZON_RATIO_TOL: f64 = 1e-6;
+
+impl PlannerConfig {
+    /// Reads, parses and validates a TOML file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ConfigError::Io { path: path.to_owned(), source })?;
+        Self::from_toml_str(&text).map_err(|e| match e {
+            ConfigError::Parse { source, .. } => ConfigError::Parse { path: path.to_owned(), source },
+            other => other,
+        })
+    }
+
+    /// Parses and validates TOML text (errors name the path `<string>`).
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let cfg: Self = toml::from_str(text)
+            .map_err(|source| ConfigError::Parse { path: PathBuf::from("<string>"), source })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The configuration as TOML (to store next to a run's results).
+    pub fn to_toml_string(&self) -> String {
+        // Every field is a number, bool, string, array or table: serialization cannot fail.
+        toml::to_string(self).unwrap_or_else(|e| format!("# config not serializable: {e}\n"))
+    }
+
+    /// Checks every field; call it again after changing fields (CLI overrides).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let p = &self.planner;
+        check(p.n_samples >= 1, "planner.n_samples", p.n_samples, "must be at least 1")?;
+        check(
+            (1..=p.n_samples).contains(&p.n_elites),
+            "planner.n_elites",
+            p.n_elites,
+            &format!("must be in 1..={} (planner.n_samples)", p.n_samples),
+        )?;
+        check(p.iterations >= 1, "planner.iterations", p.iterations, "must be at least 1")?;
+        positive("planner.sigma_start", p.sigma_start)?;
+        positive("planner.sigma_min", p.sigma_min)?;
+        positive("planner.sigma_max", p.sigma_max)?;
+        check(
+            p.sigma_min <= p.sigma_max,
+            "planner.sigma_min",
+            p.sigma_min,
+            &format!("must not exceed planner.sigma_max ({})", p.sigma_max),
+        )?;
+        check(
+            (p.sigma_min..=p.sigma_max).contains(&p.sigma_start),
+            "planner.sigma_start",
+            p.sigma_start,
+            &format!("must lie in [planner.sigma_min, planner.sigma_max] = [{}, {}]", p.sigma_min, p.sigma_max),
+        )?;
+        check(
+            (0.0..=1.0).contains(&p.explore_fraction),
+            "planner.explore_fraction",
+            p.explore_fraction,
+            "must lie in [0, 1]",
+        )?;
+        positive("planner.residual_limit", p.residual_limit)?;
+        positive("planner.horizon_s", p.horizon_s)?;
+        positive("planner.control_dt", p.control_dt)?;
+        let ratio = p.horizon_s / p.control_dt;
+        check(
+            ratio >= 1.0 - HORIZON_RATIO_TOL && (ratio - ratio.round()).abs() <= HORIZON_RATIO_TOL * ratio,
+            "planner.horizon_s",
+            p.horizon_s,
+            &format!("must be a whole multiple (>= 1) of planner.control_dt ({})", p.control_dt),
+        )?;
+
+        let c = &self.cost;
+        non_negative("cost.w_pos", c.w_pos)?;
+        non_negative("cost.w_grip", c.w_grip)?;
+        non_negative("cost.w_ori", c.w_ori)?;
+        non_negative("cost.eta", c.eta)?;
+        non_negative("cost.terminal_weight", c.terminal_weight)?;
+        non_negative("cost.approach_offset", c.approach_offset)?;
+
+        let k = &self.constraints;
+        positive("constraints.rho", k.rho)?;
+        finite("constraints.x_min", k.x_min)?;
+        finite("constraints.x_max", k.x_max)?;
+        finite("constraints.y_min", k.y_min)?;
+        finite("constraints.y_max", k.y_max)?;
+        check(k.x_min < k.x_max, "constraints.x_min", k.x_min, &format!("must be below constraints.x_max ({})", k.x_max))?;
+        check(k.y_min < k.y_max, "constraints.y_min", k.y_min, &format!("must be below constraints.y_max ({})", k.y_max))?;
+
+        let r = &self.randomization;
+        check(
+            (1..=MAX_DOMAINS).contains(&r.domains),
+            "randomization.domains",
+            r.domains,
+            &format!("must be in 1..={MAX_DOMAINS}"),
+        )?;
+        check(
+            r.risk != RiskKind::Nominal || r.domains == 1,
+            "randomization.risk",
+            r.risk,
+            &format!("`nominal` plans in one nominal domain; randomization.domains is {}", r.domains),
+        )?;
+        check(
+            r.cvar_beta.is_finite() && (0.0..1.0).contains(&r.cvar_beta),
+            "randomization.cvar_beta",
+            r.cvar_beta,
+            "must lie in [0, 1)",
+        )?;
+        non_negative("randomization.exp_alpha", r.exp_alpha)?;
+        scale_range("randomization.mass_range", r.mass_range)?;
+        scale_range("randomization.friction_range", r.friction_range)?;
+
+        positive("episode.duration_s", self.episode.duration_s)?;
+        check(
+            self.runtime.worker_deadline_ms >= 1,
+            "runtime.worker_deadline_ms",
+            self.runtime.worker_deadline_ms,
+            "must be at least 1",
+        )?;
+        Ok(())
+    }
+
+    /// T: control steps per rollout.
+    pub fn horizon_steps(&self) -> usize {
+        // validate() guarantees a positive whole ratio; max(1) keeps unvalidated configs usable.
+        ((self.planner.horizon_s / self.planner.control_dt).round() as usize).max(1)
+    }
+
+    /// Whether samples are ranked by the feasibility-aware score of Eq. (14).
+    pub fn constraint_scoring(&self) -> bool {
+        self.planner.controller == ControllerKind::PgCcem || self.constraints.enabled
+    }
+
+    /// The workspace of Eq. (20).
+    pub fn workspace(&self) -> Workspace {
+        let k = &self.constraints;
+        Workspace { x_min: k.x_min, x_max: k.x_max, y_min: k.y_min, y_max: k.y_max }
+    }
+
+    /// What every rollout needs to compute J and C; travels with each batch.
+    pub fn cost_params(&self) -> CostParams {
+        let c = &self.cost;
+        CostParams {
+            w_pos: c.w_pos,
+            w_grip: c.w_grip,
+            w_ori: c.w_ori,
+            eta: c.eta,
+            terminal_weight: c.terminal_weight,
+            approach_offset: c.approach_offset,
+            workspace: self.workspace(),
+        }
+    }
+
+    /// The aggregator A of Section III-D selected by `[randomization]`.
+    pub fn risk_aggregator(&self) -> RiskAggregator {
+        let r = &self.randomization;
+        match r.risk {
+            RiskKind::Nominal => RiskAggregator::Nominal,
+            RiskKind::Average => RiskAggregator::Average,
+            RiskKind::WorstCase => RiskAggregator::WorstCase,
+            RiskKind::Cvar => RiskAggregator::Cvar { beta: r.cvar_beta },
+            RiskKind::ExpWeight => RiskAggregator::ExpWeight { alpha: r.exp_alpha },
+        }
+    }
+}
+
+fn check(ok: bool, field: &'static str, value: impl fmt::Display, reason: &str) -> Result<(), ConfigError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ConfigError::Invalid { field, value: value.to_string(), reason: reason.to_owned() })
+    }
+}
+
+fn finite(field: &'static str, v: f64) -> Result<(), ConfigError> {
+    check(v.is_finite(), field, v, "must be a finite number")
+}
+
+fn positive(field: &'static str, v: f64) -> Result<(), ConfigError> {
+    check(v.is_finite() && v > 0.0, field, v, "must be a finite number > 0")
+}
+
+fn non_negative(field: &'static str, v: f64) -> Result<(), ConfigError> {
+    check(v.is_finite() && v >= 0.0, field, v, "must be a finite number >= 0")
+}
+
+fn scale_range(field: &'static str, r: [f64; 2]) -> Result<(), ConfigError> {
+    check(
+        r[0].is_finite() && r[1].is_finite() && r[0] > 0.0 && r[0] <= r[1],
+        field,
+        format!("[{}, {}]", r[0], r[1]),
+        "must be [low, high] with 0 < low <= high",
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shipped_path() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/default.toml")
+    }
+
+    /// Parses `base` with `extra` TOML lines appended into the right section.
+    fn with(section: &str, line: &str) -> Result<PlannerConfig, ConfigError> {
+        PlannerConfig::from_toml_str(&format!("[{section}]\n{line}\n"))
+    }
+
+    fn invalid_field(r: Result<PlannerConfig, ConfigError>) -> &'static str {
+        match r {
+            Err(ConfigError::Invalid { field, .. }) => field,
+            other => panic!("expected an Invalid error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn shipped_file_loads_and_equals_default() {
+        let cfg = PlannerConfig::load(shipped_path()).expect("configs/default.toml must load");
+        assert_eq!(cfg, PlannerConfig::default());
+    }
+
+    #[test]
+    fn defaults_are_table_one() {
+        let cfg = PlannerConfig::default();
+        cfg.validate().unwrap();
+        assert_eq!(cfg.planner.n_samples, 96);
+        assert_eq!(cfg.planner.n_elites, 8);
+        assert_eq!(cfg.planner.iterations, 1);
+        assert_eq!(cfg.planner.sigma_start, 0.1);
+        assert_eq!(cfg.horizon_steps(), 25);
+        let c = cfg.cost_params();
+        assert_eq!((c.w_pos, c.w_grip, c.w_ori, c.eta), (10.0, 5.0, 1.0, 0.01));
+        assert_eq!(c.workspace, Workspace { x_min: 0.3, x_max: 0.75, y_min: -0.5, y_max: 0.7 });
+        assert!(!cfg.constraint_scoring());
+    }
+
+    #[test]
+    fn empty_file_is_default_and_round_trips() {
+        let cfg = PlannerConfig::from_toml_str("").unwrap();
+        assert_eq!(cfg, PlannerConfig::default());
+        let mut other = cfg.clone();
+        other.randomization.seed = Some(7);
+        other.randomization.domains = 4;
+        other.randomization.risk = RiskKind::Cvar;
+        let back = PlannerConfig::from_toml_str(&other.to_toml_string()).unwrap();
+        assert_eq!(back, other);
+    }
+
+    #[test]
+    fn partial_file_overrides_only_its_fields() {
+        let cfg = PlannerConfig::from_toml_str(
+            "[planner]\ncontroller = \"pg-ccem\"\nn_samples = 32\n[randomization]\ndomains = 4\nrisk = \"cvar\"\ncvar_beta = 0.75\n",
+        )
+        .unwrap();
+        assert_eq!(cfg.planner.controller, ControllerKind::PgCcem);
+        assert_eq!(cfg.planner.n_samples, 32);
+        assert_eq!(cfg.planner.n_elites, 8);
+        assert!(cfg.constraint_scoring());
+        assert_eq!(cfg.risk_aggregator(), RiskAggregator::Cvar { beta: 0.75 });
+    }
+
+    #[test]
+    fn enum_spellings_round_trip() {
+        for k in ControllerKind::ALL {
+            assert_eq!(k.to_string().parse::<ControllerKind>().unwrap(), *k);
+        }
+        for k in RiskKind::ALL {
+            assert_eq!(k.to_string().parse::<RiskKind>().unwrap(), *k);
+        }
+        assert_eq!("pg-ccem".parse::<ControllerKind>().unwrap(), ControllerKind::PgCcem);
+        assert_eq!("worst-case".parse::<RiskKind>().unwrap(), RiskKind::WorstCase);
+        assert_eq!("exp-weight".parse::<RiskKind>().unwrap(), RiskKind::ExpWeight);
+        assert_eq!("iceoryx2".parse::<BackendKind>().unwrap(), BackendKind::Iceoryx2);
+        assert_eq!("stop".parse::<WorkerLossPolicy>().unwrap(), WorkerLossPolicy::Stop);
+        let err = "mppi".parse::<ControllerKind>().unwrap_err();
+        assert!(err.to_string().contains("mppi") && err.to_string().contains("pg-ccem"), "{err}");
+    }
+
+    #[test]
+    fn unknown_names_are_parse_errors_naming_the_value() {
+        for (section, line, needle) in [
+            ("planner", "controller = \"mppi\"", "mppi"),
+            ("randomization", "risk = \"median\"", "median"),
+            ("runtime", "backend = \"tcp\"", "tcp"),
+            ("runtime", "on_worker_loss = \"retry\"", "retry"),
+            ("planner", "n_sample = 96", "n_sample"),
+            ("nonsense", "x = 1", "nonsense"),
+        ] {
+            match with(section, line) {
+                Err(ConfigError::Parse { source, .. }) => {
+                    assert!(source.to_string().contains(needle), "{line}: {source}")
+                }
+                other => panic!("{line}: expected a parse error, got {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn bad_planner_fields_are_named() {
+        assert_eq!(invalid_field(with("planner", "n_samples = 0")), "planner.n_samples");
+        assert_eq!(invalid_field(with("planner", "n_elites = 0")), "planner.n_elites");
+        assert_eq!(invalid_field(with("planner", "n_samples = 8\nn_elites = 9")), "planner.n_elites");
+        assert_eq!(invalid_field(with("planner", "iterations = 0")), "planner.iterations");
+        assert_eq!(invalid_field(with("planner", "sigma_start = -0.1")), "planner.sigma_start");
+        assert_eq!(invalid_field(with("planner", "sigma_min = -0.01")), "planner.sigma_min");
+        assert_eq!(invalid_field(with("planner", "sigma_max = nan")), "planner.sigma_max");
+        assert_eq!(invalid_field(with("planner", "sigma_min = 0.3\nsigma_max = 0.2")), "planner.sigma_min");
+        assert_eq!(invalid_field(with("planner", "sigma_start = 0.9")), "planner.sigma_start");
+        assert_eq!(invalid_field(with("planner", "explore_fraction = 1.5")), "planner.explore_fraction");
+        assert_eq!(invalid_field(with("planner", "residual_limit = 0.0")), "planner.residual_limit");
+        assert_eq!(invalid_field(with("planner", "horizon_s = 0.0")), "planner.horizon_s");
+        assert_eq!(invalid_field(with("planner", "control_dt = -0.02")), "planner.control_dt");
+        assert_eq!(invalid_field(with("planner", "horizon_s = 0.51")), "planner.horizon_s");
+        assert_eq!(invalid_field(with("planner", "horizon_s = 0.01")), "planner.horizon_s");
+        assert!(with("planner", "horizon_s = 0.3\ncontrol_dt = 0.1").is_ok(), "0.3/0.1 is 3 up to rounding");
+    }
+
+    #[test]
+    fn bad_cost_and_constraint_fields_are_named() {
+        assert_eq!(invalid_field(with("cost", "w_pos = -1.0")), "cost.w_pos");
+        assert_eq!(invalid_field(with("cost", "w_grip = inf")), "cost.w_grip");
+        assert_eq!(invalid_field(with("cost", "w_ori = -1.0")), "cost.w_ori");
+        assert_eq!(invalid_field(with("cost", "eta = -0.01")), "cost.eta");
+        assert_eq!(invalid_field(with("cost", "terminal_weight = -1.0")), "cost.terminal_weight");
+        assert_eq!(invalid_field(with("cost", "approach_offset = -0.1")), "cost.approach_offset");
+        assert_eq!(invalid_field(with("constraints", "rho = 0.0")), "constraints.rho");
+        assert_eq!(invalid_field(with("constraints", "x_min = 0.8")), "constraints.x_min");
+        assert_eq!(invalid_field(with("constraints", "y_max = -0.6")), "constraints.y_min");
+        assert_eq!(invalid_field(with("constraints", "x_max = inf")), "constraints.x_max");
+    }
+
+    #[test]
+    fn bad_randomization_fields_are_named() {
+        assert_eq!(invalid_field(with("randomization", "domains = 0\nrisk = \"average\"")), "randomization.domains");
+        let too_many = format!("domains = {}\nrisk = \"average\"", MAX_DOMAINS + 1);
+        assert_eq!(invalid_field(with("randomization", &too_many)), "randomization.domains");
+        assert_eq!(invalid_field(with("randomization", "domains = 4")), "randomization.risk");
+        assert_eq!(invalid_field(with("randomization", "cvar_beta = 1.0")), "randomization.cvar_beta");
+        assert_eq!(invalid_field(with("randomization", "cvar_beta = -0.1")), "randomization.cvar_beta");
+        assert_eq!(invalid_field(with("randomization", "exp_alpha = -1.0")), "randomization.exp_alpha");
+        assert_eq!(invalid_field(with("randomization", "mass_range = [2.0, 0.5]")), "randomization.mass_range");
+        assert_eq!(invalid_field(with("randomization", "friction_range = [0.0, 1.0]")), "randomization.friction_range");
+        assert!(with("randomization", "domains = 4\nrisk = \"worst-case\"").is_ok());
+        assert!(with("randomization", "domains = 1\nrisk = \"average\"").is_ok());
+    }
+
+    #[test]
+    fn bad_episode_and_runtime_fields_are_named() {
+        assert_eq!(invalid_field(with("episode", "duration_s = 0.0")), "episode.duration_s");
+        assert_eq!(invalid_field(with("runtime", "worker_deadline_ms = 0")), "runtime.worker_deadline_ms");
+    }
+
+    #[test]
+    fn errors_read_well() {
+        let e = with("planner", "n_samples = 8\nn_elites = 9").unwrap_err().to_string();
+        assert_eq!(e, "invalid config: planner.n_elites = 9: must be in 1..=8 (planner.n_samples)");
+        let missing = PlannerConfig::load("/nonexistent/pgcem.toml").unwrap_err().to_string();
+        assert!(missing.contains("/nonexistent/pgcem.toml"), "{missing}");
+    }
+}

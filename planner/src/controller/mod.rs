@@ -1,0 +1,138 @@
+//! The controllers: one entry point ([`Controller::plan`]) per control step.
+//!
+//! In the spirit of hydrax, one sampling-controller base ([`SamplingController`]:
+//! sample, roll out, score, update, warm start) carries the algorithms; each
+//! algorithm file only says what the Gaussian is over and how its step-0 mean
+//! becomes the applied action:
+//!
+//! | name      | file          | searches over             | ranking        |
+//! |-----------|---------------|---------------------------|----------------|
+//! | `policy`  | `policy.rs`   | nothing: u = mu_pi(x0)    | -              |
+//! | `cem`     | `cem.rs`      | raw controls (Alg. 1)     | J (or Eq. 14)  |
+//! | `pg-cem`  | `pg_cem.rs`   | residuals on mu_pi (Alg. 2) | J (or Eq. 14)|
+//! | `pg-ccem` | `pg_cem.rs`   | residuals on mu_pi (Alg. 2) | Eq. (14)     |
+//!
+//! `[constraints] enabled = true` switches Eq. (14) on for `cem` and `pg-cem` too.
+
+pub mod cem;
+pub mod gaussian;
+pub mod pg_cem;
+pub mod policy;
+pub mod sampling;
+
+use pgcem_protocol::{DomainParams, ACTION_DIM};
+use serde::Serialize;
+
+use crate::backend::{BackendError, RolloutBackend};
+use crate::config::{ControllerKind, PlannerConfig};
+
+pub use gaussian::{DiagonalGaussian, TailFill};
+pub use policy::PolicyController;
+pub use sampling::{SamplingController, SearchSpace};
+
+/// What a controller sees at one control step.
+#[derive(Clone, Copy, Debug)]
+pub struct PlanContext<'a> {
+    /// Control step index in the episode (0, 1, 2, ...).
+    pub step: u64,
+    /// Current simulation state; every rollout starts here.
+    pub x0: &'a [f64],
+    /// mu_pi(x0), the prior's action at x0; required by `policy`, `pg-cem`, `pg-ccem`.
+    pub prior_action: Option<[f32; ACTION_DIM]>,
+}
+
+/// The action to apply now, and what a per-step log wants to know about it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PlanOutput {
+    /// Normalised joint command in [-1, 1].
+    pub action: [f32; ACTION_DIM],
+    pub stats: PlanStats,
+}
+
+/// Diagnostics of one plan step. `iterations == 0` means no rollouts were made
+/// (the `policy` controller): every cost field is then 0. Cost statistics are of
+/// the aggregated J of the last iteration; times are summed over all iterations.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct PlanStats {
+    /// Step-0 mean of the distribution after the update: the control (`cem`) or
+    /// the residual du_0 (`pg-cem`, `pg-ccem`).
+    pub mean_u0: [f32; ACTION_DIM],
+    /// Average standard deviation of the distribution after the update.
+    pub mean_sigma: f64,
+    /// J of the best-ranked sample (the lowest J unless Eq. (14) ranks).
+    pub best_cost: f64,
+    /// Mean J of the elites.
+    pub elite_mean_cost: f64,
+    /// Median J of all N samples.
+    pub median_cost: f64,
+    /// Lowest score S.
+    pub best_score: f64,
+    /// Samples with aggregated C = 0 and finite J.
+    pub feasible: usize,
+    /// Feasible samples among the elites.
+    pub elite_feasible: usize,
+    pub n_samples: usize,
+    pub n_elites: usize,
+    /// Iterations run (K), 0 for `policy`.
+    pub iterations: u32,
+    /// One entry per domain that answered the last iteration.
+    pub domains: Vec<DomainStats>,
+    /// Domains reported lost during this step (any iteration), ascending.
+    pub lost_domains: Vec<usize>,
+    /// Wall time spent inside `RolloutBackend::evaluate` (s), all iterations.
+    pub backend_s: f64,
+}
+
+/// Per-domain figures of one plan step, from the backend's raw `DomainResult`s.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DomainStats {
+    pub domain: usize,
+    /// theta_d of the last iteration.
+    pub params: DomainParams,
+    /// Mean J over the samples that did not diverge (+inf if all did), last iteration.
+    pub cost_mean: f64,
+    /// Lowest J, last iteration.
+    pub cost_min: f64,
+    /// Diverged samples, last iteration.
+    pub diverged: u32,
+    /// Rollout seconds where the domain ran, summed over the iterations.
+    pub compute_s: f64,
+    pub worker_pid: u32,
+}
+
+/// A controller: called once per control step.
+pub trait Controller: Send {
+    fn kind(&self) -> ControllerKind;
+
+    /// Whether [`Controller::plan`] needs `PlanContext::prior_action`.
+    fn uses_prior(&self) -> bool;
+
+    /// Chooses the action for `ctx`, running its rollouts on `backend`.
+    /// Fails when the backend fails, when a worker is lost under
+    /// `on_worker_loss = "stop"`, or when a needed prior action is missing.
+    fn plan(&mut self, ctx: &PlanContext<'_>, backend: &mut dyn RolloutBackend) -> Result<PlanOutput, BackendError>;
+
+    /// Forgets everything learnt (mean, sigma, warm start) and reseeds: call it
+    /// at the start of each episode.
+    fn reset(&mut self, seed: u64);
+}
+
+/// The controller named by `cfg.planner.controller`, seeded with `seed`.
+/// `cfg` should have passed [`PlannerConfig::validate`].
+pub fn build_controller(cfg: &PlannerConfig, seed: u64) -> Box<dyn Controller> {
+    match cfg.planner.controller {
+        ControllerKind::Policy => Box::new(PolicyController),
+        ControllerKind::Cem => Box::new(cem::new(cfg, seed)),
+        ControllerKind::PgCem | ControllerKind::PgCcem => Box::new(pg_cem::new(cfg, seed)),
+    }
+}
+
+/// Clips every coordinate to the actuator range [-1, 1].
+pub(crate) fn clip_action(u: [f64; ACTION_DIM]) -> [f32; ACTION_DIM] {
+    u.map(|v| v.clamp(-1.0, 1.0) as f32)
+}
+
+/// The missing-prior error of the prior-guided controllers.
+pub(crate) fn missing_prior(kind: ControllerKind) -> BackendError {
+    BackendError::Other(format!("controller `{kind}` needs the prior action mu_pi(x0), none was given"))
+}

@@ -1,0 +1,275 @@
+//! PNG figures of the evaluation (plotters, bitmap backend).
+//!
+//! Text is drawn with a system font found through fontconfig; without one,
+//! every figure fails with [`PlotError::NoFont`].
+
+use std::path::{Path, PathBuf};
+
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+use pgcem_protocol::Workspace;
+
+use super::metrics::{Band, SuccessRate};
+
+/// Why a figure could not be drawn.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    #[error(
+        "cannot render text for {path}: no usable system font ({reason}); install fontconfig and a TrueType \
+         font (Debian: apt-get install fontconfig fonts-dejavu-core)"
+    )]
+    NoFont { path: PathBuf, reason: String },
+    #[error("drawing {path} failed: {reason}")]
+    Draw { path: PathBuf, reason: String },
+}
+
+fn draw_err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> PlotError + '_ {
+    move |e| {
+        let reason = e.to_string();
+        if reason.to_lowercase().contains("font") {
+            PlotError::NoFont { path: path.into(), reason }
+        } else {
+            PlotError::Draw { path: path.into(), reason }
+        }
+    }
+}
+
+/// Fails early, with a clear error, when no font can be loaded.
+pub fn check_fonts(path: &Path) -> Result<(), PlotError> {
+    FontDesc::new(FontFamily::SansSerif, 14.0, FontStyle::Normal)
+        .box_size("Ag")
+        .map(|_| ())
+        .map_err(|e| PlotError::NoFont { path: path.into(), reason: format!("{e:?}") })
+}
+
+/// Series colours, in order (the first, blue, is the paper's PG-CEM blue in Fig. 6).
+fn colour(i: usize) -> RGBColor {
+    const COLOURS: [RGBColor; 8] = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(127, 127, 127),
+    ];
+    COLOURS[i % COLOURS.len()]
+}
+
+/// One series of a grouped bar chart: a success rate per group (`None`: no data).
+#[derive(Clone, Debug, PartialEq)]
+pub struct BarSeries {
+    pub label: String,
+    pub values: Vec<Option<SuccessRate>>,
+}
+
+/// Grouped success-rate bars (%) with Wilson 95% whiskers (Figs. 4-6).
+pub fn success_bars(path: &Path, title: &str, groups: &[String], series: &[BarSeries]) -> Result<(), PlotError> {
+    check_fonts(path)?;
+    let e = draw_err(path);
+    let width = (240 + 110 * groups.len() * series.len().max(1)).clamp(640, 1800) as u32;
+    let root = BitMapBackend::new(path, (width, 480)).into_drawing_area();
+    root.fill(&WHITE).map_err(&e)?;
+    // x in integer units, UNITS per group (plotters formats key points of integer axes only).
+    const UNITS: i32 = 1000;
+    let n_groups = groups.len().max(1) as i32;
+    let centres: Vec<i32> = (0..n_groups).map(|g| g * UNITS + UNITS / 2).collect();
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(56)
+        .build_cartesian_2d((0..n_groups * UNITS).with_key_points(centres), 0f64..110f64)
+        .map_err(&e)?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_label_formatter(&|x| groups.get((x / UNITS) as usize).cloned().unwrap_or_default())
+        .y_desc("Success rate [%]")
+        .y_label_formatter(&|y| format!("{y:.0}"))
+        .draw()
+        .map_err(&e)?;
+
+    let slot = (UNITS * 8 / 10) / series.len().max(1) as i32;
+    for (s, ser) in series.iter().enumerate() {
+        let c = colour(s);
+        let left = |g: usize| g as i32 * UNITS + UNITS / 10 + s as i32 * slot;
+        let bars = ser.values.iter().enumerate().filter_map(|(g, v)| v.map(|v| (g, v)));
+        chart
+            .draw_series(bars.clone().map(|(g, v)| {
+                Rectangle::new([(left(g) + slot / 20, 0.0), (left(g) + slot - slot / 20, 100.0 * v.rate)], c.filled())
+            }))
+            .map_err(&e)?
+            .label(ser.label.as_str())
+            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 14, y + 6)], c.filled()));
+        for (g, v) in bars {
+            let mid = left(g) + slot / 2;
+            let cap = slot / 6;
+            let (lo, hi) = (100.0 * v.ci_low, 100.0 * v.ci_high);
+            let whisker = [
+                vec![(mid, lo), (mid, hi)],
+                vec![(mid - cap, lo), (mid + cap, lo)],
+                vec![(mid - cap, hi), (mid + cap, hi)],
+            ];
+            chart
+                .draw_series(whisker.into_iter().map(|pts| PathElement::new(pts, BLACK.stroke_width(1))))
+                .map_err(&e)?;
+            let label_style = ("sans-serif", 12).into_font().color(&BLACK).pos(Pos::new(HPos::Center, VPos::Bottom));
+            chart
+                .draw_series(std::iter::once(Text::new(format!("{:.0}", 100.0 * v.rate), (mid, hi + 1.0), label_style)))
+                .map_err(&e)?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(&e)?;
+    root.present().map_err(&e)
+}
+
+/// Mean error against time of one controller.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TraceSeries {
+    pub label: String,
+    /// Trace sampling interval (s).
+    pub dt_s: f64,
+    /// Position error (m).
+    pub pos: Band,
+    /// Orientation error (deg).
+    pub ori: Band,
+}
+
+/// Two panels: mean position error and mean orientation error against time,
+/// each with a one-standard-deviation band per series (Fig. 2).
+pub fn error_traces(path: &Path, title: &str, series: &[TraceSeries]) -> Result<(), PlotError> {
+    check_fonts(path)?;
+    let e = draw_err(path);
+    let root = BitMapBackend::new(path, (1280, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(&e)?;
+    let root = root.titled(title, ("sans-serif", 22)).map_err(&e)?;
+    let panels = root.split_evenly((1, 2));
+    let panel_specs: [(&str, &str, fn(&TraceSeries) -> &Band); 2] = [
+        ("(a) Position error", "Position error [m]", |s| &s.pos),
+        ("(b) Orientation error", "Orientation error [deg]", |s| &s.ori),
+    ];
+    for (area, (caption, y_desc, band_of)) in panels.iter().zip(panel_specs) {
+        let t_max = series.iter().map(|s| s.dt_s * s.pos.mean.len().saturating_sub(1) as f64).fold(0.0, f64::max);
+        let y_max = series
+            .iter()
+            .flat_map(|s| {
+                let b = band_of(s);
+                b.mean.iter().zip(&b.std).map(|(m, sd)| m + sd)
+            })
+            .filter(|v| v.is_finite())
+            .fold(0.0, f64::max);
+        let mut chart = ChartBuilder::on(area)
+            .caption(caption, ("sans-serif", 18))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(64)
+            .build_cartesian_2d(0f64..t_max.max(1e-3), 0f64..(1.05 * y_max).max(1e-6))
+            .map_err(&e)?;
+        chart.configure_mesh().x_desc("Time [s]").y_desc(y_desc).draw().map_err(&e)?;
+        for (s, ser) in series.iter().enumerate() {
+            let c = colour(s);
+            let band = band_of(ser);
+            let t = |i: usize| i as f64 * ser.dt_s;
+            let upper = band.mean.iter().zip(&band.std).enumerate().map(|(i, (m, sd))| (t(i), m + sd));
+            let lower = band.mean.iter().zip(&band.std).enumerate().map(|(i, (m, sd))| (t(i), (m - sd).max(0.0)));
+            let mut outline: Vec<(f64, f64)> = upper.collect();
+            outline.extend(lower.collect::<Vec<_>>().into_iter().rev());
+            chart.draw_series(std::iter::once(Polygon::new(outline, c.mix(0.18).filled()))).map_err(&e)?;
+            chart
+                .draw_series(LineSeries::new(band.mean.iter().enumerate().map(|(i, m)| (t(i), *m)), c.stroke_width(2)))
+                .map_err(&e)?
+                .label(ser.label.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(&e)?;
+    }
+    root.present().map_err(&e)
+}
+
+/// Top-down view of the constraint experiment (Fig. 7): the workspace boundary
+/// of Eq. (20) in blue, initial object positions in grey, targets in green.
+pub fn workspace_plot(
+    path: &Path,
+    title: &str,
+    workspace: &Workspace,
+    initial: &[[f64; 2]],
+    targets: &[[f64; 2]],
+) -> Result<(), PlotError> {
+    check_fonts(path)?;
+    let e = draw_err(path);
+    let points = initial.iter().chain(targets).filter(|p| p[0].is_finite() && p[1].is_finite());
+    let (mut x0, mut x1, mut y0, mut y1) = (workspace.x_min, workspace.x_max, workspace.y_min, workspace.y_max);
+    for p in points {
+        x0 = x0.min(p[0]);
+        x1 = x1.max(p[0]);
+        y0 = y0.min(p[1]);
+        y1 = y1.max(p[1]);
+    }
+    let pad = 0.08 * (x1 - x0).max(y1 - y0).max(1e-3);
+    let (x0, x1, y0, y1) = (x0 - pad, x1 + pad, y0 - pad, y1 + pad);
+    // Equal scale on both axes: size the plotting area to the data's aspect.
+    let scale = 900.0 / (x1 - x0).max(y1 - y0);
+    let size = (((x1 - x0) * scale) as u32 + 120, ((y1 - y0) * scale) as u32 + 110);
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(&e)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(&e)?;
+    chart.configure_mesh().x_desc("x [m]").y_desc("y [m]").draw().map_err(&e)?;
+    let blue = colour(0);
+    let green = RGBColor(44, 160, 44);
+    let grey = RGBColor(110, 110, 110);
+    let corners = vec![
+        (workspace.x_min, workspace.y_min),
+        (workspace.x_max, workspace.y_min),
+        (workspace.x_max, workspace.y_max),
+        (workspace.x_min, workspace.y_max),
+        (workspace.x_min, workspace.y_min),
+    ];
+    chart
+        .draw_series(std::iter::once(PathElement::new(corners, blue.stroke_width(3))))
+        .map_err(&e)?
+        .label("workspace boundary")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], blue.stroke_width(3)));
+    chart
+        .draw_series(initial.iter().zip(targets).map(|(a, b)| {
+            PathElement::new(vec![(a[0], a[1]), (b[0], b[1])], grey.mix(0.25).stroke_width(1))
+        }))
+        .map_err(&e)?;
+    chart
+        .draw_series(initial.iter().map(|p| Circle::new((p[0], p[1]), 3, grey.filled())))
+        .map_err(&e)?
+        .label("initial position")
+        .legend(move |(x, y)| Circle::new((x + 9, y), 4, grey.filled()));
+    chart
+        .draw_series(targets.iter().map(|p| Circle::new((p[0], p[1]), 4, green.filled())))
+        .map_err(&e)?
+        .label("target")
+        .legend(move |(x, y)| Circle::new((x + 9, y), 4, green.filled()));
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(&e)?;
+    root.present().map_err(&e)
+}

@@ -1,0 +1,345 @@
+//! Merges run folders (shards, resumed runs) and writes the paper-style report.
+//!
+//! Per suite, into `<out_dir>/<suite>/`:
+//! - `report.md`: one table per group (the suite's `report.group_by`) in the
+//!   layout of Tables II-IV / VI: rows Final Pos. Err (m), Final Ori. Err
+//!   (deg), Total Cost, Time (s), [Constr. Viol. (%)], Success Rate (with the
+//!   Wilson 95% interval), Episodes; one column per series; entries
+//!   "median (Q1-Q3)";
+//! - `episodes.csv`, `episodes.json`: the raw per-episode numbers;
+//! - `metrics.json`: the aggregated numbers of every cell;
+//! - PNG figures: `success_rate.png`, `error_traces_<group>.png`, `workspace.png`.
+//!
+//! Records are deduplicated by `(cell, episode_index)`; the first folder given wins.
+
+use std::collections::{BTreeMap, HashSet};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use serde::Serialize;
+
+use super::metrics::{mean_std_band, CellMetrics, MedianIqr};
+use super::plots::{self, BarSeries, TraceSeries};
+use super::runner::{read_records, write_json_file, EpisodeRecord, EPISODES_FILE, SUITE_FILE};
+use super::suite::{Cell, GroupBy, PlotKind, Suite};
+
+/// What [`report`] wrote.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ReportOutcome {
+    pub suites: Vec<SuiteReport>,
+}
+
+/// The report of one suite.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SuiteReport {
+    pub suite: String,
+    pub dir: PathBuf,
+    /// Distinct episodes after deduplication.
+    pub episodes: usize,
+    /// Records dropped as duplicates of `(cell, episode_index)`.
+    pub duplicates: usize,
+    pub files: Vec<PathBuf>,
+}
+
+#[derive(Serialize)]
+struct CellEntry<'a> {
+    id: &'a str,
+    label: &'a str,
+    group: &'a str,
+    metrics: CellMetrics,
+}
+
+/// Merges the run folders `dirs` and writes one report per suite found into `out_dir`.
+pub fn report(dirs: &[PathBuf], out_dir: &Path) -> anyhow::Result<ReportOutcome> {
+    if dirs.is_empty() {
+        bail!("no run folders given");
+    }
+    // Suite name -> (definition, records in folder order).
+    let mut suites: BTreeMap<String, (Suite, Vec<EpisodeRecord>)> = BTreeMap::new();
+    for dir in dirs {
+        let suite_path = dir.join(SUITE_FILE);
+        let text = std::fs::read_to_string(&suite_path)
+            .with_context(|| format!("{} is not a suite run folder (no {SUITE_FILE})", dir.display()))?;
+        let suite: Suite =
+            serde_json::from_str(&text).with_context(|| format!("{} is not a suite", suite_path.display()))?;
+        let (records, _) = read_records(&dir.join(EPISODES_FILE))?;
+        match suites.get_mut(&suite.name) {
+            Some((known, all)) => {
+                let ids = |s: &Suite| s.cells.iter().map(|c| c.id.clone()).collect::<Vec<_>>();
+                if known.seed != suite.seed || ids(known) != ids(&suite) {
+                    bail!(
+                        "{} holds a different definition of suite {:?} (seed or cells differ) than an earlier folder",
+                        dir.display(),
+                        suite.name
+                    );
+                }
+                all.extend(records);
+            }
+            None => {
+                suites.insert(suite.name.clone(), (suite, records));
+            }
+        }
+    }
+    std::fs::create_dir_all(out_dir).with_context(|| format!("cannot create {}", out_dir.display()))?;
+    let mut outcome = ReportOutcome { suites: Vec::new() };
+    for (name, (suite, records)) in suites {
+        let dir = out_dir.join(&name);
+        std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        outcome.suites.push(suite_report(&suite, records, &dir)?);
+    }
+    Ok(outcome)
+}
+
+fn suite_report(suite: &Suite, records: Vec<EpisodeRecord>, dir: &Path) -> anyhow::Result<SuiteReport> {
+    let total = records.len();
+    let mut seen = HashSet::new();
+    let mut unknown = 0;
+    let mut kept: Vec<EpisodeRecord> = Vec::with_capacity(records.len());
+    for r in records {
+        if suite.cell(&r.cell).is_none() {
+            unknown += 1;
+        } else if seen.insert((r.cell.clone(), r.episode_index)) {
+            kept.push(r);
+        }
+    }
+    if unknown > 0 {
+        tracing::warn!("suite {}: {unknown} record(s) of cells not in the suite left out", suite.name);
+    }
+    let duplicates = total - unknown - kept.len();
+    let cell_pos = |id: &str| suite.cells.iter().position(|c| c.id == id).unwrap_or(usize::MAX);
+    kept.sort_by_key(|r| (cell_pos(&r.cell), r.episode_index));
+    let by_cell = |cell: &Cell| kept.iter().filter(|r| r.cell == cell.id).collect::<Vec<_>>();
+
+    let metrics: Vec<CellMetrics> = suite
+        .cells
+        .iter()
+        .map(|c| CellMetrics::from_episodes(&by_cell(c).iter().map(|r| &r.summary).collect::<Vec<_>>()))
+        .collect();
+
+    let mut files = Vec::new();
+    let md = dir.join("report.md");
+    std::fs::write(&md, markdown(suite, &metrics)).with_context(|| format!("cannot write {}", md.display()))?;
+    files.push(md);
+
+    let csv = dir.join("episodes.csv");
+    std::fs::write(&csv, episodes_csv(suite, &kept)).with_context(|| format!("cannot write {}", csv.display()))?;
+    files.push(csv);
+
+    let json = dir.join("episodes.json");
+    write_json_file(&json, &kept)?;
+    files.push(json);
+
+    let entries: Vec<CellEntry<'_>> = suite
+        .cells
+        .iter()
+        .zip(&metrics)
+        .map(|(c, m)| CellEntry { id: &c.id, label: &c.label, group: c.group(suite.report.group_by), metrics: m.clone() })
+        .collect();
+    let metrics_path = dir.join("metrics.json");
+    write_json_file(&metrics_path, &entries)?;
+    files.push(metrics_path);
+
+    let groups = suite.groups();
+    let labels = suite.labels();
+    let cell_at = |group: &str, label: &str| {
+        suite.cells.iter().position(|c| c.group(suite.report.group_by) == group && c.label == label)
+    };
+    for plot in &suite.report.plots {
+        match plot {
+            PlotKind::SuccessBars => {
+                let series: Vec<BarSeries> = labels
+                    .iter()
+                    .map(|label| BarSeries {
+                        label: label.clone(),
+                        values: groups.iter().map(|g| cell_at(g, label).and_then(|i| metrics[i].success)).collect(),
+                    })
+                    .collect();
+                let names: Vec<String> = groups.iter().map(|g| group_title(suite, g)).collect();
+                let path = dir.join("success_rate.png");
+                plots::success_bars(&path, &format!("{}: success rate, Wilson 95% CI", suite.name), &names, &series)?;
+                files.push(path);
+            }
+            PlotKind::ErrorTraces => {
+                for group in &groups {
+                    let series: Vec<TraceSeries> = labels
+                        .iter()
+                        .filter_map(|label| cell_at(group, label))
+                        .filter_map(|i| trace_series(&suite.cells[i], &by_cell(&suite.cells[i])))
+                        .collect();
+                    if series.is_empty() {
+                        continue;
+                    }
+                    let path = dir.join(format!("error_traces_{}.png", file_stem(&group_title(suite, group))));
+                    let title = format!("{} / {}: mean error, 1-sigma band", suite.name, group_title(suite, group));
+                    plots::error_traces(&path, &title, &series)?;
+                    files.push(path);
+                }
+            }
+            PlotKind::Workspace => {
+                let Some(workspace) = &suite.workspace else { bail!("suite {} has no workspace to plot", suite.name) };
+                // Poses depend on the episode only, so take each episode once.
+                let mut episodes = HashSet::new();
+                let (mut initial, mut targets) = (Vec::new(), Vec::new());
+                for r in &kept {
+                    if episodes.insert(r.episode_index) {
+                        initial.push([r.summary.initial_pose[0], r.summary.initial_pose[1]]);
+                        targets.push([r.summary.target_pose[0], r.summary.target_pose[1]]);
+                    }
+                }
+                let path = dir.join("workspace.png");
+                plots::workspace_plot(&path, &format!("{}: workspace and targets", suite.name), workspace, &initial, &targets)?;
+                files.push(path);
+            }
+        }
+    }
+    Ok(SuiteReport { suite: suite.name.clone(), dir: dir.to_path_buf(), episodes: kept.len(), duplicates, files })
+}
+
+fn trace_series(cell: &Cell, records: &[&EpisodeRecord]) -> Option<TraceSeries> {
+    let dt_s = records.iter().map(|r| r.summary.trace_dt_s).find(|dt| *dt > 0.0)?;
+    if records.iter().any(|r| r.summary.trace_dt_s > 0.0 && (r.summary.trace_dt_s - dt_s).abs() > 1e-9) {
+        tracing::warn!("cell {}: episodes use different trace intervals; plotting at {dt_s} s", cell.id);
+    }
+    let pos: Vec<&[f64]> = records.iter().map(|r| r.summary.pos_err_trace.as_slice()).collect();
+    let ori: Vec<&[f64]> = records.iter().map(|r| r.summary.ori_err_trace.as_slice()).collect();
+    let pos = mean_std_band(&pos);
+    if pos.mean.is_empty() {
+        return None;
+    }
+    Some(TraceSeries { label: cell.label.clone(), dt_s, pos, ori: mean_std_band(&ori) })
+}
+
+/// Heading of a group: the group value, or for ungrouped suites the common object.
+fn group_title(suite: &Suite, group: &str) -> String {
+    if suite.report.group_by != GroupBy::None {
+        return group.to_string();
+    }
+    let first = &suite.cells[0].object;
+    if suite.cells.iter().all(|c| &c.object == first) {
+        first.clone()
+    } else {
+        group.to_string()
+    }
+}
+
+fn file_stem(s: &str) -> String {
+    s.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect()
+}
+
+fn fmt_median_iqr(m: Option<MedianIqr>, decimals: usize) -> String {
+    match m {
+        Some(m) => format!("{:.d$} ({:.d$}-{:.d$})", m.median, m.q1, m.q3, d = decimals),
+        None => "–".into(),
+    }
+}
+
+/// The Markdown report: a heading and one table per group.
+fn markdown(suite: &Suite, metrics: &[CellMetrics]) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, "# {}", suite.name);
+    if !suite.paper.is_empty() {
+        let _ = writeln!(out, "\nPaper: {}.", suite.paper);
+    }
+    if !suite.description.is_empty() {
+        let _ = writeln!(out, "\n{}", suite.description.trim());
+    }
+    let _ = writeln!(
+        out,
+        "\nEntries are median (Q1-Q3), quartiles by linear interpolation (type 7). Success: final position error \
+         < 0.05 m and orientation error < 15 deg; the interval is the Wilson 95% interval. Time (s): first time \
+         the success test held, over the episodes that reached it (their number r beside it). Seed {}.",
+        suite.seed
+    );
+    for group in suite.groups() {
+        let cells: Vec<usize> =
+            (0..suite.cells.len()).filter(|&i| suite.cells[i].group(suite.report.group_by) == group).collect();
+        let _ = writeln!(out, "\n## {}\n", group_title(suite, &group));
+        let mut row = |name: &str, cell: &dyn Fn(usize) -> String| {
+            let _ = write!(out, "| {name} |");
+            for &i in &cells {
+                let _ = write!(out, " {} |", cell(i));
+            }
+            let _ = writeln!(out);
+        };
+        row("Metric", &|i| suite.cells[i].label.clone());
+        row("---", &|_| "---".into());
+        row("", &|_| "Med. (IQR)".into());
+        row("Final Pos. Err (m)", &|i| fmt_median_iqr(metrics[i].final_pos_err_m, 3));
+        row("Final Ori. Err (deg)", &|i| fmt_median_iqr(metrics[i].final_ori_err_deg, 1));
+        row("Total Cost", &|i| fmt_median_iqr(metrics[i].total_cost, 0));
+        row("Time (s)", &|i| {
+            let t = &metrics[i].time_to_success_s;
+            format!("{}, r={}", fmt_median_iqr(t.reached_stats, 2), t.reached)
+        });
+        if suite.report.violation_row {
+            row("Constr. Viol. (%)", &|i| fmt_median_iqr(metrics[i].violation_pct, 2));
+        }
+        row("Success Rate", &|i| match metrics[i].success {
+            Some(s) => format!("{:.1}% ({:.1}-{:.1})", 100.0 * s.rate, 100.0 * s.ci_low, 100.0 * s.ci_high),
+            None => "–".into(),
+        });
+        row("Episodes (n)", &|i| metrics[i].n.to_string());
+    }
+    out
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+const CSV_HEADER: &str = "suite,cell,label,group,controller,object,condition,domains,risk,backend,episode_index,seed,\
+success,final_pos_err_m,final_ori_err_deg,total_cost,time_to_success_s,violation_pct,plan_steps,plan_ms_median,\
+plan_ms_p99,ipc_overhead_pct,duration_s,wall_s,lost_domains,initial_x,initial_y,initial_yaw,target_x,target_y,target_yaw";
+
+/// One row per episode; floats in Rust's shortest round-trip form, an empty
+/// `time_to_success_s` for never reached, `lost_domains` as `;`-separated indices.
+fn episodes_csv(suite: &Suite, records: &[EpisodeRecord]) -> String {
+    let mut out = String::from(CSV_HEADER);
+    out.push('\n');
+    for r in records {
+        let Some(cell) = suite.cell(&r.cell) else { continue };
+        let s = &r.summary;
+        let lost = s.lost_domains.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(";");
+        let fields: Vec<String> = vec![
+            csv_field(&r.suite),
+            csv_field(&r.cell),
+            csv_field(&cell.label),
+            csv_field(cell.group(suite.report.group_by)),
+            csv_field(&s.controller),
+            csv_field(&s.object),
+            csv_field(&s.condition),
+            s.domains.to_string(),
+            csv_field(&s.risk),
+            csv_field(&s.backend),
+            r.episode_index.to_string(),
+            s.seed.to_string(),
+            s.success.to_string(),
+            s.final_pos_err_m.to_string(),
+            s.final_ori_err_deg.to_string(),
+            s.total_cost.to_string(),
+            s.time_to_success_s.map(|t| t.to_string()).unwrap_or_default(),
+            s.violation_pct.to_string(),
+            s.plan_steps.to_string(),
+            s.plan_ms_median.to_string(),
+            s.plan_ms_p99.to_string(),
+            s.ipc_overhead_pct.to_string(),
+            s.duration_s.to_string(),
+            s.wall_s.to_string(),
+            lost,
+            s.initial_pose[0].to_string(),
+            s.initial_pose[1].to_string(),
+            s.initial_pose[2].to_string(),
+            s.target_pose[0].to_string(),
+            s.target_pose[1].to_string(),
+            s.target_pose[2].to_string(),
+        ];
+        out.push_str(&fields.join(","));
+        out.push('\n');
+    }
+    out
+}

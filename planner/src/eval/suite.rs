@@ -1,0 +1,488 @@
+//! Evaluation suites: which controllers, objects and plant conditions to run,
+//! how many episodes, and how to lay out the report.
+//!
+//! A suite file (`configs/suites/*.toml`):
+//!
+//! ```toml
+//! name = "performance"
+//! paper = "Table II, Fig. 2"           # shown in the report headings
+//! planner_config = "../planner.toml"   # relative to this file
+//! seed = 2025
+//! episodes = 100                       # default 100, the paper's
+//! duration_s = 15.0                    # optional episode length override
+//! target_sampling = "default"          # or "near-boundary"
+//! # [workspace] x_min = .. x_max = .. y_min = .. y_max = ..   (Eq. (20) box, optional)
+//!
+//! [report]
+//! group_by = "object"                  # "none" | "object" | "condition": one table per group
+//! violation_row = false                # add the "Constr. Viol. (%)" row
+//! plots = ["success-bars", "error-traces"]   # and/or "workspace"
+//!
+//! [[cells]]
+//! controller = "pg-cem"                # a list expands: every combination is one cell
+//! object = ["prism", "cube"]           # default "prism"
+//! condition = "nominal"                # default "nominal"; the plant's perturbation (Table V)
+//! domains = 1                          # default 1; planner domains D
+//! risk = "nominal"                     # default "nominal"; aggregator for D > 1
+//! label = "PG-CEM"                     # optional series label (default from controller, D, risk)
+//! variant = "eta0"                     # optional, makes the cell id unique when only overrides differ
+//! overrides = { cem = { eta = 0.0 } }  # deep-merged into the planner config
+//! ```
+//!
+//! Episode seeds depend on the suite seed and the episode index only
+//! ([`episode_seed`]), so every cell faces the same initial and target poses.
+
+use std::path::{Path, PathBuf};
+
+use pgcem_protocol::Workspace;
+use serde::{Deserialize, Serialize};
+
+/// Controllers a cell may name.
+pub const CONTROLLERS: [&str; 4] = ["policy", "cem", "pg-cem", "pg-ccem"];
+/// Built-in objects; a path ending in `.xml` names a user object.
+pub const OBJECTS: [&str; 3] = ["prism", "cube", "tblock"];
+/// Plant conditions (Table V, plus nominal).
+pub const CONDITIONS: [&str; 6] = ["nominal", "light", "heavy", "slippery", "sticky", "light-slippery"];
+/// Risk aggregators (Eq. (14)-(18)); `nominal` is D = 1.
+pub const RISKS: [&str; 5] = ["nominal", "average", "cvar", "worst-case", "exp-weight"];
+
+/// Episodes per cell when the suite does not say (the paper's 100).
+pub const DEFAULT_EPISODES: u64 = 100;
+
+/// Why a suite could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum SuiteError {
+    #[error("cannot read suite file {path}: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("suite file {path} is not valid: {source}")]
+    Parse { path: PathBuf, source: toml::de::Error },
+    #[error("suite {suite}: {reason}")]
+    Invalid { suite: String, reason: String },
+}
+
+/// How targets are drawn.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TargetSampling {
+    /// The task's usual target distribution (around the initial pose).
+    #[default]
+    Default,
+    /// Targets near or slightly outside the workspace boundary (Table VI, Fig. 7).
+    NearBoundary,
+}
+
+/// Cell attribute that splits the report into one table per value.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GroupBy {
+    #[default]
+    None,
+    Object,
+    Condition,
+}
+
+/// Figures a report draws.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlotKind {
+    /// Success rate bars with Wilson 95% whiskers (Figs. 4-6).
+    SuccessBars,
+    /// Mean position / orientation error against time with 1-sigma bands (Fig. 2).
+    ErrorTraces,
+    /// Top-down workspace boundary, initial and target positions (Fig. 7).
+    Workspace,
+}
+
+/// Report layout of a suite.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReportSpec {
+    #[serde(default)]
+    pub group_by: GroupBy,
+    /// Add the "Constr. Viol. (%)" row (Table VI).
+    #[serde(default)]
+    pub violation_row: bool,
+    #[serde(default = "default_plots")]
+    pub plots: Vec<PlotKind>,
+}
+
+impl Default for ReportSpec {
+    fn default() -> Self {
+        ReportSpec { group_by: GroupBy::None, violation_row: false, plots: default_plots() }
+    }
+}
+
+fn default_plots() -> Vec<PlotKind> {
+    vec![PlotKind::SuccessBars, PlotKind::ErrorTraces]
+}
+
+/// One column of the evaluation: a controller configuration under one plant condition.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Cell {
+    /// Unique key (`controller:object:condition:dD:risk[+variant]`), the `cell` of `episodes.jsonl`.
+    pub id: String,
+    /// Series label in tables and plots.
+    pub label: String,
+    pub controller: String,
+    pub object: String,
+    /// Plant condition; the planner's model stays nominal unless D > 1.
+    pub condition: String,
+    pub domains: usize,
+    pub risk: String,
+    /// Deep-merged into the base planner config ([`apply_overrides`]).
+    pub overrides: toml::Table,
+}
+
+impl Cell {
+    /// Value of the report's grouping attribute.
+    pub fn group(&self, by: GroupBy) -> &str {
+        match by {
+            GroupBy::None => "all",
+            GroupBy::Object => &self.object,
+            GroupBy::Condition => &self.condition,
+        }
+    }
+}
+
+/// A loaded, validated suite with its cells expanded.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Suite {
+    pub name: String,
+    pub description: String,
+    /// Paper reference for headings, e.g. "Table II, Fig. 2".
+    pub paper: String,
+    /// Base planner config, resolved against the suite file's folder.
+    pub planner_config: PathBuf,
+    pub seed: u64,
+    pub episodes: u64,
+    pub duration_s: Option<f64>,
+    pub target_sampling: TargetSampling,
+    pub workspace: Option<Workspace>,
+    pub report: ReportSpec,
+    pub cells: Vec<Cell>,
+}
+
+/// What the episode runner needs to run one episode of a suite.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeSpec {
+    pub suite: String,
+    /// [`Cell::id`].
+    pub cell: String,
+    pub controller: String,
+    pub object: String,
+    pub condition: String,
+    pub domains: usize,
+    pub risk: String,
+    pub overrides: toml::Table,
+    pub planner_config: PathBuf,
+    pub target_sampling: TargetSampling,
+    /// Workspace of Eq. (20) for this suite, replacing the planner config's.
+    pub workspace: Option<Workspace>,
+    /// [`episode_seed`]`(suite seed, episode_index)`.
+    pub seed: u64,
+    pub episode_index: u64,
+    /// Episode length override (s); `None`: the planner config's.
+    pub duration_s: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum OneOrMany<T> {
+    One(T),
+    Many(Vec<T>),
+}
+
+impl<T: Clone> OneOrMany<T> {
+    fn values(&self) -> Vec<T> {
+        match self {
+            OneOrMany::One(v) => vec![v.clone()],
+            OneOrMany::Many(v) => v.clone(),
+        }
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CellTemplate {
+    controller: OneOrMany<String>,
+    object: Option<OneOrMany<String>>,
+    condition: Option<OneOrMany<String>>,
+    domains: Option<OneOrMany<usize>>,
+    risk: Option<OneOrMany<String>>,
+    label: Option<String>,
+    variant: Option<String>,
+    #[serde(default)]
+    overrides: toml::Table,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SuiteFile {
+    name: String,
+    #[serde(default)]
+    description: String,
+    #[serde(default)]
+    paper: String,
+    planner_config: PathBuf,
+    seed: u64,
+    #[serde(default = "default_episodes")]
+    episodes: u64,
+    duration_s: Option<f64>,
+    #[serde(default)]
+    target_sampling: TargetSampling,
+    workspace: Option<Workspace>,
+    #[serde(default)]
+    report: ReportSpec,
+    cells: Vec<CellTemplate>,
+}
+
+fn default_episodes() -> u64 {
+    DEFAULT_EPISODES
+}
+
+impl Suite {
+    /// Reads and validates a suite file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Suite, SuiteError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|source| SuiteError::Read { path: path.into(), source })?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        Suite::from_toml(&text, base).map_err(|e| match e {
+            SuiteError::Parse { source, .. } => SuiteError::Parse { path: path.into(), source },
+            other => other,
+        })
+    }
+
+    /// Parses suite text; a relative `planner_config` is taken relative to `base_dir`.
+    pub fn from_toml(text: &str, base_dir: &Path) -> Result<Suite, SuiteError> {
+        let file: SuiteFile =
+            toml::from_str(text).map_err(|source| SuiteError::Parse { path: PathBuf::from("<text>"), source })?;
+        let invalid = |reason: String| SuiteError::Invalid { suite: file.name.clone(), reason };
+        if file.name.is_empty() || !file.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
+            return Err(invalid(format!("name {:?} must be non-empty [A-Za-z0-9_-]", file.name)));
+        }
+        if file.episodes == 0 {
+            return Err(invalid("episodes must be at least 1".into()));
+        }
+        if let Some(d) = file.duration_s {
+            check_duration(d).map_err(invalid)?;
+        }
+        if let Some(w) = &file.workspace {
+            if !(w.x_min < w.x_max && w.y_min < w.y_max) {
+                return Err(invalid(format!("workspace {w:?} is empty (needs x_min < x_max, y_min < y_max)")));
+            }
+        }
+        if file.target_sampling == TargetSampling::NearBoundary && file.workspace.is_none() {
+            return Err(invalid("target_sampling = \"near-boundary\" needs a [workspace]".into()));
+        }
+        if file.report.plots.contains(&PlotKind::Workspace) && file.workspace.is_none() {
+            return Err(invalid("the workspace plot needs a [workspace]".into()));
+        }
+        if file.cells.is_empty() {
+            return Err(invalid("no [[cells]]".into()));
+        }
+        let mut cells = Vec::new();
+        for (i, template) in file.cells.iter().enumerate() {
+            expand(template, &mut cells).map_err(|reason| invalid(format!("cells[{i}]: {reason}")))?;
+        }
+        for (i, a) in cells.iter().enumerate() {
+            for b in &cells[..i] {
+                if a.id == b.id {
+                    return Err(invalid(format!("two cells are both {}; give one a `variant`", a.id)));
+                }
+                if a.label == b.label && a.group(file.report.group_by) == b.group(file.report.group_by) {
+                    return Err(invalid(format!(
+                        "cells {} and {} share the label {:?} within one table; give them distinct labels",
+                        b.id, a.id, a.label
+                    )));
+                }
+            }
+        }
+        let planner_config = if file.planner_config.is_absolute() {
+            file.planner_config.clone()
+        } else {
+            base_dir.join(&file.planner_config)
+        };
+        Ok(Suite {
+            name: file.name,
+            description: file.description,
+            paper: file.paper,
+            planner_config,
+            seed: file.seed,
+            episodes: file.episodes,
+            duration_s: file.duration_s,
+            target_sampling: file.target_sampling,
+            workspace: file.workspace,
+            report: file.report,
+            cells,
+        })
+    }
+
+    /// The cell with this id.
+    pub fn cell(&self, id: &str) -> Option<&Cell> {
+        self.cells.iter().find(|c| c.id == id)
+    }
+
+    /// Episode `episode_index` of `cell`. `duration_s` overrides the suite's length.
+    pub fn episode_spec(&self, cell: &Cell, episode_index: u64, duration_s: Option<f64>) -> EpisodeSpec {
+        EpisodeSpec {
+            suite: self.name.clone(),
+            cell: cell.id.clone(),
+            controller: cell.controller.clone(),
+            object: cell.object.clone(),
+            condition: cell.condition.clone(),
+            domains: cell.domains,
+            risk: cell.risk.clone(),
+            overrides: cell.overrides.clone(),
+            planner_config: self.planner_config.clone(),
+            target_sampling: self.target_sampling,
+            workspace: self.workspace,
+            seed: episode_seed(self.seed, episode_index),
+            episode_index,
+            duration_s: duration_s.or(self.duration_s),
+        }
+    }
+
+    /// Group values in order of first appearance.
+    pub fn groups(&self) -> Vec<String> {
+        let mut groups: Vec<String> = Vec::new();
+        for cell in &self.cells {
+            let g = cell.group(self.report.group_by);
+            if !groups.iter().any(|x| x == g) {
+                groups.push(g.to_string());
+            }
+        }
+        groups
+    }
+
+    /// Series labels in order of first appearance.
+    pub fn labels(&self) -> Vec<String> {
+        let mut labels: Vec<String> = Vec::new();
+        for cell in &self.cells {
+            if !labels.contains(&cell.label) {
+                labels.push(cell.label.clone());
+            }
+        }
+        labels
+    }
+}
+
+/// Checks an episode length (also used for the `--duration` override).
+pub fn check_duration(duration_s: f64) -> Result<(), String> {
+    if duration_s.is_finite() && duration_s > 0.0 {
+        Ok(())
+    } else {
+        Err(format!("duration_s must be a positive number of seconds, got {duration_s}"))
+    }
+}
+
+fn expand(t: &CellTemplate, out: &mut Vec<Cell>) -> Result<(), String> {
+    let strings = |v: &Option<OneOrMany<String>>, default: &str| {
+        v.as_ref().map(OneOrMany::values).unwrap_or_else(|| vec![default.to_string()])
+    };
+    let controllers = t.controller.values();
+    let objects = strings(&t.object, "prism");
+    let conditions = strings(&t.condition, "nominal");
+    let domains = t.domains.as_ref().map(OneOrMany::values).unwrap_or_else(|| vec![1]);
+    let risks = strings(&t.risk, "nominal");
+    for (what, list) in [("controller", &controllers), ("object", &objects), ("condition", &conditions), ("risk", &risks)] {
+        if list.is_empty() {
+            return Err(format!("empty {what} list"));
+        }
+    }
+    if domains.is_empty() {
+        return Err("empty domains list".into());
+    }
+    if let Some(v) = &t.variant {
+        if v.is_empty() || v.contains(':') {
+            return Err(format!("variant {v:?} must be non-empty and free of ':'"));
+        }
+    }
+    for controller in &controllers {
+        check_one_of("controller", controller, &CONTROLLERS)?;
+        for object in &objects {
+            if !object.ends_with(".xml") {
+                check_one_of("object", object, &OBJECTS)?;
+            }
+            for condition in &conditions {
+                check_one_of("condition", condition, &CONDITIONS)?;
+                for &d in &domains {
+                    if d == 0 || d > pgcem_protocol::MAX_DOMAINS {
+                        return Err(format!("domains = {d} is outside 1..={}", pgcem_protocol::MAX_DOMAINS));
+                    }
+                    for risk in &risks {
+                        check_one_of("risk", risk, &RISKS)?;
+                        if d > 1 && risk == "nominal" {
+                            return Err(format!("domains = {d} needs a risk aggregator other than nominal"));
+                        }
+                        if d > 1 && controller == "policy" {
+                            return Err("the policy plans nothing: domains must be 1".into());
+                        }
+                        let mut id = format!("{controller}:{object}:{condition}:d{d}:{risk}");
+                        if let Some(v) = &t.variant {
+                            id = format!("{id}+{v}");
+                        }
+                        out.push(Cell {
+                            id,
+                            label: t.label.clone().unwrap_or_else(|| default_label(controller, d, risk)),
+                            controller: controller.clone(),
+                            object: object.clone(),
+                            condition: condition.clone(),
+                            domains: d,
+                            risk: risk.clone(),
+                            overrides: t.overrides.clone(),
+                        });
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+fn check_one_of(what: &str, value: &str, allowed: &[&str]) -> Result<(), String> {
+    if allowed.contains(&value) {
+        Ok(())
+    } else {
+        Err(format!("unknown {what} {value:?} (expected one of {})", allowed.join(", ")))
+    }
+}
+
+/// Paper-style series label: "Policy", "CEM", "PG-CEM", "PG-CCEM", plus " DR + <risk>" for D > 1.
+pub fn default_label(controller: &str, domains: usize, risk: &str) -> String {
+    let base = match controller {
+        "policy" => "Policy".to_string(),
+        other => other.to_uppercase(),
+    };
+    if domains > 1 {
+        format!("{base} DR + {}", risk.to_uppercase())
+    } else {
+        base
+    }
+}
+
+/// Seed of episode `episode_index`: the (episode_index + 1)-th output of a
+/// SplitMix64 generator started at `suite_seed`, i.e.
+/// z = suite_seed + (i + 1) * 0x9E3779B97F4A7C15 (wrapping), then
+/// z = (z ^ z >> 30) * 0xBF58476D1CE4E5B9, z = (z ^ z >> 27) * 0x94D049BB133111EB,
+/// seed = z ^ z >> 31. It does not depend on the cell, so all controllers face
+/// the same poses.
+pub fn episode_seed(suite_seed: u64, episode_index: u64) -> u64 {
+    const GOLDEN_GAMMA: u64 = 0x9E37_79B9_7F4A_7C15;
+    let mut z = suite_seed.wrapping_add(GOLDEN_GAMMA.wrapping_mul(episode_index.wrapping_add(1)));
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Deep-merges `overrides` into `base`: tables merge key by key, any other
+/// value (arrays included) replaces the base value.
+pub fn apply_overrides(base: &mut toml::Table, overrides: &toml::Table) {
+    for (key, value) in overrides {
+        match (base.get_mut(key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => apply_overrides(b, o),
+            _ => {
+                base.insert(key.clone(), value.clone());
+            }
+        }
+    }
+}

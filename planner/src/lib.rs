@@ -1,0 +1,11 @@
+//! pgcem's planner: the sampling controllers (CEM, Policy-guided CEM), feasibility
+//! scoring, risk aggregators and online domain randomization, plus the
+//! closed-loop episode runner and the `pgcem` command line.
+//!
+//! The algorithm modules (`controller`, `scoring`, `risk`, `randomization`,
+//! `config`) see physics only through [`backend::RolloutBackend`].
+
+pub mod backend;
+pub mod eval;
+pub mod mcap_log;
+pub mod summary;

@@ -1,0 +1,522 @@
+//! MCAP log of one closed-loop episode, readable by Foxglove.
+//!
+//! Every channel uses a JSON-schema schema (`jsonschema`) and JSON messages
+//! (`json`), so Foxglove's Plot panel can address fields such as
+//! `/plan/step.domain_cost_mean[2]` and its 3D panel shows the frames of
+//! `/scene/poses`. Message log times are the **simulated** time in ns (the
+//! episode starts at t = 0), so a log is identical for identical seeds.
+//!
+//! | topic | schema | written by |
+//! |---|---|---|
+//! | `/plan/step` | `pgcem.StepRecord` | [`McapLogger::log_step`], every control step |
+//! | `/scene/poses` | `foxglove.FrameTransforms` (frames `object`, `target`, `gripper` in `world`) | [`McapLogger::log_step`] |
+//! | `/episode/summary` | `pgcem.EpisodeSummary` | [`McapLogger::log_summary`], once at the end |
+//! | `/plan/samples` | `pgcem.SamplesRecord` | [`McapLogger::log_samples`], only with `--log-samples` |
+//!
+//! Crash safety: [`McapLogger::log_step`] flushes after every step (the mcap
+//! writer closes its chunk and the file buffer is written out), so a file cut
+//! short by a crash keeps every finished step; [`read_topic`] reads such a file
+//! without its summary section. [`McapLogger::finish`] writes the summary and
+//! footer; `Drop` calls it too, ignoring errors.
+//!
+//! JSON cannot hold non-finite numbers: serde_json writes NaN and +-inf as
+//! `null`. The cost fields of [`StepRecord`] are declared `number | null` in the
+//! schema and read back as NaN.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use mcap::records::MessageHeader;
+use mcap::sans_io::LinearReaderOptions;
+use mcap::{Compression, WriteOptions, Writer};
+use pgcem_protocol::ACTION_DIM;
+use serde::{Deserialize, Serialize};
+use serde_json::{json, Value};
+
+use crate::summary::EpisodeSummary;
+
+/// Per-plan-step record.
+pub const TOPIC_STEP: &str = "/plan/step";
+/// Object, target and gripper frames for Foxglove's 3D panel.
+pub const TOPIC_POSES: &str = "/scene/poses";
+/// The [`EpisodeSummary`], written once at the end of the episode.
+pub const TOPIC_SUMMARY: &str = "/episode/summary";
+/// Raw sample batches (only with `--log-samples`).
+pub const TOPIC_SAMPLES: &str = "/plan/samples";
+
+/// Frame the scene poses are expressed in.
+pub const WORLD_FRAME: &str = "world";
+
+/// Why the log could not be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum McapLogError {
+    #[error("cannot create MCAP log {path}: {source}")]
+    Create { path: PathBuf, source: std::io::Error },
+    #[error("writing MCAP log {path} failed: {source}")]
+    Write { path: PathBuf, source: mcap::McapError },
+    #[error("closing MCAP log {path} failed: {source}")]
+    Close { path: PathBuf, source: std::io::Error },
+    #[error("cannot encode a {topic} message as JSON: {source}")]
+    Encode { topic: &'static str, source: serde_json::Error },
+    #[error("MCAP log {path} is already finished")]
+    Finished { path: PathBuf },
+    #[error("MCAP log {path} was created without sample logging (--log-samples)")]
+    SamplesDisabled { path: PathBuf },
+    #[error("cannot read MCAP log {path}: {reason}")]
+    Read { path: PathBuf, reason: String },
+}
+
+/// One plan (control) step. The episode runner fills one instance from the
+/// controller's statistics and may reuse it (clear and refill the vectors) so
+/// that logging allocates nothing per step.
+///
+/// Costs are those the controller ranked samples by: the risk-aggregated J of
+/// Eq. (14)-(18) plus, for PG-CCEM, the feasibility ordering of its scoring.
+/// Fields that do not apply to a controller (the policy has no samples) are
+/// NaN (written as `null`) or `None`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct StepRecord {
+    /// Simulated time at the start of the step (s); also the message log time.
+    pub t_s: f64,
+    /// Control step index, from 0.
+    pub step: u64,
+    /// Object centre position in the world frame (m).
+    pub object_pos: [f64; 3],
+    /// Object orientation, quaternion w x y z (MuJoCo order).
+    pub object_quat: [f64; 4],
+    /// Target position (m).
+    pub target_pos: [f64; 3],
+    /// Target orientation, quaternion w x y z.
+    pub target_quat: [f64; 4],
+    /// Gripper (pinch site) position (m).
+    pub gripper_pos: [f64; 3],
+    /// Control u_t applied to the plant this step (normalised joint torques).
+    pub control: [f64; ACTION_DIM],
+    /// Policy mean mu_pi(x_t) at the current state; `None` for CEM.
+    pub policy_mean: Option<[f64; ACTION_DIM]>,
+    /// First time step of the sampling mean after the update: the residual
+    /// mean for PG-CEM / PG-CCEM, the control mean for CEM; `None` for the policy.
+    pub mean_residual: Option<[f64; ACTION_DIM]>,
+    /// Mean of the sampling standard deviations over horizon and action dims.
+    #[serde(deserialize_with = "null_as_nan")]
+    pub mean_sigma: f64,
+    /// Mean cost of the elite set.
+    #[serde(deserialize_with = "null_as_nan")]
+    pub elite_mean_cost: f64,
+    /// Lowest sample cost.
+    #[serde(deserialize_with = "null_as_nan")]
+    pub best_cost: f64,
+    /// Median sample cost.
+    #[serde(deserialize_with = "null_as_nan")]
+    pub median_cost: f64,
+    /// Per domain d: mean over samples of J^(d) (length D).
+    #[serde(deserialize_with = "nulls_as_nan")]
+    pub domain_cost_mean: Vec<f64>,
+    /// Per domain d: minimum over samples of J^(d) (length D).
+    #[serde(deserialize_with = "nulls_as_nan")]
+    pub domain_cost_min: Vec<f64>,
+    /// Samples with zero aggregated constraint violation (C = 0, Eq. (13)).
+    pub feasible_count: u32,
+    /// Samples evaluated this step (N times K iterations).
+    pub sample_count: u32,
+    /// Per domain: wall time of the rollouts where they ran (ms).
+    pub domain_compute_ms: Vec<f64>,
+    /// Per domain: process id of the worker (the planner's own for in-process).
+    pub domain_worker_pid: Vec<u32>,
+    /// Time of the plan step not spent in rollouts: transport and waiting (ms).
+    pub ipc_ms: f64,
+    /// Wall time of the whole plan step (ms).
+    pub plan_ms: f64,
+    /// Planar object-to-target distance (m).
+    pub pos_err_m: f64,
+    /// Orientation error (deg).
+    pub ori_err_deg: f64,
+    /// c(x_t) > 0 at this step (Eq. (20)).
+    pub violation: bool,
+}
+
+/// One raw sample batch (`/plan/samples`), borrowed from the controller.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct SamplesRecord<'a> {
+    pub t_s: f64,
+    pub step: u64,
+    /// CEM iteration within the step.
+    pub iteration: u32,
+    pub n_samples: usize,
+    pub horizon: usize,
+    pub action_dim: usize,
+    /// `true`: residuals around the policy (PG-CEM); `false`: raw controls.
+    pub residual: bool,
+    /// `n_samples x horizon x action_dim`, sample-major.
+    pub samples: &'a [f32],
+    /// Aggregated cost of each sample (length n_samples).
+    pub costs: &'a [f64],
+    /// Aggregated constraint violation of each sample (length n_samples).
+    pub violations: &'a [f64],
+}
+
+/// Logger options.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LogOptions {
+    /// Register `/plan/samples` (large: one JSON array of N x T x 7 floats per iteration).
+    pub log_samples: bool,
+}
+
+struct Channels {
+    step: u16,
+    poses: u16,
+    summary: u16,
+    samples: Option<u16>,
+}
+
+/// Writes one episode's MCAP file.
+pub struct McapLogger {
+    writer: Option<Writer<BufWriter<File>>>,
+    path: PathBuf,
+    channels: Channels,
+    sequence: u32,
+    last_log_time: u64,
+    /// Reused JSON buffer: no allocation per step once it has grown.
+    buf: Vec<u8>,
+}
+
+impl McapLogger {
+    /// Creates `path` (truncating it) without sample logging.
+    pub fn create(path: impl AsRef<Path>) -> Result<Self, McapLogError> {
+        Self::create_with(path, LogOptions::default())
+    }
+
+    /// Creates `path` (truncating it) with the given options.
+    pub fn create_with(path: impl AsRef<Path>, options: LogOptions) -> Result<Self, McapLogError> {
+        let path = path.as_ref().to_path_buf();
+        let file = File::create(&path).map_err(|source| McapLogError::Create { path: path.clone(), source })?;
+        let write_err = |source| McapLogError::Write { path: path.clone(), source };
+        let mut writer = WriteOptions::new()
+            .compression(Some(Compression::Zstd))
+            // 0: compress on this thread; the default starts one thread per core.
+            .compression_threads(0)
+            .profile("")
+            .create(BufWriter::new(file))
+            .map_err(write_err)?;
+        let no_metadata = BTreeMap::new();
+        let add = |writer: &mut Writer<BufWriter<File>>, schema_name: &str, schema: Value, topic: &str| {
+            let schema_bytes = serde_json::to_vec(&schema).expect("a JSON value always serializes");
+            let schema_id = writer.add_schema(schema_name, "jsonschema", &schema_bytes)?;
+            writer.add_channel(schema_id, topic, "json", &no_metadata)
+        };
+        let step = add(&mut writer, "pgcem.StepRecord", step_record_schema(), TOPIC_STEP).map_err(write_err)?;
+        let poses =
+            add(&mut writer, "foxglove.FrameTransforms", frame_transforms_schema(), TOPIC_POSES).map_err(write_err)?;
+        let summary =
+            add(&mut writer, "pgcem.EpisodeSummary", episode_summary_schema(), TOPIC_SUMMARY).map_err(write_err)?;
+        let samples = if options.log_samples {
+            Some(add(&mut writer, "pgcem.SamplesRecord", samples_record_schema(), TOPIC_SAMPLES).map_err(write_err)?)
+        } else {
+            None
+        };
+        writer.flush().map_err(write_err)?;
+        Ok(Self {
+            writer: Some(writer),
+            path,
+            channels: Channels { step, poses, summary, samples },
+            sequence: 0,
+            last_log_time: 0,
+            buf: Vec::with_capacity(4096),
+        })
+    }
+
+    /// Path of the file being written.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Whether `/plan/samples` is registered.
+    pub fn logs_samples(&self) -> bool {
+        self.channels.samples.is_some()
+    }
+
+    /// Writes `/plan/step` and `/scene/poses` for one step, then flushes so the
+    /// step survives a crash.
+    pub fn log_step(&mut self, record: &StepRecord) -> Result<(), McapLogError> {
+        let log_time = sim_time_ns(record.t_s);
+        self.write_json(self.channels.step, TOPIC_STEP, log_time, record)?;
+        let poses = scene_frames(record, log_time);
+        self.write_json(self.channels.poses, TOPIC_POSES, log_time, &poses)?;
+        self.flush()
+    }
+
+    /// Writes one raw sample batch (requires [`LogOptions::log_samples`]).
+    pub fn log_samples(&mut self, record: &SamplesRecord<'_>) -> Result<(), McapLogError> {
+        let channel = self.channels.samples.ok_or_else(|| McapLogError::SamplesDisabled { path: self.path.clone() })?;
+        self.write_json(channel, TOPIC_SAMPLES, sim_time_ns(record.t_s), record)
+    }
+
+    /// Writes the episode summary (at the time of the last step) and flushes.
+    pub fn log_summary(&mut self, summary: &EpisodeSummary) -> Result<(), McapLogError> {
+        let log_time = self.last_log_time;
+        self.write_json(self.channels.summary, TOPIC_SUMMARY, log_time, summary)?;
+        self.flush()
+    }
+
+    /// Closes the current chunk and writes everything to the file.
+    pub fn flush(&mut self) -> Result<(), McapLogError> {
+        let path = &self.path;
+        let writer = self.writer.as_mut().ok_or_else(|| McapLogError::Finished { path: path.clone() })?;
+        writer.flush().map_err(|source| McapLogError::Write { path: path.clone(), source })
+    }
+
+    /// Writes the summary section and footer and closes the file. Calling it
+    /// again is a no-op.
+    pub fn finish(&mut self) -> Result<(), McapLogError> {
+        let Some(mut writer) = self.writer.take() else { return Ok(()) };
+        writer.finish().map_err(|source| McapLogError::Write { path: self.path.clone(), source })?;
+        let file = writer
+            .into_inner()
+            .into_inner()
+            .map_err(|e| McapLogError::Close { path: self.path.clone(), source: e.into_error() })?;
+        file.sync_all().map_err(|source| McapLogError::Close { path: self.path.clone(), source })
+    }
+
+    fn write_json<T: Serialize + ?Sized>(
+        &mut self,
+        channel_id: u16,
+        topic: &'static str,
+        log_time: u64,
+        message: &T,
+    ) -> Result<(), McapLogError> {
+        let writer = self.writer.as_mut().ok_or_else(|| McapLogError::Finished { path: self.path.clone() })?;
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, message).map_err(|source| McapLogError::Encode { topic, source })?;
+        let header = MessageHeader { channel_id, sequence: self.sequence, log_time, publish_time: log_time };
+        writer
+            .write_to_known_channel(&header, &self.buf)
+            .map_err(|source| McapLogError::Write { path: self.path.clone(), source })?;
+        self.sequence = self.sequence.wrapping_add(1);
+        self.last_log_time = self.last_log_time.max(log_time);
+        Ok(())
+    }
+}
+
+impl Drop for McapLogger {
+    fn drop(&mut self) {
+        if let Err(e) = self.finish() {
+            tracing::warn!("{e}");
+        }
+    }
+}
+
+/// One message read back from a log.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LoggedMessage {
+    pub topic: String,
+    pub log_time_ns: u64,
+    pub json: Value,
+}
+
+/// Reads every message of `topic` (all topics if `None`) in file order with a
+/// streaming reader that needs neither the summary section nor the end magic,
+/// so it also recovers the flushed part of a file cut short by a crash. A
+/// half-written record at the end is dropped silently.
+pub fn read_topic(path: impl AsRef<Path>, topic: Option<&str>) -> Result<Vec<LoggedMessage>, McapLogError> {
+    let path = path.as_ref();
+    let read_err = |reason: String| McapLogError::Read { path: path.to_path_buf(), reason };
+    let file = File::open(path).map_err(|e| read_err(e.to_string()))?;
+    let reader = mcap::io::MessageReader::new_with_options(
+        std::io::BufReader::new(file),
+        LinearReaderOptions::default().with_skip_end_magic(true),
+    );
+    let mut out = Vec::new();
+    for message in reader {
+        let message = match message {
+            Ok(m) => m,
+            // A truncated tail: everything before it is intact.
+            Err(mcap::McapError::UnexpectedEof) | Err(mcap::McapError::UnexpectedEoc) => break,
+            Err(e) => return Err(read_err(e.to_string())),
+        };
+        if topic.is_some_and(|t| t != message.channel.topic) {
+            continue;
+        }
+        let json = serde_json::from_slice(&message.data)
+            .map_err(|e| read_err(format!("message on {} is not JSON: {e}", message.channel.topic)))?;
+        out.push(LoggedMessage { topic: message.channel.topic.clone(), log_time_ns: message.log_time, json });
+    }
+    Ok(out)
+}
+
+/// Simulated seconds to MCAP nanoseconds (negative or NaN times map to 0).
+fn sim_time_ns(t_s: f64) -> u64 {
+    if t_s.is_finite() && t_s > 0.0 {
+        (t_s * 1e9).round() as u64
+    } else {
+        0
+    }
+}
+
+#[derive(Serialize)]
+struct FoxgloveTime {
+    sec: u64,
+    nsec: u32,
+}
+
+#[derive(Serialize)]
+struct FoxgloveVector3 {
+    x: f64,
+    y: f64,
+    z: f64,
+}
+
+#[derive(Serialize)]
+struct FoxgloveQuaternion {
+    x: f64,
+    y: f64,
+    z: f64,
+    w: f64,
+}
+
+#[derive(Serialize)]
+struct FrameTransform {
+    timestamp: FoxgloveTime,
+    parent_frame_id: &'static str,
+    child_frame_id: &'static str,
+    translation: FoxgloveVector3,
+    rotation: FoxgloveQuaternion,
+}
+
+/// `foxglove.FrameTransforms` message body.
+#[derive(Serialize)]
+struct FrameTransforms {
+    transforms: [FrameTransform; 3],
+}
+
+fn scene_frames(record: &StepRecord, log_time: u64) -> FrameTransforms {
+    let frame = |child: &'static str, p: [f64; 3], q_wxyz: [f64; 4]| FrameTransform {
+        timestamp: FoxgloveTime { sec: log_time / 1_000_000_000, nsec: (log_time % 1_000_000_000) as u32 },
+        parent_frame_id: WORLD_FRAME,
+        child_frame_id: child,
+        translation: FoxgloveVector3 { x: p[0], y: p[1], z: p[2] },
+        rotation: FoxgloveQuaternion { x: q_wxyz[1], y: q_wxyz[2], z: q_wxyz[3], w: q_wxyz[0] },
+    };
+    FrameTransforms {
+        transforms: [
+            frame("object", record.object_pos, record.object_quat),
+            frame("target", record.target_pos, record.target_quat),
+            frame("gripper", record.gripper_pos, [1.0, 0.0, 0.0, 0.0]),
+        ],
+    }
+}
+
+fn null_as_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+fn nulls_as_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::Error> {
+    Ok(Vec::<Option<f64>>::deserialize(d)?.into_iter().map(|v| v.unwrap_or(f64::NAN)).collect())
+}
+
+fn number() -> Value {
+    json!({"type": "number"})
+}
+
+fn number_or_null() -> Value {
+    json!({"type": ["number", "null"]})
+}
+
+fn integer() -> Value {
+    json!({"type": "integer", "minimum": 0})
+}
+
+fn array_of(items: Value, len: Option<usize>) -> Value {
+    match len {
+        Some(n) => json!({"type": "array", "items": items, "minItems": n, "maxItems": n}),
+        None => json!({"type": "array", "items": items}),
+    }
+}
+
+fn object(title: &str, properties: Value) -> Value {
+    json!({"title": title, "type": "object", "properties": properties})
+}
+
+/// JSON schema of [`StepRecord`] (kept in step by a test that compares its
+/// property names with a serialized record).
+pub fn step_record_schema() -> Value {
+    let vec3 = || array_of(number(), Some(3));
+    let quat = || array_of(number(), Some(4));
+    let action = || array_of(number(), Some(ACTION_DIM));
+    let optional_action = || json!({"type": ["array", "null"], "items": number()});
+    object(
+        "pgcem.StepRecord",
+        json!({
+            "t_s": number(), "step": integer(),
+            "object_pos": vec3(), "object_quat": quat(),
+            "target_pos": vec3(), "target_quat": quat(), "gripper_pos": vec3(),
+            "control": action(), "policy_mean": optional_action(), "mean_residual": optional_action(),
+            "mean_sigma": number_or_null(),
+            "elite_mean_cost": number_or_null(), "best_cost": number_or_null(), "median_cost": number_or_null(),
+            "domain_cost_mean": array_of(number_or_null(), None), "domain_cost_min": array_of(number_or_null(), None),
+            "feasible_count": integer(), "sample_count": integer(),
+            "domain_compute_ms": array_of(number(), None), "domain_worker_pid": array_of(integer(), None),
+            "ipc_ms": number(), "plan_ms": number(),
+            "pos_err_m": number(), "ori_err_deg": number(), "violation": {"type": "boolean"},
+        }),
+    )
+}
+
+/// JSON schema of the `foxglove.FrameTransforms` messages on `/scene/poses`.
+pub fn frame_transforms_schema() -> Value {
+    let xyz = |title: &str, with_w: bool| {
+        let mut p = json!({"x": number(), "y": number(), "z": number()});
+        if with_w {
+            p["w"] = number();
+        }
+        object(title, p)
+    };
+    let time = json!({
+        "type": "object", "title": "time",
+        "properties": {"sec": integer(), "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}},
+    });
+    let transform = object(
+        "foxglove.FrameTransform",
+        json!({
+            "timestamp": time,
+            "parent_frame_id": {"type": "string"},
+            "child_frame_id": {"type": "string"},
+            "translation": xyz("foxglove.Vector3", false),
+            "rotation": xyz("foxglove.Quaternion", true),
+        }),
+    );
+    object("foxglove.FrameTransforms", json!({"transforms": array_of(transform, None)}))
+}
+
+/// JSON schema of [`EpisodeSummary`].
+pub fn episode_summary_schema() -> Value {
+    let string = || json!({"type": "string"});
+    object(
+        "pgcem.EpisodeSummary",
+        json!({
+            "controller": string(), "object": string(), "condition": string(), "domains": integer(),
+            "risk": string(), "backend": string(), "seed": integer(), "success": {"type": "boolean"},
+            "final_pos_err_m": number(), "final_ori_err_deg": number(), "total_cost": number_or_null(),
+            "time_to_success_s": number_or_null(), "violation_pct": number(), "plan_steps": integer(),
+            "plan_ms_median": number(), "plan_ms_p99": number(), "ipc_overhead_pct": number(),
+            "duration_s": number(), "lost_domains": array_of(integer(), None),
+            "pos_err_trace": array_of(number(), None), "ori_err_trace": array_of(number(), None),
+            "trace_dt_s": number(), "initial_pose": array_of(number(), Some(3)),
+            "target_pose": array_of(number(), Some(3)), "wall_s": number(),
+        }),
+    )
+}
+
+/// JSON schema of [`SamplesRecord`].
+pub fn samples_record_schema() -> Value {
+    object(
+        "pgcem.SamplesRecord",
+        json!({
+            "t_s": number(), "step": integer(), "iteration": integer(), "n_samples": integer(),
+            "horizon": integer(), "action_dim": integer(), "residual": {"type": "boolean"},
+            "samples": array_of(number(), None), "costs": array_of(number_or_null(), None),
+            "violations": array_of(number_or_null(), None),
+        }),
+    )
+}

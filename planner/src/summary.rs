@@ -1,0 +1,56 @@
+//! The per-episode record: `summary.json` of `pgcem episode`, and one line of an
+//! evaluation suite's `episodes.jsonl`. Scripts depend on these key names.
+
+use serde::{Deserialize, Serialize};
+
+/// Outcome and metrics of one closed-loop episode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeSummary {
+    /// `policy`, `cem`, `pg-cem` or `pg-ccem`.
+    pub controller: String,
+    /// `prism`, `cube`, `tblock` or the path of a user object.
+    pub object: String,
+    /// Plant condition: `nominal`, `light`, `heavy`, `slippery`, `sticky`, `light-slippery`.
+    pub condition: String,
+    /// Number of planner domains D.
+    pub domains: usize,
+    /// Risk aggregator: `nominal`, `average`, `cvar`, `worst-case`, `exp-weight`.
+    pub risk: String,
+    /// Backend that ran the rollouts (`in-process`, `iceoryx2`).
+    pub backend: String,
+    pub seed: u64,
+    /// Final position error < 0.05 m and orientation error < 15 deg.
+    pub success: bool,
+    /// Final planar object-to-target distance (m).
+    pub final_pos_err_m: f64,
+    /// Final orientation error (deg).
+    pub final_ori_err_deg: f64,
+    /// Sum over the episode's control steps of the stage cost of Eq. (19).
+    pub total_cost: f64,
+    /// First time (s) the success test held, `null` if never.
+    pub time_to_success_s: Option<f64>,
+    /// Percentage of control steps with c(x) > 0 (Eq. (20)).
+    pub violation_pct: f64,
+    /// Number of plan steps (control steps) taken.
+    pub plan_steps: u64,
+    /// Median and 99th percentile of the plan-step wall time (ms).
+    pub plan_ms_median: f64,
+    pub plan_ms_p99: f64,
+    /// Share of the plan-step time spent outside rollouts (transport, waiting), percent.
+    pub ipc_overhead_pct: f64,
+    /// Episode length simulated (s).
+    pub duration_s: f64,
+    /// Domains lost to dead workers during the episode.
+    pub lost_domains: Vec<usize>,
+    /// Position error (m) every `trace_dt_s` seconds, starting at t = 0.
+    pub pos_err_trace: Vec<f64>,
+    /// Orientation error (deg) at the same times.
+    pub ori_err_trace: Vec<f64>,
+    /// Sampling interval of the traces (s).
+    pub trace_dt_s: f64,
+    /// Initial and target object poses of the episode: [x, y, yaw].
+    pub initial_pose: [f64; 3],
+    pub target_pose: [f64; 3],
+    /// Wall time of the episode (s).
+    pub wall_s: f64,
+}

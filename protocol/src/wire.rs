@@ -1,0 +1,553 @@
+//! The messages exchanged between the planner and its workers.
+//!
+//! Two publish-subscribe services carry everything (see [`crate::ipc`] for names):
+//!
+//! * **plan** (planner -> every worker): user header [`PlanHeader`], payload `[f32]`.
+//!   For a [`PlanKind::Batch`] the payload is the `n_samples x horizon x ACTION_DIM`
+//!   control (or residual) tensor, sample-major, then time, then action
+//!   (element `(i, t, a)` at `(i * horizon + t) * ACTION_DIM + a`). The start state
+//!   x0 travels bit-exact as `f64` in the header (`x0[..state_len]`), together with
+//!   theta_d of all D domains and the cost parameters. `Hello` and `Shutdown`
+//!   carry an empty payload.
+//! * **result** (each worker -> planner): user header [`ResultHeader`], payload
+//!   `[f64]`. For a [`ResultKind::Result`] the payload holds `2 * n_samples` values:
+//!   J of every sample, then C of every sample (see [`split_result_payload`]).
+//!   `Ready` and `Failure` carry an empty payload.
+//!
+//! Every header starts with the sender's [`PROTOCOL_VERSION`]; a receiver checks it
+//! with [`check_version`] before it reads anything else.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+use crate::{CostParams, DomainParams, Workspace, ACTION_DIM, MAX_DOMAINS, PROTOCOL_VERSION};
+
+/// Largest flat simulation state (x0) a batch can carry.
+pub const MAX_STATE_LEN: usize = 256;
+/// Bytes reserved for the run id in a [`PlanHeader`] (NUL padded UTF-8).
+pub const RUN_ID_BYTES: usize = 40;
+/// Bytes reserved for a worker's error text in a [`ResultHeader`] (NUL padded UTF-8).
+pub const MESSAGE_BYTES: usize = 192;
+
+/// What a plan message asks the workers to do.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PlanKind {
+    /// "Who is there?": every worker answers with [`ResultKind::Ready`].
+    Hello = 1,
+    /// Evaluate the batch in the payload.
+    Batch = 2,
+    /// The planner is done: workers exit.
+    Shutdown = 3,
+}
+
+/// What a result message reports.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ResultKind {
+    /// The worker is up (answer to [`PlanKind::Hello`]).
+    Ready = 1,
+    /// Per-sample J and C of one batch in the payload.
+    Result = 2,
+    /// The worker could not evaluate a batch; see `failure_code` and `message`.
+    Failure = 3,
+}
+
+/// Why a worker answered [`ResultKind::Failure`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FailureCode {
+    /// The batch does not fit the worker (version, state length, policy, domain index).
+    Protocol = 1,
+    /// The rollouts themselves failed.
+    Compute = 2,
+}
+
+macro_rules! u32_enum_conversion {
+    ($ty:ident { $($variant:ident),+ }) => {
+        impl TryFrom<u32> for $ty {
+            type Error = u32;
+            fn try_from(value: u32) -> Result<Self, u32> {
+                $(if value == $ty::$variant as u32 { return Ok($ty::$variant); })+
+                Err(value)
+            }
+        }
+    };
+}
+u32_enum_conversion!(PlanKind { Hello, Batch, Shutdown });
+u32_enum_conversion!(ResultKind { Ready, Result, Failure });
+u32_enum_conversion!(FailureCode { Protocol, Compute });
+
+/// Errors found while building or checking a message.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WireError {
+    #[error(
+        "protocol version mismatch: this {ours_role} speaks pgcem protocol v{ours}, \
+         the {peer} speaks v{theirs}; rebuild both from the same sources"
+    )]
+    VersionMismatch { ours: u32, theirs: u32, ours_role: &'static str, peer: String },
+    #[error("state length {0} exceeds the protocol limit MAX_STATE_LEN = {MAX_STATE_LEN}")]
+    StateTooLong(usize),
+    #[error("{0} domains given; the protocol supports 1..={MAX_DOMAINS}")]
+    DomainCount(usize),
+    #[error("payload holds {found} values, the header announces {expected}")]
+    PayloadLength { expected: usize, found: usize },
+    #[error("unknown message kind {0}")]
+    UnknownKind(u32),
+}
+
+/// Header of every plan message (planner -> workers).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[type_name("pgcem::PlanHeader")]
+pub struct PlanHeader {
+    /// [`PROTOCOL_VERSION`] of the sender; always the first field.
+    pub version: u32,
+    /// A [`PlanKind`] as `u32`.
+    pub kind: u32,
+    /// Planner-assigned counter, unique per batch within a run; results echo it.
+    pub batch_id: u64,
+    /// Plan step of the episode.
+    pub step: u64,
+    /// CEM iteration within the step.
+    pub iteration: u32,
+    /// 1: the payload holds residuals added to mu_pi(x_t); 0: raw controls.
+    pub residual: u32,
+    /// N.
+    pub n_samples: u32,
+    /// T.
+    pub horizon: u32,
+    /// Number of valid entries of `x0`.
+    pub state_len: u32,
+    /// D: number of valid entries of `domains`.
+    pub domain_count: u32,
+    /// Checksum of the planner's policy ([`crate`] users compute it with
+    /// `Prior::checksum`); 0 when the planner has none.
+    pub policy_checksum: u64,
+    /// The run id (NUL padded UTF-8).
+    pub run_id: [u8; RUN_ID_BYTES],
+    /// Cost weights, KL weight and workspace for every domain.
+    pub cost: CostParams,
+    /// theta_d of domain d at index d.
+    pub domains: [DomainParams; MAX_DOMAINS],
+    /// The start state, bit-exact.
+    pub x0: [f64; MAX_STATE_LEN],
+}
+
+impl Default for PlanHeader {
+    fn default() -> Self {
+        Self {
+            version: PROTOCOL_VERSION,
+            kind: 0,
+            batch_id: 0,
+            step: 0,
+            iteration: 0,
+            residual: 0,
+            n_samples: 0,
+            horizon: 0,
+            state_len: 0,
+            domain_count: 0,
+            policy_checksum: 0,
+            run_id: [0; RUN_ID_BYTES],
+            cost: CostParams {
+                w_pos: 0.0,
+                w_grip: 0.0,
+                w_ori: 0.0,
+                eta: 0.0,
+                terminal_weight: 0.0,
+                approach_offset: 0.0,
+                workspace: Workspace { x_min: 0.0, x_max: 0.0, y_min: 0.0, y_max: 0.0 },
+            },
+            domains: [DomainParams::NOMINAL; MAX_DOMAINS],
+            x0: [0.0; MAX_STATE_LEN],
+        }
+    }
+}
+
+/// The batch-describing part of a [`PlanHeader`], as the planner knows it.
+#[derive(Clone, Copy, Debug)]
+pub struct BatchMeta<'a> {
+    pub batch_id: u64,
+    pub step: u64,
+    pub iteration: u32,
+    pub residual: bool,
+    pub n_samples: usize,
+    pub horizon: usize,
+    pub x0: &'a [f64],
+    pub domains: &'a [DomainParams],
+    pub cost: CostParams,
+    pub policy_checksum: u64,
+}
+
+impl PlanHeader {
+    /// A payload-less control message (`Hello` or `Shutdown`).
+    pub fn control(kind: PlanKind, run_id: &str) -> Self {
+        Self { kind: kind as u32, run_id: encode_text(run_id), ..Self::default() }
+    }
+
+    /// The header of a batch; checks the limits of the fixed-size fields.
+    pub fn batch(run_id: &str, meta: &BatchMeta<'_>) -> Result<Self, WireError> {
+        if meta.x0.len() > MAX_STATE_LEN {
+            return Err(WireError::StateTooLong(meta.x0.len()));
+        }
+        if meta.domains.is_empty() || meta.domains.len() > MAX_DOMAINS {
+            return Err(WireError::DomainCount(meta.domains.len()));
+        }
+        let mut header = Self {
+            kind: PlanKind::Batch as u32,
+            batch_id: meta.batch_id,
+            step: meta.step,
+            iteration: meta.iteration,
+            residual: u32::from(meta.residual),
+            n_samples: to_u32(meta.n_samples),
+            horizon: to_u32(meta.horizon),
+            state_len: meta.x0.len() as u32,
+            domain_count: meta.domains.len() as u32,
+            policy_checksum: meta.policy_checksum,
+            run_id: encode_text(run_id),
+            cost: meta.cost,
+            ..Self::default()
+        };
+        header.x0[..meta.x0.len()].copy_from_slice(meta.x0);
+        header.domains[..meta.domains.len()].copy_from_slice(meta.domains);
+        Ok(header)
+    }
+
+    /// The message kind, if known.
+    pub fn plan_kind(&self) -> Result<PlanKind, WireError> {
+        PlanKind::try_from(self.kind).map_err(WireError::UnknownKind)
+    }
+
+    /// `x0[..state_len]` (clamped to the array).
+    pub fn x0(&self) -> &[f64] {
+        &self.x0[..(self.state_len as usize).min(MAX_STATE_LEN)]
+    }
+
+    /// theta_d of the first `domain_count` domains (clamped to the array).
+    pub fn domains(&self) -> &[DomainParams] {
+        &self.domains[..(self.domain_count as usize).min(MAX_DOMAINS)]
+    }
+
+    /// Number of `f32` the payload of this batch must hold: N x T x ACTION_DIM.
+    pub fn sample_len(&self) -> usize {
+        self.n_samples as usize * self.horizon as usize * ACTION_DIM
+    }
+
+    /// The run id the header carries.
+    pub fn run_id(&self) -> &str {
+        decode_text(&self.run_id)
+    }
+
+    /// Checks a received batch: declared sizes within limits and the payload
+    /// length matching N x T x ACTION_DIM. (The version is checked separately.)
+    pub fn check_batch(&self, payload_len: usize) -> Result<(), WireError> {
+        if self.state_len as usize > MAX_STATE_LEN {
+            return Err(WireError::StateTooLong(self.state_len as usize));
+        }
+        if self.domain_count == 0 || self.domain_count as usize > MAX_DOMAINS {
+            return Err(WireError::DomainCount(self.domain_count as usize));
+        }
+        if payload_len != self.sample_len() {
+            return Err(WireError::PayloadLength { expected: self.sample_len(), found: payload_len });
+        }
+        Ok(())
+    }
+}
+
+/// Header of every result message (worker -> planner).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[type_name("pgcem::ResultHeader")]
+pub struct ResultHeader {
+    /// [`PROTOCOL_VERSION`] of the sender; always the first field.
+    pub version: u32,
+    /// A [`ResultKind`] as `u32`.
+    pub kind: u32,
+    /// `batch_id` of the plan this answers (0 for `Ready`).
+    pub batch_id: u64,
+    /// Echo of the plan's step.
+    pub step: u64,
+    /// Echo of the plan's iteration.
+    pub iteration: u32,
+    /// The worker's domain index d.
+    pub domain: u32,
+    /// The worker's process id.
+    pub worker_pid: u32,
+    /// N: the payload holds 2 N values.
+    pub n_samples: u32,
+    /// Number of samples whose rollout diverged (their J = C = +inf).
+    pub diverged: u32,
+    /// A [`FailureCode`] as `u32` for `Failure`, else 0.
+    pub failure_code: u32,
+    /// Seconds the worker spent on the rollouts of this batch.
+    pub compute_s: f64,
+    /// Checksum of the worker's policy (0: none loaded).
+    pub policy_checksum: u64,
+    /// Length of the worker's simulation state.
+    pub state_len: u32,
+    /// Keeps the layout free of implicit padding.
+    pub reserved: u32,
+    /// Error text of a `Failure` (NUL padded UTF-8).
+    pub message: [u8; MESSAGE_BYTES],
+}
+
+impl Default for ResultHeader {
+    fn default() -> Self {
+        Self {
+            version: PROTOCOL_VERSION,
+            kind: 0,
+            batch_id: 0,
+            step: 0,
+            iteration: 0,
+            domain: 0,
+            worker_pid: 0,
+            n_samples: 0,
+            diverged: 0,
+            failure_code: 0,
+            compute_s: 0.0,
+            policy_checksum: 0,
+            state_len: 0,
+            reserved: 0,
+            message: [0; MESSAGE_BYTES],
+        }
+    }
+}
+
+/// Who a worker is; copied into every [`ResultHeader`] it sends.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct WorkerIdentity {
+    pub domain: u32,
+    pub pid: u32,
+    pub state_len: u32,
+    pub policy_checksum: u64,
+}
+
+impl ResultHeader {
+    fn from_worker(kind: ResultKind, who: &WorkerIdentity) -> Self {
+        Self {
+            kind: kind as u32,
+            domain: who.domain,
+            worker_pid: who.pid,
+            state_len: who.state_len,
+            policy_checksum: who.policy_checksum,
+            ..Self::default()
+        }
+    }
+
+    /// The answer to a `Hello`.
+    pub fn ready(who: &WorkerIdentity) -> Self {
+        Self::from_worker(ResultKind::Ready, who)
+    }
+
+    /// The header of a batch result; the payload must hold `2 * plan.n_samples` values.
+    pub fn result(who: &WorkerIdentity, plan: &PlanHeader, diverged: u32, compute_s: f64) -> Self {
+        Self {
+            batch_id: plan.batch_id,
+            step: plan.step,
+            iteration: plan.iteration,
+            n_samples: plan.n_samples,
+            diverged,
+            compute_s,
+            ..Self::from_worker(ResultKind::Result, who)
+        }
+    }
+
+    /// A refusal or failure; `plan` is the message it answers, if any.
+    pub fn failure(
+        who: &WorkerIdentity,
+        plan: Option<&PlanHeader>,
+        code: FailureCode,
+        message: &str,
+    ) -> Self {
+        let mut header = Self {
+            failure_code: code as u32,
+            message: encode_text(message),
+            ..Self::from_worker(ResultKind::Failure, who)
+        };
+        if let Some(plan) = plan {
+            header.batch_id = plan.batch_id;
+            header.step = plan.step;
+            header.iteration = plan.iteration;
+        }
+        header
+    }
+
+    /// The message kind, if known.
+    pub fn result_kind(&self) -> Result<ResultKind, WireError> {
+        ResultKind::try_from(self.kind).map_err(WireError::UnknownKind)
+    }
+
+    /// The failure code of a `Failure`, if known.
+    pub fn failure_kind(&self) -> Option<FailureCode> {
+        FailureCode::try_from(self.failure_code).ok()
+    }
+
+    /// The error text of a `Failure`.
+    pub fn message(&self) -> &str {
+        decode_text(&self.message)
+    }
+}
+
+/// Checks the version field of a received header. `ours_role` names this side
+/// ("planner", "worker"), `peer` the sender, both only for the error text.
+pub fn check_version(theirs: u32, ours_role: &'static str, peer: &str) -> Result<(), WireError> {
+    if theirs == PROTOCOL_VERSION {
+        Ok(())
+    } else {
+        Err(WireError::VersionMismatch {
+            ours: PROTOCOL_VERSION,
+            theirs,
+            ours_role,
+            peer: peer.to_owned(),
+        })
+    }
+}
+
+/// Number of `f64` in the payload of a result for `n_samples` samples: J then C.
+pub fn result_payload_len(n_samples: usize) -> usize {
+    2 * n_samples
+}
+
+/// Splits a result payload into (J, C) of `n_samples` each.
+pub fn split_result_payload(payload: &[f64], n_samples: usize) -> Result<(&[f64], &[f64]), WireError> {
+    if payload.len() != result_payload_len(n_samples) {
+        return Err(WireError::PayloadLength {
+            expected: result_payload_len(n_samples),
+            found: payload.len(),
+        });
+    }
+    Ok(payload.split_at(n_samples))
+}
+
+fn to_u32(value: usize) -> u32 {
+    u32::try_from(value).unwrap_or(u32::MAX)
+}
+
+/// UTF-8 text into a NUL padded fixed buffer, cut at a character boundary.
+pub fn encode_text<const N: usize>(text: &str) -> [u8; N] {
+    let mut out = [0u8; N];
+    let mut end = text.len().min(N);
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    out[..end].copy_from_slice(&text.as_bytes()[..end]);
+    out
+}
+
+/// The text of a NUL padded buffer written by [`encode_text`] (empty if not UTF-8).
+pub fn decode_text(bytes: &[u8]) -> &str {
+    let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
+    core::str::from_utf8(&bytes[..end]).unwrap_or("")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cost() -> CostParams {
+        CostParams {
+            w_pos: 1.0,
+            w_grip: 0.5,
+            w_ori: 0.1,
+            eta: 0.01,
+            terminal_weight: 10.0,
+            approach_offset: 0.05,
+            workspace: Workspace { x_min: -1.0, x_max: 1.0, y_min: -0.5, y_max: 0.5 },
+        }
+    }
+
+    #[test]
+    fn batch_header_round_trips_x0_bit_exact_and_counts_samples() {
+        let x0 = [0.1, -0.0, f64::MIN_POSITIVE, 1e300, f64::from_bits(0x7ff8_0000_0000_1234)];
+        let domains = [DomainParams { mass_scale: 1.5, friction_scale: 0.7 }, DomainParams::NOMINAL];
+        let meta = BatchMeta {
+            batch_id: 9,
+            step: 3,
+            iteration: 2,
+            residual: true,
+            n_samples: 4,
+            horizon: 5,
+            x0: &x0,
+            domains: &domains,
+            cost: cost(),
+            policy_checksum: 77,
+        };
+        let h = PlanHeader::batch("run-1", &meta).unwrap();
+        assert_eq!(h.plan_kind(), Ok(PlanKind::Batch));
+        assert_eq!(h.run_id(), "run-1");
+        assert_eq!(h.x0().len(), 5);
+        for (a, b) in h.x0().iter().zip(&x0) {
+            assert_eq!(a.to_bits(), b.to_bits());
+        }
+        assert_eq!(h.domains(), &domains);
+        // 4 samples x 5 steps x 7 joints
+        assert_eq!(h.sample_len(), 140);
+        assert!(h.check_batch(140).is_ok());
+        assert_eq!(h.check_batch(139), Err(WireError::PayloadLength { expected: 140, found: 139 }));
+    }
+
+    #[test]
+    fn batch_header_rejects_oversized_state_and_bad_domain_counts() {
+        let x0 = vec![0.0; MAX_STATE_LEN + 1];
+        let one = [DomainParams::NOMINAL];
+        let mut meta = BatchMeta {
+            batch_id: 0,
+            step: 0,
+            iteration: 0,
+            residual: false,
+            n_samples: 1,
+            horizon: 1,
+            x0: &x0,
+            domains: &one,
+            cost: cost(),
+            policy_checksum: 0,
+        };
+        assert_eq!(PlanHeader::batch("r", &meta).unwrap_err(), WireError::StateTooLong(257));
+        meta.x0 = &x0[..3];
+        meta.domains = &[];
+        assert_eq!(PlanHeader::batch("r", &meta).unwrap_err(), WireError::DomainCount(0));
+        let many = [DomainParams::NOMINAL; MAX_DOMAINS + 1];
+        meta.domains = &many;
+        assert_eq!(PlanHeader::batch("r", &meta).unwrap_err(), WireError::DomainCount(17));
+    }
+
+    #[test]
+    fn version_check_names_both_versions() {
+        assert!(check_version(PROTOCOL_VERSION, "planner", "worker 0").is_ok());
+        let err = check_version(PROTOCOL_VERSION + 1, "planner", "worker 0").unwrap_err();
+        let text = err.to_string();
+        assert!(text.contains(&format!("v{}", PROTOCOL_VERSION)), "{text}");
+        assert!(text.contains(&format!("v{}", PROTOCOL_VERSION + 1)), "{text}");
+    }
+
+    #[test]
+    fn result_payload_is_costs_then_violations() {
+        let payload = [1.0, 2.0, 3.0, 10.0, 20.0, 30.0];
+        let (j, c) = split_result_payload(&payload, 3).unwrap();
+        assert_eq!(j, &[1.0, 2.0, 3.0]);
+        assert_eq!(c, &[10.0, 20.0, 30.0]);
+        assert!(split_result_payload(&payload, 2).is_err());
+    }
+
+    #[test]
+    fn failure_header_carries_text_and_echoes_the_plan() {
+        let who = WorkerIdentity { domain: 2, pid: 42, state_len: 31, policy_checksum: 5 };
+        let plan = PlanHeader { batch_id: 11, step: 4, iteration: 1, ..PlanHeader::default() };
+        let h = ResultHeader::failure(&who, Some(&plan), FailureCode::Protocol, "état too long");
+        assert_eq!(h.result_kind(), Ok(ResultKind::Failure));
+        assert_eq!(h.failure_kind(), Some(FailureCode::Protocol));
+        assert_eq!(h.message(), "état too long");
+        assert_eq!((h.batch_id, h.step, h.iteration, h.domain, h.worker_pid), (11, 4, 1, 2, 42));
+    }
+
+    #[test]
+    fn text_is_cut_at_a_char_boundary() {
+        let buf: [u8; 3] = encode_text("aé€");
+        // "a" (1 byte) + "é" (2 bytes) fit, "€" (3 bytes) does not.
+        assert_eq!(decode_text(&buf), "aé");
+        let buf: [u8; 2] = encode_text("aé");
+        assert_eq!(decode_text(&buf), "a");
+    }
+
+    #[test]
+    fn unknown_kinds_are_reported() {
+        let h = PlanHeader { kind: 99, ..PlanHeader::default() };
+        assert_eq!(h.plan_kind(), Err(WireError::UnknownKind(99)));
+    }
+}

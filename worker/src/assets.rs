@@ -1,0 +1,74 @@
+//! Locating the shipped MJCF assets and choosing the object to push.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+/// The object a scene contains: one of the three shipped ones or a user MJCF file
+/// with exactly one free body.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum ObjectSpec {
+    /// The rectangular prism: the nominal (training) object.
+    Prism,
+    /// A cube (unseen during training).
+    Cube,
+    /// A T-block of two boxes (unseen, asymmetric).
+    TBlock,
+    /// A user MJCF file (`<mujoco><worldbody><body><freejoint/>...`).
+    Path(PathBuf),
+}
+
+impl ObjectSpec {
+    /// The short name used in summaries and logs.
+    pub fn label(&self) -> String {
+        match self {
+            ObjectSpec::Prism => "prism".into(),
+            ObjectSpec::Cube => "cube".into(),
+            ObjectSpec::TBlock => "tblock".into(),
+            ObjectSpec::Path(p) => p.display().to_string(),
+        }
+    }
+}
+
+impl FromStr for ObjectSpec {
+    type Err = std::convert::Infallible;
+    /// `prism`, `cube`, `tblock` (or `t-block`); anything else is a path.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Ok(match s {
+            "prism" | "rectangular-prism" => ObjectSpec::Prism,
+            "cube" => ObjectSpec::Cube,
+            "tblock" | "t-block" => ObjectSpec::TBlock,
+            other => ObjectSpec::Path(PathBuf::from(other)),
+        })
+    }
+}
+
+impl fmt::Display for ObjectSpec {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.label())
+    }
+}
+
+/// The assets folder: `$PGCEM_ASSETS` if set, else the repository's `assets/`.
+pub fn assets_dir() -> PathBuf {
+    if let Some(dir) = std::env::var_os("PGCEM_ASSETS") {
+        return PathBuf::from(dir);
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("assets")
+}
+
+/// The scene file of a shipped object.
+pub fn builtin_scene(object: &ObjectSpec) -> Option<PathBuf> {
+    let name = match object {
+        ObjectSpec::Prism => "push_prism.xml",
+        ObjectSpec::Cube => "push_cube.xml",
+        ObjectSpec::TBlock => "push_tblock.xml",
+        ObjectSpec::Path(_) => return None,
+    };
+    Some(assets_dir().join(name))
+}
+
+/// The default policy file shipped in `assets/policy/`.
+pub fn default_policy_path() -> PathBuf {
+    assets_dir().join("policy").join("push_prism.safetensors")
+}

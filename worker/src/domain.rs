@@ -1,0 +1,32 @@
+//! Per-domain physics parameters theta_d (Section III-D, Table V): applied to a
+//! private copy of the nominal model (`mj_copyModel`), then `mj_setConst`.
+
+use crate::mujoco::{MjError, Model};
+use pgcem_protocol::DomainParams;
+
+/// Checks that a domain's scales are usable physical values.
+pub fn validate(params: &DomainParams) -> Result<(), MjError> {
+    for (name, v) in [("mass_scale", params.mass_scale), ("friction_scale", params.friction_scale)] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(MjError::Model(format!("domain parameter {name} must be a positive finite number, got {v}")));
+        }
+    }
+    Ok(())
+}
+
+/// Returns a copy of `nominal` with the object's mass and inertia scaled by
+/// `mass_scale` and the sliding friction of its geoms by `friction_scale`,
+/// with the model's derived constants recomputed by `mj_setConst`.
+pub fn apply(nominal: &Model, object_body: usize, object_geoms: &[usize], params: &DomainParams) -> Result<Model, MjError> {
+    validate(params)?;
+    let mut m = nominal.try_clone()?;
+    m.body_mass_mut()[object_body] *= params.mass_scale;
+    for k in 0..3 {
+        m.body_inertia_mut()[3 * object_body + k] *= params.mass_scale;
+    }
+    for &g in object_geoms {
+        m.geom_friction_mut()[3 * g] *= params.friction_scale;
+    }
+    m.set_const();
+    Ok(m)
+}

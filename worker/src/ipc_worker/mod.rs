@@ -1,0 +1,264 @@
+//! The worker process's main loop over the iceoryx2 transport, generic over the
+//! computation so tests can run it with a fake one ([`physics::DomainRollouts`] is
+//! the real one).
+//!
+//! Loop: block on the plan event (WaitSet, no spinning) with a heartbeat timeout;
+//! answer `Hello` with `Ready`; of the queued batches evaluate only the newest
+//! (older ones are stale: the planner has moved on); publish per-sample J and C
+//! and wake the planner; exit on `Shutdown`, on SIGINT/SIGTERM, or when the
+//! planner is gone (its node vanished or died). A planner that speaks another
+//! protocol version is refused: the worker answers with a `Failure` carrying its
+//! own version (so the planner can report it too) and returns an error.
+
+pub mod physics;
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::SignalHandlingMode;
+use pgcem_protocol::ipc::{IceoryxWorker, IpcError, PlanSample, RunId, Wake};
+use pgcem_protocol::transport::Presence;
+use pgcem_protocol::wire::{
+    check_version, FailureCode, PlanHeader, PlanKind, ResultHeader, WireError, WorkerIdentity,
+};
+use pgcem_protocol::{CostParams, DomainParams};
+
+/// One batch as the computation sees it, read in place from shared memory.
+#[derive(Clone, Copy, Debug)]
+pub struct BatchView<'a> {
+    pub step: u64,
+    pub iteration: u32,
+    pub x0: &'a [f64],
+    /// `n_samples x horizon x ACTION_DIM`, sample-major then time.
+    pub samples: &'a [f32],
+    pub n_samples: usize,
+    pub horizon: usize,
+    /// Samples are residuals on the policy mean (Algorithm 2) rather than controls.
+    pub residual: bool,
+    /// theta_d of this worker's domain.
+    pub domain: DomainParams,
+    pub cost: CostParams,
+}
+
+/// Per-sample results of one batch; the buffers are reused from batch to batch.
+#[derive(Clone, Debug, Default)]
+pub struct DomainOutput {
+    /// J per sample (+inf when diverged).
+    pub costs: Vec<f64>,
+    /// C per sample (+inf when diverged).
+    pub violations: Vec<f64>,
+    pub diverged: u32,
+}
+
+/// Why a computation could not produce a result.
+#[derive(Debug, thiserror::Error)]
+pub enum ComputeError {
+    /// The batch does not fit this worker (shape, policy).
+    #[error("{0}")]
+    Protocol(String),
+    /// The rollouts failed.
+    #[error("{0}")]
+    Compute(String),
+}
+
+/// How a worker finds and serves its run.
+#[derive(Clone, Debug)]
+pub struct WorkerOptions {
+    pub run: RunId,
+    pub domain: usize,
+    /// Length of this worker's simulation state (batches must match it).
+    pub state_len: usize,
+    /// Checksum of the loaded policy; `None` when the worker has no policy.
+    pub policy_checksum: Option<u64>,
+    /// How long to wait for a planner that has never shown up.
+    pub planner_timeout: Duration,
+    /// Idle period after which the worker checks that its planner still exists.
+    pub heartbeat: Duration,
+    /// Written (atomically) once the worker is ready, for a supervisor to wait on.
+    pub ready_file: Option<PathBuf>,
+    /// `HandleTerminationRequests` in the worker binary, `Disabled` in in-process tests.
+    pub signals: SignalHandlingMode,
+}
+
+/// How [`serve`] ended without error.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WorkerExit {
+    /// The planner sent `Shutdown`.
+    Shutdown,
+    /// The planner's node vanished or died.
+    PlannerGone,
+    /// SIGINT or SIGTERM.
+    Terminated,
+}
+
+/// Why [`serve`] failed.
+#[derive(Debug, thiserror::Error)]
+pub enum WorkerError {
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    #[error("refusing the planner: {0}")]
+    Protocol(#[from] WireError),
+    #[error("no planner joined run {run} within {waited:?}")]
+    NoPlanner { run: RunId, waited: Duration },
+    #[error("cannot write the ready file {path}: {source}")]
+    ReadyFile { path: PathBuf, source: std::io::Error },
+}
+
+/// Serves batches for one domain until the planner says stop, goes away, or a
+/// termination signal arrives. `compute` fills `out` for one batch.
+pub fn serve<F>(options: &WorkerOptions, mut compute: F) -> Result<WorkerExit, WorkerError>
+where
+    F: FnMut(&BatchView<'_>, &mut DomainOutput) -> Result<(), ComputeError>,
+{
+    let endpoint = IceoryxWorker::open(&options.run, options.domain, options.signals)?;
+    let who = WorkerIdentity {
+        domain: options.domain as u32,
+        pid: std::process::id(),
+        state_len: options.state_len as u32,
+        policy_checksum: options.policy_checksum.unwrap_or(0),
+    };
+    if let Some(path) = &options.ready_file {
+        write_ready_file(path, options, who.pid)?;
+    }
+    let started = Instant::now();
+    let mut planner_seen = false;
+    let mut out = DomainOutput::default();
+    loop {
+        match endpoint.wait(options.heartbeat)? {
+            Wake::Terminate => return Ok(WorkerExit::Terminated),
+            Wake::Timeout => match endpoint.planner_presence()? {
+                Presence::Alive { .. } => planner_seen = true,
+                Presence::Dead { .. } | Presence::Absent if planner_seen => {
+                    return Ok(WorkerExit::PlannerGone)
+                }
+                _ if started.elapsed() > options.planner_timeout => {
+                    return Err(WorkerError::NoPlanner {
+                        run: options.run.clone(),
+                        waited: options.planner_timeout,
+                    })
+                }
+                _ => {}
+            },
+            Wake::Notified => {}
+        }
+        // Drain the queue: answer Hellos, keep only the newest batch.
+        let mut newest: Option<PlanSample> = None;
+        while let Some(sample) = endpoint.receive_plan()? {
+            planner_seen = true;
+            let header = sample.user_header();
+            if let Err(e) = check_version(header.version, "worker", "planner") {
+                let refusal = ResultHeader::failure(&who, None, FailureCode::Protocol, &e.to_string());
+                // Best effort: the planner may not be able to read it either.
+                let _ = endpoint.publish(&refusal, &[], &[]);
+                return Err(WorkerError::Protocol(e));
+            }
+            match header.plan_kind() {
+                Ok(PlanKind::Hello) => endpoint.publish(&ResultHeader::ready(&who), &[], &[])?,
+                Ok(PlanKind::Shutdown) => return Ok(WorkerExit::Shutdown),
+                Ok(PlanKind::Batch) => newest = Some(sample),
+                Err(e) => {
+                    let refusal =
+                        ResultHeader::failure(&who, Some(header), FailureCode::Protocol, &e.to_string());
+                    endpoint.publish(&refusal, &[], &[])?;
+                }
+            }
+        }
+        if let Some(sample) = newest {
+            let reply = evaluate(&who, options, &sample, &mut compute, &mut out);
+            match reply {
+                Ok(header) => endpoint.publish(&header, &out.costs, &out.violations)?,
+                Err(failure) => endpoint.publish(&failure, &[], &[])?,
+            }
+        }
+    }
+}
+
+/// Checks one batch against this worker, runs the computation and builds the
+/// header of the answer (`Err`: a `Failure` header to send instead).
+fn evaluate<F>(
+    who: &WorkerIdentity,
+    options: &WorkerOptions,
+    sample: &PlanSample,
+    compute: &mut F,
+    out: &mut DomainOutput,
+) -> Result<ResultHeader, ResultHeader>
+where
+    F: FnMut(&BatchView<'_>, &mut DomainOutput) -> Result<(), ComputeError>,
+{
+    let header: &PlanHeader = sample.user_header();
+    let refuse = |code: FailureCode, message: String| {
+        ResultHeader::failure(who, Some(header), code, &message)
+    };
+    header.check_batch(sample.payload().len()).map_err(|e| refuse(FailureCode::Protocol, e.to_string()))?;
+    check_fit(header, options).map_err(|m| refuse(FailureCode::Protocol, m))?;
+    let view = BatchView {
+        step: header.step,
+        iteration: header.iteration,
+        x0: header.x0(),
+        samples: sample.payload(),
+        n_samples: header.n_samples as usize,
+        horizon: header.horizon as usize,
+        residual: header.residual != 0,
+        domain: header.domains()[options.domain],
+        cost: header.cost,
+    };
+    let start = Instant::now();
+    compute(&view, out).map_err(|e| match e {
+        ComputeError::Protocol(m) => refuse(FailureCode::Protocol, m),
+        ComputeError::Compute(m) => refuse(FailureCode::Compute, m),
+    })?;
+    let compute_s = start.elapsed().as_secs_f64();
+    let n = view.n_samples;
+    if out.costs.len() != n || out.violations.len() != n {
+        return Err(refuse(
+            FailureCode::Compute,
+            format!(
+                "computation returned {} costs and {} violations for {n} samples",
+                out.costs.len(),
+                out.violations.len()
+            ),
+        ));
+    }
+    Ok(ResultHeader::result(who, header, out.diverged, compute_s))
+}
+
+/// Whether a (well-formed) batch fits this worker: its domain exists in the
+/// batch, the state length matches, and residual batches come with our policy.
+fn check_fit(header: &PlanHeader, options: &WorkerOptions) -> Result<(), String> {
+    if options.domain >= header.domain_count as usize {
+        return Err(format!(
+            "the batch has {} domains, this worker serves domain {}",
+            header.domain_count, options.domain
+        ));
+    }
+    if header.state_len as usize != options.state_len {
+        return Err(format!(
+            "x0 has {} values, this worker's scene has a state of {} (different object or scene?)",
+            header.state_len, options.state_len
+        ));
+    }
+    if header.residual != 0 {
+        match options.policy_checksum {
+            None => return Err("residual batch, but this worker was started without --policy".into()),
+            Some(ours) if header.policy_checksum != 0 && header.policy_checksum != ours => {
+                return Err(format!(
+                    "policy mismatch: the planner's policy has checksum {:#x}, this worker's {ours:#x}",
+                    header.policy_checksum
+                ))
+            }
+            Some(_) => {}
+        }
+    }
+    Ok(())
+}
+
+fn write_ready_file(path: &PathBuf, options: &WorkerOptions, pid: u32) -> Result<(), WorkerError> {
+    let text = format!(
+        "{{\"run_id\":\"{}\",\"domain\":{},\"pid\":{pid},\"state_len\":{}}}\n",
+        options.run, options.domain, options.state_len
+    );
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, text)
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(|source| WorkerError::ReadyFile { path: path.clone(), source })
+}

@@ -1,0 +1,388 @@
+//! A small safe layer over Debian's MuJoCo 2.2.2 (`libmujoco-dev`).
+//!
+//! * [`Model`] owns an `mjModel` and frees it on drop. After loading it is only
+//!   read by the simulation, so it is `Send + Sync` and one model is shared by
+//!   every rollout thread of a domain (as in MuJoCo MPC).
+//! * [`Data`] owns an `mjData`; it is `Send` (moved between threads) but not
+//!   `Sync`: each thread steps its own.
+//! * [`init`] checks the library version and installs error and warning
+//!   handlers so MuJoCo never exits the process silently.
+
+pub mod ffi;
+
+use std::ffi::{CStr, CString};
+use std::os::raw::{c_char, c_int};
+use std::path::{Path, PathBuf};
+use std::sync::Once;
+
+/// Errors raised by the MuJoCo layer.
+#[derive(Debug, thiserror::Error)]
+pub enum MjError {
+    #[error("MuJoCo version mismatch: pgcem needs MuJoCo 2.2.2 (mj_version() == 222), the loaded library reports {found}; install Debian's libmujoco-dev 2.2.2")]
+    Version { found: i32 },
+    #[error("model file {path} does not exist")]
+    MissingFile { path: PathBuf },
+    #[error("MuJoCo could not load {path}: {message}")]
+    Load { path: PathBuf, message: String },
+    #[error("model has no {kind} named '{name}'")]
+    MissingName { kind: &'static str, name: String },
+    #[error("{0}")]
+    Model(String),
+}
+
+/// The MuJoCo version pgcem is written against (2.2.2).
+pub const REQUIRED_VERSION: i32 = 222;
+
+static INIT: Once = Once::new();
+
+unsafe extern "C" fn on_mujoco_error(msg: *const c_char) {
+    // MuJoCo requires that this handler never returns. A MuJoCo error here is
+    // a programming error (e.g. a stack overflow): print it and abort loudly.
+    let text = if msg.is_null() {
+        "(no message)".to_string()
+    } else {
+        CStr::from_ptr(msg).to_string_lossy().into_owned()
+    };
+    eprintln!("fatal MuJoCo error: {text}");
+    std::process::abort();
+}
+
+unsafe extern "C" fn on_mujoco_warning(_msg: *const c_char) {
+    // Warnings are counted in `mjData::warning` and checked after every step
+    // (see [`Data::diverged`]); printing them from every rollout thread would
+    // flood the terminal and MuJoCo's default writes MUJOCO_LOG.TXT into the cwd.
+}
+
+/// Checks `mj_version() == 222` and installs the error and warning handlers.
+/// Idempotent; every entry point that loads a model calls it.
+pub fn init() -> Result<(), MjError> {
+    let found = unsafe { ffi::mj_version() };
+    if found != REQUIRED_VERSION {
+        return Err(MjError::Version { found });
+    }
+    INIT.call_once(|| unsafe {
+        ffi::mju_user_error = Some(on_mujoco_error);
+        ffi::mju_user_warning = Some(on_mujoco_warning);
+    });
+    Ok(())
+}
+
+/// Object kinds for [`Model::id`].
+#[derive(Clone, Copy, Debug)]
+pub enum ObjType {
+    Body,
+    Joint,
+    Geom,
+    Site,
+}
+
+impl ObjType {
+    fn raw(self) -> c_int {
+        (match self {
+            ObjType::Body => ffi::mjtObj__mjOBJ_BODY,
+            ObjType::Joint => ffi::mjtObj__mjOBJ_JOINT,
+            ObjType::Geom => ffi::mjtObj__mjOBJ_GEOM,
+            ObjType::Site => ffi::mjtObj__mjOBJ_SITE,
+        }) as c_int
+    }
+    fn label(self) -> &'static str {
+        match self {
+            ObjType::Body => "body",
+            ObjType::Joint => "joint",
+            ObjType::Geom => "geom",
+            ObjType::Site => "site",
+        }
+    }
+}
+
+/// An owned, compiled MuJoCo model.
+pub struct Model {
+    ptr: *mut ffi::mjModel,
+}
+
+// SAFETY: MuJoCo only reads the model during simulation (`const mjModel*`),
+// and mutation through `&mut Model` is exclusive.
+unsafe impl Send for Model {}
+unsafe impl Sync for Model {}
+
+macro_rules! slice_field {
+    ($name:ident, $name_mut:ident, $field:ident, $ty:ty, $len:expr) => {
+        #[doc = concat!("`mjModel::", stringify!($field), "`.")]
+        pub fn $name(&self) -> &[$ty] {
+            let n = $len(self.raw()) as usize;
+            unsafe { std::slice::from_raw_parts(self.raw().$field, n) }
+        }
+        #[doc = concat!("Mutable `mjModel::", stringify!($field), "`.")]
+        pub fn $name_mut(&mut self) -> &mut [$ty] {
+            let n = $len(self.raw()) as usize;
+            unsafe { std::slice::from_raw_parts_mut((*self.ptr).$field, n) }
+        }
+    };
+}
+
+impl Model {
+    /// Loads and compiles an MJCF (or MJB-less XML) file. Errors carry MuJoCo's own message.
+    pub fn from_xml(path: impl AsRef<Path>) -> Result<Model, MjError> {
+        init()?;
+        let path = path.as_ref();
+        if !path.is_file() {
+            return Err(MjError::MissingFile { path: path.to_path_buf() });
+        }
+        let cpath = CString::new(path.to_string_lossy().as_bytes())
+            .map_err(|_| MjError::Model(format!("path {} contains a NUL byte", path.display())))?;
+        let mut err = vec![0 as c_char; 1000];
+        // mj_loadXML is not thread-safe: serialise loads.
+        static LOAD_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+        let _guard = LOAD_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+        let ptr = unsafe { ffi::mj_loadXML(cpath.as_ptr(), std::ptr::null(), err.as_mut_ptr(), err.len() as c_int) };
+        if ptr.is_null() {
+            let message = unsafe { CStr::from_ptr(err.as_ptr()) }.to_string_lossy().trim().to_string();
+            return Err(MjError::Load { path: path.to_path_buf(), message });
+        }
+        Ok(Model { ptr })
+    }
+
+    /// A deep copy (`mj_copyModel`), e.g. for one randomized domain.
+    pub fn try_clone(&self) -> Result<Model, MjError> {
+        let ptr = unsafe { ffi::mj_copyModel(std::ptr::null_mut(), self.ptr) };
+        if ptr.is_null() {
+            return Err(MjError::Model("mj_copyModel failed".into()));
+        }
+        Ok(Model { ptr })
+    }
+
+    /// Recomputes the model's derived constants (`mj_setConst`) after a
+    /// parameter edit, using a scratch data at the model's default pose.
+    pub fn set_const(&mut self) {
+        let d = Data::new(self);
+        unsafe { ffi::mj_setConst(self.ptr, d.ptr) };
+    }
+
+    /// The raw model, for read access to fields without a wrapper.
+    pub fn raw(&self) -> &ffi::mjModel {
+        unsafe { &*self.ptr }
+    }
+
+    pub(crate) fn as_ptr(&self) -> *const ffi::mjModel {
+        self.ptr
+    }
+
+    pub fn nq(&self) -> usize {
+        self.raw().nq as usize
+    }
+    pub fn nv(&self) -> usize {
+        self.raw().nv as usize
+    }
+    pub fn nu(&self) -> usize {
+        self.raw().nu as usize
+    }
+    pub fn na(&self) -> usize {
+        self.raw().na as usize
+    }
+    pub fn nmocap(&self) -> usize {
+        self.raw().nmocap as usize
+    }
+    pub fn nbody(&self) -> usize {
+        self.raw().nbody as usize
+    }
+    pub fn ngeom(&self) -> usize {
+        self.raw().ngeom as usize
+    }
+    pub fn njnt(&self) -> usize {
+        self.raw().njnt as usize
+    }
+    /// Physics time step (s).
+    pub fn timestep(&self) -> f64 {
+        self.raw().opt.timestep
+    }
+
+    /// Id of a named object, or a clear error naming what is missing.
+    pub fn id(&self, kind: ObjType, name: &str) -> Result<usize, MjError> {
+        let cname = CString::new(name).map_err(|_| MjError::Model("name contains NUL".into()))?;
+        let id = unsafe { ffi::mj_name2id(self.ptr, kind.raw(), cname.as_ptr()) };
+        if id < 0 {
+            Err(MjError::MissingName { kind: kind.label(), name: name.to_string() })
+        } else {
+            Ok(id as usize)
+        }
+    }
+
+    /// Name of object `id` of `kind` (empty if unnamed).
+    pub fn name(&self, kind: ObjType, id: usize) -> String {
+        let p = unsafe { ffi::mj_id2name(self.ptr, kind.raw(), id as c_int) };
+        if p.is_null() {
+            String::new()
+        } else {
+            unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned()
+        }
+    }
+
+    slice_field!(body_mass, body_mass_mut, body_mass, f64, |m: &ffi::mjModel| m.nbody);
+    slice_field!(body_inertia, body_inertia_mut, body_inertia, f64, |m: &ffi::mjModel| 3 * m.nbody);
+    slice_field!(body_parentid, body_parentid_mut, body_parentid, c_int, |m: &ffi::mjModel| m.nbody);
+    slice_field!(body_jntadr, body_jntadr_mut, body_jntadr, c_int, |m: &ffi::mjModel| m.nbody);
+    slice_field!(body_jntnum, body_jntnum_mut, body_jntnum, c_int, |m: &ffi::mjModel| m.nbody);
+    slice_field!(body_mocapid, body_mocapid_mut, body_mocapid, c_int, |m: &ffi::mjModel| m.nbody);
+    slice_field!(jnt_type, jnt_type_mut, jnt_type, c_int, |m: &ffi::mjModel| m.njnt);
+    slice_field!(jnt_qposadr, jnt_qposadr_mut, jnt_qposadr, c_int, |m: &ffi::mjModel| m.njnt);
+    slice_field!(jnt_dofadr, jnt_dofadr_mut, jnt_dofadr, c_int, |m: &ffi::mjModel| m.njnt);
+    slice_field!(geom_bodyid, geom_bodyid_mut, geom_bodyid, c_int, |m: &ffi::mjModel| m.ngeom);
+    slice_field!(geom_friction, geom_friction_mut, geom_friction, f64, |m: &ffi::mjModel| 3 * m.ngeom);
+    slice_field!(dof_damping, dof_damping_mut, dof_damping, f64, |m: &ffi::mjModel| m.nv);
+}
+
+impl Drop for Model {
+    fn drop(&mut self) {
+        unsafe { ffi::mj_deleteModel(self.ptr) }
+    }
+}
+
+/// An owned `mjData` for one model. Step it only with the model it was made for.
+pub struct Data {
+    ptr: *mut ffi::mjData,
+    nq: usize,
+    nv: usize,
+    nu: usize,
+    na: usize,
+    nmocap: usize,
+    nbody: usize,
+    nsite: usize,
+}
+
+// SAFETY: an mjData is plain memory owned by this value; moving it to another
+// thread is fine, sharing it is not (no Sync).
+unsafe impl Send for Data {}
+
+macro_rules! data_slice {
+    ($name:ident, $name_mut:ident, $field:ident, $len:ident, $mul:expr) => {
+        #[doc = concat!("`mjData::", stringify!($field), "`.")]
+        pub fn $name(&self) -> &[f64] {
+            unsafe { std::slice::from_raw_parts((*self.ptr).$field, self.$len * $mul) }
+        }
+        #[doc = concat!("Mutable `mjData::", stringify!($field), "`.")]
+        pub fn $name_mut(&mut self) -> &mut [f64] {
+            unsafe { std::slice::from_raw_parts_mut((*self.ptr).$field, self.$len * $mul) }
+        }
+    };
+}
+
+/// Warnings that mean the simulation diverged; MuJoCo 2.2.2 then silently
+/// calls `mj_resetData`, so they must be checked after every step.
+const DIVERGENCE_WARNINGS: [u32; 3] =
+    [ffi::mjtWarning__mjWARN_BADQPOS, ffi::mjtWarning__mjWARN_BADQVEL, ffi::mjtWarning__mjWARN_BADQACC];
+
+impl Data {
+    /// Allocates data for `model` (`mj_makeData`), at the model's default pose.
+    pub fn new(model: &Model) -> Data {
+        let ptr = unsafe { ffi::mj_makeData(model.as_ptr()) };
+        assert!(!ptr.is_null(), "mj_makeData failed: out of memory");
+        let m = model.raw();
+        Data {
+            ptr,
+            nq: m.nq as usize,
+            nv: m.nv as usize,
+            nu: m.nu as usize,
+            na: m.na as usize,
+            nmocap: m.nmocap as usize,
+            nbody: m.nbody as usize,
+            nsite: m.nsite as usize,
+        }
+    }
+
+    /// The raw data, for fields without a wrapper.
+    pub fn raw(&self) -> &ffi::mjData {
+        unsafe { &*self.ptr }
+    }
+
+    pub fn time(&self) -> f64 {
+        self.raw().time
+    }
+    pub fn set_time(&mut self, t: f64) {
+        unsafe { (*self.ptr).time = t }
+    }
+
+    data_slice!(qpos, qpos_mut, qpos, nq, 1);
+    data_slice!(qvel, qvel_mut, qvel, nv, 1);
+    data_slice!(act, act_mut, act, na, 1);
+    data_slice!(ctrl, ctrl_mut, ctrl, nu, 1);
+    data_slice!(qacc_warmstart, qacc_warmstart_mut, qacc_warmstart, nv, 1);
+    data_slice!(qfrc_applied, qfrc_applied_mut, qfrc_applied, nv, 1);
+    data_slice!(qfrc_bias, qfrc_bias_mut, qfrc_bias, nv, 1);
+    data_slice!(xfrc_applied, xfrc_applied_mut, xfrc_applied, nbody, 6);
+    data_slice!(mocap_pos, mocap_pos_mut, mocap_pos, nmocap, 3);
+    data_slice!(mocap_quat, mocap_quat_mut, mocap_quat, nmocap, 4);
+    data_slice!(xpos, xpos_mut, xpos, nbody, 3);
+    data_slice!(xquat, xquat_mut, xquat, nbody, 4);
+    data_slice!(xmat, xmat_mut, xmat, nbody, 9);
+    data_slice!(site_xpos, site_xpos_mut, site_xpos, nsite, 3);
+    data_slice!(site_xmat, site_xmat_mut, site_xmat, nsite, 9);
+
+    /// Number of active contacts after the last step.
+    pub fn ncon(&self) -> usize {
+        self.raw().ncon as usize
+    }
+
+    /// `mj_step`: one full physics step.
+    pub fn step(&mut self, model: &Model) {
+        unsafe { ffi::mj_step(model.as_ptr(), self.ptr) }
+    }
+    /// `mj_step1`: position/velocity stages (fills `qfrc_bias`), before controls are set.
+    pub fn step1(&mut self, model: &Model) {
+        unsafe { ffi::mj_step1(model.as_ptr(), self.ptr) }
+    }
+    /// `mj_step2`: force stages and integration, after controls are set.
+    pub fn step2(&mut self, model: &Model) {
+        unsafe { ffi::mj_step2(model.as_ptr(), self.ptr) }
+    }
+    /// `mj_forward`: all derived quantities for the current state.
+    pub fn forward(&mut self, model: &Model) {
+        unsafe { ffi::mj_forward(model.as_ptr(), self.ptr) }
+    }
+    /// `mj_kinematics`: body and site poses for the current `qpos` and `mocap_*`.
+    pub fn kinematics(&mut self, model: &Model) {
+        unsafe { ffi::mj_kinematics(model.as_ptr(), self.ptr) }
+    }
+    /// `mj_resetData`: back to the model's default state.
+    pub fn reset(&mut self, model: &Model) {
+        unsafe { ffi::mj_resetData(model.as_ptr(), self.ptr) }
+    }
+
+    /// Translational Jacobian (3 x nv, row-major) of a site's position (`mj_jacSite`);
+    /// body poses must be current.
+    pub fn jac_site(&mut self, model: &Model, site: usize, jacp: &mut [f64]) {
+        assert_eq!(jacp.len(), 3 * self.nv, "jacobian buffer must be 3 x nv");
+        unsafe { ffi::mj_jacSite(model.as_ptr(), self.ptr, jacp.as_mut_ptr(), std::ptr::null_mut(), site as c_int) }
+    }
+
+    /// Total count of divergence warnings (bad qpos/qvel/qacc) so far.
+    pub fn divergence_count(&self) -> i64 {
+        let w = &self.raw().warning;
+        DIVERGENCE_WARNINGS.iter().map(|&i| w[i as usize].number as i64).sum()
+    }
+
+    /// Clears MuJoCo's warning counters.
+    pub fn clear_warnings(&mut self) {
+        unsafe {
+            for w in (*self.ptr).warning.iter_mut() {
+                w.number = 0;
+                w.lastinfo = 0;
+            }
+        }
+    }
+
+    /// True if the simulation diverged since the last [`Data::clear_warnings`].
+    pub fn diverged(&self) -> bool {
+        self.divergence_count() > 0
+    }
+}
+
+impl Drop for Data {
+    fn drop(&mut self) {
+        unsafe { ffi::mj_deleteData(self.ptr) }
+    }
+}
+
+/// The MuJoCo version string reported by the loaded library.
+pub fn version_string() -> String {
+    unsafe { CStr::from_ptr(ffi::mj_versionString()) }.to_string_lossy().into_owned()
+}

@@ -1,0 +1,428 @@
+//! A small multilayer perceptron written by hand: swish (SiLU) hidden layers, a
+//! linear output layer, batched forward into caller-provided scratch and a
+//! backward pass producing parameter gradients.
+//!
+//! Why not a tensor library (candle etc.): the networks are tiny (a 4 x 64 policy),
+//! the prior's inference must be bitwise row-independent and allocation-free inside
+//! rollouts, and the machines have 2 cores. Plain f32 loops give all three: each
+//! output element is accumulated in one fixed order that does not depend on the
+//! batch size or on the thread count, no buffer is allocated once the [`Workspace`]
+//! has grown to the largest batch, and there is no thread pool or kernel launch
+//! overhead. The backward pass is checked against finite differences of an
+//! independent f64 implementation in the tests.
+//!
+//! Parameter layout (one flat `Vec<f32>`, so Adam and gradient clipping work on
+//! one slice): for each layer `l` with `n_in` inputs and `n_out` outputs, first the
+//! kernel `W_l` (`n_in x n_out`, row-major: `W_l[k * n_out + j]` multiplies input
+//! `k` into output `j`, the Flax/Brax "kernel" convention), then the bias `b_l`
+//! (`n_out`).
+
+use rand::Rng;
+use std::ops::Range;
+
+/// Errors in building an MLP from sizes or parameters.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum MlpError {
+    #[error("an MLP needs at least an input and an output size, got layer sizes {0:?}")]
+    TooFewLayers(Vec<usize>),
+    #[error("layer sizes must all be positive, got {0:?}")]
+    ZeroSize(Vec<usize>),
+    #[error("layer sizes {sizes:?} need {expected} parameters, got {got}")]
+    ParamCount { sizes: Vec<usize>, expected: usize, got: usize },
+}
+
+/// Swish / SiLU activation `z * sigmoid(z)`.
+#[inline]
+pub fn swish(z: f32) -> f32 {
+    z / (1.0 + (-z).exp())
+}
+
+/// Derivative of [`swish`]: `s + z s (1 - s)` with `s = sigmoid(z)`.
+#[inline]
+pub fn swish_grad(z: f32) -> f32 {
+    let s = 1.0 / (1.0 + (-z).exp());
+    s + z * s * (1.0 - s)
+}
+
+/// A fully connected network `sizes[0] -> sizes[1] -> ... -> sizes[L]` with swish
+/// between layers and a linear last layer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mlp {
+    sizes: Vec<usize>,
+    params: Vec<f32>,
+}
+
+impl Mlp {
+    /// An MLP with all parameters zero.
+    pub fn zeros(sizes: &[usize]) -> Result<Self, MlpError> {
+        let n = Self::param_count(sizes)?;
+        Ok(Self { sizes: sizes.to_vec(), params: vec![0.0; n] })
+    }
+
+    /// An MLP from an existing flat parameter vector (layout in the module docs).
+    pub fn from_params(sizes: &[usize], params: Vec<f32>) -> Result<Self, MlpError> {
+        let expected = Self::param_count(sizes)?;
+        if params.len() != expected {
+            return Err(MlpError::ParamCount { sizes: sizes.to_vec(), expected, got: params.len() });
+        }
+        Ok(Self { sizes: sizes.to_vec(), params })
+    }
+
+    /// LeCun-uniform initialisation (`U(-sqrt(3/n_in), sqrt(3/n_in))`, unit variance
+    /// gain for the hidden layers, the Flax default family), zero biases; the last
+    /// layer's kernel is further scaled by `last_layer_scale` (small values make the
+    /// initial policy mean close to zero).
+    pub fn init<R: Rng>(sizes: &[usize], last_layer_scale: f32, rng: &mut R) -> Result<Self, MlpError> {
+        let mut mlp = Self::zeros(sizes)?;
+        let layers = mlp.num_layers();
+        for l in 0..layers {
+            let (n_in, _) = mlp.layer_dims(l);
+            let mut bound = (3.0 / n_in as f32).sqrt();
+            if l + 1 == layers {
+                bound *= last_layer_scale;
+            }
+            let range = mlp.kernel_range(l);
+            for w in &mut mlp.params[range] {
+                *w = rng.random_range(-1.0f32..=1.0) * bound;
+            }
+        }
+        Ok(mlp)
+    }
+
+    /// Number of parameters needed by `sizes` (validates the sizes).
+    pub fn param_count(sizes: &[usize]) -> Result<usize, MlpError> {
+        if sizes.len() < 2 {
+            return Err(MlpError::TooFewLayers(sizes.to_vec()));
+        }
+        if sizes.contains(&0) {
+            return Err(MlpError::ZeroSize(sizes.to_vec()));
+        }
+        Ok(sizes.windows(2).map(|w| w[0] * w[1] + w[1]).sum())
+    }
+
+    pub fn sizes(&self) -> &[usize] {
+        &self.sizes
+    }
+    pub fn in_dim(&self) -> usize {
+        self.sizes[0]
+    }
+    pub fn out_dim(&self) -> usize {
+        self.sizes[self.sizes.len() - 1]
+    }
+    /// Number of weight layers (`sizes.len() - 1`).
+    pub fn num_layers(&self) -> usize {
+        self.sizes.len() - 1
+    }
+    /// `(n_in, n_out)` of layer `l`.
+    pub fn layer_dims(&self, l: usize) -> (usize, usize) {
+        (self.sizes[l], self.sizes[l + 1])
+    }
+    pub fn params(&self) -> &[f32] {
+        &self.params
+    }
+    pub fn params_mut(&mut self) -> &mut [f32] {
+        &mut self.params
+    }
+    pub fn num_params(&self) -> usize {
+        self.params.len()
+    }
+
+    fn layer_offset(&self, l: usize) -> usize {
+        self.sizes[..=l].windows(2).map(|w| w[0] * w[1] + w[1]).sum()
+    }
+    /// Index range of layer `l`'s kernel inside [`Self::params`].
+    pub fn kernel_range(&self, l: usize) -> Range<usize> {
+        let (n_in, n_out) = self.layer_dims(l);
+        let start = self.layer_offset(l);
+        start..start + n_in * n_out
+    }
+    /// Index range of layer `l`'s bias inside [`Self::params`].
+    pub fn bias_range(&self, l: usize) -> Range<usize> {
+        let (n_in, n_out) = self.layer_dims(l);
+        let start = self.layer_offset(l) + n_in * n_out;
+        start..start + n_out
+    }
+    pub fn kernel(&self, l: usize) -> &[f32] {
+        &self.params[self.kernel_range(l)]
+    }
+    pub fn bias(&self, l: usize) -> &[f32] {
+        &self.params[self.bias_range(l)]
+    }
+
+    /// Forward pass for `batch` rows of `x` (`batch x in_dim`, row-major). Keeps every
+    /// layer's pre-activations in `ws` (for [`Self::backward`]) and returns the output
+    /// (`batch x out_dim`). Each output row depends only on its input row, with one
+    /// fixed summation order, so results are bit-identical for any batch split.
+    /// Allocates only when `ws` has never seen a batch this large.
+    pub fn forward<'w>(&self, x: &[f32], batch: usize, ws: &'w mut Workspace) -> &'w [f32] {
+        assert_eq!(x.len(), batch * self.in_dim(), "Mlp::forward: input length != batch * in_dim");
+        ws.prepare(&self.sizes, batch);
+        ws.acts[0][..x.len()].copy_from_slice(x);
+        let layers = self.num_layers();
+        for l in 0..layers {
+            let (n_in, n_out) = self.layer_dims(l);
+            let (kernel, bias) = (self.kernel(l), self.bias(l));
+            let (input, pre) = (&ws.acts[l][..batch * n_in], &mut ws.pre[l][..batch * n_out]);
+            for r in 0..batch {
+                dense_row(kernel, bias, &input[r * n_in..(r + 1) * n_in], &mut pre[r * n_out..(r + 1) * n_out]);
+            }
+            let out = &mut ws.acts[l + 1][..batch * n_out];
+            if l + 1 == layers {
+                out.copy_from_slice(pre);
+            } else {
+                for (a, &z) in out.iter_mut().zip(pre.iter()) {
+                    *a = swish(z);
+                }
+            }
+        }
+        &ws.acts[layers][..batch * self.out_dim()]
+    }
+
+    /// Backward pass for the batch of the last [`Self::forward`] on `ws`:
+    /// given `grad_out = dL/d output` (`batch x out_dim`), ADDS `dL/d params` into
+    /// `grad` (same layout as [`Self::params`]). `ws` must hold that forward pass.
+    pub fn backward(&self, ws: &mut Workspace, batch: usize, grad_out: &[f32], grad: &mut [f32]) {
+        assert_eq!(grad_out.len(), batch * self.out_dim(), "Mlp::backward: grad_out length");
+        assert_eq!(grad.len(), self.params.len(), "Mlp::backward: grad length");
+        assert!(ws.batch >= batch, "Mlp::backward: workspace holds no forward pass of this batch");
+        let layers = self.num_layers();
+        // `delta` = dL/dz of the current layer, `prev` receives dL/da of the layer below.
+        let Workspace { acts, pre, delta, prev, .. } = ws;
+        delta[..grad_out.len()].copy_from_slice(grad_out);
+        for l in (0..layers).rev() {
+            let (n_in, n_out) = self.layer_dims(l);
+            let dz = &mut delta[..batch * n_out];
+            if l + 1 < layers {
+                for (d, &z) in dz.iter_mut().zip(pre[l][..batch * n_out].iter()) {
+                    *d *= swish_grad(z);
+                }
+            }
+            let input = &acts[l][..batch * n_in];
+            let (kr, br) = (self.kernel_range(l), self.bias_range(l));
+            let (gk, rest) = grad[kr.start..br.end].split_at_mut(kr.len());
+            for r in 0..batch {
+                let dz_r = &dz[r * n_out..(r + 1) * n_out];
+                for (gb, &d) in rest.iter_mut().zip(dz_r) {
+                    *gb += d;
+                }
+                for (k, &a) in input[r * n_in..(r + 1) * n_in].iter().enumerate() {
+                    for (g, &d) in gk[k * n_out..(k + 1) * n_out].iter_mut().zip(dz_r) {
+                        *g += a * d;
+                    }
+                }
+            }
+            if l > 0 {
+                let kernel = &self.params[kr];
+                let da = &mut prev[..batch * n_in];
+                for r in 0..batch {
+                    let dz_r = &dz[r * n_out..(r + 1) * n_out];
+                    for k in 0..n_in {
+                        da[r * n_in + k] = dot(&kernel[k * n_out..(k + 1) * n_out], dz_r);
+                    }
+                }
+                std::mem::swap(delta, prev);
+            }
+        }
+    }
+}
+
+/// One dense layer for one row: `z[j] = b[j] + sum_k x[k] W[k, j]`, accumulated in
+/// increasing `k` for every `j` (vectorises over `j` without reassociating sums).
+#[inline]
+fn dense_row(kernel: &[f32], bias: &[f32], x: &[f32], z: &mut [f32]) {
+    let n_out = z.len();
+    z.copy_from_slice(bias);
+    for (k, &xk) in x.iter().enumerate() {
+        let w = &kernel[k * n_out..(k + 1) * n_out];
+        for (zj, &wj) in z.iter_mut().zip(w) {
+            *zj += wj * xk;
+        }
+    }
+}
+
+/// Dot product with 8 fixed partial sums (deterministic, vectorisable).
+#[inline]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let chunks = a.len() / 8;
+    for c in 0..chunks {
+        for i in 0..8 {
+            acc[i] += a[c * 8 + i] * b[c * 8 + i];
+        }
+    }
+    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for i in chunks * 8..a.len() {
+        s += a[i] * b[i];
+    }
+    s
+}
+
+/// Scratch memory for [`Mlp::forward`] / [`Mlp::backward`]: per-layer activations and
+/// pre-activations for a batch. It only grows, so after the largest batch has been
+/// seen no call allocates. One workspace can serve networks of different shapes.
+#[derive(Debug, Default, Clone)]
+pub struct Workspace {
+    /// `acts[0]` = input, `acts[l + 1]` = output of layer `l`.
+    acts: Vec<Vec<f32>>,
+    /// `pre[l]` = pre-activation of layer `l`.
+    pre: Vec<Vec<f32>>,
+    delta: Vec<f32>,
+    prev: Vec<f32>,
+    /// Batch of the last prepared pass.
+    batch: usize,
+}
+
+impl Workspace {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    fn prepare(&mut self, sizes: &[usize], batch: usize) {
+        let layers = sizes.len() - 1;
+        if self.acts.len() < layers + 1 {
+            self.acts.resize_with(layers + 1, Vec::new);
+        }
+        if self.pre.len() < layers {
+            self.pre.resize_with(layers, Vec::new);
+        }
+        grow(&mut self.acts[0], batch * sizes[0]);
+        for l in 0..layers {
+            grow(&mut self.pre[l], batch * sizes[l + 1]);
+            grow(&mut self.acts[l + 1], batch * sizes[l + 1]);
+        }
+        let widest = sizes.iter().copied().max().unwrap_or(0);
+        grow(&mut self.delta, batch * widest);
+        grow(&mut self.prev, batch * widest);
+        self.batch = batch;
+    }
+}
+
+fn grow(v: &mut Vec<f32>, len: usize) {
+    if v.len() < len {
+        v.resize(len, 0.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// Independent f64 forward: explicit loops over `W[k][j]`, swish by its definition.
+    fn forward_f64(mlp: &Mlp, params: &[f64], x: &[f64]) -> Vec<f64> {
+        let mut a = x.to_vec();
+        let layers = mlp.num_layers();
+        for l in 0..layers {
+            let (n_in, n_out) = mlp.layer_dims(l);
+            let (kr, br) = (mlp.kernel_range(l), mlp.bias_range(l));
+            let mut z = vec![0.0; n_out];
+            for j in 0..n_out {
+                z[j] = params[br.start + j];
+                for k in 0..n_in {
+                    z[j] += a[k] * params[kr.start + k * n_out + j];
+                }
+            }
+            a = if l + 1 == layers { z } else { z.iter().map(|&v| v / (1.0 + (-v).exp())).collect() };
+        }
+        a
+    }
+
+    fn rel_err(a: f64, b: f64) -> f64 {
+        (a - b).abs() / (a.abs() + b.abs()).max(1e-3)
+    }
+
+    #[test]
+    fn swish_matches_hand_values() {
+        assert_eq!(swish(0.0), 0.0);
+        // 1 / (1 + e^-1) = 0.7310585786
+        assert!((swish(1.0) - 0.731_058_6).abs() < 1e-6);
+        assert!((swish(-2.0) - (-2.0 * 0.119_202_92)).abs() < 1e-6);
+        // d/dz at 0 is 1/2.
+        assert!((swish_grad(0.0) - 0.5).abs() < 1e-7);
+        let h = 1e-3f64;
+        let f = |z: f64| z / (1.0 + (-z).exp());
+        let fd = (f(0.7 + h) - f(0.7 - h)) / (2.0 * h);
+        assert!((swish_grad(0.7) as f64 - fd).abs() < 1e-5);
+    }
+
+    #[test]
+    fn dense_layer_matches_hand_computation() {
+        // 2 -> 3 linear net: W = [[1,2,3],[4,5,6]], b = [0.5,-1,0]; x = [1,-1].
+        let params = vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 0.5, -1.0, 0.0];
+        let mlp = Mlp::from_params(&[2, 3], params).unwrap();
+        let mut ws = Workspace::new();
+        let y = mlp.forward(&[1.0, -1.0], 1, &mut ws);
+        assert_eq!(y, &[1.0 - 4.0 + 0.5, 2.0 - 5.0 - 1.0, 3.0 - 6.0]);
+    }
+
+    #[test]
+    fn rejects_bad_sizes_and_param_counts() {
+        assert!(matches!(Mlp::zeros(&[3]), Err(MlpError::TooFewLayers(_))));
+        assert!(matches!(Mlp::zeros(&[3, 0, 2]), Err(MlpError::ZeroSize(_))));
+        let e = Mlp::from_params(&[2, 3], vec![0.0; 8]).unwrap_err();
+        assert_eq!(e.to_string(), "layer sizes [2, 3] need 9 parameters, got 8");
+    }
+
+    #[test]
+    fn forward_matches_f64_reference_and_backward_matches_finite_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let sizes = [5, 8, 6, 3];
+        let mut mlp = Mlp::init(&sizes, 1.0, &mut rng).unwrap();
+        for p in mlp.params_mut() {
+            *p += rng.random_range(-0.2f32..0.2); // non-zero biases too
+        }
+        let batch = 4;
+        let x: Vec<f32> = (0..batch * 5).map(|_| rng.random_range(-2.0f32..2.0)).collect();
+        // Loss L = sum_rows sum_j c[r, j] * y[r, j] with random weights c.
+        let c: Vec<f32> = (0..batch * 3).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+
+        let mut ws = Workspace::new();
+        let y = mlp.forward(&x, batch, &mut ws).to_vec();
+        let p64: Vec<f64> = mlp.params().iter().map(|&v| v as f64).collect();
+        let loss64 = |p: &[f64]| -> f64 {
+            let mut s = 0.0;
+            for r in 0..batch {
+                let xr: Vec<f64> = x[r * 5..(r + 1) * 5].iter().map(|&v| v as f64).collect();
+                let yr = forward_f64(&mlp, p, &xr);
+                for j in 0..3 {
+                    s += c[r * 3 + j] as f64 * yr[j];
+                    assert!((yr[j] - y[r * 3 + j] as f64).abs() < 1e-5, "forward mismatch");
+                }
+            }
+            s
+        };
+        let mut grad = vec![0.0f32; mlp.num_params()];
+        mlp.backward(&mut ws, batch, &c, &mut grad);
+        let h = 1e-6;
+        let mut worst: f64 = 0.0;
+        for i in 0..p64.len() {
+            let mut pp = p64.clone();
+            pp[i] += h;
+            let lp = loss64(&pp);
+            pp[i] -= 2.0 * h;
+            let lm = loss64(&pp);
+            let fd = (lp - lm) / (2.0 * h);
+            worst = worst.max(rel_err(fd, grad[i] as f64));
+        }
+        assert!(worst < 1e-3, "worst relative gradient error {worst}");
+    }
+
+    #[test]
+    fn backward_accumulates_into_grad() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mlp = Mlp::init(&[3, 4, 2], 1.0, &mut rng).unwrap();
+        let x = [0.3, -0.2, 0.9];
+        let g_out = [1.0, -0.5];
+        let mut ws = Workspace::new();
+        mlp.forward(&x, 1, &mut ws);
+        let mut once = vec![0.0; mlp.num_params()];
+        mlp.backward(&mut ws, 1, &g_out, &mut once);
+        let mut twice = once.clone();
+        mlp.forward(&x, 1, &mut ws);
+        mlp.backward(&mut ws, 1, &g_out, &mut twice);
+        for (a, b) in once.iter().zip(&twice) {
+            assert!((2.0 * a - b).abs() <= 1e-6 * a.abs().max(1.0));
+        }
+    }
+}

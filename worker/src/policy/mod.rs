@@ -1,0 +1,29 @@
+//! The RL prior pi_theta(x) = N(mu_pi(x), Sigma_pi(x)) (Section III-A).
+//!
+//! Residuals, `mu_pi` and `Sigma_pi` all live in the normalised action space
+//! a in [-1, 1]^7 (after the tanh squashing of the network's Gaussian).
+
+pub mod bench;
+pub mod gaussian;
+pub mod io;
+pub mod mlp;
+
+pub use bench::time_inference;
+pub use gaussian::GaussianPolicy;
+pub use io::{load_policy, load_prior, save_policy};
+
+/// A Gaussian prior over normalised actions, evaluated on a batch of observations.
+///
+/// Contract: row `i` of the outputs depends only on row `i` of `obs` (never on the
+/// batch size, the other rows or the thread count), so rollouts are bit-identical
+/// however samples are split across threads or processes.
+pub trait Prior: Send + Sync {
+    /// Length of one observation vector.
+    fn obs_dim(&self) -> usize;
+    /// For `batch` observations (row-major, `batch x obs_dim`) writes the mean
+    /// action mu_pi(x) (`batch x 7`, in [-1, 1]) and the diagonal of
+    /// Sigma_pi(x)^-1 (`batch x 7`) in the same normalised action space.
+    fn eval_batch(&self, obs: &[f32], batch: usize, mean: &mut [f32], inv_var: &mut [f32]);
+    /// A checksum of the weights, so planner and workers can check they share one policy.
+    fn checksum(&self) -> u64;
+}

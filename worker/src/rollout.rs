@@ -1,0 +1,248 @@
+//! The parallel rollout engine: N control sequences from one state x0 in one
+//! physics domain, on a rayon pool, with one `mjData` per worker task sharing
+//! the domain's read-only model (as in MuJoCo MPC).
+//!
+//! For each sample i it returns (Algorithm 1 line 8 / Algorithm 2 line 9)
+//!
+//! J = sum_{t=0}^{T-1} [ l(x_t) + eta du_t^T Sigma_pi^-1(x_t) du_t ] + phi(x_T)   (Eqs. 2, 12, 19)
+//! C = sum_{t=1}^{T} max(0, c(x_t))                                              (Eq. 13)
+//!
+//! The constraint is evaluated on the states the controls lead to (x_1..x_T):
+//! x_0 is common to every sample and would shift all scores equally. With a
+//! prior, u_t = clip(mu_pi(x_t) + du_t, -1, 1) (Algorithm 2 line 6), where the
+//! prior is evaluated in one batch per time step over the samples of a task.
+//! A diverged sample gets J = C = +inf.
+//!
+//! Every sample's result depends only on x0, its own controls and the model, so
+//! results are bit-identical for any thread count and any split into tasks.
+
+use std::sync::Mutex;
+
+use crate::mujoco::Data;
+use crate::policy::Prior;
+use crate::task::control::control_step;
+use crate::task::cost::{constraint, kl_penalty, stage_cost, terminal_cost, PoseState};
+use crate::task::observation::{observe, OBS_DIM};
+use crate::task::{state, PushModel};
+use pgcem_protocol::{CostParams, ACTION_DIM};
+
+/// Result of one rollout.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SampleOutcome {
+    /// Accumulated cost J (+inf if diverged).
+    pub cost: f64,
+    /// Accumulated violation C (+inf if diverged).
+    pub violation: f64,
+    pub diverged: bool,
+}
+
+/// Errors of a batch request.
+#[derive(Debug, thiserror::Error)]
+pub enum RolloutError {
+    #[error("batch shape mismatch: {0}")]
+    Shape(String),
+    #[error("cannot build the rollout thread pool: {0}")]
+    Pool(String),
+}
+
+/// A rollout engine with its own thread pool and a pool of reusable `mjData`.
+pub struct RolloutEngine {
+    pool: rayon::ThreadPool,
+    datas: Mutex<Vec<Data>>,
+}
+
+impl RolloutEngine {
+    /// An engine on `threads` threads (0: all cores).
+    pub fn new(threads: usize) -> Result<RolloutEngine, RolloutError> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(|i| format!("pgcem-rollout-{i}"))
+            .build()
+            .map_err(|e| RolloutError::Pool(e.to_string()))?;
+        Ok(RolloutEngine { pool, datas: Mutex::new(Vec::new()) })
+    }
+
+    /// Number of rollout threads.
+    pub fn threads(&self) -> usize {
+        self.pool.current_num_threads()
+    }
+
+    fn take_data(&self, pm: &PushModel) -> Data {
+        let reused = self.datas.lock().unwrap_or_else(|e| e.into_inner()).pop();
+        match reused {
+            Some(d) if d.qpos().len() == pm.model.nq() && d.qvel().len() == pm.model.nv() => d,
+            _ => Data::new(&pm.model),
+        }
+    }
+
+    fn give_data(&self, d: Data) {
+        self.datas.lock().unwrap_or_else(|e| e.into_inner()).push(d);
+    }
+
+    /// Rolls out `n` control sequences of `horizon` steps (`samples`: n x horizon x 7,
+    /// sample-major) from `x0` in the domain `pm`. With `prior`, samples are
+    /// residuals added to mu_pi(x_t); without, they are the controls.
+    #[allow(clippy::too_many_arguments)]
+    pub fn rollout(
+        &self,
+        pm: &PushModel,
+        x0: &[f64],
+        samples: &[f32],
+        n: usize,
+        horizon: usize,
+        prior: Option<&dyn Prior>,
+        cost: &CostParams,
+        out: &mut Vec<SampleOutcome>,
+    ) -> Result<(), RolloutError> {
+        if x0.len() != pm.state_len() {
+            return Err(RolloutError::Shape(format!("x0 has {} values, the model's state has {}", x0.len(), pm.state_len())));
+        }
+        if samples.len() != n * horizon * ACTION_DIM {
+            return Err(RolloutError::Shape(format!(
+                "{} control values for {n} samples x {horizon} steps x {ACTION_DIM}",
+                samples.len()
+            )));
+        }
+        if let Some(p) = prior.filter(|p| p.obs_dim() != OBS_DIM) {
+            return Err(RolloutError::Shape(format!("the prior expects {} observations, the task gives {OBS_DIM}", p.obs_dim())));
+        }
+        out.clear();
+        out.resize(n, SampleOutcome { cost: 0.0, violation: 0.0, diverged: false });
+        if n == 0 {
+            return Ok(());
+        }
+        // Without a prior every sample runs start to finish on its own; with one,
+        // a task steps a chunk of samples in lockstep so the prior sees a batch.
+        let chunk = if prior.is_some() { n.div_ceil(self.threads()).max(1) } else { 1 };
+        let step_len = horizon * ACTION_DIM;
+        self.pool.install(|| {
+            use rayon::prelude::*;
+            out.par_chunks_mut(chunk).zip(samples.par_chunks(chunk * step_len)).for_each(|(outs, ctrls)| {
+                let mut d = self.take_data(pm);
+                let mut task = ChunkRollout::new(pm, x0, outs.len(), prior.is_some());
+                task.run(pm, &mut d, ctrls, horizon, prior, cost, outs);
+                self.give_data(d);
+            });
+        });
+        Ok(())
+    }
+}
+
+/// Per-task scratch for stepping a chunk of samples in lockstep.
+struct ChunkRollout {
+    /// Flat states of the chunk's samples between control steps.
+    states: Vec<f64>,
+    state_len: usize,
+    /// Last action of each sample (part of its state and observation).
+    last: Vec<[f64; ACTION_DIM]>,
+    obs: Vec<f32>,
+    mean: Vec<f32>,
+    inv_var: Vec<f32>,
+    alive: Vec<bool>,
+}
+
+impl ChunkRollout {
+    fn new(pm: &PushModel, x0: &[f64], len: usize, with_prior: bool) -> ChunkRollout {
+        let state_len = x0.len();
+        let mut states = Vec::with_capacity(len * state_len);
+        for _ in 0..len {
+            states.extend_from_slice(x0);
+        }
+        let nprior = if with_prior { len } else { 0 };
+        let mut last0 = [0.0; ACTION_DIM];
+        last0.copy_from_slice(&x0[state::last_action_offset(&pm.model)..]);
+        ChunkRollout {
+            states,
+            state_len,
+            last: vec![last0; len],
+            obs: vec![0.0; nprior * OBS_DIM],
+            mean: vec![0.0; nprior * ACTION_DIM],
+            inv_var: vec![0.0; nprior * ACTION_DIM],
+            alive: vec![true; len],
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn run(
+        &mut self,
+        pm: &PushModel,
+        d: &mut Data,
+        ctrls: &[f32],
+        horizon: usize,
+        prior: Option<&dyn Prior>,
+        cost: &CostParams,
+        outs: &mut [SampleOutcome],
+    ) {
+        let m = &pm.model;
+        let len = outs.len();
+        let sl = self.state_len;
+        // x_0: identical for all samples; compute its poses and observation once.
+        state::restore(m, d, &self.states[..sl]);
+        d.kinematics(m);
+        let p0 = PoseState::read(pm, d);
+        let l0 = stage_cost(&p0, cost);
+        for o in outs.iter_mut() {
+            o.cost = l0;
+        }
+        if prior.is_some() {
+            let mut ob = [0f32; OBS_DIM];
+            observe(pm, d, &self.last[0], &mut ob);
+            for i in 0..len {
+                self.obs[i * OBS_DIM..(i + 1) * OBS_DIM].copy_from_slice(&ob);
+            }
+        }
+        // `d` holds sample `current`'s state; with chunks of one it never changes.
+        let mut current: Option<usize> = Some(0);
+        for t in 0..horizon {
+            if let Some(p) = prior {
+                p.eval_batch(&self.obs, len, &mut self.mean, &mut self.inv_var);
+            }
+            for i in 0..len {
+                if !self.alive[i] {
+                    continue;
+                }
+                if current != Some(i) {
+                    self.last[i] = state::restore(m, d, &self.states[i * sl..(i + 1) * sl]);
+                    current = Some(i);
+                }
+                let c = &ctrls[(i * horizon + t) * ACTION_DIM..(i * horizon + t + 1) * ACTION_DIM];
+                let mut u = [0.0; ACTION_DIM];
+                let mut du = [0.0; ACTION_DIM];
+                for k in 0..ACTION_DIM {
+                    du[k] = c[k] as f64;
+                    let base = if prior.is_some() { self.mean[i * ACTION_DIM + k] as f64 } else { 0.0 };
+                    u[k] = (base + du[k]).clamp(-1.0, 1.0);
+                }
+                if prior.is_some() && cost.eta != 0.0 {
+                    outs[i].cost += kl_penalty(cost.eta, &du, &self.inv_var[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
+                }
+                if !control_step(pm, d, &u) {
+                    self.alive[i] = false;
+                    outs[i] = SampleOutcome { cost: f64::INFINITY, violation: f64::INFINITY, diverged: true };
+                    current = None;
+                    continue;
+                }
+                self.last[i] = u;
+                d.kinematics(m);
+                let p = PoseState::read(pm, d);
+                outs[i].violation += constraint(&p, &cost.workspace).max(0.0);
+                if t + 1 < horizon {
+                    outs[i].cost += stage_cost(&p, cost);
+                } else {
+                    outs[i].cost += terminal_cost(&p, cost);
+                }
+                if prior.is_some() && t + 1 < horizon {
+                    observe(pm, d, &self.last[i], &mut self.obs[i * OBS_DIM..(i + 1) * OBS_DIM]);
+                }
+                if len > 1 {
+                    state::capture(m, d, &self.last[i], &mut self.states[i * sl..(i + 1) * sl]);
+                }
+            }
+        }
+        for o in outs.iter_mut() {
+            if !o.cost.is_finite() || !o.violation.is_finite() {
+                *o = SampleOutcome { cost: f64::INFINITY, violation: f64::INFINITY, diverged: true };
+            }
+        }
+    }
+}

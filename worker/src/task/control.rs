@@ -1,0 +1,58 @@
+//! Joint torque control of the seven arm joints (as MuJoCo Playground's
+//! `PandaRobotiqPushCube`): a normalised action a in [-1, 1]^7 maps to
+//! torque = clip(0.1 * a * gear, -8, 8) N m with gear 150 for joints 1-4 and 20
+//! for joints 5-7. The gripper is rigid and closed.
+//!
+//! MuJoCo 2.2.2 has no `gravcomp`, so the environment compensates gravity (and the
+//! Coriolis/centrifugal terms) of the arm itself: each physics step is split into
+//! `mj_step1`, which computes `qfrc_bias` for the current state, then
+//! `qfrc_applied = qfrc_bias` on the arm dofs, then `mj_step2`.
+
+use super::{PushModel, SUBSTEPS};
+use crate::mujoco::Data;
+use pgcem_protocol::ACTION_DIM;
+
+/// Actuator gears of Playground's Panda (joints 1-4, then 5-7).
+pub const GEAR: [f64; ACTION_DIM] = [150.0, 150.0, 150.0, 150.0, 20.0, 20.0, 20.0];
+/// Scale from action to torque before the gear.
+pub const ACTION_SCALE: f64 = 0.1;
+/// Torque clip (N m).
+pub const TORQUE_LIMIT: f64 = 8.0;
+
+/// Joint torques (N m) for a normalised action; the action is first clipped to [-1, 1].
+pub fn action_to_torque(action: &[f64; ACTION_DIM]) -> [f64; ACTION_DIM] {
+    let mut tau = [0.0; ACTION_DIM];
+    for i in 0..ACTION_DIM {
+        let a = action[i].clamp(-1.0, 1.0);
+        tau[i] = (ACTION_SCALE * a * GEAR[i]).clamp(-TORQUE_LIMIT, TORQUE_LIMIT);
+    }
+    tau
+}
+
+/// Clips a normalised action to [-1, 1]; NaN becomes 0.
+pub fn clip_action(action: &mut [f64; ACTION_DIM]) {
+    for a in action.iter_mut() {
+        *a = if a.is_nan() { 0.0 } else { a.clamp(-1.0, 1.0) };
+    }
+}
+
+/// One control step: `SUBSTEPS` physics steps with the torques of `action` and
+/// gravity compensation. Returns `false` if the simulation diverged (MuJoCo
+/// flagged a bad qpos/qvel/qacc and reset itself, or the state went non-finite).
+pub fn control_step(pm: &PushModel, d: &mut Data, action: &[f64; ACTION_DIM]) -> bool {
+    let m = &pm.model;
+    let tau = action_to_torque(action);
+    d.ctrl_mut().copy_from_slice(&tau);
+    for _ in 0..SUBSTEPS {
+        d.step1(m);
+        for &dof in &pm.arm_dof {
+            let bias = d.qfrc_bias()[dof];
+            d.qfrc_applied_mut()[dof] = bias;
+        }
+        d.step2(m);
+        if d.diverged() {
+            return false;
+        }
+    }
+    d.qvel().iter().all(|v| v.is_finite() && v.abs() < 1e4)
+}

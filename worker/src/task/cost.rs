@@ -1,0 +1,132 @@
+//! The task's cost terms: Eq. (19) stage cost, Eq. (12) KL penalty, the terminal
+//! cost, the Eq. (20) workspace constraint, and the paper's success test.
+
+use super::PushModel;
+use crate::mujoco::Data;
+use pgcem_protocol::{CostParams, Workspace};
+
+/// Success thresholds of the paper (Section IV-B).
+pub const SUCCESS_POS_M: f64 = 0.05;
+pub const SUCCESS_ORI_DEG: f64 = 15.0;
+
+/// The task-relevant part of a state: object pose, gripper position, target pose.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PoseState {
+    /// Object position (world, m).
+    pub obj_pos: [f64; 3],
+    /// Object orientation, unit quaternion w x y z.
+    pub obj_quat: [f64; 4],
+    /// Gripper pinch-point position.
+    pub grip_pos: [f64; 3],
+    pub target_pos: [f64; 3],
+    pub target_quat: [f64; 4],
+}
+
+impl PoseState {
+    /// Reads the poses from `d` (body poses must be current).
+    pub fn read(pm: &PushModel, d: &Data) -> PoseState {
+        let s = pm.grip_site;
+        let t = pm.target_mocap;
+        let q = d.qpos();
+        let o = pm.object_qpos;
+        PoseState {
+            // The free joint's qpos is the object frame's exact pose (no kinematics lag).
+            obj_pos: [q[o], q[o + 1], q[o + 2]],
+            obj_quat: normalized([q[o + 3], q[o + 4], q[o + 5], q[o + 6]]),
+            grip_pos: [d.site_xpos()[3 * s], d.site_xpos()[3 * s + 1], d.site_xpos()[3 * s + 2]],
+            target_pos: [d.mocap_pos()[3 * t], d.mocap_pos()[3 * t + 1], d.mocap_pos()[3 * t + 2]],
+            target_quat: normalized([
+                d.mocap_quat()[4 * t],
+                d.mocap_quat()[4 * t + 1],
+                d.mocap_quat()[4 * t + 2],
+                d.mocap_quat()[4 * t + 3],
+            ]),
+        }
+    }
+}
+
+fn normalized(q: [f64; 4]) -> [f64; 4] {
+    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+    if n > 0.0 {
+        [q[0] / n, q[1] / n, q[2] / n, q[3] / n]
+    } else {
+        [1.0, 0.0, 0.0, 0.0]
+    }
+}
+
+/// Planar (xy) distance between object and target (m): the position error.
+pub fn position_error(p: &PoseState) -> f64 {
+    let dx = p.obj_pos[0] - p.target_pos[0];
+    let dy = p.obj_pos[1] - p.target_pos[1];
+    (dx * dx + dy * dy).sqrt()
+}
+
+/// Orientation error (rad) between two unit quaternions:
+/// e = 2 asin(min(|vec(q_a * conj(q_b))|, 1)), in [0, pi].
+pub fn orientation_error(q_a: &[f64; 4], q_b: &[f64; 4]) -> f64 {
+    // vector part of q_a * conj(q_b)
+    let (aw, ax, ay, az) = (q_a[0], q_a[1], q_a[2], q_a[3]);
+    let (bw, bx, by, bz) = (q_b[0], -q_b[1], -q_b[2], -q_b[3]);
+    let x = aw * bx + ax * bw + ay * bz - az * by;
+    let y = aw * by - ax * bz + ay * bw + az * bx;
+    let z = aw * bz + ax * by - ay * bx + az * bw;
+    2.0 * (x * x + y * y + z * z).sqrt().min(1.0).asin()
+}
+
+/// The approach point p_app: `offset` metres behind the object along the push
+/// direction, p_app = p_obj + offset * unit(p_obj - p_tar) (in the plane, at the
+/// object's height). This is MuJoCo Playground's gripper-to-box reward target.
+/// When the object sits on the target the direction is undefined and p_app = p_obj.
+pub fn approach_point(p: &PoseState, offset: f64) -> [f64; 3] {
+    let dx = p.obj_pos[0] - p.target_pos[0];
+    let dy = p.obj_pos[1] - p.target_pos[1];
+    let n = (dx * dx + dy * dy).sqrt();
+    if n < 1e-9 {
+        return p.obj_pos;
+    }
+    [p.obj_pos[0] + offset * dx / n, p.obj_pos[1] + offset * dy / n, p.obj_pos[2]]
+}
+
+/// Eq. (19): l(x) = w_p |p_obj - p_tar|^2 + w_g |p_grip - p_app|^2 + w_theta e_theta^2,
+/// with planar object/target positions, the 3-D gripper position and e_theta in radians.
+/// (The task's stage cost has no control term; the control enters through Eq. (12).)
+pub fn stage_cost(p: &PoseState, c: &CostParams) -> f64 {
+    let e_pos = position_error(p);
+    let app = approach_point(p, c.approach_offset);
+    let g2 = (0..3).map(|k| (p.grip_pos[k] - app[k]).powi(2)).sum::<f64>();
+    let e_ori = orientation_error(&p.obj_quat, &p.target_quat);
+    c.w_pos * e_pos * e_pos + c.w_grip * g2 + c.w_ori * e_ori * e_ori
+}
+
+/// Terminal cost phi(x_T) of Eq. (2): the paper leaves it unspecified; pgcem uses
+/// `terminal_weight` times the Eq. (19) stage cost at the last state (0 disables it).
+pub fn terminal_cost(p: &PoseState, c: &CostParams) -> f64 {
+    if c.terminal_weight == 0.0 {
+        0.0
+    } else {
+        c.terminal_weight * stage_cost(p, c)
+    }
+}
+
+/// Eq. (12) KL term: eta * du^T Sigma_pi^-1(x_t) du for a diagonal Sigma_pi,
+/// given the diagonal of Sigma_pi^-1.
+pub fn kl_penalty(eta: f64, du: &[f64], inv_var: &[f32]) -> f64 {
+    debug_assert_eq!(du.len(), inv_var.len());
+    eta * du.iter().zip(inv_var).map(|(d, &iv)| d * d * iv as f64).sum::<f64>()
+}
+
+/// Eq. (20): c(x) = 1 if the object centre lies outside the workspace box in x or y, else 0.
+/// Points exactly on a bound are inside.
+pub fn constraint(p: &PoseState, w: &Workspace) -> f64 {
+    let (x, y) = (p.obj_pos[0], p.obj_pos[1]);
+    if x > w.x_max || x < w.x_min || y > w.y_max || y < w.y_min {
+        1.0
+    } else {
+        0.0
+    }
+}
+
+/// The paper's success test: position error < 0.05 m and orientation error < 15 deg.
+pub fn is_success(p: &PoseState) -> bool {
+    position_error(p) < SUCCESS_POS_M && orientation_error(&p.obj_quat, &p.target_quat).to_degrees() < SUCCESS_ORI_DEG
+}

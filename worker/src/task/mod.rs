@@ -1,0 +1,190 @@
+//! The Franka push task: one module used by the worker's rollouts, the planner's
+//! plant simulation and the PPO environment alike.
+//!
+//! * [`PushModel`]: a compiled scene plus the indices the task needs;
+//! * [`state`]: capture and restore of the full simulation state x;
+//! * [`control`]: normalised action -> joint torque, gravity compensation, one control step;
+//! * [`observation`]: the policy's 48-D observation;
+//! * [`cost`]: Eq. (19) stage cost, Eq. (12) KL term, terminal cost, Eq. (20) constraint, success test;
+//! * [`sampling`]: seeded initial and target poses;
+//! * [`sim`]: a single simulated push (the plant).
+
+pub mod control;
+pub mod cost;
+pub mod observation;
+pub mod sampling;
+pub mod scripted;
+pub mod sim;
+pub mod state;
+
+use std::path::{Path, PathBuf};
+
+use crate::assets::{builtin_scene, ObjectSpec};
+use crate::domain;
+use crate::mujoco::{ffi, MjError, Model, ObjType};
+use pgcem_protocol::{DomainParams, ACTION_DIM};
+
+/// Physics steps per control step: the policy and the planner act at 50 Hz on a 200 Hz simulation.
+pub const SUBSTEPS: usize = 4;
+/// Control period (s).
+pub const CONTROL_DT: f64 = 0.02;
+/// The Panda's home joint configuration (MuJoCo Playground).
+pub const HOME_QPOS: [f64; ACTION_DIM] = [-0.182772, 0.146282, 0.172246, -2.24238, -0.0788546, 2.45127, 0.0160022];
+
+/// A compiled push scene and the indices of everything the task reads or writes.
+pub struct PushModel {
+    pub model: Model,
+    /// The object the scene was built with.
+    pub object: ObjectSpec,
+    /// The domain parameters this model was built with (nominal for a loaded scene).
+    pub params: DomainParams,
+    /// qpos / dof addresses of the seven arm joints.
+    pub arm_qpos: [usize; ACTION_DIM],
+    pub arm_dof: [usize; ACTION_DIM],
+    /// The object's body, its free joint's qpos and dof address, and its geoms.
+    pub object_body: usize,
+    pub object_qpos: usize,
+    pub object_dof: usize,
+    pub object_geoms: Vec<usize>,
+    /// Resting height of the object's frame above the floor (its z in the scene file).
+    pub object_rest_z: f64,
+    /// The gripper's pinch-point site.
+    pub grip_site: usize,
+    /// Mocap index of the target ghost.
+    pub target_mocap: usize,
+}
+
+impl PushModel {
+    /// Loads the scene for `object`: the shipped scene for the three built-in objects,
+    /// or the base scene plus a user MJCF file with exactly one free body.
+    pub fn load(object: &ObjectSpec) -> Result<PushModel, MjError> {
+        let model = match builtin_scene(object) {
+            Some(path) => Model::from_xml(path)?,
+            None => {
+                let ObjectSpec::Path(p) = object else { unreachable!() };
+                load_user_object(p)?
+            }
+        };
+        Self::from_model(model, object.clone())
+    }
+
+    /// Indexes a compiled push scene.
+    pub fn from_model(model: Model, object: ObjectSpec) -> Result<PushModel, MjError> {
+        let mut arm_qpos = [0; ACTION_DIM];
+        let mut arm_dof = [0; ACTION_DIM];
+        for i in 0..ACTION_DIM {
+            let j = model.id(ObjType::Joint, &format!("joint{}", i + 1))?;
+            arm_qpos[i] = model.jnt_qposadr()[j] as usize;
+            arm_dof[i] = model.jnt_dofadr()[j] as usize;
+        }
+        if model.nu() != ACTION_DIM {
+            return Err(MjError::Model(format!("push scene must have {ACTION_DIM} actuators, found {}", model.nu())));
+        }
+        let free: Vec<usize> =
+            (0..model.njnt()).filter(|&j| model.jnt_type()[j] as u32 == ffi::mjtJoint__mjJNT_FREE).collect();
+        if free.len() != 1 {
+            return Err(MjError::Model(format!(
+                "the object file must contain exactly one body with a free joint; the scene has {}",
+                free.len()
+            )));
+        }
+        let object_joint = free[0];
+        let object_body = (0..model.nbody())
+            .find(|&b| model.body_jntnum()[b] > 0 && model.body_jntadr()[b] as usize == object_joint)
+            .ok_or_else(|| MjError::Model("free joint without a body".into()))?;
+        let object_geoms: Vec<usize> =
+            (0..model.ngeom()).filter(|&g| model.geom_bodyid()[g] as usize == object_body).collect();
+        if object_geoms.is_empty() {
+            return Err(MjError::Model("the object body has no geoms to collide with".into()));
+        }
+        let object_qpos = model.jnt_qposadr()[object_joint] as usize;
+        let object_dof = model.jnt_dofadr()[object_joint] as usize;
+        let qpos0 = unsafe { std::slice::from_raw_parts(model.raw().qpos0, model.nq()) };
+        let object_rest_z = qpos0[object_qpos + 2];
+        let grip_site = model.id(ObjType::Site, "grip")?;
+        let target_body = model.id(ObjType::Body, "target")?;
+        let target_mocap = model.body_mocapid()[target_body];
+        if target_mocap < 0 {
+            return Err(MjError::Model("body 'target' must be a mocap body".into()));
+        }
+        Ok(PushModel {
+            model,
+            object,
+            params: DomainParams::NOMINAL,
+            arm_qpos,
+            arm_dof,
+            object_body,
+            object_qpos,
+            object_dof,
+            object_geoms,
+            object_rest_z,
+            grip_site,
+            target_mocap: target_mocap as usize,
+        })
+    }
+
+    /// A copy of this (nominal) scene in the physics domain `params` (Section III-D):
+    /// object mass and inertia and object friction scaled relative to this model.
+    pub fn with_domain(&self, params: &DomainParams) -> Result<PushModel, MjError> {
+        let model = domain::apply(&self.model, self.object_body, &self.object_geoms, params)?;
+        Ok(PushModel {
+            model,
+            object: self.object.clone(),
+            params: *params,
+            arm_qpos: self.arm_qpos,
+            arm_dof: self.arm_dof,
+            object_body: self.object_body,
+            object_qpos: self.object_qpos,
+            object_dof: self.object_dof,
+            object_geoms: self.object_geoms.clone(),
+            object_rest_z: self.object_rest_z,
+            grip_site: self.grip_site,
+            target_mocap: self.target_mocap,
+        })
+    }
+
+    /// Length of the flat state vector x (see [`state`]).
+    pub fn state_len(&self) -> usize {
+        state::state_len(&self.model)
+    }
+}
+
+/// Builds a scene around a user object file: MuJoCo 2.2.2 resolves `<include>`
+/// only relative to the main file, so the base scene and a copy of the object are
+/// placed in a private temporary folder and loaded from there.
+fn load_user_object(path: &Path) -> Result<Model, MjError> {
+    if !path.is_file() {
+        return Err(MjError::MissingFile { path: path.to_path_buf() });
+    }
+    let dir = tempdir_for_scene()?;
+    let base = crate::assets::assets_dir().join("push_base.xml");
+    let copy = |from: &Path, to: &str| {
+        std::fs::copy(from, dir.join(to)).map_err(|e| MjError::Model(format!("cannot copy {}: {e}", from.display())))
+    };
+    copy(&base, "push_base.xml")?;
+    copy(path, "object.xml")?;
+    let scene = dir.join("scene.xml");
+    std::fs::write(
+        &scene,
+        "<mujoco model=\"franka_push_user\">\n  <include file=\"push_base.xml\"/>\n  <include file=\"object.xml\"/>\n</mujoco>\n",
+    )
+    .map_err(|e| MjError::Model(format!("cannot write {}: {e}", scene.display())))?;
+    let loaded = Model::from_xml(&scene);
+    let _ = std::fs::remove_dir_all(&dir);
+    loaded.map_err(|e| match e {
+        MjError::Load { message, .. } => MjError::Load { path: path.to_path_buf(), message },
+        other => other,
+    })
+}
+
+fn tempdir_for_scene() -> Result<PathBuf, MjError> {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let dir = std::env::temp_dir().join(format!(
+        "pgcem-scene-{}-{}",
+        std::process::id(),
+        COUNTER.fetch_add(1, Ordering::Relaxed)
+    ));
+    std::fs::create_dir_all(&dir).map_err(|e| MjError::Model(format!("cannot create {}: {e}", dir.display())))?;
+    Ok(dir)
+}
