@@ -6,6 +6,13 @@
 //! `config`) see physics only through [`backend::RolloutBackend`].
 
 pub mod backend;
+pub mod cli;
+pub mod config;
+pub mod controller;
+pub mod randomization;
+pub mod risk;
+pub mod scoring;
 pub mod eval;
 pub mod mcap_log;
+pub mod episode;
 pub mod summary;

@@ -1,1 +1,24 @@
-fn main(){}
+//! `pgcem`: the planner's command line. See `pgcem --help`.
+
+use std::process::ExitCode;
+
+use clap::Parser;
+use pgcem_planner::cli::{self, Cli, Command};
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt().with_writer(std::io::stderr).with_target(false).init();
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Episode(a) => cli::cmd_episode(a),
+        Command::BenchRollout(a) => cli::cmd_bench_rollout(a),
+        Command::BenchPolicy(a) => cli::cmd_bench_policy(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // One line: the error and its causes.
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -30,3 +30,41 @@ pub fn apply(nominal: &Model, object_body: usize, object_geoms: &[usize], params
     m.set_const();
     Ok(m)
 }
+
+/// Domain models built from one nominal scene, reused while theta_d stays the same.
+///
+/// Online randomization draws new theta_d every iteration; a rebuild costs one
+/// `mj_copyModel` + `mj_setConst`, far below one batch of rollouts.
+pub struct DomainCache {
+    nominal: std::sync::Arc<crate::task::PushModel>,
+    built: Vec<(DomainParams, std::sync::Arc<crate::task::PushModel>)>,
+    capacity: usize,
+}
+
+impl DomainCache {
+    /// A cache holding at most `capacity` domain models besides the nominal one.
+    pub fn new(nominal: std::sync::Arc<crate::task::PushModel>, capacity: usize) -> DomainCache {
+        DomainCache { nominal, built: Vec::new(), capacity: capacity.max(1) }
+    }
+
+    /// The nominal scene.
+    pub fn nominal(&self) -> &std::sync::Arc<crate::task::PushModel> {
+        &self.nominal
+    }
+
+    /// The model of domain `params` (the nominal model itself for nominal params).
+    pub fn get(&mut self, params: &DomainParams) -> Result<std::sync::Arc<crate::task::PushModel>, MjError> {
+        if *params == DomainParams::NOMINAL {
+            return Ok(self.nominal.clone());
+        }
+        if let Some((_, m)) = self.built.iter().find(|(p, _)| p == params) {
+            return Ok(m.clone());
+        }
+        let m = std::sync::Arc::new(self.nominal.with_domain(params)?);
+        if self.built.len() >= self.capacity {
+            self.built.remove(0);
+        }
+        self.built.push((*params, m.clone()));
+        Ok(m)
+    }
+}

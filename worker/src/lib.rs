@@ -3,7 +3,9 @@
 //! and (in `src/bin`) the worker process.
 
 pub mod assets;
+pub mod bench;
 pub mod domain;
+pub mod ipc_worker;
 pub mod mujoco;
 pub mod policy;
 pub mod rollout;

@@ -75,4 +75,13 @@ pub trait RolloutBackend {
     fn name(&self) -> &'static str;
     /// Evaluates `batch` in all of its domains.
     fn evaluate(&mut self, batch: &Batch<'_>) -> Result<BatchResult, BackendError>;
+    /// Whether the domains of a batch are computed concurrently (one process each).
+    /// Decides how the transport overhead is measured: backend wall time minus the
+    /// longest domain's compute time if concurrent, minus their sum if not.
+    fn concurrent_domains(&self) -> bool {
+        false
+    }
 }
+
+pub mod in_process;
+pub mod ipc;

@@ -127,9 +127,10 @@ pub fn build_controller(cfg: &PlannerConfig, seed: u64) -> Box<dyn Controller> {
     }
 }
 
-/// Clips every coordinate to the actuator range [-1, 1].
+/// Clips every coordinate to the actuator range [-1, 1]; a NaN (a broken prior)
+/// becomes 0 so it never reaches the simulation.
 pub(crate) fn clip_action(u: [f64; ACTION_DIM]) -> [f32; ACTION_DIM] {
-    u.map(|v| v.clamp(-1.0, 1.0) as f32)
+    u.map(|v| if v.is_nan() { 0.0 } else { v.clamp(-1.0, 1.0) as f32 })
 }
 
 /// The missing-prior error of the prior-guided controllers.

@@ -81,7 +81,8 @@ impl LossStats {
     pub fn total(&self, c: &LossCoefs) -> f32 {
         self.policy_loss + c.value_coef * self.value_loss - c.entropy_coef * self.entropy
     }
-    fn add(&mut self, o: &LossStats) {
+    /// Adds `o` term by term.
+    pub fn add(&mut self, o: &LossStats) {
         self.policy_loss += o.policy_loss;
         self.value_loss += o.value_loss;
         self.entropy += o.entropy;

@@ -209,7 +209,8 @@ fn open_plan_service(node: &Node<ipc::Service>, run: &RunId) -> Result<PlanServi
             .max_nodes(MAX_DOMAINS + 1 + 2 * SPARE_PORTS)
             // a worker only ever needs the newest plan; older ones may be overwritten
             .subscriber_max_buffer_size(PLAN_BUFFER)
-            .subscriber_max_borrowed_samples(1)
+            // the newest batch is held while the queue behind it is drained
+            .subscriber_max_borrowed_samples(2)
             .history_size(0)
             .enable_safe_overflow(true)
             .open_or_create()

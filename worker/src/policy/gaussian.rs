@@ -10,7 +10,7 @@
 //! normalised space. Its moments are those of the linearised push-forward of
 //! `N(m, s^2)` through tanh ([`squashed_moments`]).
 
-use super::mlp::{Mlp, Workspace};
+use super::mlp::{sigmoid, Mlp, Workspace};
 use super::Prior;
 use std::cell::RefCell;
 
@@ -87,11 +87,6 @@ impl HeadConfig {
         let p = ((log_std - self.log_std_min) / span).clamp(1e-4, 1.0 - 1e-4);
         (p / (1.0 - p)).ln()
     }
-}
-
-#[inline]
-fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + (-x).exp())
 }
 
 /// The prior's moments in the normalised action space from the pre-squash Gaussian

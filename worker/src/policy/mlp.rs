@@ -31,17 +31,46 @@ pub enum MlpError {
     ParamCount { sizes: Vec<usize>, expected: usize, got: usize },
 }
 
+/// `exp(x)` in plain f32 arithmetic (Cephes `expf`: Cody-Waite range reduction
+/// `x = n ln 2 + r`, a degree-6 polynomial for `e^r`, `2^n` from the exponent bits),
+/// relative error about 2e-7. Unlike a libm call it vectorises, and it gives the same
+/// bits on every IEEE machine. Inputs are clamped to [-87, 88] (results stay normal).
+#[inline]
+pub fn exp_f32(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23: adding and subtracting rounds to an integer
+    let x = x.clamp(-87.0, 88.0);
+    let n = (x * LOG2E + ROUND) - ROUND;
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let mut p = 1.987_569_1e-4f32;
+    p = p * r + 1.398_199_9e-3;
+    p = p * r + 8.333_452e-3;
+    p = p * r + 4.166_579_6e-2;
+    p = p * r + 1.666_666_5e-1;
+    p = p * r + 5.000_000_1e-1;
+    let y = p * r * r + r + 1.0;
+    y * f32::from_bits(((n as i32 + 127) as u32) << 23)
+}
+
+/// Logistic sigmoid `1 / (1 + e^-x)` (through [`exp_f32`]).
+#[inline]
+pub fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + exp_f32(-x))
+}
+
 /// Swish / SiLU activation `z * sigmoid(z)`.
 #[inline]
 pub fn swish(z: f32) -> f32 {
-    z / (1.0 + (-z).exp())
+    z * sigmoid(z)
 }
 
-/// Derivative of [`swish`]: `s + z s (1 - s)` with `s = sigmoid(z)`.
+/// Derivative of [`swish`] from its sigmoid `s` and value `a = z s`:
+/// `d/dz (z s) = s + z s (1 - s) = s + a (1 - s)`.
 #[inline]
-pub fn swish_grad(z: f32) -> f32 {
-    let s = 1.0 / (1.0 + (-z).exp());
-    s + z * s * (1.0 - s)
+pub fn swish_grad(s: f32, a: f32) -> f32 {
+    s + a * (1.0 - s)
 }
 
 /// A fully connected network `sizes[0] -> sizes[1] -> ... -> sizes[L]` with swish
@@ -150,7 +179,7 @@ impl Mlp {
     }
 
     /// Forward pass for `batch` rows of `x` (`batch x in_dim`, row-major). Keeps every
-    /// layer's pre-activations in `ws` (for [`Self::backward`]) and returns the output
+    /// layer's activations and sigmoids in `ws` (for [`Self::backward`]) and returns the output
     /// (`batch x out_dim`). Each output row depends only on its input row, with one
     /// fixed summation order, so results are bit-identical for any batch split.
     /// Allocates only when `ws` has never seen a batch this large.
@@ -162,16 +191,16 @@ impl Mlp {
         for l in 0..layers {
             let (n_in, n_out) = self.layer_dims(l);
             let (kernel, bias) = (self.kernel(l), self.bias(l));
-            let (input, pre) = (&ws.acts[l][..batch * n_in], &mut ws.pre[l][..batch * n_out]);
+            let (below, above) = ws.acts.split_at_mut(l + 1);
+            let (input, out) = (&below[l][..batch * n_in], &mut above[0][..batch * n_out]);
             for r in 0..batch {
-                dense_row(kernel, bias, &input[r * n_in..(r + 1) * n_in], &mut pre[r * n_out..(r + 1) * n_out]);
+                dense_row(kernel, bias, &input[r * n_in..(r + 1) * n_in], &mut out[r * n_out..(r + 1) * n_out]);
             }
-            let out = &mut ws.acts[l + 1][..batch * n_out];
-            if l + 1 == layers {
-                out.copy_from_slice(pre);
-            } else {
-                for (a, &z) in out.iter_mut().zip(pre.iter()) {
-                    *a = swish(z);
+            if l + 1 < layers {
+                for (a, s) in out.iter_mut().zip(ws.sig[l][..batch * n_out].iter_mut()) {
+                    let z = *a;
+                    *s = sigmoid(z);
+                    *a = z * *s;
                 }
             }
         }
@@ -187,14 +216,15 @@ impl Mlp {
         assert!(ws.batch >= batch, "Mlp::backward: workspace holds no forward pass of this batch");
         let layers = self.num_layers();
         // `delta` = dL/dz of the current layer, `prev` receives dL/da of the layer below.
-        let Workspace { acts, pre, delta, prev, .. } = ws;
+        let Workspace { acts, sig, delta, prev, .. } = ws;
         delta[..grad_out.len()].copy_from_slice(grad_out);
         for l in (0..layers).rev() {
             let (n_in, n_out) = self.layer_dims(l);
             let dz = &mut delta[..batch * n_out];
             if l + 1 < layers {
-                for (d, &z) in dz.iter_mut().zip(pre[l][..batch * n_out].iter()) {
-                    *d *= swish_grad(z);
+                let (s, a) = (&sig[l][..batch * n_out], &acts[l + 1][..batch * n_out]);
+                for ((d, &s), &a) in dz.iter_mut().zip(s).zip(a) {
+                    *d *= swish_grad(s, a);
                 }
             }
             let input = &acts[l][..batch * n_in];
@@ -227,17 +257,40 @@ impl Mlp {
 }
 
 /// One dense layer for one row: `z[j] = b[j] + sum_k x[k] W[k, j]`, accumulated in
-/// increasing `k` for every `j` (vectorises over `j` without reassociating sums).
+/// increasing `k` for every `j`. Columns are processed in register blocks of 16
+/// (then 4, then 1); blocking changes which columns share registers, never the order
+/// of any column's sum, so every output is the same whatever the block sizes.
 #[inline]
 fn dense_row(kernel: &[f32], bias: &[f32], x: &[f32], z: &mut [f32]) {
     let n_out = z.len();
-    z.copy_from_slice(bias);
+    let mut j = 0;
+    while j + 16 <= n_out {
+        dense_block::<16>(kernel, bias, x, z, j);
+        j += 16;
+    }
+    while j + 4 <= n_out {
+        dense_block::<4>(kernel, bias, x, z, j);
+        j += 4;
+    }
+    while j < n_out {
+        dense_block::<1>(kernel, bias, x, z, j);
+        j += 1;
+    }
+}
+
+/// Columns `j0..j0 + W` of [`dense_row`], accumulated in a fixed-size array.
+#[inline(always)]
+fn dense_block<const W: usize>(kernel: &[f32], bias: &[f32], x: &[f32], z: &mut [f32], j0: usize) {
+    let n_out = z.len();
+    let mut acc = [0.0f32; W];
+    acc.copy_from_slice(&bias[j0..j0 + W]);
     for (k, &xk) in x.iter().enumerate() {
-        let w = &kernel[k * n_out..(k + 1) * n_out];
-        for (zj, &wj) in z.iter_mut().zip(w) {
-            *zj += wj * xk;
+        let w = &kernel[k * n_out + j0..k * n_out + j0 + W];
+        for i in 0..W {
+            acc[i] += w[i] * xk;
         }
     }
+    z[j0..j0 + W].copy_from_slice(&acc);
 }
 
 /// Dot product with 8 fixed partial sums (deterministic, vectorisable).
@@ -258,14 +311,14 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 }
 
 /// Scratch memory for [`Mlp::forward`] / [`Mlp::backward`]: per-layer activations and
-/// pre-activations for a batch. It only grows, so after the largest batch has been
+/// sigmoids of the hidden pre-activations for a batch. It only grows, so after the largest batch has been
 /// seen no call allocates. One workspace can serve networks of different shapes.
 #[derive(Debug, Default, Clone)]
 pub struct Workspace {
     /// `acts[0]` = input, `acts[l + 1]` = output of layer `l`.
     acts: Vec<Vec<f32>>,
-    /// `pre[l]` = pre-activation of layer `l`.
-    pre: Vec<Vec<f32>>,
+    /// `sig[l]` = sigmoid of hidden layer `l`'s pre-activation (for swish').
+    sig: Vec<Vec<f32>>,
     delta: Vec<f32>,
     prev: Vec<f32>,
     /// Batch of the last prepared pass.
@@ -282,12 +335,12 @@ impl Workspace {
         if self.acts.len() < layers + 1 {
             self.acts.resize_with(layers + 1, Vec::new);
         }
-        if self.pre.len() < layers {
-            self.pre.resize_with(layers, Vec::new);
+        if self.sig.len() < layers {
+            self.sig.resize_with(layers, Vec::new);
         }
         grow(&mut self.acts[0], batch * sizes[0]);
         for l in 0..layers {
-            grow(&mut self.pre[l], batch * sizes[l + 1]);
+            grow(&mut self.sig[l], batch * sizes[l + 1]);
             grow(&mut self.acts[l + 1], batch * sizes[l + 1]);
         }
         let widest = sizes.iter().copied().max().unwrap_or(0);
@@ -333,17 +386,31 @@ mod tests {
     }
 
     #[test]
+    fn exp_matches_libm_to_a_few_ulps() {
+        let mut worst: f64 = 0.0;
+        for i in -86_900..=87_900 {
+            let x = i as f32 * 1e-3;
+            let e = (x as f64).exp();
+            worst = worst.max(((exp_f32(x) as f64) - e).abs() / e);
+        }
+        assert!(worst < 2e-7, "worst relative error {worst}");
+        assert_eq!(exp_f32(0.0), 1.0);
+        assert!(exp_f32(-1000.0) > 0.0 && exp_f32(1000.0).is_finite());
+    }
+
+    #[test]
     fn swish_matches_hand_values() {
         assert_eq!(swish(0.0), 0.0);
         // 1 / (1 + e^-1) = 0.7310585786
         assert!((swish(1.0) - 0.731_058_6).abs() < 1e-6);
         assert!((swish(-2.0) - (-2.0 * 0.119_202_92)).abs() < 1e-6);
         // d/dz at 0 is 1/2.
-        assert!((swish_grad(0.0) - 0.5).abs() < 1e-7);
+        assert!((swish_grad(sigmoid(0.0), swish(0.0)) - 0.5).abs() < 1e-7);
         let h = 1e-3f64;
         let f = |z: f64| z / (1.0 + (-z).exp());
         let fd = (f(0.7 + h) - f(0.7 - h)) / (2.0 * h);
-        assert!((swish_grad(0.7) as f64 - fd).abs() < 1e-5);
+        assert!((swish_grad(sigmoid(0.7), swish(0.7)) as f64 - fd).abs() < 1e-5);
+        assert!(swish(-200.0).abs() < 1e-30 && swish(200.0) == 200.0);
     }
 
     #[test]

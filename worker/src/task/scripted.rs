@@ -51,3 +51,17 @@ pub fn action_toward(sim: &mut PushSim, p_des: [f64; 3], g: &PusherGains) -> [f6
     }
     a
 }
+
+/// A realistic pushing state: the scripted pusher has brought the gripper behind
+/// the object and pushed it for about a second along +x. Used by benchmarks.
+pub fn pushing_state(pm: std::sync::Arc<super::PushModel>) -> Vec<f64> {
+    let mut sim = PushSim::new(pm);
+    sim.reset(&super::sampling::EpisodeInit { object: [0.58, 0.0, 0.3], target: [0.68, 0.05, 0.5] });
+    let g = PusherGains::default();
+    for i in 0..150 {
+        let p_des = if i < 60 { [0.45, 0.0, 0.2] } else { [0.45 + 0.003 * (i - 60) as f64, 0.0, 0.04] };
+        let a = action_toward(&mut sim, p_des, &g);
+        sim.step(&a);
+    }
+    sim.state()
+}

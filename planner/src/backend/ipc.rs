@@ -1,0 +1,241 @@
+//! The distributed rollout backend over iceoryx2 shared memory.
+//!
+//! The planner publishes each batch once (zero-copy, [`pgcem_protocol::wire`]);
+//! the worker of domain d (`pgcem-worker --run-id R --domain d`) evaluates the
+//! whole batch in theta_d and publishes per-sample J and C; the planner gathers
+//! the D results on a WaitSet with a deadline.
+//!
+//! # Two ways to get workers
+//! * **Connect** to workers started by someone else (`deploy/supervise.sh`, or by
+//!   hand): [`IpcBackend::connect`] with the same run id. It repeats a `Hello`
+//!   until every domain answered `Ready`, or fails after `ready_timeout_s` with a
+//!   message naming the missing domains.
+//! * **Spawn** them: [`IpcBackend::spawn_workers`] starts D child processes with
+//!   a fresh run id, waits for them the same way (a child that exits early is
+//!   reported), and on drop stops and reaps them and removes the run's
+//!   shared-memory files.
+//!
+//! Either way dropping the backend sends `Shutdown`, so workers exit on their own.
+//!
+//! # Lost workers
+//! While waiting, the backend checks every `liveness_poll_s` (and at the
+//! deadline) which pending workers still exist (`Node::list`, which also sees a
+//! SIGKILLed process and cleans up after it). A dead or exited worker is gone for
+//! good; a live one past the deadline only misses that batch (its late answer is
+//! dropped as stale). `on_worker_loss = "continue"` (default) logs a warning
+//! and returns the surviving domains with the lost ones in [`BatchResult::lost`];
+//! `"stop"` returns [`BackendError::WorkerLost`].
+//!
+//! # Timing
+//! [`IpcBackend::timing`] accumulates backend wall time and the slowest worker's
+//! compute time per batch; IPC overhead = (wall - max compute) / plan-step time
+//! ([`IpcTiming::overhead_fraction`]). [`compare_backends`] measures plan-step
+//! time against the in-process backend.
+
+mod bench;
+mod gather;
+mod spawn;
+mod timing;
+
+pub use bench::{compare_backends, fixed_plan_step, BenchReport};
+pub use gather::{DistributedBackend, GatherOptions};
+pub use pgcem_protocol::ipc::RunId;
+pub use timing::IpcTiming;
+
+use std::path::Path;
+use std::time::Duration;
+
+use pgcem_protocol::ipc::{quiet_iceoryx2_logs, remove_run_files, IceoryxPlanner};
+
+use crate::backend::{Batch, BatchResult, BackendError, RolloutBackend};
+use spawn::Children;
+
+/// What to do when a worker is lost (config key `on_worker_loss`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OnWorkerLoss {
+    /// Log a warning and score the surviving domains.
+    #[default]
+    Continue,
+    /// Fail the batch with [`BackendError::WorkerLost`].
+    Stop,
+}
+
+/// Settings of the iceoryx2 backend (a `[ipc]`-style config table).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct IpcOptions {
+    /// Longest wait for the D results of one batch (s).
+    pub deadline_s: f64,
+    /// Longest wait for all workers to become ready (s).
+    pub ready_timeout_s: f64,
+    /// While waiting for results, how often to check that pending workers exist (s).
+    pub liveness_poll_s: f64,
+    /// `"continue"` or `"stop"`.
+    pub on_worker_loss: OnWorkerLoss,
+    /// On drop, how long spawned workers get to exit before they are killed (s).
+    pub shutdown_grace_s: f64,
+    /// Checksum of the planner's policy (`Prior::checksum`), sent with every batch
+    /// and compared with each worker's; `None` without a policy. Not a config key.
+    #[serde(skip)]
+    pub policy_checksum: Option<u64>,
+}
+
+impl Default for IpcOptions {
+    fn default() -> Self {
+        Self {
+            deadline_s: 10.0,
+            ready_timeout_s: 60.0,
+            liveness_poll_s: 0.25,
+            on_worker_loss: OnWorkerLoss::Continue,
+            shutdown_grace_s: 3.0,
+            policy_checksum: None,
+        }
+    }
+}
+
+fn positive_seconds(name: &str, value: f64) -> Result<Duration, BackendError> {
+    if value > 0.0 {
+        Duration::try_from_secs_f64(value).map_err(|_| BackendError::Other(format!("ipc.{name} = {value} is not a usable duration")))
+    } else {
+        Err(BackendError::Other(format!("ipc.{name} must be > 0 seconds, got {value}")))
+    }
+}
+
+impl IpcOptions {
+    fn gather_options(&self) -> Result<GatherOptions, BackendError> {
+        Ok(GatherOptions {
+            deadline: positive_seconds("deadline_s", self.deadline_s)?,
+            liveness_poll: positive_seconds("liveness_poll_s", self.liveness_poll_s)?,
+            on_worker_loss: self.on_worker_loss,
+            policy_checksum: self.policy_checksum.unwrap_or(0),
+        })
+    }
+}
+
+/// Expected N x T x 7 of a batch, to size the shared-memory pool up front
+/// (larger batches still work: the pool grows).
+const EXPECTED_BATCH_LEN: usize = 128 * 32 * pgcem_protocol::ACTION_DIM;
+
+/// The iceoryx2 [`RolloutBackend`]; see the module documentation.
+pub struct IpcBackend {
+    /// `None` only while dropping.
+    inner: Option<DistributedBackend<IceoryxPlanner>>,
+    run: RunId,
+    /// Workers this backend started (empty when connected to external ones).
+    children: Children,
+}
+
+fn open_planner(run: &RunId) -> Result<IceoryxPlanner, BackendError> {
+    quiet_iceoryx2_logs();
+    IceoryxPlanner::open(run, EXPECTED_BATCH_LEN).map_err(|e| match e {
+        pgcem_protocol::ipc::IpcError::Incompatible { .. } => BackendError::Protocol(e.to_string()),
+        other => BackendError::Other(other.to_string()),
+    })
+}
+
+impl IpcBackend {
+    /// Connects to the `domains` workers of run `run` started elsewhere (e.g. by
+    /// `deploy/supervise.sh`), waiting up to `ready_timeout_s` for all of them.
+    pub fn connect(run: &RunId, domains: usize, options: &IpcOptions) -> Result<Self, BackendError> {
+        let gather = options.gather_options()?;
+        let ready_timeout = positive_seconds("ready_timeout_s", options.ready_timeout_s)?;
+        let transport = open_planner(run)?;
+        let inner = DistributedBackend::connect(transport, run.as_str(), domains, gather, ready_timeout, || Ok(()))?;
+        Ok(Self { inner: Some(inner), run: run.clone(), children: Children::none() })
+    }
+
+    /// Starts `domains` workers `worker_exe --run-id <fresh id> --domain <d> <worker_args...>`
+    /// (stdout/stderr inherited) and connects to them. They are stopped and reaped,
+    /// and the run's shared-memory files removed, when the backend is dropped.
+    pub fn spawn_workers(
+        worker_exe: &Path,
+        worker_args: &[String],
+        domains: usize,
+        options: &IpcOptions,
+    ) -> Result<Self, BackendError> {
+        let gather = options.gather_options()?;
+        let ready_timeout = positive_seconds("ready_timeout_s", options.ready_timeout_s)?;
+        let grace = positive_seconds("shutdown_grace_s", options.shutdown_grace_s)?;
+        let run = RunId::unique();
+        let transport = open_planner(&run)?;
+        let mut children = Children::spawn(worker_exe, worker_args, &run, domains, grace)?;
+        let connected = DistributedBackend::connect(transport, run.as_str(), domains, gather, ready_timeout, || {
+            children.check_alive()
+        });
+        match connected {
+            Ok(inner) => Ok(Self { inner: Some(inner), run, children }),
+            Err(e) => {
+                children.kill_all();
+                let _ = remove_run_files(&run);
+                Err(e)
+            }
+        }
+    }
+
+    fn inner(&self) -> &DistributedBackend<IceoryxPlanner> {
+        self.inner.as_ref().expect("present until drop")
+    }
+
+    fn inner_mut(&mut self) -> &mut DistributedBackend<IceoryxPlanner> {
+        self.inner.as_mut().expect("present until drop")
+    }
+
+    pub fn run_id(&self) -> &RunId {
+        &self.run
+    }
+
+    /// Number of domains (workers).
+    pub fn domains(&self) -> usize {
+        self.inner().domains()
+    }
+
+    /// Process ids of the workers, index = domain.
+    pub fn worker_pids(&self) -> Vec<u32> {
+        self.inner().worker_pids()
+    }
+
+    /// Domains whose worker is gone for good.
+    pub fn lost_domains(&self) -> Vec<usize> {
+        self.inner().lost_domains()
+    }
+
+    /// Accumulated backend wall time and slowest-worker compute time.
+    pub fn timing(&self) -> &IpcTiming {
+        self.inner().timing()
+    }
+
+    pub fn reset_timing(&mut self) {
+        self.inner_mut().reset_timing()
+    }
+}
+
+impl RolloutBackend for IpcBackend {
+    fn name(&self) -> &'static str {
+        "iceoryx2"
+    }
+
+    fn evaluate(&mut self, batch: &Batch<'_>) -> Result<BatchResult, BackendError> {
+        self.inner_mut().evaluate(batch)
+    }
+
+    fn concurrent_domains(&self) -> bool {
+        true
+    }
+}
+
+impl Drop for IpcBackend {
+    fn drop(&mut self) {
+        if let Some(mut inner) = self.inner.take() {
+            inner.shutdown();
+            let spawned = !self.children.is_empty();
+            self.children.stop();
+            drop(inner);
+            if spawned {
+                if let Err(e) = remove_run_files(&self.run) {
+                    tracing::warn!("could not remove the shared-memory files of run {}: {e}", self.run);
+                }
+            }
+        }
+    }
+}

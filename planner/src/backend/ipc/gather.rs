@@ -1,0 +1,386 @@
+//! Transport-independent planner logic of the distributed backend: the ready
+//! handshake, one batch out and D results back within a deadline, stale results
+//! dropped, lost workers detected and handled by the configured policy.
+
+use std::time::{Duration, Instant};
+
+use pgcem_protocol::transport::{PlannerTransport, Presence, TransportError};
+use pgcem_protocol::wire::{
+    check_version, split_result_payload, BatchMeta, FailureCode, PlanHeader, PlanKind,
+    ResultHeader, ResultKind,
+};
+
+use super::timing::IpcTiming;
+use super::OnWorkerLoss;
+use crate::backend::{Batch, BatchResult, BackendError, DomainResult, RolloutBackend};
+
+/// How often the handshake repeats its `Hello` (workers may still be starting).
+const HELLO_PERIOD: Duration = Duration::from_millis(100);
+
+/// Settings of [`DistributedBackend`] (see `IpcOptions` for their meaning).
+#[derive(Clone, Copy, Debug)]
+pub struct GatherOptions {
+    pub deadline: Duration,
+    pub liveness_poll: Duration,
+    pub on_worker_loss: OnWorkerLoss,
+    /// Checksum of the planner's policy (0: none); sent with every batch.
+    pub policy_checksum: u64,
+}
+
+/// What the planner knows about the worker of one domain.
+#[derive(Clone, Debug)]
+struct WorkerSlot {
+    pid: u32,
+    /// `Some(reason)` once the worker is gone for good.
+    gone: Option<String>,
+}
+
+/// A [`RolloutBackend`] whose D domains are evaluated by D workers behind a
+/// [`PlannerTransport`].
+pub struct DistributedBackend<T: PlannerTransport> {
+    transport: T,
+    run_id: String,
+    options: GatherOptions,
+    workers: Vec<WorkerSlot>,
+    next_batch_id: u64,
+    timing: IpcTiming,
+}
+
+fn transport_error(e: TransportError) -> BackendError {
+    match e {
+        TransportError::Incompatible(m) => BackendError::Protocol(m),
+        TransportError::Failed(m) => BackendError::Other(m),
+    }
+}
+
+impl<T: PlannerTransport> DistributedBackend<T> {
+    /// Waits until the workers of all `domains` answered a `Hello` (repeated every
+    /// 100 ms), at most `ready_timeout`. `check_children` is called between
+    /// attempts so a caller that spawned the workers can report one that exited.
+    pub fn connect(
+        mut transport: T,
+        run_id: &str,
+        domains: usize,
+        options: GatherOptions,
+        ready_timeout: Duration,
+        mut check_children: impl FnMut() -> Result<(), BackendError>,
+    ) -> Result<Self, BackendError> {
+        if domains == 0 || domains > pgcem_protocol::MAX_DOMAINS {
+            return Err(BackendError::Other(format!(
+                "{domains} domains requested; the iceoryx2 backend supports 1..={}",
+                pgcem_protocol::MAX_DOMAINS
+            )));
+        }
+        let start = Instant::now();
+        let mut pids: Vec<Option<u32>> = vec![None; domains];
+        let hello = PlanHeader::control(PlanKind::Hello, run_id);
+        while pids.iter().any(Option::is_none) {
+            if start.elapsed() > ready_timeout {
+                let missing: Vec<usize> = (0..domains).filter(|&d| pids[d].is_none()).collect();
+                return Err(BackendError::Other(format!(
+                    "the workers of domains {missing:?} did not become ready within {:.1} s (run id {run_id}); \
+                     start them with `pgcem-worker --run-id {run_id} --domain <d> ...` (or use deploy/supervise.sh)",
+                    ready_timeout.as_secs_f64()
+                )));
+            }
+            transport.publish(&hello, &[]).map_err(transport_error)?;
+            let round = Instant::now();
+            let mut failure: Option<BackendError> = None;
+            while round.elapsed() < HELLO_PERIOD && failure.is_none() {
+                let left = HELLO_PERIOD.saturating_sub(round.elapsed());
+                transport
+                    .wait_and_drain(left, &mut |h, _| {
+                        if failure.is_none() {
+                            failure = accept_ready(h, &mut pids, options.policy_checksum).err();
+                        }
+                    })
+                    .map_err(transport_error)?;
+            }
+            if let Some(e) = failure {
+                return Err(e);
+            }
+            check_children()?;
+        }
+        let workers = pids.into_iter().map(|pid| WorkerSlot { pid: pid.unwrap_or(0), gone: None }).collect();
+        tracing::info!(run_id, domains, "all iceoryx2 workers are ready");
+        Ok(Self {
+            transport,
+            run_id: run_id.to_owned(),
+            options,
+            workers,
+            next_batch_id: 1,
+            timing: IpcTiming::default(),
+        })
+    }
+
+    /// Number of domains (workers) this backend was set up for.
+    pub fn domains(&self) -> usize {
+        self.workers.len()
+    }
+
+    /// Process ids of the workers, index = domain.
+    pub fn worker_pids(&self) -> Vec<u32> {
+        self.workers.iter().map(|w| w.pid).collect()
+    }
+
+    /// Domains whose worker is gone for good.
+    pub fn lost_domains(&self) -> Vec<usize> {
+        (0..self.workers.len()).filter(|&d| self.workers[d].gone.is_some()).collect()
+    }
+
+    /// Accumulated timing, for the IPC-overhead report.
+    pub fn timing(&self) -> &IpcTiming {
+        &self.timing
+    }
+
+    pub fn reset_timing(&mut self) {
+        self.timing = IpcTiming::default();
+    }
+
+    /// Tells every worker to exit (best effort).
+    pub fn shutdown(&mut self) {
+        let bye = PlanHeader::control(PlanKind::Shutdown, &self.run_id);
+        if let Err(e) = self.transport.publish(&bye, &[]) {
+            tracing::warn!("could not send shutdown to the workers: {e}");
+        }
+    }
+
+    /// Marks the pending domains whose worker is dead or absent as gone.
+    fn check_presence(&mut self, gathering: &mut Gathering) -> Result<(), BackendError> {
+        let presence = self.transport.presence(self.workers.len()).map_err(transport_error)?;
+        for (d, p) in presence.iter().enumerate() {
+            if !gathering.pending[d] {
+                continue;
+            }
+            let reason = match *p {
+                Presence::Alive { .. } => continue,
+                Presence::Dead { pid } => format!("worker process {pid} died"),
+                Presence::Absent => format!("worker process {} exited", self.workers[d].pid),
+            };
+            gathering.pending[d] = false;
+            self.workers[d].gone = Some(reason.clone());
+            gathering.lost_now.push((d, reason));
+        }
+        Ok(())
+    }
+
+    fn evaluate_batch(&mut self, batch: &Batch<'_>) -> Result<BatchResult, BackendError> {
+        let domains = self.workers.len();
+        if batch.domains.len() != domains {
+            return Err(BackendError::Other(format!(
+                "the batch has {} domains, but the iceoryx2 backend runs {domains} workers",
+                batch.domains.len()
+            )));
+        }
+        let batch_id = self.next_batch_id;
+        self.next_batch_id += 1;
+        let meta = BatchMeta {
+            batch_id,
+            step: batch.step,
+            iteration: batch.iteration,
+            residual: batch.residual,
+            n_samples: batch.n_samples,
+            horizon: batch.horizon,
+            x0: batch.x0,
+            domains: batch.domains,
+            cost: batch.cost,
+            policy_checksum: self.options.policy_checksum,
+        };
+        let header = PlanHeader::batch(&self.run_id, &meta).map_err(|e| BackendError::Protocol(e.to_string()))?;
+        let mut gathering = Gathering::new(&header, &self.workers);
+        let start = Instant::now();
+        self.transport.publish(&header, batch.samples).map_err(transport_error)?;
+
+        let deadline = start + self.options.deadline;
+        let mut next_presence_check = start + self.options.liveness_poll;
+        while gathering.pending.iter().any(|&p| p) {
+            let now = Instant::now();
+            if now >= deadline {
+                break;
+            }
+            if now >= next_presence_check {
+                self.check_presence(&mut gathering)?;
+                next_presence_check = now + self.options.liveness_poll;
+                continue;
+            }
+            let timeout = deadline.min(next_presence_check) - now;
+            self.transport
+                .wait_and_drain(timeout, &mut |h, p| gathering.accept(h, p))
+                .map_err(transport_error)?;
+            if let Some(e) = gathering.error.take() {
+                return Err(e);
+            }
+        }
+        if gathering.pending.iter().any(|&p| p) {
+            // Dead or exited workers are gone for good; live ones only missed this batch.
+            self.check_presence(&mut gathering)?;
+            for d in 0..domains {
+                if gathering.pending[d] {
+                    gathering.pending[d] = false;
+                    let reason = format!(
+                        "worker process {} missed the deadline of {:.3} s",
+                        self.workers[d].pid,
+                        self.options.deadline.as_secs_f64()
+                    );
+                    gathering.lost_now.push((d, reason));
+                }
+            }
+        }
+        let wall_s = start.elapsed().as_secs_f64();
+        self.finish(batch, gathering, wall_s)
+    }
+
+    fn finish(&mut self, batch: &Batch<'_>, gathering: Gathering, wall_s: f64) -> Result<BatchResult, BackendError> {
+        let Gathering { results, lost_now, .. } = gathering;
+        let lost: Vec<usize> = (0..self.workers.len()).filter(|&d| results[d].is_none()).collect();
+        if let (OnWorkerLoss::Stop, Some(&domain)) = (self.options.on_worker_loss, lost.first()) {
+            let reason = lost_now
+                .iter()
+                .find(|(d, _)| *d == domain)
+                .map(|(_, r)| r.clone())
+                .or_else(|| self.workers[domain].gone.clone())
+                .unwrap_or_else(|| "no result".into());
+            return Err(BackendError::WorkerLost { domain, reason });
+        }
+        for (domain, reason) in &lost_now {
+            tracing::warn!(
+                domain,
+                step = batch.step,
+                iteration = batch.iteration,
+                "{reason}; continuing with the surviving domains"
+            );
+        }
+        let domains: Vec<DomainResult> = results.into_iter().flatten().collect();
+        if domains.is_empty() {
+            return Err(BackendError::AllDomainsLost { step: batch.step, iteration: batch.iteration });
+        }
+        let max_compute_s = domains.iter().map(|r| r.compute_s).fold(0.0, f64::max);
+        self.timing.record(wall_s, max_compute_s);
+        Ok(BatchResult { domains, lost })
+    }
+}
+
+/// Records one `Ready` of the handshake.
+fn accept_ready(h: &ResultHeader, pids: &mut [Option<u32>], policy_checksum: u64) -> Result<(), BackendError> {
+    let peer = format!("worker of domain {} (pid {})", h.domain, h.worker_pid);
+    check_version(h.version, "planner", &peer).map_err(|e| BackendError::Protocol(e.to_string()))?;
+    match h.result_kind() {
+        Ok(ResultKind::Ready) => {
+            let Some(slot) = pids.get_mut(h.domain as usize) else {
+                tracing::warn!("ignoring {peer}: the run has only {} domains", pids.len());
+                return Ok(());
+            };
+            if policy_checksum != 0 && h.policy_checksum != 0 && h.policy_checksum != policy_checksum {
+                return Err(BackendError::Protocol(format!(
+                    "{peer} loaded another policy (checksum {:#x}, the planner's is {policy_checksum:#x})",
+                    h.policy_checksum
+                )));
+            }
+            *slot = Some(h.worker_pid);
+            Ok(())
+        }
+        Ok(ResultKind::Failure) => Err(BackendError::Protocol(format!("{peer} refused the run: {}", h.message()))),
+        Ok(ResultKind::Result) => Ok(()),
+        Err(e) => Err(BackendError::Protocol(format!("{peer}: {e}"))),
+    }
+}
+
+/// The state of one batch while its results come in.
+struct Gathering {
+    batch_id: u64,
+    step: u64,
+    iteration: u32,
+    n_samples: usize,
+    /// Domains still expected.
+    pending: Vec<bool>,
+    results: Vec<Option<DomainResult>>,
+    /// Domains lost during this batch, with the reason.
+    lost_now: Vec<(usize, String)>,
+    /// First error found in a message; ends the batch.
+    error: Option<BackendError>,
+}
+
+impl Gathering {
+    fn new(header: &PlanHeader, workers: &[WorkerSlot]) -> Self {
+        Self {
+            batch_id: header.batch_id,
+            step: header.step,
+            iteration: header.iteration,
+            n_samples: header.n_samples as usize,
+            pending: workers.iter().map(|w| w.gone.is_none()).collect(),
+            results: vec![None; workers.len()],
+            lost_now: Vec::new(),
+            error: None,
+        }
+    }
+
+    fn accept(&mut self, h: &ResultHeader, payload: &[f64]) {
+        if self.error.is_none() {
+            self.error = self.try_accept(h, payload).err();
+        }
+    }
+
+    fn try_accept(&mut self, h: &ResultHeader, payload: &[f64]) -> Result<(), BackendError> {
+        let peer = format!("worker of domain {} (pid {})", h.domain, h.worker_pid);
+        check_version(h.version, "planner", &peer).map_err(|e| BackendError::Protocol(e.to_string()))?;
+        let current = h.batch_id == self.batch_id && h.step == self.step && h.iteration == self.iteration;
+        match h.result_kind() {
+            Ok(ResultKind::Ready) => Ok(()), // late answer to a handshake Hello
+            Ok(_) if !current => {
+                tracing::debug!(
+                    "dropping a stale message of {peer} for step {}/{} (batch {}); now at {}/{}",
+                    h.step, h.iteration, h.batch_id, self.step, self.iteration
+                );
+                Ok(())
+            }
+            Ok(ResultKind::Failure) => {
+                let text = format!("{peer} could not evaluate step {}/{}: {}", h.step, h.iteration, h.message());
+                Err(match h.failure_kind() {
+                    Some(FailureCode::Compute) => BackendError::Other(text),
+                    _ => BackendError::Protocol(text),
+                })
+            }
+            Ok(ResultKind::Result) => {
+                let d = h.domain as usize;
+                if !self.pending.get(d).copied().unwrap_or(false) {
+                    tracing::debug!("dropping an unexpected result of {peer}");
+                    return Ok(());
+                }
+                if h.n_samples as usize != self.n_samples {
+                    return Err(BackendError::Protocol(format!(
+                        "{peer} answered {} samples, the batch has {}",
+                        h.n_samples, self.n_samples
+                    )));
+                }
+                let (costs, violations) = split_result_payload(payload, self.n_samples)
+                    .map_err(|e| BackendError::Protocol(format!("{peer}: {e}")))?;
+                self.results[d] = Some(DomainResult {
+                    domain: d,
+                    costs: costs.to_vec(),
+                    violations: violations.to_vec(),
+                    diverged: h.diverged,
+                    compute_s: h.compute_s,
+                    worker_pid: h.worker_pid,
+                });
+                self.pending[d] = false;
+                Ok(())
+            }
+            Err(e) => Err(BackendError::Protocol(format!("{peer}: {e}"))),
+        }
+    }
+}
+
+impl<T: PlannerTransport> RolloutBackend for DistributedBackend<T> {
+    fn name(&self) -> &'static str {
+        self.transport.name()
+    }
+
+    fn evaluate(&mut self, batch: &Batch<'_>) -> Result<BatchResult, BackendError> {
+        self.evaluate_batch(batch)
+    }
+
+    /// One worker process per domain.
+    fn concurrent_domains(&self) -> bool {
+        true
+    }
+}

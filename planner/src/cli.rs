@@ -1,0 +1,308 @@
+//! The `pgcem` command line: argument types and the commands built from the library.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand};
+use rand::SeedableRng;
+
+use pgcem_worker::assets::{default_policy_path, ObjectSpec};
+use pgcem_worker::policy::{load_prior, Prior};
+use pgcem_worker::task::sampling::TargetSampling;
+use pgcem_worker::task::PushModel;
+
+use crate::backend::in_process::InProcessBackend;
+use crate::backend::RolloutBackend;
+use crate::config::PlannerConfig;
+use crate::episode::{run_episode, Condition, EpisodeSetup};
+
+/// Policy-guided CEM: sampling-based MPC guided by an RL policy, for the Franka push task.
+#[derive(Parser, Debug)]
+#[command(name = "pgcem", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Run one closed-loop push episode; writes DIR/summary.json and DIR/plan.mcap.
+    Episode(EpisodeArgs),
+    /// Rollout-engine throughput against raw mj_step on the same cores.
+    BenchRollout(BenchRolloutArgs),
+    /// Batched policy inference time against the physics time of one control step.
+    BenchPolicy(BenchPolicyArgs),
+}
+
+/// Arguments of `pgcem episode` (a contract: scripts depend on these names).
+#[derive(Args, Debug, Clone)]
+pub struct EpisodeArgs {
+    /// Planner configuration (TOML); default: the shipped configs/default.toml values.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// policy | cem | pg-cem | pg-ccem (overrides the config).
+    #[arg(long)]
+    pub controller: Option<String>,
+    /// prism | cube | tblock | PATH to an MJCF file with one free body.
+    #[arg(long, default_value = "prism")]
+    pub object: String,
+    /// Plant perturbation (Table V): nominal | light | heavy | slippery | sticky | light-slippery.
+    #[arg(long, default_value = "nominal")]
+    pub condition: String,
+    /// Number of planner domains D (overrides the config).
+    #[arg(long)]
+    pub domains: Option<usize>,
+    /// nominal | average | cvar | worst-case | exp-weight (overrides the config).
+    #[arg(long)]
+    pub risk: Option<String>,
+    /// in-process | iceoryx2 (overrides the config).
+    #[arg(long)]
+    pub backend: Option<String>,
+    /// Episode seed: fixes the initial and target poses and the planner's samples.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Episode length in seconds (overrides the config).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Output folder (default: runs/<controller>-<object>-<condition>-s<seed>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Policy weights (safetensors); default: assets/policy/push_prism.safetensors.
+    #[arg(long)]
+    pub policy: Option<PathBuf>,
+    /// Also log the raw sample batches to the MCAP file.
+    #[arg(long)]
+    pub log_samples: bool,
+    /// Rollout threads for the in-process backend (0: all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Run id shared with the workers (iceoryx2 backend).
+    #[arg(long)]
+    pub run_id: Option<String>,
+    /// Draw targets near the workspace boundary (the constraint experiment).
+    #[arg(long)]
+    pub near_boundary: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct BenchRolloutArgs {
+    #[arg(long, default_value_t = 96)]
+    pub n: usize,
+    /// Control steps per rollout (25 = 0.5 s).
+    #[arg(long, default_value_t = 25)]
+    pub horizon: usize,
+    /// Threads (0: all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    #[arg(long, default_value_t = 7)]
+    pub repeats: usize,
+    /// Policy for the with-policy figure (default: the shipped one if present).
+    #[arg(long)]
+    pub policy: Option<PathBuf>,
+    #[arg(long, default_value = "prism")]
+    pub object: String,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct BenchPolicyArgs {
+    #[arg(long, default_value_t = 96)]
+    pub n: usize,
+    #[arg(long, default_value_t = 51)]
+    pub repeats: usize,
+    #[arg(long)]
+    pub policy: Option<PathBuf>,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Loads the planner config (file or the built-in default).
+pub fn load_config(path: Option<&Path>) -> Result<PlannerConfig> {
+    let cfg = match path {
+        Some(p) => PlannerConfig::load(p).with_context(|| format!("loading config {}", p.display()))?,
+        None => PlannerConfig::default(),
+    };
+    Ok(cfg)
+}
+
+/// Applies the command-line overrides of `pgcem episode` to a config and validates it.
+pub fn apply_episode_overrides(cfg: &mut PlannerConfig, a: &EpisodeArgs) -> Result<()> {
+    if let Some(c) = &a.controller {
+        cfg.planner.controller = c.parse().map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    if let Some(d) = a.domains {
+        cfg.randomization.domains = d;
+    }
+    if let Some(r) = &a.risk {
+        cfg.randomization.risk = r.parse().map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    if let Some(b) = &a.backend {
+        cfg.runtime.backend = b.parse().map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    if let Some(s) = a.seed {
+        cfg.episode.seed = s;
+    }
+    if let Some(d) = a.duration {
+        cfg.episode.duration_s = d;
+    }
+    // `pg-ccem` is pg-cem with the Eq. (14) feasibility score.
+    if cfg.planner.controller == crate::config::ControllerKind::PgCcem {
+        cfg.constraints.enabled = true;
+    }
+    cfg.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
+}
+
+/// Loads the policy prior from `path`, or from the shipped default if it exists.
+pub fn load_policy_opt(path: Option<&Path>, required: bool) -> Result<Option<Arc<dyn Prior>>> {
+    let p = path.map(Path::to_path_buf).unwrap_or_else(default_policy_path);
+    if !p.exists() {
+        if required || path.is_some() {
+            anyhow::bail!("policy file {} does not exist (train one with `pgcem train` or pass --policy)", p.display());
+        }
+        return Ok(None);
+    }
+    let prior = load_prior(&p).with_context(|| format!("loading policy {}", p.display()))?;
+    Ok(Some(Arc::new(prior)))
+}
+
+/// `pgcem episode`.
+pub fn cmd_episode(a: &EpisodeArgs) -> Result<()> {
+    let mut cfg = load_config(a.config.as_deref())?;
+    apply_episode_overrides(&mut cfg, a)?;
+    let object: ObjectSpec = a.object.parse().expect("infallible");
+    let condition: Condition = a.condition.parse()?;
+    let nominal = Arc::new(PushModel::load(&object).with_context(|| format!("loading the {object} scene"))?);
+    let needs_prior = cfg.planner.controller != crate::config::ControllerKind::Cem;
+    let prior = load_policy_opt(a.policy.as_deref(), needs_prior)?;
+    let seed = cfg.episode.seed;
+    let out = a.out.clone().unwrap_or_else(|| {
+        PathBuf::from("runs").join(format!("{}-{}-{}-s{seed}", cfg.planner.controller, object, condition.as_str()))
+    });
+    let target_sampling = if a.near_boundary {
+        TargetSampling::NearBoundary { workspace: cfg.cost_params().workspace, inside: 0.05, outside: 0.02 }
+    } else {
+        TargetSampling::Standard
+    };
+    let setup = EpisodeSetup {
+        config: cfg.clone(),
+        object,
+        condition,
+        seed,
+        target_sampling,
+        out_dir: Some(out.clone()),
+        log_samples: a.log_samples,
+    };
+    let mut backend = make_backend(&cfg, a, &nominal, prior.clone())?;
+    let s = run_episode(&setup, &nominal, prior, backend.as_mut())?;
+    println!(
+        "{} on {} ({}, D={}, {}): success={} final pos err {:.3} m, ori err {:.1} deg, total cost {:.1}, plan step median {:.1} ms (p99 {:.1}), overhead {:.2}%",
+        s.controller,
+        s.object,
+        s.condition,
+        s.domains,
+        s.backend,
+        s.success,
+        s.final_pos_err_m,
+        s.final_ori_err_deg,
+        s.total_cost,
+        s.plan_ms_median,
+        s.plan_ms_p99,
+        s.ipc_overhead_pct
+    );
+    println!("summary: {}", out.join("summary.json").display());
+    println!("mcap:    {}", out.join("plan.mcap").display());
+    Ok(())
+}
+
+/// The rollout backend named by the config.
+pub fn make_backend(
+    cfg: &PlannerConfig,
+    a: &EpisodeArgs,
+    nominal: &Arc<PushModel>,
+    prior: Option<Arc<dyn Prior>>,
+) -> Result<Box<dyn RolloutBackend>> {
+    match cfg.runtime.backend {
+        crate::config::BackendKind::InProcess => {
+            Ok(Box::new(InProcessBackend::new(nominal.clone(), prior, a.threads).map_err(|e| anyhow::anyhow!("{e}"))?))
+        }
+        other => anyhow::bail!("backend '{other}' is not available in this build"),
+    }
+}
+
+fn scene(object: &str) -> Result<Arc<PushModel>> {
+    let object: ObjectSpec = object.parse().expect("infallible");
+    Ok(Arc::new(PushModel::load(&object).with_context(|| format!("loading the {object} scene"))?))
+}
+
+/// A policy for benchmarks: the given or shipped one, else a freshly initialised
+/// network of the shipped architecture (inference cost does not depend on the weights).
+fn bench_prior(path: Option<&Path>) -> Result<(Arc<dyn Prior>, String)> {
+    if let Some(p) = load_policy_opt(path, false)? {
+        return Ok((p, "trained".into()));
+    }
+    use pgcem_worker::policy::gaussian::{HeadConfig, ObsNormaliser};
+    use pgcem_worker::policy::mlp::Mlp;
+    use pgcem_worker::task::observation::OBS_DIM;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let act = pgcem_protocol::ACTION_DIM;
+    let mlp = Mlp::init(&[OBS_DIM, 64, 64, 64, 64, 2 * act], 0.01, &mut rng).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let p = pgcem_worker::policy::GaussianPolicy::new(mlp, ObsNormaliser::identity(OBS_DIM), HeadConfig::new(act))
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok((Arc::new(p), "untrained 4x64 (same architecture)".into()))
+}
+
+/// `pgcem bench-rollout`.
+pub fn cmd_bench_rollout(a: &BenchRolloutArgs) -> Result<()> {
+    let pm = scene(&a.object)?;
+    let x0 = pgcem_worker::task::scripted::pushing_state(pm.clone());
+    let cost = PlannerConfig::default().cost_params();
+    let (prior, kind) = bench_prior(a.policy.as_deref())?;
+    let r = pgcem_worker::bench::bench_rollout(pm, &x0, a.n, a.horizon, a.threads, a.repeats, Some(prior.as_ref()), &cost)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    if a.json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        println!("rollout benchmark: N={} T={} ({} physics steps each), {} threads, median of {} repeats", r.n_samples, r.horizon, r.horizon * 4, r.threads, r.repeats);
+        println!("  raw mj_step, 1 thread      {:>12.0} steps/s", r.raw_steps_per_s_1thread);
+        println!("  raw mj_step, all threads   {:>12.0} steps/s", r.raw_steps_per_s_all_cores);
+        println!("  engine, no policy          {:>12.0} steps/s   ratio {:.3}", r.engine_steps_per_s, r.ratio);
+        if let (Some(w), Some(rw)) = (r.engine_with_policy_steps_per_s, r.ratio_with_policy) {
+            println!("  engine, with policy ({kind}) {:>8.0} steps/s   ratio {:.3}", w, rw);
+        }
+    }
+    Ok(())
+}
+
+/// `pgcem bench-policy`: one batched inference of N observations against the
+/// physics of one control step for N samples, both on one thread.
+pub fn cmd_bench_policy(a: &BenchPolicyArgs) -> Result<()> {
+    let pm = scene("prism")?;
+    let x0 = pgcem_worker::task::scripted::pushing_state(pm.clone());
+    let cost = PlannerConfig::default().cost_params();
+    let (prior, kind) = bench_prior(a.policy.as_deref())?;
+    let engine = pgcem_worker::rollout::RolloutEngine::new(1).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let controls = vec![0.1f32; a.n * pgcem_protocol::ACTION_DIM];
+    let mut out = Vec::new();
+    let mut phys = Vec::new();
+    for _ in 0..a.repeats.max(1) {
+        let t0 = std::time::Instant::now();
+        engine.rollout(&pm, &x0, &controls, a.n, 1, None, &cost, &mut out).map_err(|e| anyhow::anyhow!("{e}"))?;
+        phys.push(t0.elapsed().as_secs_f64());
+    }
+    phys.sort_by(|x, y| x.total_cmp(y));
+    let physics_s = phys[phys.len() / 2];
+    let inference_s = pgcem_worker::policy::time_inference(prior.as_ref(), a.n, a.repeats.max(1));
+    let ratio = inference_s / physics_s;
+    if a.json {
+        println!("{}", serde_json::json!({"n": a.n, "policy": kind, "inference_s": inference_s, "physics_s": physics_s, "ratio": ratio}));
+    } else {
+        println!("policy inference ({kind}) for {} observations: {:.1} us", a.n, inference_s * 1e6);
+        println!("physics of one control step for {} samples:   {:.1} us", a.n, physics_s * 1e6);
+        println!("ratio inference / physics: {:.3} (target <= 0.15)", ratio);
+    }
+    Ok(())
+}

@@ -1,0 +1,276 @@
+//! One closed-loop push episode: at each 0.02 s control step take x0 from the
+//! plant, plan with the chosen controller on a rollout backend, apply u0, step
+//! the plant; record the paper's metrics, log every plan step to MCAP.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use pgcem_protocol::{CostParams, DomainParams, ACTION_DIM};
+use pgcem_worker::assets::ObjectSpec;
+use pgcem_worker::policy::Prior;
+use pgcem_worker::task::cost::{constraint, is_success, orientation_error, position_error, stage_cost};
+use pgcem_worker::task::observation::OBS_DIM;
+use pgcem_worker::task::sampling::{sample_episode, EpisodeInit, TargetSampling};
+use pgcem_worker::task::sim::PushSim;
+use pgcem_worker::task::{PushModel, CONTROL_DT};
+
+use crate::backend::RolloutBackend;
+use crate::config::PlannerConfig;
+use crate::controller::{build_controller, PlanContext};
+use crate::mcap_log::{McapLogger, StepRecord};
+use crate::summary::EpisodeSummary;
+
+/// Plant perturbations of Table V (the planner keeps its own model).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Condition {
+    Nominal,
+    Light,
+    Heavy,
+    Slippery,
+    Sticky,
+    LightSlippery,
+}
+
+impl Condition {
+    pub const ALL: [Condition; 6] = [
+        Condition::Nominal,
+        Condition::Light,
+        Condition::Heavy,
+        Condition::Slippery,
+        Condition::Sticky,
+        Condition::LightSlippery,
+    ];
+
+    /// Table V: mass and friction scales of the plant.
+    pub fn params(self) -> DomainParams {
+        let (m, f) = match self {
+            Condition::Nominal => (1.0, 1.0),
+            Condition::Light => (0.5, 1.0),
+            Condition::Heavy => (2.0, 1.0),
+            Condition::Slippery => (1.0, 0.3),
+            Condition::Sticky => (1.0, 2.0),
+            Condition::LightSlippery => (0.5, 0.5),
+        };
+        DomainParams { mass_scale: m, friction_scale: f }
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Condition::Nominal => "nominal",
+            Condition::Light => "light",
+            Condition::Heavy => "heavy",
+            Condition::Slippery => "slippery",
+            Condition::Sticky => "sticky",
+            Condition::LightSlippery => "light-slippery",
+        }
+    }
+}
+
+impl std::str::FromStr for Condition {
+    type Err = anyhow::Error;
+    fn from_str(s: &str) -> Result<Self> {
+        Condition::ALL
+            .into_iter()
+            .find(|c| c.as_str() == s)
+            .with_context(|| format!("unknown condition '{s}' (expected nominal, light, heavy, slippery, sticky, light-slippery)"))
+    }
+}
+
+/// Everything that defines one episode besides the backend.
+#[derive(Clone, Debug)]
+pub struct EpisodeSetup {
+    pub config: PlannerConfig,
+    pub object: ObjectSpec,
+    pub condition: Condition,
+    pub seed: u64,
+    pub target_sampling: TargetSampling,
+    /// Folder for `summary.json` and `plan.mcap`; `None` writes nothing.
+    pub out_dir: Option<PathBuf>,
+    pub log_samples: bool,
+}
+
+/// Seconds between trace samples in the summary.
+pub const TRACE_DT: f64 = 0.1;
+
+/// The poses an episode starts from: a function of the seed alone, so every
+/// controller faces the same initial and target poses.
+pub fn episode_init(seed: u64, sampling: &TargetSampling) -> EpisodeInit {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    sample_episode(&mut rng, sampling)
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    let pos = q * (sorted.len() - 1) as f64;
+    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+    sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
+}
+
+/// Runs one episode on `backend`. `nominal` is the planner's scene; the plant is
+/// a copy perturbed by `setup.condition`.
+pub fn run_episode(
+    setup: &EpisodeSetup,
+    nominal: &Arc<PushModel>,
+    prior: Option<Arc<dyn Prior>>,
+    backend: &mut dyn RolloutBackend,
+) -> Result<EpisodeSummary> {
+    let cfg = &setup.config;
+    let cost: CostParams = cfg.cost_params();
+    let mut controller = build_controller(cfg, setup.seed);
+    controller.reset(setup.seed);
+    if controller.uses_prior() && prior.is_none() {
+        bail!("controller '{}' needs a policy (--policy FILE)", cfg.planner.controller);
+    }
+    let plant_model = Arc::new(nominal.with_domain(&setup.condition.params()).context("building the plant model")?);
+    let mut plant = PushSim::new(plant_model);
+    let init = episode_init(setup.seed, &setup.target_sampling);
+    plant.reset(&init);
+
+    let mut logger = match &setup.out_dir {
+        Some(dir) => {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            let opts = crate::mcap_log::LogOptions { log_samples: setup.log_samples, ..Default::default() };
+            Some(McapLogger::create_with(dir.join("plan.mcap"), opts).context("creating plan.mcap")?)
+        }
+        None => None,
+    };
+
+    let steps = (cfg.episode.duration_s / CONTROL_DT).round() as u64;
+    let trace_every = (TRACE_DT / CONTROL_DT).round() as u64;
+    let wall0 = Instant::now();
+    let (mut total_cost, mut violations, mut first_success) = (0.0, 0u64, None);
+    let (mut plan_ms, mut overhead_s, mut plan_s_sum) = (Vec::new(), 0.0, 0.0);
+    let (mut pos_trace, mut ori_trace) = (Vec::new(), Vec::new());
+    let mut lost: Vec<usize> = Vec::new();
+    let mut obs = [0f32; OBS_DIM];
+    let (mut mean, mut inv_var) = ([0f32; ACTION_DIM], [0f32; ACTION_DIM]);
+    for step in 0..steps {
+        let p = plant.poses();
+        if step % trace_every == 0 {
+            pos_trace.push(position_error(&p));
+            ori_trace.push(orientation_error(&p.obj_quat, &p.target_quat).to_degrees());
+        }
+        let x0 = plant.state();
+        let prior_action = prior.as_ref().map(|pr| {
+            plant.observe(&mut obs);
+            pr.eval_batch(&obs, 1, &mut mean, &mut inv_var);
+            mean
+        });
+        let t0 = Instant::now();
+        let out = controller
+            .plan(&PlanContext { step, x0: &x0, prior_action }, backend)
+            .with_context(|| format!("plan step {step}"))?;
+        let dt = t0.elapsed().as_secs_f64();
+        plan_ms.push(dt * 1e3);
+        plan_s_sum += dt;
+        let st = &out.stats;
+        let compute: Vec<f64> = st.domains.iter().map(|d| d.compute_s).collect();
+        let busy = if backend.concurrent_domains() {
+            compute.iter().cloned().fold(0.0, f64::max)
+        } else {
+            compute.iter().sum()
+        };
+        let step_overhead = (st.backend_s - busy).max(0.0);
+        overhead_s += step_overhead;
+        for &d in &st.lost_domains {
+            if !lost.contains(&d) {
+                tracing::warn!("domain {d} lost at plan step {step}; continuing with the remaining domains");
+                lost.push(d);
+            }
+        }
+        let action: [f64; ACTION_DIM] = std::array::from_fn(|k| out.action[k] as f64);
+        if !plant.step(&action) {
+            bail!("the plant simulation diverged at t = {:.2} s", plant.time());
+        }
+        let p = plant.poses();
+        total_cost += stage_cost(&p, &cost);
+        let viol = constraint(&p, &cost.workspace) > 0.0;
+        violations += viol as u64;
+        if first_success.is_none() && is_success(&p) {
+            first_success = Some(plant.time());
+        }
+        if let Some(log) = logger.as_mut() {
+            let rec = StepRecord {
+                t_s: plant.time(),
+                step,
+                object_pos: p.obj_pos,
+                object_quat: p.obj_quat,
+                target_pos: p.target_pos,
+                target_quat: p.target_quat,
+                gripper_pos: p.grip_pos,
+                control: action,
+                policy_mean: prior_action.map(|m| m.map(|v| v as f64)),
+                mean_residual: if controller.uses_prior() && st.iterations > 0 {
+                    Some(st.mean_u0.map(|v| v as f64))
+                } else {
+                    None
+                },
+                mean_sigma: st.mean_sigma,
+                elite_mean_cost: st.elite_mean_cost,
+                best_cost: st.best_cost,
+                median_cost: st.median_cost,
+                domain_cost_mean: st.domains.iter().map(|d| d.cost_mean).collect(),
+                domain_cost_min: st.domains.iter().map(|d| d.cost_min).collect(),
+                feasible_count: st.feasible as u32,
+                sample_count: st.n_samples as u32,
+                domain_compute_ms: compute.iter().map(|c| c * 1e3).collect(),
+                domain_worker_pid: st.domains.iter().map(|d| d.worker_pid).collect(),
+                ipc_ms: step_overhead * 1e3,
+                plan_ms: dt * 1e3,
+                pos_err_m: position_error(&p),
+                ori_err_deg: orientation_error(&p.obj_quat, &p.target_quat).to_degrees(),
+                violation: viol,
+            };
+            log.log_step(&rec).context("writing plan.mcap")?;
+        }
+    }
+    let p = plant.poses();
+    let mut sorted = plan_ms.clone();
+    sorted.sort_by(|a, b| a.total_cmp(b));
+    let summary = EpisodeSummary {
+        controller: cfg.planner.controller.to_string(),
+        object: setup.object.label(),
+        condition: setup.condition.as_str().into(),
+        domains: cfg.randomization.domains,
+        risk: cfg.randomization.risk.to_string(),
+        backend: backend.name().into(),
+        seed: setup.seed,
+        success: is_success(&p),
+        final_pos_err_m: position_error(&p),
+        final_ori_err_deg: orientation_error(&p.obj_quat, &p.target_quat).to_degrees(),
+        total_cost,
+        time_to_success_s: first_success,
+        violation_pct: if steps > 0 { 100.0 * violations as f64 / steps as f64 } else { 0.0 },
+        plan_steps: steps,
+        plan_ms_median: percentile(&sorted, 0.5),
+        plan_ms_p99: percentile(&sorted, 0.99),
+        ipc_overhead_pct: if plan_s_sum > 0.0 { 100.0 * overhead_s / plan_s_sum } else { 0.0 },
+        duration_s: plant.time(),
+        lost_domains: lost,
+        pos_err_trace: pos_trace,
+        ori_err_trace: ori_trace,
+        trace_dt_s: TRACE_DT,
+        initial_pose: init.object,
+        target_pose: init.target,
+        wall_s: wall0.elapsed().as_secs_f64(),
+    };
+    if let Some(log) = logger.as_mut() {
+        log.log_summary(&summary).context("writing plan.mcap")?;
+        log.finish().context("finishing plan.mcap")?;
+    }
+    if let Some(dir) = &setup.out_dir {
+        let path = dir.join("summary.json");
+        std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(summary)
+}

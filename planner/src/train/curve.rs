@@ -1,0 +1,177 @@
+//! The learning curve: one CSV row per PPO iteration, and a PNG plot of it.
+
+use anyhow::{bail, Context, Result};
+use std::io::Write;
+use std::path::Path;
+
+/// One iteration of training. Times are cumulative seconds since the run began
+/// (across resumes); returns and success rates are over the episodes that ended in
+/// this iteration (NaN when none did).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CurveRow {
+    pub iteration: u64,
+    pub env_steps: u64,
+    pub wall_s: f64,
+    pub mean_return: f64,
+    pub success_rate: f64,
+    pub episodes: u64,
+    /// Time inside `VecEnv::step`.
+    pub physics_s: f64,
+    /// Time in policy inference during rollouts.
+    pub inference_s: f64,
+    /// Time in the PPO update (normalisation, value targets, GAE, SGD epochs).
+    pub update_s: f64,
+    pub policy_loss: f64,
+    pub value_loss: f64,
+    pub entropy: f64,
+    pub approx_kl: f64,
+    pub clip_frac: f64,
+    pub grad_norm: f64,
+}
+
+/// The CSV header, in [`CurveRow`] field order.
+pub const CSV_HEADER: &str = "iteration,env_steps,wall_s,mean_return,success_rate,episodes,physics_s,inference_s,update_s,policy_loss,value_loss,entropy,approx_kl,clip_frac,grad_norm";
+
+impl CurveRow {
+    pub fn to_csv(&self) -> String {
+        format!(
+            "{},{},{:.6},{},{},{},{:.6},{:.6},{:.6},{},{},{},{},{},{}",
+            self.iteration,
+            self.env_steps,
+            self.wall_s,
+            self.mean_return,
+            self.success_rate,
+            self.episodes,
+            self.physics_s,
+            self.inference_s,
+            self.update_s,
+            self.policy_loss,
+            self.value_loss,
+            self.entropy,
+            self.approx_kl,
+            self.clip_frac,
+            self.grad_norm
+        )
+    }
+
+    pub fn from_csv(line: &str) -> Result<Self> {
+        let f: Vec<&str> = line.trim().split(',').collect();
+        if f.len() != 15 {
+            bail!("expected 15 fields, got {}", f.len());
+        }
+        let u = |i: usize| f[i].parse::<u64>().with_context(|| format!("field {} '{}'", i + 1, f[i]));
+        let x = |i: usize| f[i].parse::<f64>().with_context(|| format!("field {} '{}'", i + 1, f[i]));
+        Ok(Self {
+            iteration: u(0)?,
+            env_steps: u(1)?,
+            wall_s: x(2)?,
+            mean_return: x(3)?,
+            success_rate: x(4)?,
+            episodes: u(5)?,
+            physics_s: x(6)?,
+            inference_s: x(7)?,
+            update_s: x(8)?,
+            policy_loss: x(9)?,
+            value_loss: x(10)?,
+            entropy: x(11)?,
+            approx_kl: x(12)?,
+            clip_frac: x(13)?,
+            grad_norm: x(14)?,
+        })
+    }
+}
+
+/// Reads a curve CSV written by [`write_csv`] / [`append_csv`].
+pub fn read_csv(path: &Path) -> Result<Vec<CurveRow>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading learning curve {}", path.display()))?;
+    let mut lines = text.lines();
+    match lines.next() {
+        Some(h) if h.trim() == CSV_HEADER => {}
+        _ => bail!("{}: missing or unexpected CSV header", path.display()),
+    }
+    lines
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| CurveRow::from_csv(l).with_context(|| format!("{} line {}", path.display(), i + 2)))
+        .collect()
+}
+
+/// Writes the header and `rows`, replacing the file.
+pub fn write_csv(path: &Path, rows: &[CurveRow]) -> Result<()> {
+    let mut text = String::from(CSV_HEADER);
+    text.push('\n');
+    for r in rows {
+        text.push_str(&r.to_csv());
+        text.push('\n');
+    }
+    std::fs::write(path, text).with_context(|| format!("writing learning curve {}", path.display()))
+}
+
+/// Appends one row.
+pub fn append_csv(path: &Path, row: &CurveRow) -> Result<()> {
+    let mut f = std::fs::OpenOptions::new()
+        .append(true)
+        .open(path)
+        .with_context(|| format!("opening learning curve {}", path.display()))?;
+    writeln!(f, "{}", row.to_csv()).with_context(|| format!("appending to {}", path.display()))
+}
+
+/// Plots mean return and success rate against env steps into a PNG.
+pub fn plot_png(rows: &[CurveRow], path: &Path) -> Result<()> {
+    use plotters::prelude::*;
+    let pts = |f: fn(&CurveRow) -> f64| -> Vec<(f64, f64)> {
+        rows.iter().map(|r| (r.env_steps as f64, f(r))).filter(|p| p.1.is_finite()).collect()
+    };
+    let returns = pts(|r| r.mean_return);
+    let success = pts(|r| 100.0 * r.success_rate);
+    let x_max = rows.iter().map(|r| r.env_steps as f64).fold(1.0, f64::max);
+    let (lo, hi) = returns.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    let (lo, hi) = if lo.is_finite() { (lo, hi) } else { (0.0, 1.0) };
+    let pad = ((hi - lo) * 0.05).max(1e-6);
+
+    let root = BitMapBackend::new(path, (900, 700)).into_drawing_area();
+    let draw = || -> Result<(), Box<dyn std::error::Error + '_>> {
+        root.fill(&WHITE)?;
+        let (top, bottom) = root.split_vertically(350);
+        let mut c = ChartBuilder::on(&top)
+            .caption("PPO learning curve: mean episode return", ("sans-serif", 20))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..x_max, (lo - pad)..(hi + pad))?;
+        c.configure_mesh().x_desc("env steps").y_desc("mean return").draw()?;
+        c.draw_series(LineSeries::new(returns.iter().copied(), &BLUE))?;
+        let mut c = ChartBuilder::on(&bottom)
+            .caption("success rate", ("sans-serif", 20))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..x_max, 0.0..100.0)?;
+        c.configure_mesh().x_desc("env steps").y_desc("success %").draw()?;
+        c.draw_series(LineSeries::new(success.iter().copied(), &RED))?;
+        root.present()?;
+        Ok(())
+    };
+    draw().map_err(|e| anyhow::anyhow!("plotting {}: {e}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn csv_round_trips_including_nan() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("c.csv");
+        let a = CurveRow { iteration: 1, env_steps: 640, wall_s: 1.5, mean_return: -3.25, success_rate: 0.5, episodes: 4, ..Default::default() };
+        let b = CurveRow { iteration: 2, env_steps: 1280, mean_return: f64::NAN, success_rate: f64::NAN, ..a };
+        write_csv(&p, &[a]).unwrap();
+        append_csv(&p, &b).unwrap();
+        let rows = read_csv(&p).unwrap();
+        assert_eq!(rows.len(), 2);
+        assert_eq!(rows[0], a);
+        assert!(rows[1].mean_return.is_nan() && rows[1].env_steps == 1280);
+        std::fs::write(&p, "x,y\n1,2\n").unwrap();
+        assert!(read_csv(&p).unwrap_err().to_string().contains("unexpected CSV header"));
+    }
+}

@@ -1,0 +1,586 @@
+//! Proximal Policy Optimisation (Schulman et al. 2017) for the tanh-squashed
+//! Gaussian prior, on any [`VecEnv`].
+//!
+//! One iteration:
+//! 1. roll out `unroll_length` steps of every env with the current policy and the
+//!    current frozen observation normaliser (storing raw observations, pre-squash
+//!    actions `u` and their behaviour log-probs);
+//! 2. merge the rollout's observations into the running statistics and refresh the
+//!    normaliser (as Brax does: the networks are then trained on, and saved with, the
+//!    statistics that include the latest data);
+//! 3. value targets and advantages by GAE ([`gae`]) with the value net on the
+//!    re-normalised observations; truncated episodes bootstrap from their final
+//!    observation, terminated ones from 0;
+//! 4. `num_epochs` passes of `num_minibatches` shuffled minibatches: loss and
+//!    gradient ([`minibatch_grad`]), global gradient-norm clipping over both
+//!    networks, one Adam step per network.
+//!
+//! The physics time (inside `VecEnv::step`), rollout inference time and update time
+//! are measured separately and written to the learning curve.
+
+use super::adam::Adam;
+use super::checkpoint::{layer_sizes, Progress, TrainerState};
+use super::curve::{self, CurveRow};
+use super::env::{Done, StepOut, VecEnv};
+use super::gae::gae;
+use super::loss::{clip_global_norm, minibatch_grad, AdvNorm, ChunkScratch, LossCoefs, LossStats, Nets, Samples};
+use super::stats::RunningStats;
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use pgcem_worker::policy::gaussian::{split_head, HeadConfig, ObsNormaliser};
+use pgcem_worker::policy::io::{self, TrainingInfo};
+use pgcem_worker::policy::mlp::{Mlp, Workspace};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// PPO hyperparameters. Defaults follow MuJoCo Playground's Brax PPO for
+/// `PandaRobotiqPushCube` where that fits a 2-core CPU (policy 4 x 64 swish,
+/// tanh-normal head, discount 0.994, entropy 1e-2, observation normalisation), and are
+/// scaled down where it does not: a 4 x 64 value net instead of 5 x 256, 4 epochs
+/// instead of 8, 8 minibatches instead of 32, and lr 3e-4 for the much smaller batches.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PpoConfig {
+    /// Stop after this many environment steps (all envs together).
+    pub total_env_steps: u64,
+    /// Steps per env per iteration.
+    pub unroll_length: usize,
+    pub num_minibatches: usize,
+    pub num_epochs: usize,
+    pub discount: f32,
+    pub gae_lambda: f32,
+    /// PPO clip range epsilon.
+    pub clip_eps: f32,
+    pub entropy_coef: f32,
+    pub value_coef: f32,
+    pub learning_rate: f32,
+    /// Global L2 norm bound of the joint (policy + value) gradient.
+    pub max_grad_norm: f32,
+    /// Rewards are multiplied by this before GAE.
+    pub reward_scaling: f32,
+    pub normalize_advantage: bool,
+    pub policy_hidden: Vec<usize>,
+    pub value_hidden: Vec<usize>,
+    /// Initial pre-squash standard deviation of the policy.
+    pub init_std: f32,
+    pub log_std_min: f32,
+    pub log_std_max: f32,
+    /// `Sigma_pi` variance floor stored with the policy (see `squashed_moments`).
+    pub var_floor: f32,
+    pub seed: u64,
+    /// Wall-clock minutes between checkpoints (one is always written at the end).
+    pub checkpoint_minutes: f64,
+    /// Optional wall-clock budget in seconds for this invocation.
+    pub max_wall_s: Option<f64>,
+    /// Rows per parallel gradient chunk (fixed, so results do not depend on threads).
+    pub update_chunk: usize,
+    pub show_progress: bool,
+    /// Written into the policy file's metadata.
+    pub observation_layout: String,
+    /// Written into the policy file's metadata (e.g. a git revision).
+    pub training_revision: String,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        Self {
+            total_env_steps: 20_000_000,
+            unroll_length: 64,
+            num_minibatches: 8,
+            num_epochs: 4,
+            discount: 0.994,
+            gae_lambda: 0.95,
+            clip_eps: 0.3,
+            entropy_coef: 1e-2,
+            value_coef: 0.5,
+            learning_rate: 3e-4,
+            max_grad_norm: 1.0,
+            reward_scaling: 1.0,
+            normalize_advantage: true,
+            policy_hidden: vec![64; 4],
+            value_hidden: vec![64; 4],
+            init_std: 0.6,
+            log_std_min: -5.0,
+            log_std_max: 1.0,
+            var_floor: 1e-3,
+            seed: 0,
+            checkpoint_minutes: 10.0,
+            max_wall_s: None,
+            update_chunk: 64,
+            show_progress: true,
+            observation_layout: io::PLAYGROUND_PUSH_48.into(),
+            training_revision: concat!("pgcem-planner ", env!("CARGO_PKG_VERSION")).into(),
+        }
+    }
+}
+
+impl PpoConfig {
+    /// Checks the values and their fit to an env with `num_envs` envs.
+    pub fn validate(&self, num_envs: usize) -> Result<()> {
+        let samples = self.unroll_length * num_envs;
+        let checks: [(bool, String); 9] = [
+            (num_envs > 0, "the environment has no envs".into()),
+            (self.unroll_length > 0 && self.num_epochs > 0 && self.num_minibatches > 0, "unroll_length, num_epochs and num_minibatches must be positive".into()),
+            (samples >= self.num_minibatches, format!("unroll_length * num_envs = {samples} is smaller than num_minibatches = {}", self.num_minibatches)),
+            (self.discount > 0.0 && self.discount <= 1.0, format!("discount {} is not in (0, 1]", self.discount)),
+            ((0.0..=1.0).contains(&self.gae_lambda), format!("gae_lambda {} is not in [0, 1]", self.gae_lambda)),
+            (self.clip_eps > 0.0 && self.learning_rate > 0.0 && self.max_grad_norm > 0.0, "clip_eps, learning_rate and max_grad_norm must be positive".into()),
+            (self.init_std > 0.0 && self.init_std.ln() > self.log_std_min && self.init_std.ln() < self.log_std_max, format!("init_std {} is not inside exp([log_std_min, log_std_max])", self.init_std)),
+            (!self.policy_hidden.contains(&0) && !self.value_hidden.contains(&0), "hidden layer sizes must be positive".into()),
+            (self.update_chunk > 0 && self.checkpoint_minutes > 0.0, "update_chunk and checkpoint_minutes must be positive".into()),
+        ];
+        for (ok, msg) in checks {
+            if !ok {
+                bail!("invalid PPO config: {msg}");
+            }
+        }
+        Ok(())
+    }
+
+    fn head(&self, act_dim: usize) -> HeadConfig {
+        HeadConfig { act_dim, log_std_min: self.log_std_min, log_std_max: self.log_std_max, var_floor: self.var_floor }
+    }
+
+    fn coefs(&self) -> LossCoefs {
+        LossCoefs { clip_eps: self.clip_eps, entropy_coef: self.entropy_coef, value_coef: self.value_coef }
+    }
+}
+
+/// What a training run produced.
+#[derive(Debug, Clone)]
+pub struct TrainReport {
+    pub iterations: u64,
+    pub env_steps: u64,
+    /// Cumulative seconds over all invocations of the run.
+    pub wall_s: f64,
+    pub physics_s: f64,
+    pub inference_s: f64,
+    pub update_s: f64,
+    /// Iteration the run resumed from, if it did.
+    pub resumed_from: Option<u64>,
+    /// The whole learning curve (earlier invocations included).
+    pub curve: Vec<CurveRow>,
+    /// `out_dir/policy.safetensors`: the final policy.
+    pub policy_path: PathBuf,
+    pub checkpoint_dir: PathBuf,
+    pub curve_csv: PathBuf,
+    /// `None` when plotting failed (the reason is in `plot_error`).
+    pub curve_png: Option<PathBuf>,
+    pub plot_error: Option<String>,
+}
+
+impl TrainReport {
+    /// Mean return of the first iteration that finished an episode.
+    pub fn first_mean_return(&self) -> Option<f64> {
+        self.curve.iter().map(|r| r.mean_return).find(|v| v.is_finite())
+    }
+    /// Mean of the episode returns over the last `n` iterations that finished episodes
+    /// (weighted by episode count).
+    pub fn last_mean_return(&self, n: usize) -> Option<f64> {
+        let rows: Vec<&CurveRow> = self.curve.iter().rev().filter(|r| r.episodes > 0).take(n).collect();
+        let eps: u64 = rows.iter().map(|r| r.episodes).sum();
+        (eps > 0).then(|| rows.iter().map(|r| r.mean_return * r.episodes as f64).sum::<f64>() / eps as f64)
+    }
+}
+
+/// Files of a run under its output folder.
+struct RunPaths {
+    policy: PathBuf,
+    checkpoint: PathBuf,
+    csv: PathBuf,
+    png: PathBuf,
+}
+
+impl RunPaths {
+    fn new(out: &Path) -> Self {
+        Self {
+            policy: out.join("policy.safetensors"),
+            checkpoint: out.join("checkpoint"),
+            csv: out.join("learning_curve.csv"),
+            png: out.join("learning_curve.png"),
+        }
+    }
+}
+
+/// Preallocated rollout storage, time-major (`t * num_envs + e`).
+struct Rollout {
+    n: usize,
+    t_len: usize,
+    d: usize,
+    a: usize,
+    /// `(T + 1) x N x D` raw observations; row block `T` is the bootstrap observation.
+    raw_obs: Vec<f32>,
+    /// `T x N x D` raw last observations of episodes that ended at `(t, e)`.
+    raw_final: Vec<f32>,
+    /// `(T + 1) x N x D` normalised observations (filled after the rollout).
+    obs: Vec<f32>,
+    u: Vec<f32>,
+    logp: Vec<f32>,
+    rewards: Vec<f32>,
+    done: Vec<Done>,
+    /// `(T + 1) x N`.
+    values: Vec<f32>,
+    next_values: Vec<f32>,
+    adv: Vec<f32>,
+    ret: Vec<f32>,
+    // Per-step scratch.
+    step_norm: Vec<f32>,
+    actions: Vec<f32>,
+    m: Vec<f32>,
+    log_std: Vec<f32>,
+    step_rewards: Vec<f32>,
+    step_done: Vec<Done>,
+    step_success: Vec<bool>,
+    ws: Workspace,
+    // Episode bookkeeping (unscaled rewards).
+    ep_return: Vec<f64>,
+    finished_returns: Vec<f64>,
+    finished_success: Vec<bool>,
+}
+
+impl Rollout {
+    fn new(n: usize, t_len: usize, d: usize, a: usize) -> Self {
+        let z = |k: usize| vec![0.0f32; k];
+        Self {
+            n,
+            t_len,
+            d,
+            a,
+            raw_obs: z((t_len + 1) * n * d),
+            raw_final: z(t_len * n * d),
+            obs: z((t_len + 1) * n * d),
+            u: z(t_len * n * a),
+            logp: z(t_len * n),
+            rewards: z(t_len * n),
+            done: vec![Done::Running; t_len * n],
+            values: z((t_len + 1) * n),
+            next_values: z(t_len * n),
+            adv: z(t_len * n),
+            ret: z(t_len * n),
+            step_norm: z(n * d),
+            actions: z(n * a),
+            m: z(n * a),
+            log_std: z(n * a),
+            step_rewards: z(n),
+            step_done: vec![Done::Running; n],
+            step_success: vec![false; n],
+            ws: Workspace::new(),
+            ep_return: vec![0.0; n],
+            finished_returns: Vec::new(),
+            finished_success: Vec::new(),
+        }
+    }
+
+    /// Step 1: collect `T` steps. `raw_obs` block 0 must hold the current observations.
+    /// Returns (physics seconds, inference seconds).
+    fn collect<E: VecEnv>(
+        &mut self,
+        env: &mut E,
+        policy: &Mlp,
+        head: &HeadConfig,
+        norm: &ObsNormaliser,
+        reward_scaling: f32,
+        rng: &mut ChaCha8Rng,
+    ) -> (f64, f64) {
+        let (n, d, a) = (self.n, self.d, self.a);
+        let (mut physics, mut inference) = (0.0, 0.0);
+        self.finished_returns.clear();
+        self.finished_success.clear();
+        for t in 0..self.t_len {
+            let t0 = Instant::now();
+            let (cur, rest) = self.raw_obs[t * n * d..].split_at_mut(n * d);
+            norm.normalise(cur, &mut self.step_norm);
+            let out = policy.forward(&self.step_norm, n, &mut self.ws);
+            for e in 0..n {
+                let (m, ls) = (&mut self.m[e * a..(e + 1) * a], &mut self.log_std[e * a..(e + 1) * a]);
+                split_head(head, &out[e * 2 * a..(e + 1) * 2 * a], m, ls);
+                let u = &mut self.u[(t * n + e) * a..(t * n + e + 1) * a];
+                for i in 0..a {
+                    let eps: f32 = rng.sample(StandardNormal);
+                    u[i] = m[i] + ls[i].exp() * eps;
+                    self.actions[e * a + i] = u[i].tanh();
+                }
+                self.logp[t * n + e] = super::loss::gaussian_log_prob(u, m, ls);
+            }
+            inference += t0.elapsed().as_secs_f64();
+
+            let t1 = Instant::now();
+            env.step(
+                &self.actions,
+                StepOut {
+                    obs: &mut rest[..n * d],
+                    final_obs: &mut self.raw_final[t * n * d..(t + 1) * n * d],
+                    rewards: &mut self.step_rewards,
+                    done: &mut self.step_done,
+                    success: &mut self.step_success,
+                },
+            );
+            physics += t1.elapsed().as_secs_f64();
+
+            for e in 0..n {
+                let r = self.step_rewards[e];
+                self.rewards[t * n + e] = r * reward_scaling;
+                self.done[t * n + e] = self.step_done[e];
+                self.ep_return[e] += r as f64;
+                if self.step_done[e].is_done() {
+                    self.finished_returns.push(self.ep_return[e]);
+                    self.finished_success.push(self.step_success[e]);
+                    self.ep_return[e] = 0.0;
+                }
+            }
+        }
+        (physics, inference)
+    }
+
+    /// Steps 2-3 (after the statistics update): normalise, value targets, GAE.
+    fn targets(&mut self, value: &Mlp, norm: &ObsNormaliser, discount: f32, lambda: f32) {
+        let (n, d, t_len) = (self.n, self.d, self.t_len);
+        norm.normalise(&self.raw_obs, &mut self.obs);
+        forward_rows(value, &self.obs, d, &mut self.values);
+        // Truncated episodes: value of their final observation.
+        let truncated: Vec<usize> = (0..t_len * n).filter(|&i| self.done[i] == Done::Truncated).collect();
+        let mut fin = vec![0.0f32; truncated.len() * d];
+        for (k, &i) in truncated.iter().enumerate() {
+            norm.normalise(&self.raw_final[i * d..(i + 1) * d], &mut fin[k * d..(k + 1) * d]);
+        }
+        let mut fin_v = vec![0.0f32; truncated.len()];
+        forward_rows(value, &fin, d, &mut fin_v);
+        for i in 0..t_len * n {
+            self.next_values[i] = match self.done[i] {
+                Done::Running => self.values[i + n],
+                Done::Terminated => 0.0,
+                Done::Truncated => 0.0, // filled below
+            };
+        }
+        for (k, &i) in truncated.iter().enumerate() {
+            self.next_values[i] = fin_v[k];
+        }
+        gae(
+            &self.rewards,
+            &self.values[..t_len * n],
+            &self.next_values,
+            &self.done,
+            n,
+            discount,
+            lambda,
+            &mut self.adv,
+            &mut self.ret,
+        );
+    }
+}
+
+/// Single-output network over many rows, in parallel chunks (row-independent, so
+/// deterministic whatever the thread count).
+fn forward_rows(net: &Mlp, x: &[f32], d: usize, out: &mut [f32]) {
+    const ROWS: usize = 256;
+    x.par_chunks(ROWS * d).zip(out.par_chunks_mut(ROWS)).for_each_init(Workspace::new, |ws, (xc, oc)| {
+        oc.copy_from_slice(net.forward(xc, oc.len(), ws));
+    });
+}
+
+/// A fresh state: LeCun-uniform networks (policy output layer scaled by 0.01 so the
+/// initial mean is near 0), log-std head bias set to `ln(init_std)`.
+fn fresh_state(cfg: &PpoConfig, obs_dim: usize, act_dim: usize) -> Result<TrainerState> {
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let head = cfg.head(act_dim);
+    head.validate()?;
+    let mut policy = Mlp::init(&layer_sizes(obs_dim, &cfg.policy_hidden, 2 * act_dim), 0.01, &mut rng)?;
+    let bias = policy.bias_range(policy.num_layers() - 1);
+    let raw = head.raw_for_log_std(cfg.init_std.ln());
+    for b in &mut policy.params_mut()[bias.start + act_dim..bias.end] {
+        *b = raw;
+    }
+    let value = Mlp::init(&layer_sizes(obs_dim, &cfg.value_hidden, 1), 1.0, &mut rng)?;
+    Ok(TrainerState {
+        policy_adam: Adam::new(policy.num_params(), cfg.learning_rate),
+        value_adam: Adam::new(value.num_params(), cfg.learning_rate),
+        policy,
+        value,
+        head,
+        stats: RunningStats::new(obs_dim),
+        rng,
+        progress: Progress::default(),
+    })
+}
+
+/// Env reset seed for a (re)start at `iteration`.
+fn reset_seed(seed: u64, iteration: u64) -> u64 {
+    seed ^ iteration.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+}
+
+/// Trains the prior with PPO on `env`, writing under `out_dir`:
+/// `policy.safetensors` (final policy), `checkpoint/` (every `checkpoint_minutes` and
+/// at the end), `learning_curve.csv` and `learning_curve.png`. With `resume` the run
+/// continues from `out_dir/checkpoint` (networks, optimiser, normaliser statistics,
+/// RNG position and counters); the envs are reset with a seed derived from the
+/// config seed and the iteration, so a resumed run is reproducible but not
+/// bit-identical to an uninterrupted one.
+pub fn train<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resume: bool) -> Result<TrainReport> {
+    let (n, d, a) = (env.num_envs(), env.obs_dim(), env.act_dim());
+    cfg.validate(n)?;
+    std::fs::create_dir_all(out_dir).with_context(|| format!("creating output folder {}", out_dir.display()))?;
+    let paths = RunPaths::new(out_dir);
+
+    let mut st = if resume {
+        TrainerState::load(&paths.checkpoint, cfg, d, a)?
+    } else {
+        fresh_state(cfg, d, a)?
+    };
+    for adam in [&mut st.policy_adam, &mut st.value_adam] {
+        adam.lr = cfg.learning_rate;
+    }
+    let resumed_from = resume.then_some(st.progress.iteration);
+    let mut rows = if resume && paths.csv.exists() {
+        let mut rows = curve::read_csv(&paths.csv)?;
+        rows.retain(|r| r.iteration <= st.progress.iteration);
+        rows
+    } else {
+        Vec::new()
+    };
+    curve::write_csv(&paths.csv, &rows)?;
+
+    let mut ro = Rollout::new(n, cfg.unroll_length, d, a);
+    env.reset(reset_seed(cfg.seed, st.progress.iteration), &mut ro.raw_obs[..n * d]);
+    let info = |st: &TrainerState| TrainingInfo {
+        observation_layout: cfg.observation_layout.clone(),
+        training_revision: cfg.training_revision.clone(),
+        seed: cfg.seed,
+        env_steps: st.progress.env_steps,
+    };
+
+    let bar = if cfg.show_progress {
+        ProgressBar::with_draw_target(Some(cfg.total_env_steps), ProgressDrawTarget::stderr())
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {human_pos}/{human_len} steps ({per_sec}) {msg}")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    bar.set_position(st.progress.env_steps.min(cfg.total_env_steps));
+
+    let coefs = cfg.coefs();
+    let samples_per_iter = cfg.unroll_length * n;
+    let mb_size = samples_per_iter / cfg.num_minibatches;
+    let mut order: Vec<usize> = (0..samples_per_iter).collect();
+    let mut chunks: Vec<ChunkScratch> = Vec::new();
+    let (mut gp, mut gv) = (vec![0.0f32; st.policy.num_params()], vec![0.0f32; st.value.num_params()]);
+    let start = Instant::now();
+    let wall0 = st.progress.wall_s;
+    let mut last_ckpt = Instant::now();
+    let mut normaliser = st.stats.normaliser();
+
+    while st.progress.env_steps < cfg.total_env_steps {
+        if cfg.max_wall_s.is_some_and(|w| start.elapsed().as_secs_f64() >= w) {
+            break;
+        }
+        // 1. Rollout.
+        let (phys, infer) = ro.collect(env, &st.policy, &st.head, &normaliser, cfg.reward_scaling, &mut st.rng);
+
+        // 2.-4. Update.
+        let t_up = Instant::now();
+        st.stats.update(&ro.raw_obs[..samples_per_iter * d]);
+        normaliser = st.stats.normaliser();
+        ro.targets(&st.value, &normaliser, cfg.discount, cfg.gae_lambda);
+        let mut sums = LossStats::default();
+        let (mut grad_norm_sum, mut steps) = (0.0f64, 0usize);
+        for _ in 0..cfg.num_epochs {
+            order.shuffle(&mut st.rng);
+            for mb in order.chunks_exact(mb_size) {
+                let norm = if cfg.normalize_advantage { AdvNorm::of(&ro.adv, mb) } else { AdvNorm::IDENTITY };
+                let nets = Nets { policy: &st.policy, value: &st.value, head: &st.head };
+                let samples = Samples { obs: &ro.obs, u: &ro.u, logp: &ro.logp, adv: &ro.adv, ret: &ro.ret };
+                let s = minibatch_grad(nets, samples, mb, norm, &coefs, cfg.update_chunk, &mut chunks, &mut gp, &mut gv);
+                let gn = clip_global_norm(&mut [&mut gp, &mut gv], cfg.max_grad_norm);
+                st.policy_adam.step(st.policy.params_mut(), &gp);
+                st.value_adam.step(st.value.params_mut(), &gv);
+                sums.add(&s);
+                grad_norm_sum += gn as f64;
+                steps += 1;
+            }
+        }
+        let update = t_up.elapsed().as_secs_f64();
+        let raw_obs_len = ro.raw_obs.len();
+        ro.raw_obs.copy_within(samples_per_iter * d..raw_obs_len, 0);
+
+        let p = &mut st.progress;
+        p.iteration += 1;
+        p.env_steps += samples_per_iter as u64;
+        p.physics_s += phys;
+        p.inference_s += infer;
+        p.update_s += update;
+        p.wall_s = wall0 + start.elapsed().as_secs_f64();
+        let eps = ro.finished_returns.len();
+        let k = 1.0 / steps.max(1) as f64;
+        let row = CurveRow {
+            iteration: p.iteration,
+            env_steps: p.env_steps,
+            wall_s: p.wall_s,
+            mean_return: mean(&ro.finished_returns),
+            success_rate: if eps == 0 { f64::NAN } else { ro.finished_success.iter().filter(|&&s| s).count() as f64 / eps as f64 },
+            episodes: eps as u64,
+            physics_s: p.physics_s,
+            inference_s: p.inference_s,
+            update_s: p.update_s,
+            policy_loss: sums.policy_loss as f64 * k,
+            value_loss: sums.value_loss as f64 * k,
+            entropy: sums.entropy as f64 * k,
+            approx_kl: sums.approx_kl as f64 * k,
+            clip_frac: sums.clip_frac as f64 * k,
+            grad_norm: grad_norm_sum * k,
+        };
+        curve::append_csv(&paths.csv, &row)?;
+        rows.push(row);
+        bar.set_position(p.env_steps.min(cfg.total_env_steps));
+        bar.set_message(format!(
+            "it {} return {:.3} success {:.1}% (physics {:.0}s, update {:.0}s)",
+            p.iteration,
+            row.mean_return,
+            100.0 * row.success_rate,
+            p.physics_s,
+            p.update_s
+        ));
+        if last_ckpt.elapsed().as_secs_f64() >= cfg.checkpoint_minutes * 60.0 {
+            st.save(&paths.checkpoint, cfg, &info(&st))?;
+            let _ = curve::plot_png(&rows, &paths.png);
+            last_ckpt = Instant::now();
+        }
+    }
+    bar.finish();
+
+    st.progress.wall_s = wall0 + start.elapsed().as_secs_f64();
+    st.save(&paths.checkpoint, cfg, &info(&st))?;
+    io::save_policy(&st.gaussian_policy()?, &info(&st), &paths.policy)?;
+    let plot_error = curve::plot_png(&rows, &paths.png).err().map(|e| format!("{e:#}"));
+    let p = st.progress;
+    Ok(TrainReport {
+        iterations: p.iteration,
+        env_steps: p.env_steps,
+        wall_s: p.wall_s,
+        physics_s: p.physics_s,
+        inference_s: p.inference_s,
+        update_s: p.update_s,
+        resumed_from,
+        curve: rows,
+        policy_path: paths.policy,
+        checkpoint_dir: paths.checkpoint,
+        curve_csv: paths.csv,
+        curve_png: plot_error.is_none().then_some(paths.png),
+        plot_error,
+    })
+}
+
+fn mean(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        f64::NAN
+    } else {
+        v.iter().sum::<f64>() / v.len() as f64
+    }
+}

@@ -1,0 +1,133 @@
+//! PPO end to end on the 2-D point mass: learning, checkpoints / resume, determinism.
+
+use pgcem_planner::train::curve::read_csv;
+use pgcem_planner::train::{train, Done, PointMass, PpoConfig, StepOut, VecEnv};
+use pgcem_worker::policy::{load_policy, Prior};
+use rand::{Rng, SeedableRng};
+use std::time::Instant;
+
+const ENVS: usize = 32;
+
+fn small_config(total_env_steps: u64) -> PpoConfig {
+    PpoConfig {
+        total_env_steps,
+        unroll_length: 25,
+        num_minibatches: 4,
+        num_epochs: 4,
+        discount: 0.95,
+        gae_lambda: 0.95,
+        clip_eps: 0.2,
+        entropy_coef: 1e-3,
+        learning_rate: 1e-3,
+        policy_hidden: vec![32, 32],
+        value_hidden: vec![32, 32],
+        init_std: 0.6,
+        seed: 5,
+        show_progress: false,
+        observation_layout: "point-mass-6".into(),
+        training_revision: "test".into(),
+        ..PpoConfig::default()
+    }
+}
+
+/// Mean episode return of uniformly random actions in [-1, 1]^2.
+fn random_policy_return(episodes_per_env: usize) -> f64 {
+    let mut env = PointMass::new(ENVS);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(99);
+    let (mut obs, mut fin) = (vec![0.0; ENVS * 6], vec![0.0; ENVS * 6]);
+    let (mut r, mut d, mut s) = (vec![0.0; ENVS], vec![Done::Running; ENVS], vec![false; ENVS]);
+    env.reset(1234, &mut obs);
+    let mut acc = vec![0.0f64; ENVS];
+    let mut returns = Vec::new();
+    let mut actions = vec![0.0f32; ENVS * 2];
+    while returns.len() < ENVS * episodes_per_env {
+        actions.iter_mut().for_each(|a| *a = rng.random_range(-1.0..1.0));
+        env.step(&actions, StepOut { obs: &mut obs, final_obs: &mut fin, rewards: &mut r, done: &mut d, success: &mut s });
+        for e in 0..ENVS {
+            acc[e] += r[e] as f64;
+            if d[e].is_done() {
+                returns.push(acc[e]);
+                acc[e] = 0.0;
+            }
+        }
+    }
+    returns.iter().sum::<f64>() / returns.len() as f64
+}
+
+#[test]
+fn train_ppo_raises_point_mass_return_well_above_random() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut env = PointMass::new(ENVS);
+    let cfg = small_config(600_000);
+    let keep = std::env::var_os("PGCEM_KEEP_TRAIN_OUTPUT").map(std::path::PathBuf::from);
+    let t = Instant::now();
+    let out = keep.unwrap_or_else(|| dir.path().to_path_buf());
+    let report = train(&mut env, &cfg, &out, false).unwrap();
+    let elapsed = t.elapsed().as_secs_f64();
+
+    let random = random_policy_return(4);
+    let initial = report.first_mean_return().unwrap();
+    let last = report.last_mean_return(5).unwrap();
+    let success = report.curve.last().unwrap().success_rate;
+    eprintln!(
+        "random {random:.2}, initial {initial:.2}, last {last:.2}, success {:.0}%, {elapsed:.1}s (physics {:.2}s, inference {:.2}s, update {:.2}s)",
+        100.0 * success,
+        report.physics_s,
+        report.inference_s,
+        report.update_s
+    );
+    assert!(random < 0.0 && initial < 0.0);
+    // "Clearly above": at least 40 % less accumulated distance than either baseline.
+    assert!(last > random + 0.4 * random.abs(), "final {last} vs random {random}");
+    assert!(last > initial + 0.4 * initial.abs(), "final {last} vs initial {initial}");
+    assert!(elapsed < 60.0, "took {elapsed} s");
+
+    // Outputs: policy file, checkpoint, curve CSV (one row per iteration) and PNG.
+    let (policy, meta) = load_policy(&report.policy_path).unwrap();
+    assert_eq!((policy.obs_dim(), policy.act_dim()), (6, 2));
+    assert_eq!(meta.observation_layout, "point-mass-6");
+    assert_eq!(meta.env_steps, report.env_steps);
+    assert!(report.checkpoint_dir.join("state.safetensors").exists());
+    let rows = read_csv(&report.curve_csv).unwrap();
+    assert_eq!(rows.len() as u64, report.iterations);
+    assert!(rows.iter().all(|r| r.physics_s > 0.0 && r.update_s > 0.0));
+    assert!(report.curve_png.as_ref().is_some_and(|p| p.exists()), "plot failed: {:?}", report.plot_error);
+}
+
+#[test]
+fn train_resumes_from_checkpoint_and_is_deterministic() {
+    let per_iter = (ENVS * 25) as u64;
+    let dir_a = tempfile::tempdir().unwrap();
+    let dir_b = tempfile::tempdir().unwrap();
+    let run = |dir: &std::path::Path, steps: u64, resume: bool| {
+        let mut env = PointMass::new(ENVS);
+        train(&mut env, &small_config(steps), dir, resume)
+    };
+    let a = run(dir_a.path(), 3 * per_iter, false).unwrap();
+    let b = run(dir_b.path(), 3 * per_iter, false).unwrap();
+    let pa = load_policy(&a.policy_path).unwrap().0;
+    let pb = load_policy(&b.policy_path).unwrap().0;
+    assert_eq!(pa.checksum(), pb.checksum(), "same seed, same policy");
+    assert_eq!(a.iterations, 3);
+
+    // Resume to 5 iterations: counters continue and the curve has rows 1..=5.
+    let c = run(dir_a.path(), 5 * per_iter, true).unwrap();
+    assert_eq!(c.resumed_from, Some(3));
+    assert_eq!((c.iterations, c.env_steps), (5, 5 * per_iter));
+    let its: Vec<u64> = read_csv(&c.curve_csv).unwrap().iter().map(|r| r.iteration).collect();
+    assert_eq!(its, vec![1, 2, 3, 4, 5]);
+    let pc = load_policy(&c.policy_path).unwrap().0;
+    assert_ne!(pc.checksum(), pa.checksum(), "training continued");
+    assert!(c.wall_s >= a.wall_s);
+
+    // A checkpoint with other network sizes is refused with a clear error.
+    let mut env = PointMass::new(ENVS);
+    let mut bad = small_config(6 * per_iter);
+    bad.policy_hidden = vec![16];
+    let e = format!("{:#}", train(&mut env, &bad, dir_a.path(), true).unwrap_err());
+    assert!(e.contains("checkpoint policy has layer sizes [6, 32, 32, 4], this run needs [6, 16, 4]"), "{e}");
+    // Nothing to resume from.
+    let empty = tempfile::tempdir().unwrap();
+    let e = format!("{:#}", train(&mut env, &small_config(per_iter), empty.path(), true).unwrap_err());
+    assert!(e.contains("no checkpoint to resume from"), "{e}");
+}

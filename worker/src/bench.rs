@@ -1,0 +1,120 @@
+//! `pgcem bench-rollout`: rollout-engine throughput against raw `mj_step` on the
+//! same model, state and cores, measured in one run.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::mujoco::Data;
+use crate::policy::Prior;
+use crate::rollout::{RolloutEngine, RolloutError};
+use crate::task::{state, PushModel, SUBSTEPS};
+use pgcem_protocol::{CostParams, ACTION_DIM};
+
+/// Figures printed by `pgcem bench-rollout --json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct RolloutBench {
+    pub n_samples: usize,
+    pub horizon: usize,
+    pub threads: usize,
+    pub repeats: usize,
+    /// Raw `mj_step` from the same state, one thread (median of repeats).
+    pub raw_steps_per_s_1thread: f64,
+    /// Raw `mj_step` on all `threads` (one mjData per thread).
+    pub raw_steps_per_s_all_cores: f64,
+    /// The engine without a prior (raw controls), physics steps per second.
+    pub engine_steps_per_s: f64,
+    /// The engine with the prior evaluated at every control step.
+    pub engine_with_policy_steps_per_s: Option<f64>,
+    /// engine / raw on the same cores.
+    pub ratio: f64,
+    /// engine with policy / raw on the same cores.
+    pub ratio_with_policy: Option<f64>,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// Raw `mj_step` throughput: `n` rollouts of `steps` physics steps from `x0`, each
+/// restored first, with the state's controls and the arm's gravity load of x0
+/// applied as a constant force (so the arm stays up and the contact load is the
+/// engine's), on `threads` threads.
+fn raw_steps_per_s(pm: &PushModel, x0: &[f64], n: usize, steps: usize, threads: usize) -> Result<f64, RolloutError> {
+    use rayon::prelude::*;
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| RolloutError::Pool(e.to_string()))?;
+    let t0 = Instant::now();
+    pool.install(|| {
+        (0..n).into_par_iter().for_each_init(
+            || Data::new(&pm.model),
+            |d, _| {
+                state::restore(&pm.model, d, x0);
+                d.forward(&pm.model);
+                for &dof in &pm.arm_dof {
+                    let bias = d.qfrc_bias()[dof];
+                    d.qfrc_applied_mut()[dof] = bias;
+                }
+                for _ in 0..steps {
+                    d.step(&pm.model);
+                }
+            },
+        )
+    });
+    Ok((n * steps) as f64 / t0.elapsed().as_secs_f64())
+}
+
+/// Measures raw and engine throughput for `n` samples of `horizon` control steps
+/// from `x0`, `repeats` times each, interleaved so that machine noise hits all alike.
+pub fn bench_rollout(
+    pm: Arc<PushModel>,
+    x0: &[f64],
+    n: usize,
+    horizon: usize,
+    threads: usize,
+    repeats: usize,
+    prior: Option<&dyn Prior>,
+    cost: &CostParams,
+) -> Result<RolloutBench, RolloutError> {
+    let engine = RolloutEngine::new(threads)?;
+    let threads = engine.threads();
+    let steps = horizon * SUBSTEPS;
+    let controls: Vec<f32> = (0..n * horizon * ACTION_DIM).map(|k| 0.3 * ((k as f32) * 0.618).sin()).collect();
+    let mut out = Vec::new();
+    // warm-up: page in the model and the data pool
+    engine.rollout(&pm, x0, &controls, n, horizon, prior, cost, &mut out)?;
+    let (mut raw1, mut rawn, mut eng, mut engp) = (vec![], vec![], vec![], vec![]);
+    for _ in 0..repeats.max(1) {
+        raw1.push(raw_steps_per_s(&pm, x0, n, steps, 1)?);
+        rawn.push(raw_steps_per_s(&pm, x0, n, steps, threads)?);
+        let t0 = Instant::now();
+        engine.rollout(&pm, x0, &controls, n, horizon, None, cost, &mut out)?;
+        eng.push((n * steps) as f64 / t0.elapsed().as_secs_f64());
+        if let Some(p) = prior {
+            let t0 = Instant::now();
+            engine.rollout(&pm, x0, &controls, n, horizon, Some(p), cost, &mut out)?;
+            engp.push((n * steps) as f64 / t0.elapsed().as_secs_f64());
+        }
+    }
+    let raw_all = median(rawn);
+    let engine_sps = median(eng);
+    let with_policy = prior.map(|_| median(engp));
+    Ok(RolloutBench {
+        n_samples: n,
+        horizon,
+        threads,
+        repeats: repeats.max(1),
+        raw_steps_per_s_1thread: median(raw1),
+        raw_steps_per_s_all_cores: raw_all,
+        engine_steps_per_s: engine_sps,
+        engine_with_policy_steps_per_s: with_policy,
+        ratio: engine_sps / raw_all,
+        ratio_with_policy: with_policy.map(|w| w / raw_all),
+    })
+}

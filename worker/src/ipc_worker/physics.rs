@@ -1,0 +1,98 @@
+//! The real computation of a worker: the rollout engine in this worker's physics
+//! domain, with the domain model cached between batches (see [`DomainCache`]).
+
+use std::path::Path;
+use std::sync::Arc;
+
+use crate::assets::ObjectSpec;
+use crate::domain::DomainCache;
+use crate::policy::{load_prior, GaussianPolicy, Prior};
+use crate::rollout::{RolloutEngine, RolloutError, SampleOutcome};
+use crate::task::PushModel;
+use super::{BatchView, ComputeError, DomainOutput};
+
+/// Errors while setting a worker up.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    #[error("cannot load the scene for object {object}: {source}")]
+    Scene { object: String, source: crate::mujoco::MjError },
+    #[error("cannot load the policy: {0}")]
+    Policy(#[from] crate::policy::io::PolicyIoError),
+    #[error(transparent)]
+    Engine(#[from] RolloutError),
+}
+
+/// Domain models kept by a worker: its domain's theta_d changes only when the
+/// planner re-randomizes, so a few suffice.
+const CACHED_DOMAIN_MODELS: usize = 4;
+
+/// Rollouts of whole batches in one physics domain.
+pub struct DomainRollouts {
+    /// Domain models, rebuilt only when theta_d changes.
+    models: DomainCache,
+    policy: Option<GaussianPolicy>,
+    engine: RolloutEngine,
+    outcomes: Vec<SampleOutcome>,
+}
+
+impl DomainRollouts {
+    /// Loads the scene of `object`, the prior from `policy` (if given) and starts
+    /// an engine on `threads` threads (0: all cores).
+    pub fn new(object: &ObjectSpec, policy: Option<&Path>, threads: usize) -> Result<Self, SetupError> {
+        let nominal = PushModel::load(object)
+            .map_err(|source| SetupError::Scene { object: object.label(), source })?;
+        let policy = policy.map(load_prior).transpose()?;
+        Ok(Self::from_parts(Arc::new(nominal), policy, RolloutEngine::new(threads)?))
+    }
+
+    /// From already loaded parts (tests, benchmarks).
+    pub fn from_parts(nominal: Arc<PushModel>, policy: Option<GaussianPolicy>, engine: RolloutEngine) -> Self {
+        Self { models: DomainCache::new(nominal, CACHED_DOMAIN_MODELS), policy, engine, outcomes: Vec::new() }
+    }
+
+    pub fn state_len(&self) -> usize {
+        self.models.nominal().state_len()
+    }
+
+    /// Checksum of the loaded prior, if any.
+    pub fn policy_checksum(&self) -> Option<u64> {
+        self.policy.as_ref().map(Prior::checksum)
+    }
+
+    /// Evaluates `batch` in its domain into `out`.
+    pub fn compute(&mut self, batch: &BatchView<'_>, out: &mut DomainOutput) -> Result<(), ComputeError> {
+        let model = self
+            .models
+            .get(&batch.domain)
+            .map_err(|e| ComputeError::Protocol(format!("invalid domain parameters {:?}: {e}", batch.domain)))?;
+        let prior: Option<&dyn Prior> = if batch.residual {
+            let policy = self.policy.as_ref().ok_or_else(|| {
+                ComputeError::Protocol("residual batch, but no policy is loaded".into())
+            })?;
+            Some(policy)
+        } else {
+            None
+        };
+        self.engine
+            .rollout(
+                &model,
+                batch.x0,
+                batch.samples,
+                batch.n_samples,
+                batch.horizon,
+                prior,
+                &batch.cost,
+                &mut self.outcomes,
+            )
+            .map_err(|e| match e {
+                RolloutError::Shape(m) => ComputeError::Protocol(m),
+                other => ComputeError::Compute(other.to_string()),
+            })?;
+        out.costs.clear();
+        out.violations.clear();
+        out.costs.extend(self.outcomes.iter().map(|o| o.cost));
+        out.violations.extend(self.outcomes.iter().map(|o| o.violation));
+        out.diverged = self.outcomes.iter().filter(|o| o.diverged).count() as u32;
+        Ok(())
+    }
+}
