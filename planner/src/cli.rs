@@ -33,6 +33,38 @@ pub enum Command {
     BenchRollout(BenchRolloutArgs),
     /// Batched policy inference time against the physics time of one control step.
     BenchPolicy(BenchPolicyArgs),
+    /// Train the RL prior with PPO on the push task (checkpoints; resumable).
+    Train(TrainArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// Output folder: policy.safetensors, checkpoint/, learning_curve.{csv,png}.
+    #[arg(long, default_value = "runs/train")]
+    pub out: PathBuf,
+    /// Continue from OUT/checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// PPO settings (TOML with PpoConfig fields); command-line flags override it.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Total environment steps (all envs together).
+    #[arg(long)]
+    pub env_steps: Option<u64>,
+    /// Parallel environments.
+    #[arg(long, default_value_t = 64)]
+    pub num_envs: usize,
+    /// Stop this invocation after this many minutes (a checkpoint is written).
+    #[arg(long)]
+    pub minutes: Option<f64>,
+    /// Warm start from this policy file (e.g. behaviour-cloned demonstrations).
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Rayon threads (0: all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
 }
 
 /// Arguments of `pgcem episode` (a contract: scripts depend on these names).
@@ -147,10 +179,6 @@ pub fn apply_episode_overrides(cfg: &mut PlannerConfig, a: &EpisodeArgs) -> Resu
     }
     if let Some(d) = a.duration {
         cfg.episode.duration_s = d;
-    }
-    // `pg-ccem` is pg-cem with the Eq. (14) feasibility score.
-    if cfg.planner.controller == crate::config::ControllerKind::PgCcem {
-        cfg.constraints.enabled = true;
     }
     cfg.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
@@ -305,4 +333,57 @@ pub fn cmd_bench_policy(a: &BenchPolicyArgs) -> Result<()> {
         println!("ratio inference / physics: {:.3} (target <= 0.15)", ratio);
     }
     Ok(())
+}
+
+/// `pgcem train`.
+pub fn cmd_train(a: &TrainArgs) -> Result<()> {
+    use crate::train::push_env::{PushRewardConfig, PushVecEnv};
+    use crate::train::{train, PpoConfig};
+    if a.threads > 0 {
+        rayon::ThreadPoolBuilder::new().num_threads(a.threads).build_global().ok();
+    }
+    let mut cfg: PpoConfig = match &a.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?
+        }
+        None => PpoConfig::default(),
+    };
+    if let Some(n) = a.env_steps {
+        cfg.total_env_steps = n;
+    }
+    if let Some(m) = a.minutes {
+        cfg.max_wall_s = Some(m * 60.0);
+    }
+    if let Some(s) = a.seed {
+        cfg.seed = s;
+    }
+    if a.init.is_some() {
+        cfg.init_policy = a.init.clone();
+    }
+    cfg.training_revision = git_revision().unwrap_or_else(|| cfg.training_revision.clone());
+    let pm = scene("prism")?;
+    let approach = PlannerConfig::default().cost.approach_offset;
+    let mut env = PushVecEnv::new(pm, a.num_envs, PushRewardConfig::default(), approach);
+    let r = train(&mut env, &cfg, &a.out, a.resume)?;
+    let last = r.curve.last();
+    println!(
+        "trained {} env steps in {:.0} s (physics {:.0} s, update {:.0} s, inference {:.0} s); last mean return {:.1}, success rate {:.2}",
+        r.env_steps,
+        r.wall_s,
+        r.physics_s,
+        r.update_s,
+        r.inference_s,
+        last.map_or(f64::NAN, |c| c.mean_return),
+        last.map_or(f64::NAN, |c| c.success_rate)
+    );
+    println!("curve: {}", r.curve_csv.display());
+    println!("policy: {}", a.out.join("policy.safetensors").display());
+    Ok(())
+}
+
+/// `git rev-parse HEAD` of the working directory, if available.
+pub fn git_revision() -> Option<String> {
+    let out = std::process::Command::new("git").args(["rev-parse", "HEAD"]).output().ok()?;
+    out.status.success().then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
 }

@@ -378,6 +378,13 @@ impl PlannerConfig {
         positive("planner.residual_limit", p.residual_limit)?;
         positive("planner.horizon_s", p.horizon_s)?;
         positive("planner.control_dt", p.control_dt)?;
+        // The task's control step is fixed: 4 physics steps of 5 ms (worker::task::CONTROL_DT).
+        check(
+            (p.control_dt - pgcem_worker::task::CONTROL_DT).abs() < 1e-12,
+            "planner.control_dt",
+            p.control_dt,
+            "is fixed by the task at 0.02 s (4 physics steps of 5 ms)",
+        )?;
         let ratio = p.horizon_s / p.control_dt;
         check(
             ratio >= 1.0 - HORIZON_RATIO_TOL && (ratio - ratio.round()).abs() <= HORIZON_RATIO_TOL * ratio,
@@ -628,7 +635,8 @@ mod tests {
         assert_eq!(invalid_field(with("planner", "control_dt = -0.02")), "planner.control_dt");
         assert_eq!(invalid_field(with("planner", "horizon_s = 0.51")), "planner.horizon_s");
         assert_eq!(invalid_field(with("planner", "horizon_s = 0.01")), "planner.horizon_s");
-        assert!(with("planner", "horizon_s = 0.3\ncontrol_dt = 0.1").is_ok(), "0.3/0.1 is 3 up to rounding");
+        assert!(with("planner", "horizon_s = 0.06").is_ok(), "0.06/0.02 is 3 up to rounding");
+        assert_eq!(invalid_field(with("planner", "control_dt = 0.01")), "planner.control_dt");
     }
 
     #[test]

@@ -16,3 +16,4 @@ pub mod eval;
 pub mod mcap_log;
 pub mod episode;
 pub mod summary;
+pub mod train;

@@ -12,6 +12,7 @@ fn main() -> ExitCode {
         Command::Episode(a) => cli::cmd_episode(a),
         Command::BenchRollout(a) => cli::cmd_bench_rollout(a),
         Command::BenchPolicy(a) => cli::cmd_bench_policy(a),
+        Command::Train(a) => cli::cmd_train(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

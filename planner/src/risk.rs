@@ -55,7 +55,7 @@ pub fn worst_case(y: &[f64]) -> f64 {
 /// infimum is attained at one of the Y_d: it is evaluated at each of them
 /// (O(D^2), D <= 16, no allocation). `beta` must lie in [0, 1).
 pub fn cvar(y: &[f64], beta: f64) -> f64 {
-    if y.iter().any(|v| *v == f64::INFINITY) {
+    if y.contains(&f64::INFINITY) {
         // The (1 - beta) > 0 tail always holds the largest value.
         return f64::INFINITY;
     }

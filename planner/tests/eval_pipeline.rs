@@ -90,10 +90,13 @@ fn eval_suite_files_load() {
         assert_eq!(suite.episodes, 100, "{name}: the paper's 100 episodes");
         assert_eq!(suite.cells.len(), cells, "{name}");
         assert_eq!(suite.groups().len(), groups, "{name}");
-        assert!(suite.planner_config.ends_with("suites/../planner.toml"), "{name}: {:?}", suite.planner_config);
+        assert!(suite.planner_config.ends_with("suites/../default.toml"), "{name}: {:?}", suite.planner_config);
     }
     let dr = Suite::load(suites_dir().join("domain-randomization.toml")).unwrap();
-    assert_eq!(dr.labels(), ["PG-CEM", "PG-CEM DR + AVERAGE", "PG-CEM DR + CVAR", "PG-CEM DR + WORST-CASE", "PG-CEM DR + EXP-WEIGHT"]);
+    assert_eq!(
+        dr.labels(),
+        ["PG-CEM", "PG-CEM DR + AVERAGE", "PG-CEM DR + CVAR", "PG-CEM DR + WORST-CASE", "PG-CEM DR + EXP-WEIGHT"]
+    );
     assert!(dr.cells.iter().all(|c| (c.domains == 1) == (c.risk == "nominal")));
     let constraints = Suite::load(suites_dir().join("constraints.toml")).unwrap();
     assert_eq!(constraints.target_sampling, TargetSampling::NearBoundary);
@@ -200,11 +203,13 @@ fn eval_resumed_run_skips_finished_episodes() {
     keys.dedup();
     assert_eq!(keys.len(), 8, "no episode recorded twice");
     // Lines are the summary keys plus cell and episode_index, flat.
-    let line: serde_json::Value = serde_json::from_str(std::fs::read_to_string(&episodes).unwrap().lines().next().unwrap()).unwrap();
+    let line: serde_json::Value =
+        serde_json::from_str(std::fs::read_to_string(&episodes).unwrap().lines().next().unwrap()).unwrap();
     for key in ["cell", "episode_index", "suite", "final_pos_err_m", "pos_err_trace", "seed"] {
         assert!(line.get(key).is_some(), "missing {key}");
     }
-    let run: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join(RUN_FILE)).unwrap()).unwrap();
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join(RUN_FILE)).unwrap()).unwrap();
     assert_eq!(run["command_line"][0], "test");
     assert!(run["machine"]["nproc"].as_u64().unwrap() >= 1);
     assert!(run["wall_s"].as_f64().is_some());
@@ -281,7 +286,15 @@ fn eval_report_writes_tables_and_figures() {
     let out = root.path().join("report");
     let outcome = report(&[run], &out).unwrap();
     let dir = out.join("small");
-    for file in ["report.md", "episodes.csv", "episodes.json", "metrics.json", "success_rate.png", "error_traces_prism.png", "workspace.png"] {
+    for file in [
+        "report.md",
+        "episodes.csv",
+        "episodes.json",
+        "metrics.json",
+        "success_rate.png",
+        "error_traces_prism.png",
+        "workspace.png",
+    ] {
         let path = dir.join(file);
         assert!(outcome.suites[0].files.contains(&path), "{file} not listed");
         let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{file}: {e}"));
@@ -294,7 +307,12 @@ fn eval_report_writes_tables_and_figures() {
     // Per cell, episodes 0..4: pos err 0.01..0.05 -> 0.030 (0.020-0.040); ori 2..10 -> 6.0 (4.0-8.0);
     // cost 100..500 -> 300 (200-400); time over the 3 that reached: 1, 2, 3 -> 2.00 (1.50-2.50);
     // success 3/5 = 60.0% with Wilson (23.1-88.2); violation 0 for the policy, 50 for PG-CEM.
-    let row = |name: &str| md.lines().find(|l| l.starts_with(&format!("| {name} |"))).unwrap_or_else(|| panic!("no {name} row in\n{md}")).to_string();
+    let row = |name: &str| {
+        md.lines()
+            .find(|l| l.starts_with(&format!("| {name} |")))
+            .unwrap_or_else(|| panic!("no {name} row in\n{md}"))
+            .to_string()
+    };
     assert_eq!(row("Metric"), "| Metric | Policy | PG-CEM |");
     assert_eq!(row("Final Pos. Err (m)"), "| Final Pos. Err (m) | 0.030 (0.020-0.040) | 0.030 (0.020-0.040) |");
     assert_eq!(row("Final Ori. Err (deg)"), "| Final Ori. Err (deg) | 6.0 (4.0-8.0) | 6.0 (4.0-8.0) |");
@@ -308,7 +326,9 @@ fn eval_report_writes_tables_and_figures() {
     let lines: Vec<&str> = csv.lines().collect();
     assert_eq!(lines.len(), 11);
     assert!(lines[0].starts_with("suite,cell,label,group,"));
-    assert!(lines[1].starts_with("small,policy:prism:nominal:d1:nominal,Policy,all,policy,prism,nominal,1,nominal,fake,0,"));
+    assert!(
+        lines[1].starts_with("small,policy:prism:nominal:d1:nominal,Policy,all,policy,prism,nominal,1,nominal,fake,0,")
+    );
 
     let metrics: Vec<serde_json::Value> = serde_json::from_str(&read(&out, "metrics.json")).unwrap();
     let m: CellMetrics = serde_json::from_value(metrics[1]["metrics"].clone()).unwrap();
@@ -321,4 +341,51 @@ fn eval_report_rejects_folder_without_suite() {
     let dir = tempfile::tempdir().unwrap();
     let err = report(&[dir.path().to_path_buf()], &dir.path().join("out")).unwrap_err();
     assert!(err.to_string().contains("suite.json"), "{err}");
+}
+
+#[test]
+fn eval_every_suite_cell_resolves_to_a_valid_planner_config() {
+    use pgcem_planner::config::PlannerConfig;
+    for entry in std::fs::read_dir(suites_dir()).unwrap() {
+        let path = entry.unwrap().path();
+        let suite = Suite::load(&path).unwrap();
+        for cell in &suite.cells {
+            let spec = suite.episode_spec(cell, 0, Some(3.0));
+            let text = spec.planner_config_toml().unwrap_or_else(|e| panic!("{}: {e}", cell.id));
+            let cfg = PlannerConfig::from_toml_str(&text)
+                .unwrap_or_else(|e| panic!("{} / {}: {e}\n{text}", suite.name, cell.id));
+            assert_eq!(cfg.planner.controller.to_string(), cell.controller);
+            assert_eq!(cfg.randomization.domains, cell.domains);
+            assert_eq!(cfg.randomization.risk.to_string(), cell.risk);
+            assert_eq!(cfg.episode.duration_s, 3.0);
+            if let Some(w) = suite.workspace {
+                assert_eq!(
+                    [cfg.constraints.x_min, cfg.constraints.x_max, cfg.constraints.y_min, cfg.constraints.y_max],
+                    [w.x_min, w.x_max, w.y_min, w.y_max]
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn eval_spec_fields_win_over_overrides() {
+    let text = r#"
+name = "o"
+planner_config = "p.toml"
+seed = 1
+[[cells]]
+controller = "cem"
+overrides = { planner = { controller = "policy", n_samples = 48 }, cost = { eta = 0.0 } }
+"#;
+    let suite = Suite::from_toml(text, Path::new(".")).unwrap();
+    let spec = suite.episode_spec(&suite.cells[0], 0, None);
+    let base: toml::Table =
+        toml::from_str("[planner]\ncontroller = \"pg-cem\"\nn_samples = 96\n[cost]\neta = 0.01\nw_pos = 10.0").unwrap();
+    let got = spec.resolve_planner_config(base);
+    let want: toml::Table = toml::from_str(
+        "[planner]\ncontroller = \"cem\"\nn_samples = 48\n[cost]\neta = 0.0\nw_pos = 10.0\n[randomization]\ndomains = 1\nrisk = \"nominal\"",
+    )
+    .unwrap();
+    assert_eq!(got, want);
 }

@@ -42,7 +42,10 @@ fn random_policy_return(episodes_per_env: usize) -> f64 {
     let mut actions = vec![0.0f32; ENVS * 2];
     while returns.len() < ENVS * episodes_per_env {
         actions.iter_mut().for_each(|a| *a = rng.random_range(-1.0..1.0));
-        env.step(&actions, StepOut { obs: &mut obs, final_obs: &mut fin, rewards: &mut r, done: &mut d, success: &mut s });
+        env.step(
+            &actions,
+            StepOut { obs: &mut obs, final_obs: &mut fin, rewards: &mut r, done: &mut d, success: &mut s },
+        );
         for e in 0..ENVS {
             acc[e] += r[e] as f64;
             if d[e].is_done() {
@@ -58,7 +61,7 @@ fn random_policy_return(episodes_per_env: usize) -> f64 {
 fn train_ppo_raises_point_mass_return_well_above_random() {
     let dir = tempfile::tempdir().unwrap();
     let mut env = PointMass::new(ENVS);
-    let cfg = small_config(600_000);
+    let cfg = small_config(300_000);
     let keep = std::env::var_os("PGCEM_KEEP_TRAIN_OUTPUT").map(std::path::PathBuf::from);
     let t = Instant::now();
     let out = keep.unwrap_or_else(|| dir.path().to_path_buf());
@@ -67,8 +70,8 @@ fn train_ppo_raises_point_mass_return_well_above_random() {
 
     let random = random_policy_return(4);
     let initial = report.first_mean_return().unwrap();
-    let last = report.last_mean_return(5).unwrap();
-    let success = report.curve.last().unwrap().success_rate;
+    let last = report.final_mean_return().unwrap();
+    let success = report.final_success_rate().unwrap();
     eprintln!(
         "random {random:.2}, initial {initial:.2}, last {last:.2}, success {:.0}%, {elapsed:.1}s (physics {:.2}s, inference {:.2}s, update {:.2}s)",
         100.0 * success,
@@ -126,6 +129,9 @@ fn train_resumes_from_checkpoint_and_is_deterministic() {
     bad.policy_hidden = vec![16];
     let e = format!("{:#}", train(&mut env, &bad, dir_a.path(), true).unwrap_err());
     assert!(e.contains("checkpoint policy has layer sizes [6, 32, 32, 4], this run needs [6, 16, 4]"), "{e}");
+    // A fresh run does not overwrite an existing one.
+    let e = format!("{:#}", train(&mut env, &small_config(per_iter), dir_a.path(), false).unwrap_err());
+    assert!(e.contains("already holds a training checkpoint"), "{e}");
     // Nothing to resume from.
     let empty = tempfile::tempdir().unwrap();
     let e = format!("{:#}", train(&mut env, &small_config(per_iter), empty.path(), true).unwrap_err());

@@ -1,1 +1,86 @@
+//! Helpers of the end-to-end tests: a fake computation with a closed form, so the
+//! transport can be checked without physics, and batch builders.
+//!
+//! The binaries `pgcem-fake-worker` (the real worker loop with [`fake_compute`])
+//! and `pgcem-fake-planner` (a stand-in for `pgcem episode --backend iceoryx2`
+//! that drives fake batches) let the supervisor and the transport be tested
+//! end to end in seconds.
 
+use std::time::Duration;
+
+use pgcem_planner::backend::Batch;
+use pgcem_protocol::{CostParams, DomainParams, Workspace, ACTION_DIM};
+use pgcem_worker::ipc_worker::{BatchView, ComputeError, DomainOutput};
+
+/// State length the fake worker and planner agree on.
+pub const FAKE_STATE_LEN: usize = 3;
+
+/// The fake computation: for sample i,
+/// J_i = mass_scale * (x0[0] + sum of sample i's controls), C_i = friction_scale * i.
+/// Sleeps `delay` first to stand in for rollouts.
+pub fn fake_compute(view: &BatchView<'_>, out: &mut DomainOutput, delay: Duration) -> Result<(), ComputeError> {
+    std::thread::sleep(delay);
+    let per_sample = view.horizon * ACTION_DIM;
+    out.costs.clear();
+    out.violations.clear();
+    for (i, controls) in view.samples.chunks(per_sample.max(1)).take(view.n_samples).enumerate() {
+        let sum: f64 = controls.iter().map(|&u| f64::from(u)).sum();
+        out.costs.push(view.domain.mass_scale * (view.x0[0] + sum));
+        out.violations.push(view.domain.friction_scale * i as f64);
+    }
+    out.diverged = 0;
+    Ok(())
+}
+
+/// Cost weights for tests (the fake computation ignores them).
+pub fn test_cost() -> CostParams {
+    CostParams {
+        w_pos: 10.0,
+        w_grip: 5.0,
+        w_ori: 1.0,
+        eta: 0.01,
+        terminal_weight: 1.0,
+        approach_offset: 0.1,
+        workspace: Workspace { x_min: 0.3, x_max: 0.75, y_min: -0.5, y_max: 0.7 },
+    }
+}
+
+/// Domain d of a test run: mass scale 1 + d, friction scale 0.5 (d + 1).
+pub fn test_domains(count: usize) -> Vec<DomainParams> {
+    (0..count)
+        .map(|d| DomainParams { mass_scale: 1.0 + d as f64, friction_scale: 0.5 * (d as f64 + 1.0) })
+        .collect()
+}
+
+/// Owned inputs of one batch.
+pub struct BatchData {
+    pub x0: Vec<f64>,
+    pub samples: Vec<f32>,
+    pub n_samples: usize,
+    pub horizon: usize,
+    pub domains: Vec<DomainParams>,
+}
+
+impl BatchData {
+    /// A fake batch: x0 = [x0_first, 0, 0], every control of sample i equal to `value(i)`.
+    pub fn constant(x0_first: f64, n_samples: usize, horizon: usize, domains: usize, value: impl Fn(usize) -> f32) -> Self {
+        let mut x0 = vec![0.0; FAKE_STATE_LEN];
+        x0[0] = x0_first;
+        let samples = (0..n_samples).flat_map(|i| std::iter::repeat_n(value(i), horizon * ACTION_DIM)).collect();
+        Self { x0, samples, n_samples, horizon, domains: test_domains(domains) }
+    }
+
+    pub fn batch(&self, step: u64, iteration: u32, residual: bool) -> Batch<'_> {
+        Batch {
+            step,
+            iteration,
+            x0: &self.x0,
+            samples: &self.samples,
+            n_samples: self.n_samples,
+            horizon: self.horizon,
+            residual,
+            domains: &self.domains,
+            cost: test_cost(),
+        }
+    }
+}

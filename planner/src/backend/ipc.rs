@@ -126,6 +126,21 @@ pub struct IpcBackend {
     children: Children,
 }
 
+/// `pgcem-worker` next to the running executable (where cargo puts both), for
+/// [`IpcBackend::spawn_workers`].
+pub fn sibling_worker_exe() -> Result<std::path::PathBuf, BackendError> {
+    let exe = std::env::current_exe().map_err(|e| BackendError::Other(format!("cannot locate the running executable: {e}")))?;
+    let worker = exe.with_file_name("pgcem-worker");
+    if worker.is_file() {
+        Ok(worker)
+    } else {
+        Err(BackendError::Other(format!(
+            "{} not found; build it with `cargo build --release -p pgcem-worker`",
+            worker.display()
+        )))
+    }
+}
+
 fn open_planner(run: &RunId) -> Result<IceoryxPlanner, BackendError> {
     quiet_iceoryx2_logs();
     IceoryxPlanner::open(run, EXPECTED_BATCH_LEN).map_err(|e| match e {

@@ -5,9 +5,9 @@
 
 use std::path::{Path, PathBuf};
 
+use pgcem_protocol::Workspace;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
-use pgcem_protocol::Workspace;
 
 use super::metrics::{Band, SuccessRate};
 
@@ -69,7 +69,7 @@ pub fn success_bars(path: &Path, title: &str, groups: &[String], series: &[BarSe
     check_fonts(path)?;
     let e = draw_err(path);
     let width = (240 + 110 * groups.len() * series.len().max(1)).clamp(640, 1800) as u32;
-    let root = BitMapBackend::new(path, (width, 480)).into_drawing_area();
+    let root = BitMapBackend::new(path, (width, 520)).into_drawing_area();
     root.fill(&WHITE).map_err(&e)?;
     // x in integer units, UNITS per group (plotters formats key points of integer axes only).
     const UNITS: i32 = 1000;
@@ -80,14 +80,15 @@ pub fn success_bars(path: &Path, title: &str, groups: &[String], series: &[BarSe
         .margin(12)
         .x_label_area_size(36)
         .y_label_area_size(56)
-        .build_cartesian_2d((0..n_groups * UNITS).with_key_points(centres), 0f64..110f64)
+        // Head room above 100% for the value labels and the legend.
+        .build_cartesian_2d((0..n_groups * UNITS).with_key_points(centres), 0f64..(110.0 + 9.0 * series.len() as f64))
         .map_err(&e)?;
     chart
         .configure_mesh()
         .disable_x_mesh()
         .x_label_formatter(&|x| groups.get((x / UNITS) as usize).cloned().unwrap_or_default())
         .y_desc("Success rate [%]")
-        .y_label_formatter(&|y| format!("{y:.0}"))
+        .y_label_formatter(&|y| if *y <= 100.0 { format!("{y:.0}") } else { String::new() })
         .draw()
         .map_err(&e)?;
 
@@ -152,7 +153,8 @@ pub fn error_traces(path: &Path, title: &str, series: &[TraceSeries]) -> Result<
     root.fill(&WHITE).map_err(&e)?;
     let root = root.titled(title, ("sans-serif", 22)).map_err(&e)?;
     let panels = root.split_evenly((1, 2));
-    let panel_specs: [(&str, &str, fn(&TraceSeries) -> &Band); 2] = [
+    type BandOf = fn(&TraceSeries) -> &Band;
+    let panel_specs: [(&str, &str, BandOf); 2] = [
         ("(a) Position error", "Position error [m]", |s| &s.pos),
         ("(b) Orientation error", "Orientation error [deg]", |s| &s.ori),
     ];
@@ -233,7 +235,15 @@ pub fn workspace_plot(
         .y_label_area_size(60)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(&e)?;
-    chart.configure_mesh().x_desc("x [m]").y_desc("y [m]").draw().map_err(&e)?;
+    let metres = |v: &f64| format!("{:.2}", if v.abs() < 1e-9 { 0.0 } else { *v });
+    chart
+        .configure_mesh()
+        .x_desc("x [m]")
+        .y_desc("y [m]")
+        .x_label_formatter(&metres)
+        .y_label_formatter(&metres)
+        .draw()
+        .map_err(&e)?;
     let blue = colour(0);
     let green = RGBColor(44, 160, 44);
     let grey = RGBColor(110, 110, 110);
@@ -250,9 +260,12 @@ pub fn workspace_plot(
         .label("workspace boundary")
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], blue.stroke_width(3)));
     chart
-        .draw_series(initial.iter().zip(targets).map(|(a, b)| {
-            PathElement::new(vec![(a[0], a[1]), (b[0], b[1])], grey.mix(0.25).stroke_width(1))
-        }))
+        .draw_series(
+            initial
+                .iter()
+                .zip(targets)
+                .map(|(a, b)| PathElement::new(vec![(a[0], a[1]), (b[0], b[1])], grey.mix(0.25).stroke_width(1))),
+        )
         .map_err(&e)?;
     chart
         .draw_series(initial.iter().map(|p| Circle::new((p[0], p[1]), 3, grey.filled())))

@@ -134,7 +134,12 @@ fn suite_report(suite: &Suite, records: Vec<EpisodeRecord>, dir: &Path) -> anyho
         .cells
         .iter()
         .zip(&metrics)
-        .map(|(c, m)| CellEntry { id: &c.id, label: &c.label, group: c.group(suite.report.group_by), metrics: m.clone() })
+        .map(|(c, m)| CellEntry {
+            id: &c.id,
+            label: &c.label,
+            group: c.group(suite.report.group_by),
+            metrics: m.clone(),
+        })
         .collect();
     let metrics_path = dir.join("metrics.json");
     write_json_file(&metrics_path, &entries)?;
@@ -188,7 +193,13 @@ fn suite_report(suite: &Suite, records: Vec<EpisodeRecord>, dir: &Path) -> anyho
                     }
                 }
                 let path = dir.join("workspace.png");
-                plots::workspace_plot(&path, &format!("{}: workspace and targets", suite.name), workspace, &initial, &targets)?;
+                plots::workspace_plot(
+                    &path,
+                    &format!("{}: workspace and targets", suite.name),
+                    workspace,
+                    &initial,
+                    &targets,
+                )?;
                 files.push(path);
             }
         }

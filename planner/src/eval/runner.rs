@@ -38,7 +38,7 @@ pub const RUN_FILE: &str = "run.json";
 pub const RUN_HISTORY_FILE: &str = "runs.jsonl";
 
 /// The closure that runs one episode (the lead's episode runner).
-pub type EpisodeFn = dyn Fn(&EpisodeSpec) -> anyhow::Result<EpisodeSummary> + Sync;
+pub type EpisodeFn<'a> = dyn Fn(&EpisodeSpec) -> anyhow::Result<EpisodeSummary> + Sync + 'a;
 
 /// One line of `episodes.jsonl`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -143,7 +143,12 @@ struct RunInfo<'a> {
 
 /// Runs (or resumes) `suite` into `out_dir`. Returns an error after writing
 /// `run.json` if any episode failed; finished episodes stay recorded.
-pub fn run_suite(suite: &Suite, out_dir: &Path, opts: &RunOptions, run_episode: &EpisodeFn) -> anyhow::Result<RunOutcome> {
+pub fn run_suite(
+    suite: &Suite,
+    out_dir: &Path,
+    opts: &RunOptions,
+    run_episode: &EpisodeFn<'_>,
+) -> anyhow::Result<RunOutcome> {
     let started = Instant::now();
     let started_unix_s = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0);
     if let Some(d) = opts.duration_s {
@@ -175,7 +180,8 @@ pub fn run_suite(suite: &Suite, out_dir: &Path, opts: &RunOptions, run_episode: 
     }
     let skipped = planned - work.len();
 
-    let jobs = if opts.jobs == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { opts.jobs };
+    let jobs =
+        if opts.jobs == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { opts.jobs };
     let jobs = jobs.min(work.len()).max(1);
     let progress = progress_bar(work.len() as u64, opts.progress);
     let out = Mutex::new(
@@ -251,13 +257,17 @@ pub fn run_suite(suite: &Suite, out_dir: &Path, opts: &RunOptions, run_episode: 
         failed,
         wall_s: started.elapsed().as_secs_f64(),
     };
-    let command_line = if opts.command_line.is_empty() { std::env::args().collect() } else { opts.command_line.clone() };
+    let command_line =
+        if opts.command_line.is_empty() { std::env::args().collect() } else { opts.command_line.clone() };
     let info = RunInfo {
         suite: &suite.name,
         command_line,
         git_revision: git(&["rev-parse", "HEAD"]),
         git_dirty: git(&["status", "--porcelain"]).map(|s| !s.is_empty()),
-        machine: Machine { hostname: hostname(), nproc: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) },
+        machine: Machine {
+            hostname: hostname(),
+            nproc: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+        },
         started_unix_s,
         jobs,
         episodes_per_cell: episodes,
@@ -333,7 +343,12 @@ fn load_for_resume(suite: &Suite, path: &Path) -> anyhow::Result<HashSet<(String
     let mut unknown = 0;
     for r in records {
         if r.suite != suite.name {
-            bail!("{} holds episodes of suite {:?}, not {:?}: use another output folder", path.display(), r.suite, suite.name);
+            bail!(
+                "{} holds episodes of suite {:?}, not {:?}: use another output folder",
+                path.display(),
+                r.suite,
+                suite.name
+            );
         }
         if suite.cell(&r.cell).is_none() {
             unknown += 1;
@@ -352,7 +367,10 @@ fn load_for_resume(suite: &Suite, path: &Path) -> anyhow::Result<HashSet<(String
         done.insert((r.cell, r.episode_index));
     }
     if unknown > 0 {
-        tracing::warn!("{}: {unknown} episode(s) belong to cells no longer in the suite; kept, not reported", path.display());
+        tracing::warn!(
+            "{}: {unknown} episode(s) belong to cells no longer in the suite; kept, not reported",
+            path.display()
+        );
     }
     Ok(done)
 }

@@ -6,7 +6,7 @@
 //! ```toml
 //! name = "performance"
 //! paper = "Table II, Fig. 2"           # shown in the report headings
-//! planner_config = "../planner.toml"   # relative to this file
+//! planner_config = "../default.toml"   # relative to this file
 //! seed = 2025
 //! episodes = 100                       # default 100, the paper's
 //! duration_s = 15.0                    # optional episode length override
@@ -183,6 +183,50 @@ pub struct EpisodeSpec {
     pub episode_index: u64,
     /// Episode length override (s); `None`: the planner config's.
     pub duration_s: Option<f64>,
+}
+
+impl EpisodeSpec {
+    /// The planner config of this episode as TOML text, for
+    /// `PlannerConfig::from_toml_str`: the base file with the cell's
+    /// `overrides` deep-merged, then the spec's own fields set (they win):
+    /// `planner.controller`, `randomization.domains`, `randomization.risk`,
+    /// `episode.duration_s` (if overridden) and `constraints.{x_min, x_max,
+    /// y_min, y_max}` (if the suite has a workspace). The seed is not written:
+    /// TOML integers are i64 and half the seeds exceed it; pass
+    /// [`EpisodeSpec::seed`] to the episode directly.
+    pub fn planner_config_toml(&self) -> Result<String, SuiteError> {
+        let path = &self.planner_config;
+        let text = std::fs::read_to_string(path).map_err(|source| SuiteError::Read { path: path.clone(), source })?;
+        let base: toml::Table =
+            toml::from_str(&text).map_err(|source| SuiteError::Parse { path: path.clone(), source })?;
+        Ok(self.resolve_planner_config(base).to_string())
+    }
+
+    /// [`Self::planner_config_toml`] on an already parsed base config.
+    pub fn resolve_planner_config(&self, mut config: toml::Table) -> toml::Table {
+        apply_overrides(&mut config, &self.overrides);
+        let mut set = |section: &str, key: &str, value: toml::Value| {
+            let entry = config.entry(section.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            if !entry.is_table() {
+                *entry = toml::Value::Table(toml::Table::new());
+            }
+            if let toml::Value::Table(t) = entry {
+                t.insert(key.to_string(), value);
+            }
+        };
+        set("planner", "controller", self.controller.clone().into());
+        set("randomization", "domains", toml::Value::Integer(self.domains as i64));
+        set("randomization", "risk", self.risk.clone().into());
+        if let Some(d) = self.duration_s {
+            set("episode", "duration_s", d.into());
+        }
+        if let Some(w) = &self.workspace {
+            for (key, v) in [("x_min", w.x_min), ("x_max", w.x_max), ("y_min", w.y_min), ("y_max", w.y_max)] {
+                set("constraints", key, v.into());
+            }
+        }
+        config
+    }
 }
 
 #[derive(Deserialize)]
@@ -384,7 +428,9 @@ fn expand(t: &CellTemplate, out: &mut Vec<Cell>) -> Result<(), String> {
     let conditions = strings(&t.condition, "nominal");
     let domains = t.domains.as_ref().map(OneOrMany::values).unwrap_or_else(|| vec![1]);
     let risks = strings(&t.risk, "nominal");
-    for (what, list) in [("controller", &controllers), ("object", &objects), ("condition", &conditions), ("risk", &risks)] {
+    for (what, list) in
+        [("controller", &controllers), ("object", &objects), ("condition", &conditions), ("risk", &risks)]
+    {
         if list.is_empty() {
             return Err(format!("empty {what} list"));
         }

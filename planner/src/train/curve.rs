@@ -5,8 +5,9 @@ use std::io::Write;
 use std::path::Path;
 
 /// One iteration of training. Times are cumulative seconds since the run began
-/// (across resumes); returns and success rates are over the episodes that ended in
-/// this iteration (NaN when none did).
+/// (across resumes); mean return (unscaled rewards) and success rate are over the
+/// last `stats_window` finished episodes (NaN before the first); `episodes` counts
+/// the episodes that ended in this iteration.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct CurveRow {
     pub iteration: u64,
@@ -136,23 +137,36 @@ pub fn plot_png(rows: &[CurveRow], path: &Path) -> Result<()> {
         let mut c = ChartBuilder::on(&top)
             .caption("PPO learning curve: mean episode return", ("sans-serif", 20))
             .margin(10)
+            .margin_right(30)
             .x_label_area_size(35)
             .y_label_area_size(60)
             .build_cartesian_2d(0.0..x_max, (lo - pad)..(hi + pad))?;
-        c.configure_mesh().x_desc("env steps").y_desc("mean return").draw()?;
+        c.configure_mesh().x_desc("env steps").y_desc("mean return").x_label_formatter(&steps_label).draw()?;
         c.draw_series(LineSeries::new(returns.iter().copied(), &BLUE))?;
         let mut c = ChartBuilder::on(&bottom)
             .caption("success rate", ("sans-serif", 20))
             .margin(10)
+            .margin_right(30)
             .x_label_area_size(35)
             .y_label_area_size(60)
             .build_cartesian_2d(0.0..x_max, 0.0..100.0)?;
-        c.configure_mesh().x_desc("env steps").y_desc("success %").draw()?;
+        c.configure_mesh().x_desc("env steps").y_desc("success %").x_label_formatter(&steps_label).draw()?;
         c.draw_series(LineSeries::new(success.iter().copied(), &RED))?;
         root.present()?;
         Ok(())
     };
     draw().map_err(|e| anyhow::anyhow!("plotting {}: {e}", path.display()))
+}
+
+/// Axis label for a step count: 250k, 1.5M.
+fn steps_label(v: &f64) -> String {
+    if v.abs() >= 1e6 {
+        format!("{}M", (v / 1e5).round() / 10.0)
+    } else if v.abs() >= 1e3 {
+        format!("{}k", (v / 1e2).round() / 10.0)
+    } else {
+        format!("{v:.0}")
+    }
 }
 
 #[cfg(test)]
@@ -163,7 +177,15 @@ mod tests {
     fn csv_round_trips_including_nan() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("c.csv");
-        let a = CurveRow { iteration: 1, env_steps: 640, wall_s: 1.5, mean_return: -3.25, success_rate: 0.5, episodes: 4, ..Default::default() };
+        let a = CurveRow {
+            iteration: 1,
+            env_steps: 640,
+            wall_s: 1.5,
+            mean_return: -3.25,
+            success_rate: 0.5,
+            episodes: 4,
+            ..Default::default()
+        };
         let b = CurveRow { iteration: 2, env_steps: 1280, mean_return: f64::NAN, success_rate: f64::NAN, ..a };
         write_csv(&p, &[a]).unwrap();
         append_csv(&p, &b).unwrap();

@@ -11,6 +11,7 @@ use super::env::Done;
 /// `next_values[t]` is the bootstrap for the state after transition `t`: `V(s_{t+1})`
 /// while the episode runs, `V(final obs)` on truncation and 0 on termination.
 /// All slices are `T x n_envs`.
+#[allow(clippy::too_many_arguments)]
 pub fn gae(
     rewards: &[f32],
     values: &[f32],

@@ -401,7 +401,7 @@ mod tests {
         let mut c = Case { policy, value, head, obs, u, logp: vec![0.0; n], adv, ret, n };
         let pp: Vec<f64> = c.policy.params().iter().map(|&v| v as f64).collect();
         let shifts = [0.0f64, 0.1, -0.1, 0.4, -0.4, 0.15, -0.5, 0.3, 0.05];
-        for r in 0..n {
+        for (r, &shift) in shifts.iter().enumerate() {
             let x: Vec<f64> = c.obs[r * d..(r + 1) * d].iter().map(|&v| v as f64).collect();
             let out = mlp_f64(&c.policy, &pp, &x);
             let mut lp = 0.0;
@@ -410,7 +410,7 @@ mod tests {
                 let z = (c.u[r * a + i] as f64 - out[i]) / f64::exp(ls);
                 lp += -0.5 * z * z - ls - 0.5 * (2.0 * std::f64::consts::PI).ln();
             }
-            c.logp[r] = (lp - shifts[r]) as f32; // ratio = exp(shift)
+            c.logp[r] = (lp - shift) as f32; // ratio = exp(shift)
         }
         c
     }

@@ -5,7 +5,8 @@
 //! * [`loss`]: the PPO loss and its hand-written gradient; [`gae`], [`adam`],
 //!   [`stats`] (running observation statistics): the pieces it uses;
 //! * [`checkpoint`]: resumable trainer state; [`curve`]: learning-curve CSV and PNG;
-//! * [`point_mass`]: a tiny env for tests and smoke runs.
+//! * [`point_mass`]: a tiny env for tests and smoke runs; [`push_env`]: the Franka
+//!   push task as a [`VecEnv`].
 //!
 //! The trained policy is written in the format of `pgcem_worker::policy::io` and is
 //! loaded by the planner as the prior.
@@ -18,6 +19,7 @@ pub mod gae;
 pub mod loss;
 pub mod point_mass;
 pub mod ppo;
+pub mod push_env;
 pub mod stats;
 
 pub use env::{Done, StepOut, VecEnv};

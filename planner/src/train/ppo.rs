@@ -19,7 +19,7 @@
 //! are measured separately and written to the learning curve.
 
 use super::adam::Adam;
-use super::checkpoint::{layer_sizes, Progress, TrainerState};
+use super::checkpoint::{layer_sizes, Progress, TrainerState, STATE_FILE};
 use super::curve::{self, CurveRow};
 use super::env::{Done, StepOut, VecEnv};
 use super::gae::gae;
@@ -36,6 +36,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -80,11 +81,18 @@ pub struct PpoConfig {
     pub max_wall_s: Option<f64>,
     /// Rows per parallel gradient chunk (fixed, so results do not depend on threads).
     pub update_chunk: usize,
+    /// The learning curve's return and success rate are over the last this many
+    /// finished episodes.
+    pub stats_window: usize,
     pub show_progress: bool,
     /// Written into the policy file's metadata.
     pub observation_layout: String,
     /// Written into the policy file's metadata (e.g. a git revision).
     pub training_revision: String,
+    /// Warm start: initial policy weights and observation normaliser from this
+    /// policy file (e.g. a behaviour-cloned one) instead of a random network.
+    #[serde(default)]
+    pub init_policy: Option<std::path::PathBuf>,
 }
 
 impl Default for PpoConfig {
@@ -113,9 +121,11 @@ impl Default for PpoConfig {
             checkpoint_minutes: 10.0,
             max_wall_s: None,
             update_chunk: 64,
+            stats_window: 100,
             show_progress: true,
             observation_layout: io::PLAYGROUND_PUSH_48.into(),
             training_revision: concat!("pgcem-planner ", env!("CARGO_PKG_VERSION")).into(),
+            init_policy: None,
         }
     }
 }
@@ -126,14 +136,35 @@ impl PpoConfig {
         let samples = self.unroll_length * num_envs;
         let checks: [(bool, String); 9] = [
             (num_envs > 0, "the environment has no envs".into()),
-            (self.unroll_length > 0 && self.num_epochs > 0 && self.num_minibatches > 0, "unroll_length, num_epochs and num_minibatches must be positive".into()),
-            (samples >= self.num_minibatches, format!("unroll_length * num_envs = {samples} is smaller than num_minibatches = {}", self.num_minibatches)),
+            (
+                self.unroll_length > 0 && self.num_epochs > 0 && self.num_minibatches > 0,
+                "unroll_length, num_epochs and num_minibatches must be positive".into(),
+            ),
+            (
+                samples >= self.num_minibatches,
+                format!(
+                    "unroll_length * num_envs = {samples} is smaller than num_minibatches = {}",
+                    self.num_minibatches
+                ),
+            ),
             (self.discount > 0.0 && self.discount <= 1.0, format!("discount {} is not in (0, 1]", self.discount)),
             ((0.0..=1.0).contains(&self.gae_lambda), format!("gae_lambda {} is not in [0, 1]", self.gae_lambda)),
-            (self.clip_eps > 0.0 && self.learning_rate > 0.0 && self.max_grad_norm > 0.0, "clip_eps, learning_rate and max_grad_norm must be positive".into()),
-            (self.init_std > 0.0 && self.init_std.ln() > self.log_std_min && self.init_std.ln() < self.log_std_max, format!("init_std {} is not inside exp([log_std_min, log_std_max])", self.init_std)),
-            (!self.policy_hidden.contains(&0) && !self.value_hidden.contains(&0), "hidden layer sizes must be positive".into()),
-            (self.update_chunk > 0 && self.checkpoint_minutes > 0.0, "update_chunk and checkpoint_minutes must be positive".into()),
+            (
+                self.clip_eps > 0.0 && self.learning_rate > 0.0 && self.max_grad_norm > 0.0,
+                "clip_eps, learning_rate and max_grad_norm must be positive".into(),
+            ),
+            (
+                self.init_std > 0.0 && self.init_std.ln() > self.log_std_min && self.init_std.ln() < self.log_std_max,
+                format!("init_std {} is not inside exp([log_std_min, log_std_max])", self.init_std),
+            ),
+            (
+                !self.policy_hidden.contains(&0) && !self.value_hidden.contains(&0),
+                "hidden layer sizes must be positive".into(),
+            ),
+            (
+                self.update_chunk > 0 && self.checkpoint_minutes > 0.0 && self.stats_window > 0,
+                "update_chunk, checkpoint_minutes and stats_window must be positive".into(),
+            ),
         ];
         for (ok, msg) in checks {
             if !ok {
@@ -176,16 +207,17 @@ pub struct TrainReport {
 }
 
 impl TrainReport {
-    /// Mean return of the first iteration that finished an episode.
+    /// The curve's first mean return (episodes of the initial policy).
     pub fn first_mean_return(&self) -> Option<f64> {
         self.curve.iter().map(|r| r.mean_return).find(|v| v.is_finite())
     }
-    /// Mean of the episode returns over the last `n` iterations that finished episodes
-    /// (weighted by episode count).
-    pub fn last_mean_return(&self, n: usize) -> Option<f64> {
-        let rows: Vec<&CurveRow> = self.curve.iter().rev().filter(|r| r.episodes > 0).take(n).collect();
-        let eps: u64 = rows.iter().map(|r| r.episodes).sum();
-        (eps > 0).then(|| rows.iter().map(|r| r.mean_return * r.episodes as f64).sum::<f64>() / eps as f64)
+    /// The curve's last mean return (the last `stats_window` episodes).
+    pub fn final_mean_return(&self) -> Option<f64> {
+        self.curve.iter().rev().map(|r| r.mean_return).find(|v| v.is_finite())
+    }
+    /// The curve's last success rate.
+    pub fn final_success_rate(&self) -> Option<f64> {
+        self.curve.iter().rev().map(|r| r.success_rate).find(|v| v.is_finite())
     }
 }
 
@@ -397,13 +429,32 @@ fn fresh_state(cfg: &PpoConfig, obs_dim: usize, act_dim: usize) -> Result<Traine
         *b = raw;
     }
     let value = Mlp::init(&layer_sizes(obs_dim, &cfg.value_hidden, 1), 1.0, &mut rng)?;
+    let mut stats = RunningStats::new(obs_dim);
+    if let Some(path) = &cfg.init_policy {
+        let (init, _meta) = io::load_policy(path)?;
+        if init.mlp().sizes() != policy.sizes() {
+            bail!(
+                "warm-start policy {} has layers {:?}, the trainer is configured for {:?}",
+                path.display(),
+                init.mlp().sizes(),
+                policy.sizes()
+            );
+        }
+        policy.params_mut().copy_from_slice(init.mlp().params());
+        // Seed the running statistics with the file's normaliser, weighted as a large sample.
+        let n = init.normaliser();
+        let weight = 1e5;
+        stats.count = weight;
+        stats.mean = n.mean().iter().map(|&m| m as f64).collect();
+        stats.m2 = n.var().iter().map(|&v| v as f64 * weight).collect();
+    }
     Ok(TrainerState {
         policy_adam: Adam::new(policy.num_params(), cfg.learning_rate),
         value_adam: Adam::new(value.num_params(), cfg.learning_rate),
         policy,
         value,
         head,
-        stats: RunningStats::new(obs_dim),
+        stats,
         rng,
         progress: Progress::default(),
     })
@@ -420,7 +471,8 @@ fn reset_seed(seed: u64, iteration: u64) -> u64 {
 /// continues from `out_dir/checkpoint` (networks, optimiser, normaliser statistics,
 /// RNG position and counters); the envs are reset with a seed derived from the
 /// config seed and the iteration, so a resumed run is reproducible but not
-/// bit-identical to an uninterrupted one.
+/// bit-identical to an uninterrupted one (the episode-statistics window also starts
+/// empty). A fresh run refuses an `out_dir` that already holds a checkpoint.
 pub fn train<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resume: bool) -> Result<TrainReport> {
     let (n, d, a) = (env.num_envs(), env.obs_dim(), env.act_dim());
     cfg.validate(n)?;
@@ -429,6 +481,8 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resume: bo
 
     let mut st = if resume {
         TrainerState::load(&paths.checkpoint, cfg, d, a)?
+    } else if paths.checkpoint.join(STATE_FILE).exists() {
+        bail!("{} already holds a training checkpoint: resume it, or train into another folder", out_dir.display());
     } else {
         fresh_state(cfg, d, a)?
     };
@@ -476,6 +530,7 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resume: bo
     let wall0 = st.progress.wall_s;
     let mut last_ckpt = Instant::now();
     let mut normaliser = st.stats.normaliser();
+    let mut window: VecDeque<(f64, bool)> = VecDeque::with_capacity(cfg.stats_window);
 
     while st.progress.env_steps < cfg.total_env_steps {
         if cfg.max_wall_s.is_some_and(|w| start.elapsed().as_secs_f64() >= w) {
@@ -497,7 +552,8 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resume: bo
                 let norm = if cfg.normalize_advantage { AdvNorm::of(&ro.adv, mb) } else { AdvNorm::IDENTITY };
                 let nets = Nets { policy: &st.policy, value: &st.value, head: &st.head };
                 let samples = Samples { obs: &ro.obs, u: &ro.u, logp: &ro.logp, adv: &ro.adv, ret: &ro.ret };
-                let s = minibatch_grad(nets, samples, mb, norm, &coefs, cfg.update_chunk, &mut chunks, &mut gp, &mut gv);
+                let s =
+                    minibatch_grad(nets, samples, mb, norm, &coefs, cfg.update_chunk, &mut chunks, &mut gp, &mut gv);
                 let gn = clip_global_norm(&mut [&mut gp, &mut gv], cfg.max_grad_norm);
                 st.policy_adam.step(st.policy.params_mut(), &gp);
                 st.value_adam.step(st.value.params_mut(), &gv);
@@ -518,13 +574,20 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resume: bo
         p.update_s += update;
         p.wall_s = wall0 + start.elapsed().as_secs_f64();
         let eps = ro.finished_returns.len();
+        for (&r, &s) in ro.finished_returns.iter().zip(&ro.finished_success) {
+            if window.len() == cfg.stats_window {
+                window.pop_front();
+            }
+            window.push_back((r, s));
+        }
+        let (mean_return, success_rate) = window_means(&window);
         let k = 1.0 / steps.max(1) as f64;
         let row = CurveRow {
             iteration: p.iteration,
             env_steps: p.env_steps,
             wall_s: p.wall_s,
-            mean_return: mean(&ro.finished_returns),
-            success_rate: if eps == 0 { f64::NAN } else { ro.finished_success.iter().filter(|&&s| s).count() as f64 / eps as f64 },
+            mean_return,
+            success_rate,
             episodes: eps as u64,
             physics_s: p.physics_s,
             inference_s: p.inference_s,
@@ -577,10 +640,11 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resume: bo
     })
 }
 
-fn mean(v: &[f64]) -> f64 {
-    if v.is_empty() {
-        f64::NAN
-    } else {
-        v.iter().sum::<f64>() / v.len() as f64
+/// Mean return and success fraction of the window (NaN when empty).
+fn window_means(w: &VecDeque<(f64, bool)>) -> (f64, f64) {
+    if w.is_empty() {
+        return (f64::NAN, f64::NAN);
     }
+    let n = w.len() as f64;
+    (w.iter().map(|e| e.0).sum::<f64>() / n, w.iter().filter(|e| e.1).count() as f64 / n)
 }

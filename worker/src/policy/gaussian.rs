@@ -130,11 +130,7 @@ impl ObsNormaliser {
 
     pub fn new(mean: Vec<f32>, var: Vec<f32>, std_min: f32, clip: f32) -> Result<Self, PolicyError> {
         if mean.len() != var.len() {
-            return Err(PolicyError::Normaliser(format!(
-                "mean has {} entries but var has {}",
-                mean.len(),
-                var.len()
-            )));
+            return Err(PolicyError::Normaliser(format!("mean has {} entries but var has {}", mean.len(), var.len())));
         }
         if let Some(i) = mean.iter().position(|v| !v.is_finite()) {
             return Err(PolicyError::Normaliser(format!("mean[{i}] is not finite")));
@@ -255,7 +251,12 @@ impl GaussianPolicy {
         self.normaliser.normalise(obs, x);
         let out = self.mlp.forward(x, batch, ws);
         for r in 0..batch {
-            split_head(&self.head, &out[r * 2 * a..(r + 1) * 2 * a], &mut m[r * a..(r + 1) * a], &mut log_std[r * a..(r + 1) * a]);
+            split_head(
+                &self.head,
+                &out[r * 2 * a..(r + 1) * 2 * a],
+                &mut m[r * a..(r + 1) * a],
+                &mut log_std[r * a..(r + 1) * a],
+            );
         }
     }
 
@@ -469,7 +470,10 @@ mod tests {
         let mlp2 = Mlp::from_params(p.mlp().sizes(), params).unwrap();
         let p2 = GaussianPolicy::new(mlp2, p.normaliser().clone(), *p.head()).unwrap();
         assert_ne!(p.checksum(), p2.checksum());
-        assert_eq!(p.checksum(), GaussianPolicy::new(p.mlp().clone(), p.normaliser().clone(), *p.head()).unwrap().checksum());
+        assert_eq!(
+            p.checksum(),
+            GaussianPolicy::new(p.mlp().clone(), p.normaliser().clone(), *p.head()).unwrap().checksum()
+        );
         // FNV-1a reference values: "" and "a".
         assert_eq!(Fnv1a::default().finish(), 0xcbf29ce484222325);
         let mut h = Fnv1a::default();

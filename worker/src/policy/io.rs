@@ -160,9 +160,8 @@ impl TensorWriter {
 
     /// Writes the file atomically (temporary file in the same folder, then rename).
     pub fn write(&self, path: &Path, metadata: HashMap<String, String>) -> Result<(), PolicyIoError> {
-        let bytes = self
-            .to_bytes(metadata)
-            .map_err(|reason| PolicyIoError::Format { path: path.to_path_buf(), reason })?;
+        let bytes =
+            self.to_bytes(metadata).map_err(|reason| PolicyIoError::Format { path: path.to_path_buf(), reason })?;
         write_atomic(path, &bytes)
     }
 }
@@ -378,10 +377,7 @@ pub fn load_policy(path: &Path) -> Result<(GaussianPolicy, PolicyMetadata), Poli
 pub fn check_prior_shape(meta: &PolicyMetadata, path: &Path, expected_obs_dim: usize) -> Result<(), PolicyIoError> {
     let invalid = |reason: String| PolicyIoError::Invalid { path: path.to_path_buf(), reason };
     if meta.observation_layout != PLAYGROUND_PUSH_48 {
-        return Err(invalid(format!(
-            "observation layout '{}' is not '{PLAYGROUND_PUSH_48}'",
-            meta.observation_layout
-        )));
+        return Err(invalid(format!("observation layout '{}' is not '{PLAYGROUND_PUSH_48}'", meta.observation_layout)));
     }
     if meta.obs_dim != expected_obs_dim {
         return Err(invalid(format!("obs_dim is {}, expected {expected_obs_dim}", meta.obs_dim)));
@@ -432,7 +428,11 @@ mod tests {
     }
 
     /// Re-encodes a valid file's tensors with `edit` applied (name -> replacement).
-    fn rewrite(bytes: &[u8], edit: impl Fn(&str, Vec<usize>, Vec<f32>) -> Option<(Vec<usize>, Vec<f32>)>, meta: Option<String>) -> Vec<u8> {
+    fn rewrite(
+        bytes: &[u8],
+        edit: impl Fn(&str, Vec<usize>, Vec<f32>) -> Option<(Vec<usize>, Vec<f32>)>,
+        meta: Option<String>,
+    ) -> Vec<u8> {
         let r = TensorReader::parse(bytes, Path::new("x")).unwrap();
         let mut w = TensorWriter::new();
         for name in r.names() {
@@ -492,11 +492,8 @@ mod tests {
     #[test]
     fn wrong_shape_is_refused() {
         let bytes = policy_to_bytes(&policy(48, 7), &info()).unwrap();
-        let bad = rewrite(
-            &bytes,
-            |n, s, v| Some(if n == "policy.layer0.kernel" { (vec![16, 48], v) } else { (s, v) }),
-            None,
-        );
+        let bad =
+            rewrite(&bytes, |n, s, v| Some(if n == "policy.layer0.kernel" { (vec![16, 48], v) } else { (s, v) }), None);
         assert_eq!(
             err_text(&bad),
             "bad.safetensors: tensor 'policy.layer0.kernel' has shape [16, 48], expected [48, 16]"
@@ -559,8 +556,12 @@ mod tests {
         meta.observation_layout = "something-else".into();
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("other.safetensors");
-        std::fs::write(&path, rewrite(&bytes, |_, s, v| Some((s, v)), Some(serde_json::to_string(&meta).unwrap()))).unwrap();
-        assert!(load_prior(&path).unwrap_err().to_string().contains("observation layout 'something-else' is not 'playground-push-48'"));
+        std::fs::write(&path, rewrite(&bytes, |_, s, v| Some((s, v)), Some(serde_json::to_string(&meta).unwrap())))
+            .unwrap();
+        assert!(load_prior(&path)
+            .unwrap_err()
+            .to_string()
+            .contains("observation layout 'something-else' is not 'playground-push-48'"));
         let missing = dir.path().join("nope.safetensors");
         let e = load_prior(&missing).unwrap_err().to_string();
         assert!(e.starts_with(&format!("cannot read {}", missing.display())), "{e}");

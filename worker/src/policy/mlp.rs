@@ -33,25 +33,30 @@ pub enum MlpError {
 
 /// `exp(x)` in plain f32 arithmetic (Cephes `expf`: Cody-Waite range reduction
 /// `x = n ln 2 + r`, a degree-6 polynomial for `e^r`, `2^n` from the exponent bits),
-/// relative error about 2e-7. Unlike a libm call it vectorises, and it gives the same
+/// relative error below 1e-7. Unlike a libm call it vectorises, and it gives the same
 /// bits on every IEEE machine. Inputs are clamped to [-87, 88] (results stay normal).
 #[inline]
 pub fn exp_f32(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const LN2_HI: f32 = 0.693_359_4;
     const LN2_LO: f32 = -2.121_944_4e-4;
-    const ROUND: f32 = 12_582_912.0; // 1.5 * 2^23: adding and subtracting rounds to an integer
-    let x = x.clamp(-87.0, 88.0);
-    let n = (x * LOG2E + ROUND) - ROUND;
+    // Adding 1.5 * 2^23 rounds to an integer n, held in the low mantissa bits.
+    const ROUND: f32 = 12_582_912.0;
+    const ROUND_BITS: i32 = 0x4B40_0000;
+    let x = if x < -87.0 { -87.0 } else { x };
+    let x = if x > 88.0 { 88.0 } else { x };
+    let t = x * LOG2E + ROUND;
+    let n = t - ROUND;
     let r = (x - n * LN2_HI) - n * LN2_LO;
     let mut p = 1.987_569_1e-4f32;
     p = p * r + 1.398_199_9e-3;
     p = p * r + 8.333_452e-3;
     p = p * r + 4.166_579_6e-2;
     p = p * r + 1.666_666_5e-1;
-    p = p * r + 5.000_000_1e-1;
+    p = p * r + 0.5;
     let y = p * r * r + r + 1.0;
-    y * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    let n_int = (t.to_bits() as i32).wrapping_sub(ROUND_BITS);
+    y * f32::from_bits(((n_int + 127) as u32) << 23)
 }
 
 /// Logistic sigmoid `1 / (1 + e^-x)` (through [`exp_f32`]).
@@ -193,9 +198,7 @@ impl Mlp {
             let (kernel, bias) = (self.kernel(l), self.bias(l));
             let (below, above) = ws.acts.split_at_mut(l + 1);
             let (input, out) = (&below[l][..batch * n_in], &mut above[0][..batch * n_out]);
-            for r in 0..batch {
-                dense_row(kernel, bias, &input[r * n_in..(r + 1) * n_in], &mut out[r * n_out..(r + 1) * n_out]);
-            }
+            dense_rows(kernel, bias, input, out, batch, n_in, n_out);
             if l + 1 < layers {
                 for (a, s) in out.iter_mut().zip(ws.sig[l][..batch * n_out].iter_mut()) {
                     let z = *a;
@@ -230,17 +233,12 @@ impl Mlp {
             let input = &acts[l][..batch * n_in];
             let (kr, br) = (self.kernel_range(l), self.bias_range(l));
             let (gk, rest) = grad[kr.start..br.end].split_at_mut(kr.len());
-            for r in 0..batch {
-                let dz_r = &dz[r * n_out..(r + 1) * n_out];
+            for dz_r in dz.chunks_exact(n_out) {
                 for (gb, &d) in rest.iter_mut().zip(dz_r) {
                     *gb += d;
                 }
-                for (k, &a) in input[r * n_in..(r + 1) * n_in].iter().enumerate() {
-                    for (g, &d) in gk[k * n_out..(k + 1) * n_out].iter_mut().zip(dz_r) {
-                        *g += a * d;
-                    }
-                }
             }
+            accumulate_kernel_grad(gk, input, dz, batch, n_in, n_out);
             if l > 0 {
                 let kernel = &self.params[kr];
                 let da = &mut prev[..batch * n_in];
@@ -256,41 +254,92 @@ impl Mlp {
     }
 }
 
-/// One dense layer for one row: `z[j] = b[j] + sum_k x[k] W[k, j]`, accumulated in
-/// increasing `k` for every `j`. Columns are processed in register blocks of 16
-/// (then 4, then 1); blocking changes which columns share registers, never the order
-/// of any column's sum, so every output is the same whatever the block sizes.
-#[inline]
-fn dense_row(kernel: &[f32], bias: &[f32], x: &[f32], z: &mut [f32]) {
-    let n_out = z.len();
+/// `gk[k, j] += sum_r x[r, k] dz[r, j]`, four rows at a time (one read-modify-write
+/// of `gk` per four products; training only, so the grouping of the row sum is free).
+fn accumulate_kernel_grad(gk: &mut [f32], x: &[f32], dz: &[f32], batch: usize, n_in: usize, n_out: usize) {
+    let mut r = 0;
+    while r + 4 <= batch {
+        let d = [0, 1, 2, 3].map(|i| &dz[(r + i) * n_out..(r + i + 1) * n_out]);
+        for k in 0..n_in {
+            let a = [0, 1, 2, 3].map(|i| x[(r + i) * n_in + k]);
+            for (j, g) in gk[k * n_out..(k + 1) * n_out].iter_mut().enumerate() {
+                *g += ((a[0] * d[0][j] + a[1] * d[1][j]) + a[2] * d[2][j]) + a[3] * d[3][j];
+            }
+        }
+        r += 4;
+    }
+    for r in r..batch {
+        let d = &dz[r * n_out..(r + 1) * n_out];
+        for k in 0..n_in {
+            let a = x[r * n_in + k];
+            for (g, &dj) in gk[k * n_out..(k + 1) * n_out].iter_mut().zip(d) {
+                *g += a * dj;
+            }
+        }
+    }
+}
+
+/// One dense layer for `batch` rows: `z[r, j] = b[j] + sum_k x[r, k] W[k, j]`, each
+/// sum accumulated in increasing `k`. Rows go in blocks of 4 and columns in blocks of
+/// 8 (then 4, then 1) so that enough independent accumulators are in flight; blocking
+/// only groups independent sums, it never changes the order inside one, so every
+/// output is bit-identical whatever the batch size or the row's position in it.
+fn dense_rows(kernel: &[f32], bias: &[f32], x: &[f32], z: &mut [f32], batch: usize, n_in: usize, n_out: usize) {
+    let mut r = 0;
+    while r + 4 <= batch {
+        dense_cols::<4>(kernel, bias, &x[r * n_in..(r + 4) * n_in], &mut z[r * n_out..(r + 4) * n_out], n_in, n_out);
+        r += 4;
+    }
+    while r < batch {
+        dense_cols::<1>(kernel, bias, &x[r * n_in..(r + 1) * n_in], &mut z[r * n_out..(r + 1) * n_out], n_in, n_out);
+        r += 1;
+    }
+}
+
+#[inline(always)]
+fn dense_cols<const R: usize>(kernel: &[f32], bias: &[f32], x: &[f32], z: &mut [f32], n_in: usize, n_out: usize) {
     let mut j = 0;
-    while j + 16 <= n_out {
-        dense_block::<16>(kernel, bias, x, z, j);
-        j += 16;
+    while j + 8 <= n_out {
+        dense_block::<R, 8>(kernel, bias, x, z, n_in, n_out, j);
+        j += 8;
     }
     while j + 4 <= n_out {
-        dense_block::<4>(kernel, bias, x, z, j);
+        dense_block::<R, 4>(kernel, bias, x, z, n_in, n_out, j);
         j += 4;
     }
     while j < n_out {
-        dense_block::<1>(kernel, bias, x, z, j);
+        dense_block::<R, 1>(kernel, bias, x, z, n_in, n_out, j);
         j += 1;
     }
 }
 
-/// Columns `j0..j0 + W` of [`dense_row`], accumulated in a fixed-size array.
+/// Rows `0..R` x columns `j0..j0 + W` of [`dense_rows`] in fixed-size accumulators.
 #[inline(always)]
-fn dense_block<const W: usize>(kernel: &[f32], bias: &[f32], x: &[f32], z: &mut [f32], j0: usize) {
-    let n_out = z.len();
-    let mut acc = [0.0f32; W];
-    acc.copy_from_slice(&bias[j0..j0 + W]);
-    for (k, &xk) in x.iter().enumerate() {
+fn dense_block<const R: usize, const W: usize>(
+    kernel: &[f32],
+    bias: &[f32],
+    x: &[f32],
+    z: &mut [f32],
+    n_in: usize,
+    n_out: usize,
+    j0: usize,
+) {
+    let mut acc = [[0.0f32; W]; R];
+    for a in acc.iter_mut() {
+        a.copy_from_slice(&bias[j0..j0 + W]);
+    }
+    for k in 0..n_in {
         let w = &kernel[k * n_out + j0..k * n_out + j0 + W];
-        for i in 0..W {
-            acc[i] += w[i] * xk;
+        for (r, a) in acc.iter_mut().enumerate() {
+            let xk = x[r * n_in + k];
+            for i in 0..W {
+                a[i] += w[i] * xk;
+            }
         }
     }
-    z[j0..j0 + W].copy_from_slice(&acc);
+    for (r, a) in acc.iter().enumerate() {
+        z[r * n_out + j0..r * n_out + j0 + W].copy_from_slice(a);
+    }
 }
 
 /// Dot product with 8 fixed partial sums (deterministic, vectorisable).

@@ -11,6 +11,7 @@
 
 pub mod control;
 pub mod cost;
+pub mod expert;
 pub mod observation;
 pub mod sampling;
 pub mod scripted;

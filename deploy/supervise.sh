@@ -1,0 +1,161 @@
+#!/usr/bin/env bash
+# Runs one distributed pgcem episode: D rollout workers plus the planner, each a
+# separate process talking over iceoryx2 shared memory.
+#
+#   deploy/supervise.sh --domains D [--run-id ID] [--object O] [--policy FILE]
+#                       [--threads N] [--ready-timeout S] -- <pgcem episode arguments>
+#
+# 1. starts D workers: pgcem-worker --run-id ID --domain d --object O [--policy FILE]
+#    --threads N --ready-file <tmp>/ready-d   (N defaults to max(1, cores / D));
+# 2. waits until every worker wrote its ready file (fails if one exits first or
+#    S seconds, default 120, pass);
+# 3. starts the planner: pgcem episode --backend iceoryx2 --run-id ID --domains D <args>;
+# 4. forwards Ctrl-C / SIGTERM to every child (as SIGTERM), reaps everything, removes
+#    the run's shared-memory files (/dev/shm and /tmp/iceoryx2 entries named
+#    pgcem_<ID>_*), and exits with the planner's exit code (1 if it never started).
+#
+# Binaries come from ${PGCEM_BIN_DIR:-target/release} (build them with
+# `cargo build --release -p pgcem-worker -p pgcem-planner`).
+set -u
+
+usage() {
+    sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//'
+    exit "${1:-64}"
+}
+
+die() {
+    echo "supervise.sh: error: $*" >&2
+    exit 64
+}
+
+domains=""
+run_id=""
+object="prism"
+policy=""
+threads=""
+ready_timeout=120
+while [ $# -gt 0 ]; do
+    case "$1" in
+        --domains) [ $# -ge 2 ] || die "--domains needs a value"; domains=$2; shift 2 ;;
+        --run-id) [ $# -ge 2 ] || die "--run-id needs a value"; run_id=$2; shift 2 ;;
+        --object) [ $# -ge 2 ] || die "--object needs a value"; object=$2; shift 2 ;;
+        --policy) [ $# -ge 2 ] || die "--policy needs a value"; policy=$2; shift 2 ;;
+        --threads) [ $# -ge 2 ] || die "--threads needs a value"; threads=$2; shift 2 ;;
+        --ready-timeout) [ $# -ge 2 ] || die "--ready-timeout needs a value"; ready_timeout=$2; shift 2 ;;
+        -h|--help) usage 0 ;;
+        --) shift; break ;;
+        *) die "unknown option $1 (planner arguments go after --)" ;;
+    esac
+done
+
+[[ "$domains" =~ ^[0-9]+$ ]] && [ "$domains" -ge 1 ] && [ "$domains" -le 16 ] \
+    || die "--domains must be an integer in 1..16 (got '${domains}')"
+[ -n "$run_id" ] || run_id="sup-$$-$(date +%s)"
+[[ "$run_id" =~ ^[A-Za-z0-9-]{1,40}$ ]] || die "--run-id must be 1..40 characters from [A-Za-z0-9-] (got '$run_id')"
+[[ "$ready_timeout" =~ ^[0-9]+$ ]] || die "--ready-timeout must be whole seconds"
+if [ -z "$threads" ]; then
+    cores=$(nproc 2>/dev/null || echo 1)
+    threads=$(( cores / domains )); [ "$threads" -ge 1 ] || threads=1
+fi
+[[ "$threads" =~ ^[0-9]+$ ]] || die "--threads must be an integer"
+
+bin_dir=${PGCEM_BIN_DIR:-target/release}
+worker_exe="$bin_dir/pgcem-worker"
+planner_exe="$bin_dir/pgcem"
+[ -x "$worker_exe" ] || die "$worker_exe not found (build it or set PGCEM_BIN_DIR)"
+[ -x "$planner_exe" ] || die "$planner_exe not found (build it or set PGCEM_BIN_DIR)"
+
+state_dir=$(mktemp -d "${TMPDIR:-/tmp}/pgcem-supervise.XXXXXX") || die "cannot create a temporary folder"
+worker_pids=()
+planner_pid=""
+stopping=0
+
+log() { echo "supervise.sh[$run_id]: $*" >&2; }
+
+alive() { kill -0 "$1" 2>/dev/null; }
+
+# SIGTERM to every child that still runs (background children of a script ignore
+# SIGINT, so Ctrl-C is forwarded as SIGTERM).
+terminate_children() {
+    local pid
+    for pid in ${planner_pid:+"$planner_pid"} "${worker_pids[@]}"; do
+        alive "$pid" && kill -TERM "$pid" 2>/dev/null
+    done
+}
+
+on_signal() {
+    stopping=1
+    log "$1 received, stopping the run"
+    terminate_children
+}
+trap 'on_signal SIGINT' INT
+trap 'on_signal SIGTERM' TERM
+
+# Waits up to $1 seconds for the workers to exit, then kills the rest, reaps all,
+# and removes the run's shared-memory files.
+cleanup() {
+    local grace=$1 pid waited=0
+    while [ "$waited" -lt $(( grace * 10 )) ]; do
+        local running=0
+        for pid in "${worker_pids[@]}"; do alive "$pid" && running=1; done
+        [ "$running" -eq 0 ] && break
+        sleep 0.1
+        waited=$(( waited + 1 ))
+    done
+    for pid in ${planner_pid:+"$planner_pid"} "${worker_pids[@]}"; do
+        if alive "$pid"; then
+            log "process $pid still running; killing it"
+            kill -KILL "$pid" 2>/dev/null
+        fi
+        wait "$pid" 2>/dev/null
+    done
+    local prefix="pgcem_${run_id}_"
+    rm -f /dev/shm/"$prefix"* 2>/dev/null
+    [ -d /tmp/iceoryx2 ] && find /tmp/iceoryx2 -maxdepth 3 -name "$prefix*" -exec rm -rf {} + 2>/dev/null
+    rm -rf "$state_dir"
+}
+
+# 1. workers
+for (( d = 0; d < domains; d++ )); do
+    args=(--run-id "$run_id" --domain "$d" --object "$object" --threads "$threads"
+          --ready-file "$state_dir/ready-$d")
+    [ -n "$policy" ] && args+=(--policy "$policy")
+    "$worker_exe" "${args[@]}" &
+    worker_pids+=($!)
+done
+log "started $domains workers (pids ${worker_pids[*]})"
+
+# 2. readiness
+deadline=$(( SECONDS + ready_timeout ))
+for (( d = 0; d < domains; d++ )); do
+    while [ ! -f "$state_dir/ready-$d" ]; do
+        if [ "$stopping" -eq 1 ]; then cleanup 5; exit 130; fi
+        if ! alive "${worker_pids[$d]}"; then
+            wait "${worker_pids[$d]}"; rc=$?
+            log "worker of domain $d exited (status $rc) before it became ready"
+            terminate_children; cleanup 5; exit 1
+        fi
+        if [ "$SECONDS" -ge "$deadline" ]; then
+            log "worker of domain $d not ready after ${ready_timeout}s"
+            terminate_children; cleanup 5; exit 1
+        fi
+        sleep 0.05
+    done
+done
+log "all workers ready"
+
+# 3. planner
+"$planner_exe" episode --backend iceoryx2 --run-id "$run_id" --domains "$domains" "$@" &
+planner_pid=$!
+# `wait` returns early (status > 128) whenever a trapped signal arrives: loop until
+# the planner is really gone, then collect its status.
+while alive "$planner_pid"; do
+    wait "$planner_pid"
+done
+wait "$planner_pid"
+planner_rc=$?
+log "planner exited with status $planner_rc"
+
+# 4. workers exit on the planner's shutdown (or on its absence); reap and clean up
+cleanup 5
+exit "$planner_rc"

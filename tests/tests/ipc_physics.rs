@@ -1,0 +1,135 @@
+//! The real `pgcem-worker` binary against the in-process backend: same batch,
+//! same per-sample J and C, bit for bit. Needs the worker binary:
+//! `cargo build --release -p pgcem-worker` (found in `$PGCEM_BIN_DIR`, default
+//! `target/release`).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use pgcem_planner::backend::in_process::InProcessBackend;
+use pgcem_planner::backend::ipc::{compare_backends, fixed_plan_step, IpcBackend, IpcOptions, OnWorkerLoss};
+use pgcem_planner::backend::{Batch, BatchResult, RolloutBackend};
+use pgcem_protocol::{DomainParams, ACTION_DIM};
+use pgcem_worker::assets::ObjectSpec;
+use pgcem_worker::policy::gaussian::{GaussianPolicy, HeadConfig, ObsNormaliser};
+use pgcem_worker::policy::io::{save_policy, TrainingInfo, PLAYGROUND_PUSH_48, PLAYGROUND_PUSH_OBS_DIM};
+use pgcem_worker::policy::mlp::Mlp;
+use pgcem_worker::policy::Prior;
+use pgcem_worker::task::sampling::EpisodeInit;
+use pgcem_worker::task::sim::PushSim;
+use pgcem_worker::task::PushModel;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn worker_exe() -> PathBuf {
+    let dir = std::env::var_os("PGCEM_BIN_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/release"));
+    let exe = dir.join("pgcem-worker");
+    assert!(exe.is_file(), "{} is missing: run `cargo build --release -p pgcem-worker` first", exe.display());
+    exe
+}
+
+/// A small random prior with the push task's observation layout.
+fn random_policy(seed: u64) -> GaussianPolicy {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let obs = PLAYGROUND_PUSH_OBS_DIM;
+    let mlp = Mlp::init(&[obs, 16, 16, 2 * ACTION_DIM], 1.0, &mut rng).unwrap();
+    let norm = ObsNormaliser::new(vec![0.0; obs], vec![1.0; obs], 1e-3, 10.0).unwrap();
+    GaussianPolicy::new(mlp, norm, HeadConfig::new(ACTION_DIM)).unwrap()
+}
+
+fn start_state(pm: &Arc<PushModel>) -> Vec<f64> {
+    let mut sim = PushSim::new(pm.clone());
+    sim.reset(&EpisodeInit { object: [0.58, -0.02, 0.3], target: [0.60, 0.02, 0.6] });
+    sim.state()
+}
+
+fn random_samples(seed: u64, n: usize, horizon: usize) -> Vec<f32> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n * horizon * ACTION_DIM).map(|_| rng.random_range(-0.4f32..0.4)).collect()
+}
+
+fn bits(v: &[f64]) -> Vec<u64> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+fn assert_identical(a: &BatchResult, b: &BatchResult, what: &str) {
+    assert!(a.lost.is_empty() && b.lost.is_empty(), "{what}: lost domains");
+    assert_eq!(a.domains.len(), b.domains.len(), "{what}");
+    for (x, y) in a.domains.iter().zip(&b.domains) {
+        assert_eq!(x.domain, y.domain);
+        assert_eq!(bits(&x.costs), bits(&y.costs), "{what}: J of domain {}", x.domain);
+        assert_eq!(bits(&x.violations), bits(&y.violations), "{what}: C of domain {}", x.domain);
+        assert_eq!(x.diverged, y.diverged, "{what}: diverged count of domain {}", x.domain);
+    }
+}
+
+#[test]
+fn iceoryx2_and_in_process_backends_give_identical_costs() {
+    let pm = Arc::new(PushModel::load(&ObjectSpec::Prism).expect("prism scene"));
+    let policy = random_policy(5);
+    let dir = tempfile::tempdir().unwrap();
+    let policy_path = dir.path().join("prior.safetensors");
+    let info = TrainingInfo { observation_layout: PLAYGROUND_PUSH_48.into(), ..TrainingInfo::default() };
+    save_policy(&policy, &info, &policy_path).unwrap();
+
+    let x0 = start_state(&pm);
+    let (n, horizon) = (12, 8);
+    let samples = random_samples(11, n, horizon);
+    let domains = [DomainParams::NOMINAL, DomainParams { mass_scale: 1.4, friction_scale: 0.7 }];
+    let cost = pgcem_e2e::test_cost();
+
+    let prior: Arc<dyn Prior> = Arc::new(policy.clone());
+    let mut in_process = InProcessBackend::new(pm.clone(), Some(prior), 2).unwrap();
+    let worker_args: Vec<String> = ["--object", "prism", "--threads", "1", "--policy"]
+        .iter()
+        .map(|s| s.to_string())
+        .chain([policy_path.display().to_string()])
+        .collect();
+    let options = IpcOptions {
+        deadline_s: 60.0,
+        on_worker_loss: OnWorkerLoss::Stop,
+        policy_checksum: Some(policy.checksum()),
+        ..IpcOptions::default()
+    };
+    let mut ipc = IpcBackend::spawn_workers(&worker_exe(), &worker_args, domains.len(), &options).unwrap();
+
+    for (step, residual) in [(0, false), (1, true)] {
+        let batch = Batch { step, iteration: 0, x0: &x0, samples: &samples, n_samples: n, horizon, residual, domains: &domains, cost };
+        let a = in_process.evaluate(&batch).unwrap();
+        let b = ipc.evaluate(&batch).unwrap();
+        let what = if residual { "residual batch" } else { "control batch" };
+        assert_identical(&a, &b, what);
+        // a meaningful comparison: finite costs that differ between samples and domains
+        let j = &b.domains[0].costs;
+        assert!(j.iter().all(|c| c.is_finite()), "{what}: {j:?}");
+        assert!(j.iter().any(|&c| c != j[0]), "{what}: all samples cost the same");
+        assert_ne!(bits(&b.domains[0].costs), bits(&b.domains[1].costs), "{what}: domains do not differ");
+        assert_ne!(b.domains[0].worker_pid, b.domains[1].worker_pid);
+    }
+}
+
+/// Plan-step time, iceoryx2 vs in-process, N = 96, T = 25, K = 1, D = 1 and 2.
+/// Timing on a shared machine: run explicitly with
+/// `cargo test --release -p pgcem-e2e --test ipc_physics -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn bench_ipc_overhead() {
+    let pm = Arc::new(PushModel::load(&ObjectSpec::Prism).expect("prism scene"));
+    let x0 = start_state(&pm);
+    let (n, horizon) = (96, 25);
+    let samples = random_samples(3, n, horizon);
+    let cost = pgcem_e2e::test_cost();
+    let threads: usize = std::env::var("PGCEM_BENCH_THREADS").ok().and_then(|t| t.parse().ok()).unwrap_or(1);
+    for d in [1usize, 2] {
+        let domains: Vec<DomainParams> =
+            (0..d).map(|k| DomainParams { mass_scale: 1.0 + 0.2 * k as f64, friction_scale: 1.0 }).collect();
+        let batch = Batch { step: 0, iteration: 0, x0: &x0, samples: &samples, n_samples: n, horizon, residual: false, domains: &domains, cost };
+        let mut in_process = InProcessBackend::new(pm.clone(), None, threads).unwrap();
+        let args: Vec<String> = ["--object", "prism", "--threads", &threads.to_string()].iter().map(|s| s.to_string()).collect();
+        let mut ipc = IpcBackend::spawn_workers(&worker_exe(), &args, d, &IpcOptions::default()).unwrap();
+        let report = compare_backends(&mut in_process, &mut ipc, 15, fixed_plan_step(batch, 1)).unwrap();
+        println!("D = {d}, N = {n}, T = {horizon}, threads/domain = {threads}: {report}");
+    }
+}

@@ -1,0 +1,382 @@
+//! A scripted push expert: a small state machine over the poses that drives the
+//! task-space pusher ([`action_toward`]). It is not part of the paper; it gives
+//! demonstrations for the behaviour-cloning warm start of the RL prior.
+//!
+//! Phases: lift to a safe height, move above a pre-contact point behind the
+//! object, descend, push (re-planning when the gripper is no longer behind the
+//! object), and back off and hold once the object is on the target.
+//!
+//! Two kinds of push, both along a direction `d` at a lateral offset `s` from the
+//! object centre (the offset is measured along `n = z x d`, to the left of `d`):
+//! * translate: `d = unit(p_tar - p_obj)`, `s = -k_yaw * yaw_error` (a force along `d`
+//!   applied at `s n` gives the torque `-s` about z, so the object turns toward the
+//!   target yaw while it travels);
+//! * rotate (object near the target, yaw not): push one face along its inward normal
+//!   near a corner, which turns the object with little travel.
+
+use super::cost::{position_error, PoseState};
+use super::scripted::{action_toward, PusherGains};
+use super::sim::PushSim;
+use crate::assets::ObjectSpec;
+use pgcem_protocol::ACTION_DIM;
+
+/// Settings of the [`PushExpert`]. Lengths in metres, angles in radians.
+#[derive(Clone, Copy, Debug)]
+pub struct ExpertConfig {
+    /// Planar half-extents of the object's bounding box in its own frame (x, y).
+    pub half_extents: [f64; 2],
+    /// Pinch-point height for moving over the object, and for pushing. The closed
+    /// gripper's widest low part is its housing (radius 0.04 m, lowest sphere centre
+    /// 0.055 m above the pinch point): pushes run low enough for that sphere to meet
+    /// the object's side rather than ride on its top edge, so the housing is the pusher.
+    pub z_safe: f64,
+    pub z_push: f64,
+    /// Gap between the object's surface and the pre-contact point.
+    pub approach_margin: f64,
+    /// Radius of the part that touches the object (the housing).
+    pub pusher_radius: f64,
+    /// How far beyond the contact point the push target lies (sets the push force).
+    pub push_lead: f64,
+    /// Translating pushes use the lateral offset `yaw_gain * yaw_error / max(distance,
+    /// min_distance)` (m^2/rad: the less way is left, the more each metre must turn),
+    /// bounded by a fraction of the face half-length.
+    pub yaw_gain: f64,
+    pub min_distance: f64,
+    pub max_offset_frac: f64,
+    /// Offset of rotating pushes as a fraction of the face half-length.
+    pub rotate_offset_frac: f64,
+    /// Re-plan when the push direction turned by more than this, or the gripper is
+    /// this far off its contact line.
+    pub replan_angle: f64,
+    pub lateral_tol: f64,
+    /// Goal tolerances (tighter than the paper's 0.05 m / 15 deg) and the errors at
+    /// which a holding expert re-engages.
+    pub pos_tol: f64,
+    pub yaw_tol: f64,
+    /// Below this position error a large yaw error is fixed by rotating pushes.
+    pub rotate_radius: f64,
+    pub reengage_pos: f64,
+    pub reengage_yaw: f64,
+    /// Largest step of the commanded point away from the gripper (a moving carrot).
+    pub max_step: f64,
+    pub gains: PusherGains,
+}
+
+impl ExpertConfig {
+    /// Defaults for an object with planar half-extents `half_extents` and height `height`.
+    pub fn new(half_extents: [f64; 2], height: f64) -> ExpertConfig {
+        ExpertConfig {
+            half_extents,
+            z_safe: height + 0.06,
+            z_push: (height - 0.06).max(0.02),
+            approach_margin: 0.03,
+            pusher_radius: 0.04,
+            push_lead: 0.02,
+            yaw_gain: 0.016,
+            min_distance: 0.05,
+            max_offset_frac: 0.6,
+            rotate_offset_frac: 0.7,
+            replan_angle: 30f64.to_radians(),
+            lateral_tol: 0.05,
+            pos_tol: 0.02,
+            yaw_tol: 6f64.to_radians(),
+            rotate_radius: 0.03,
+            reengage_pos: 0.035,
+            reengage_yaw: 11f64.to_radians(),
+            max_step: 0.06,
+            gains: PusherGains::default(),
+        }
+    }
+
+    /// Defaults for a shipped object (the bounding box of its geoms; for a user file
+    /// the prism's, which the caller can override).
+    pub fn for_object(object: &ObjectSpec) -> ExpertConfig {
+        match object {
+            ObjectSpec::Prism | ObjectSpec::Path(_) => ExpertConfig::new([0.07553, 0.11482], 0.10146),
+            ObjectSpec::Cube => ExpertConfig::new([0.05, 0.05], 0.1),
+            // bar y in [0.015, 0.075], stem y in [-0.135, 0.015]: the frame's bounding box
+            ObjectSpec::TBlock => ExpertConfig::new([0.12, 0.135], 0.08),
+        }
+    }
+}
+
+/// Which push the expert is executing.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Push {
+    /// Toward the target, the lateral offset steering the yaw.
+    Translate,
+    /// Along the inward normal of the face with outward normal `normal` (object frame),
+    /// at offset `offset` along `z x normal`.
+    Rotate { normal: [f64; 2], offset: f64 },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Phase {
+    Lift,
+    Approach,
+    Descend,
+    Contact,
+    Hold,
+}
+
+/// The scripted push expert (one per episode: [`PushExpert::reset`] between episodes).
+#[derive(Clone, Debug)]
+pub struct PushExpert {
+    pub cfg: ExpertConfig,
+    phase: Phase,
+    push: Push,
+    /// World push direction when the current push was planned.
+    planned_dir: [f64; 2],
+}
+
+impl PushExpert {
+    pub fn new(cfg: ExpertConfig) -> PushExpert {
+        PushExpert { cfg, phase: Phase::Lift, push: Push::Translate, planned_dir: [1.0, 0.0] }
+    }
+
+    /// Forgets the current plan (start of an episode).
+    pub fn reset(&mut self) {
+        self.phase = Phase::Lift;
+        self.push = Push::Translate;
+    }
+
+    /// Name of the current phase (for logs).
+    pub fn phase_name(&self) -> &'static str {
+        match self.phase {
+            Phase::Lift => "lift",
+            Phase::Approach => "approach",
+            Phase::Descend => "descend",
+            Phase::Contact if matches!(self.push, Push::Translate) => "push",
+            Phase::Contact => "rotate",
+            Phase::Hold => "hold",
+        }
+    }
+
+    /// True while the expert believes the task is done and holds still.
+    pub fn holding(&self) -> bool {
+        self.phase == Phase::Hold
+    }
+
+    /// The normalised joint action for the current state of `sim`.
+    pub fn action(&mut self, sim: &mut PushSim) -> [f64; ACTION_DIM] {
+        let p = sim.poses();
+        let target = self.next_target(&p);
+        let g = p.grip_pos;
+        let mut step = [target[0] - g[0], target[1] - g[1], target[2] - g[2]];
+        let n = norm3(&step);
+        if n > self.cfg.max_step {
+            step.iter_mut().for_each(|v| *v *= self.cfg.max_step / n);
+        }
+        action_toward(sim, [g[0] + step[0], g[1] + step[1], g[2] + step[2]], &self.cfg.gains)
+    }
+
+    /// Advances the state machine and returns the gripper's goal point.
+    fn next_target(&mut self, p: &PoseState) -> [f64; 3] {
+        let c = self.cfg;
+        let e_pos = position_error(p);
+        let e_yaw = yaw_error(p);
+        let g = p.grip_pos;
+        match self.phase {
+            Phase::Hold => {
+                if e_pos > c.reengage_pos || e_yaw.abs() > c.reengage_yaw {
+                    self.phase = Phase::Lift;
+                }
+                return hold_point(&c, p);
+            }
+            Phase::Lift => {
+                if g[2] > c.z_safe - 0.03 {
+                    self.plan(p, e_pos, e_yaw);
+                    if self.phase == Phase::Hold {
+                        return hold_point(&c, p);
+                    }
+                } else {
+                    let d = self.planned_dir;
+                    return [g[0] - 0.02 * d[0], g[1] - 0.02 * d[1], c.z_safe];
+                }
+            }
+            _ => {}
+        }
+        let (d, s) = self.push_line(p, e_yaw);
+        let contact = contact_point(&c, p, d, s);
+        let pre = [contact[0] - (c.approach_margin + c.pusher_radius) * d[0], contact[1] - (c.approach_margin + c.pusher_radius) * d[1]];
+        match self.phase {
+            Phase::Approach => {
+                if (pre[0] - g[0]).hypot(pre[1] - g[1]) < 0.015 {
+                    self.phase = Phase::Descend;
+                }
+                [pre[0], pre[1], c.z_safe]
+            }
+            Phase::Descend => {
+                if g[2] < c.z_push + 0.02 {
+                    self.phase = Phase::Contact;
+                }
+                [pre[0], pre[1], c.z_push]
+            }
+            _ => {
+                if self.push_finished(e_pos, e_yaw) || self.lost_contact(p, d, contact) {
+                    self.phase = Phase::Lift;
+                    return [g[0] - 0.02 * d[0], g[1] - 0.02 * d[1], c.z_safe];
+                }
+                let lead = c.push_lead - c.pusher_radius;
+                [contact[0] + lead * d[0], contact[1] + lead * d[1], c.z_push]
+            }
+        }
+    }
+
+    /// Chooses the next push (or holding) from the errors.
+    fn plan(&mut self, p: &PoseState, e_pos: f64, e_yaw: f64) {
+        let c = self.cfg;
+        if e_pos < c.pos_tol && e_yaw.abs() < c.yaw_tol {
+            self.phase = Phase::Hold;
+            return;
+        }
+        self.push = if e_pos < c.rotate_radius && e_yaw.abs() >= c.yaw_tol {
+            rotating_push(&c, p, e_yaw)
+        } else {
+            Push::Translate
+        };
+        self.planned_dir = self.push_line(p, e_yaw).0;
+        self.phase = Phase::Approach;
+    }
+
+    /// A push ends when its goal is reached (the next plan takes over).
+    fn push_finished(&self, e_pos: f64, e_yaw: f64) -> bool {
+        let c = self.cfg;
+        match self.push {
+            Push::Translate => e_pos < c.pos_tol,
+            Push::Rotate { .. } => e_yaw.abs() < c.yaw_tol || e_pos > 2.0 * c.rotate_radius,
+        }
+    }
+
+    /// The gripper is no longer behind the object on its push line.
+    fn lost_contact(&self, p: &PoseState, d: [f64; 2], contact: [f64; 3]) -> bool {
+        let c = self.cfg;
+        let rel = [p.grip_pos[0] - contact[0], p.grip_pos[1] - contact[1]];
+        let along = rel[0] * d[0] + rel[1] * d[1];
+        let lateral = -rel[0] * d[1] + rel[1] * d[0];
+        let turned = d[0] * self.planned_dir[0] + d[1] * self.planned_dir[1] < c.replan_angle.cos();
+        // lateral position of the gripper measured from the object's centre line
+        let rel_c = [p.grip_pos[0] - p.obj_pos[0], p.grip_pos[1] - p.obj_pos[1]];
+        let off_side = (-rel_c[0] * d[1] + rel_c[1] * d[0]).abs() > 0.85 * face_half_length(&c, p, d);
+        let lost = turned || off_side || lateral.abs() > c.lateral_tol || along > 0.0 || along < -(c.pusher_radius + c.approach_margin + 0.03);
+        if lost { eprintln!("LOST turned {turned} off_side {off_side} lateral {lateral:.3} along {along:.3} grip z {:.3}", p.grip_pos[2]); }
+        lost
+    }
+
+    /// World push direction and lateral offset of the current push.
+    fn push_line(&self, p: &PoseState, e_yaw: f64) -> ([f64; 2], f64) {
+        let c = self.cfg;
+        match self.push {
+            Push::Translate => {
+                let d = planar_unit(p.target_pos, p.obj_pos);
+                let lim = c.max_offset_frac * face_half_length(&c, p, d);
+                let s = -c.yaw_gain * e_yaw / position_error(p).max(c.min_distance);
+                (d, s.clamp(-lim, lim))
+            }
+            Push::Rotate { normal, offset } => {
+                let n = rotate(normal, yaw_of(&p.obj_quat));
+                ([-n[0], -n[1]], offset)
+            }
+        }
+    }
+}
+
+/// A rotating push for yaw error `e_yaw`: one of the two faces along the object's
+/// longer axis (both for a square), the one whose push carries the object toward
+/// the target or, when it is on the target, away from the robot; the offset sign
+/// turns the object toward the target yaw (torque = -offset for a unit push).
+fn rotating_push(c: &ExpertConfig, p: &PoseState, e_yaw: f64) -> Push {
+    let yaw = yaw_of(&p.obj_quat);
+    let to_target = planar_unit(p.target_pos, p.obj_pos);
+    let away = planar_unit(p.obj_pos, [0.0; 3]);
+    let [hx, hy] = c.half_extents;
+    let axes: &[[f64; 2]] = if hx < hy - 1e-6 { &[[1.0, 0.0]] } else if hy < hx - 1e-6 { &[[0.0, 1.0]] } else { &[[1.0, 0.0], [0.0, 1.0]] };
+    let mut best = (f64::NEG_INFINITY, Push::Translate);
+    for &a in axes {
+        for sign in [1.0, -1.0] {
+            let normal = [sign * a[0], sign * a[1]];
+            let n = rotate(normal, yaw);
+            let dir = [-n[0], -n[1]];
+            let score = dot2(dir, to_target) * position_error(p) / c.rotate_radius + dot2(dir, away);
+            if score > best.0 {
+                let half_len = if a[0] != 0.0 { hy } else { hx };
+                let offset = -e_yaw.signum() * c.rotate_offset_frac * half_len;
+                best = (score, Push::Rotate { normal, offset });
+            }
+        }
+    }
+    best.1
+}
+
+/// Where the gripper waits once the task is done: above and beyond the object's
+/// side that faces the robot.
+fn hold_point(c: &ExpertConfig, p: &PoseState) -> [f64; 3] {
+    let away = planar_unit(p.obj_pos, [0.0; 3]);
+    let r = radius(c, p, away) + 0.08;
+    [p.obj_pos[0] - r * away[0], p.obj_pos[1] - r * away[1], c.z_safe]
+}
+
+/// The point on the object's boundary where the line `p_obj + s n + t d` (n = z x d)
+/// leaves it backwards (smallest t), at push height; `d` is a world unit vector.
+fn contact_point(c: &ExpertConfig, p: &PoseState, d: [f64; 2], s: f64) -> [f64; 3] {
+    let yaw = yaw_of(&p.obj_quat);
+    let n = [-d[1], d[0]];
+    // ray from the offset point going backwards (-d), in the object frame
+    let o = rotate([s * n[0], s * n[1]], -yaw);
+    let r = rotate([-d[0], -d[1]], -yaw);
+    let mut t_exit = f64::INFINITY;
+    for k in 0..2 {
+        if r[k].abs() > 1e-9 {
+            t_exit = t_exit.min((r[k].signum() * c.half_extents[k] - o[k]) / r[k]);
+        }
+    }
+    let t = t_exit.max(0.0);
+    [p.obj_pos[0] + s * n[0] - t * d[0], p.obj_pos[1] + s * n[1] - t * d[1], c.z_push]
+}
+
+/// Half-length of the object's support along `d` plus a clearance: how far a point
+/// along `d` from the centre must be to be clear of the object.
+fn radius(c: &ExpertConfig, p: &PoseState, d: [f64; 2]) -> f64 {
+    let b = rotate(d, -yaw_of(&p.obj_quat));
+    c.half_extents[0] * b[0].abs() + c.half_extents[1] * b[1].abs()
+}
+
+/// Half-length of the object's extent across a push along `d` (the width of its shadow).
+fn face_half_length(c: &ExpertConfig, p: &PoseState, d: [f64; 2]) -> f64 {
+    radius(c, p, [-d[1], d[0]])
+}
+
+/// Yaw (rad) of a quaternion w x y z about the world z axis.
+pub fn yaw_of(q: &[f64; 4]) -> f64 {
+    (2.0 * (q[0] * q[3] + q[1] * q[2])).atan2(1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
+}
+
+/// Signed yaw error target - object, wrapped to (-pi, pi]; its magnitude is the
+/// task's orientation error when the object is upright.
+pub fn yaw_error(p: &PoseState) -> f64 {
+    let e = yaw_of(&p.target_quat) - yaw_of(&p.obj_quat);
+    (e + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
+fn rotate(v: [f64; 2], angle: f64) -> [f64; 2] {
+    let (s, c) = angle.sin_cos();
+    [c * v[0] - s * v[1], s * v[0] + c * v[1]]
+}
+
+fn planar_unit(to: [f64; 3], from: [f64; 3]) -> [f64; 2] {
+    let (dx, dy) = (to[0] - from[0], to[1] - from[1]);
+    let n = dx.hypot(dy);
+    if n < 1e-9 {
+        [1.0, 0.0]
+    } else {
+        [dx / n, dy / n]
+    }
+}
+
+fn dot2(a: [f64; 2], b: [f64; 2]) -> f64 {
+    a[0] * b[0] + a[1] * b[1]
+}
+
+fn norm3(v: &[f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}

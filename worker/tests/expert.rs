@@ -1,0 +1,169 @@
+//! The scripted push expert against the paper's success test, compared with doing
+//! nothing on the same seeded episodes.
+
+use std::sync::Arc;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+use pgcem_worker::assets::ObjectSpec;
+use pgcem_worker::task::cost::{is_success, orientation_error, position_error};
+use pgcem_worker::task::expert::{yaw_error, yaw_of, ExpertConfig, PushExpert};
+use pgcem_worker::task::sampling::{sample_episode, yaw_quat, EpisodeInit, TargetSampling};
+use pgcem_worker::task::sim::PushSim;
+use pgcem_worker::task::PushModel;
+
+/// Control steps of one episode (10 s at 50 Hz).
+const STEPS: usize = 500;
+
+#[derive(Clone, Copy, Debug)]
+struct Outcome {
+    pos_err: f64,
+    ori_err_deg: f64,
+    success: bool,
+}
+
+fn episode(pm: &Arc<PushModel>, init: &EpisodeInit, expert: Option<ExpertConfig>) -> Outcome {
+    let mut sim = PushSim::new(pm.clone());
+    sim.reset(init);
+    let mut ex = expert.map(PushExpert::new);
+    for _ in 0..STEPS {
+        let a = match ex.as_mut() {
+            Some(e) => e.action(&mut sim),
+            None => [0.0; 7],
+        };
+        if !sim.step(&a) {
+            break;
+        }
+    }
+    let p = sim.poses();
+    Outcome {
+        pos_err: position_error(&p),
+        ori_err_deg: orientation_error(&p.obj_quat, &p.target_quat).to_degrees(),
+        success: is_success(&p) && !sim.has_diverged(),
+    }
+}
+
+fn inits(n: usize, seed: u64) -> Vec<EpisodeInit> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n).map(|_| sample_episode(&mut rng, &TargetSampling::Standard)).collect()
+}
+
+fn evaluate(object: ObjectSpec, n: usize, seed: u64, expert: bool) -> Vec<Outcome> {
+    let pm = Arc::new(PushModel::load(&object).expect("scene loads"));
+    let cfg = expert.then(|| ExpertConfig::for_object(&object));
+    inits(n, seed).par_iter().map(|init| episode(&pm, init, cfg)).collect()
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn summary(label: &str, out: &[Outcome]) -> f64 {
+    let rate = out.iter().filter(|o| o.success).count() as f64 / out.len() as f64;
+    eprintln!(
+        "{label}: success {:.0}% of {}, median position error {:.4} m, median orientation error {:.2} deg",
+        100.0 * rate,
+        out.len(),
+        median(out.iter().map(|o| o.pos_err).collect()),
+        median(out.iter().map(|o| o.ori_err_deg).collect()),
+    );
+    rate
+}
+
+#[test]
+fn yaw_helpers_match_hand_values() {
+    assert!((yaw_of(&yaw_quat(0.7)) - 0.7).abs() < 1e-12);
+    assert!((yaw_of(&yaw_quat(-2.0)) + 2.0).abs() < 1e-12);
+    let pm = Arc::new(PushModel::load(&ObjectSpec::Prism).unwrap());
+    let mut sim = PushSim::new(pm);
+    // target 350 deg vs object 10 deg: the short way is -20 deg
+    sim.reset(&EpisodeInit { object: [0.56, 0.0, 10f64.to_radians()], target: [0.56, 0.0, 350f64.to_radians()] });
+    let e = yaw_error(&sim.poses()).to_degrees();
+    assert!((e + 20.0).abs() < 1e-6, "yaw error {e}");
+}
+
+#[test]
+fn expert_solves_most_prism_episodes_and_beats_doing_nothing() {
+    let n = 20;
+    let idle = summary("do nothing (prism)", &evaluate(ObjectSpec::Prism, n, 11, false));
+    let expert = summary("expert (prism)", &evaluate(ObjectSpec::Prism, n, 11, true));
+    assert!(expert > 0.5, "expert solved only {:.0}% of {n} episodes", 100.0 * expert);
+    assert!(expert >= idle + 0.3, "expert {expert} is not clearly better than doing nothing {idle}");
+}
+
+/// The full report: `cargo test --release -p pgcem-worker --test expert -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn expert_report_100_episodes() {
+    let objects = std::env::var("EXPERT_OBJECTS").unwrap_or("prism,cube,tblock".into());
+    for object in objects.split(',').map(|s| s.parse::<ObjectSpec>().unwrap()) {
+        summary(&format!("do nothing ({object})"), &evaluate(object.clone(), 100, 2024, false));
+        let out = evaluate(object.clone(), 100, 2024, true);
+        if std::env::var("EXPERT_VERBOSE").is_ok() {
+            for (k, o) in out.iter().enumerate().filter(|(_, o)| !o.success) {
+                eprintln!("  failed {k}: {o:?}");
+            }
+        }
+        summary(&format!("expert ({object})"), &out);
+    }
+}
+
+/// Per-episode trace for tuning: `EXPERT_SEED=k cargo test ... expert_trace -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn expert_trace() {
+    let k: usize = std::env::var("EXPERT_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(0);
+    let object: ObjectSpec = std::env::var("EXPERT_OBJECT").unwrap_or("prism".into()).parse().unwrap();
+    let init = inits(k + 1, 2024)[k];
+    let pm = Arc::new(PushModel::load(&object).unwrap());
+    let mut sim = PushSim::new(pm);
+    sim.reset(&init);
+    let mut ex = PushExpert::new(ExpertConfig::for_object(&object));
+    eprintln!("init {init:?}");
+    for i in 0..STEPS {
+        let a = ex.action(&mut sim);
+        sim.step(&a);
+        if i % 5 == 0 {
+            let p = sim.poses();
+            let s = sim.pm.grip_site;
+            let m = &sim.data.site_xmat()[9 * s..9 * s + 9];
+            eprintln!(
+                "zaxis [{:.2} {:.2} {:.2}] t {:.2} grip {:.3?} obj {:.3?} yaw {:.1} pos {:.3} yaw_err {:.1} {}",
+                m[2], m[5], m[8], sim.time(), p.grip_pos, p.obj_pos, yaw_of(&p.obj_quat).to_degrees(), position_error(&p), yaw_error(&p).to_degrees(), ex.phase_name()
+            );
+        }
+    }
+}
+
+/// Probe of off-centre pushes for tuning: object at yaw 0, gripper pushes the -x face
+/// at lateral offset c along +x at speed v for 1 s.
+#[test]
+#[ignore]
+fn probe_offset_push() {
+    use pgcem_worker::task::scripted::{action_toward, PusherGains};
+    let pm = Arc::new(PushModel::load(&ObjectSpec::Prism).unwrap());
+    for (c, v, z) in [(0.0, 0.1, 0.066), (0.08, 0.05, 0.066), (0.08, 0.1, 0.066), (0.08, 0.2, 0.066), (0.1, 0.1, 0.066), (0.08, 0.1, 0.04), (-0.08, 0.1, 0.066)] {
+        let mut sim = PushSim::new(pm.clone());
+        sim.reset(&EpisodeInit { object: [0.57, 0.0, 0.0], target: [0.57, 0.0, 0.0] });
+        let g = PusherGains::default();
+        let x0 = 0.57 - 0.0755 - 0.04;
+        let mut t = 0.0;
+        let mut yaw_at_contact = None;
+        while t < 3.5 {
+            let p_des = if t < 1.0 { [x0, c, 0.16] } else if t < 2.0 { [x0, c, z] } else { [x0 + v * (t - 2.0), c, z] };
+            let a = action_toward(&mut sim, p_des, &g);
+            sim.step(&a);
+            if yaw_at_contact.is_none() && sim.poses().obj_pos[0] > 0.5705 {
+                yaw_at_contact = Some(t);
+            }
+            t += 0.02;
+        }
+        let p = sim.poses();
+        let dyaw = yaw_of(&p.obj_quat).to_degrees();
+        let dp = (p.obj_pos[0] - 0.57).hypot(p.obj_pos[1]);
+        eprintln!("c {c} v {v} z {z}: dyaw {dyaw:.1} deg, dpos {dp:.3} m ({:.3?}), grip {:.3?} contact at {yaw_at_contact:?}, m/rad {:.3}", &p.obj_pos[..2], p.grip_pos, dp / dyaw.to_radians().abs().max(1e-6));
+    }
+}
