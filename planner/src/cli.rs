@@ -35,6 +35,48 @@ pub enum Command {
     BenchPolicy(BenchPolicyArgs),
     /// Train the RL prior with PPO on the push task (checkpoints; resumable).
     Train(TrainArgs),
+    /// Run (or resume) an evaluation suite: seeded episodes for every cell.
+    Eval(EvalArgs),
+    /// Merge suite run folders (shards) and write tables, CSV/JSON and plots.
+    Report(ReportArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// Suite file, e.g. configs/suites/performance.toml.
+    #[arg(long)]
+    pub suite: PathBuf,
+    /// Output folder (default: results/<suite name>/run).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Episodes per cell (default: the suite's, the paper's 100).
+    #[arg(long)]
+    pub episodes: Option<u64>,
+    /// Run only shard i of n (0-based: 0/2 and 1/2), for splitting across processes.
+    #[arg(long)]
+    pub shard: Option<String>,
+    /// Episodes at once (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    pub jobs: usize,
+    /// Episode length (s) instead of the suite's.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Keep going after a failed episode.
+    #[arg(long)]
+    pub keep_going: bool,
+    /// Policy weights; default: the shipped one.
+    #[arg(long)]
+    pub policy: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct ReportArgs {
+    /// Run folders of `pgcem eval` (shards of one suite are merged).
+    #[arg(required = true)]
+    pub dirs: Vec<PathBuf>,
+    /// Output folder; the report goes to OUT/<suite>/.
+    #[arg(long, default_value = "results")]
+    pub out: PathBuf,
 }
 
 #[derive(Args, Debug)]
@@ -386,4 +428,86 @@ pub fn cmd_train(a: &TrainArgs) -> Result<()> {
 pub fn git_revision() -> Option<String> {
     let out = std::process::Command::new("git").args(["rev-parse", "HEAD"]).output().ok()?;
     out.status.success().then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
+}
+
+/// Runs the episode an evaluation suite asks for, in-process.
+pub fn run_spec_episode(
+    spec: &crate::eval::suite::EpisodeSpec,
+    prior: Option<Arc<dyn Prior>>,
+    threads: usize,
+) -> Result<crate::summary::EpisodeSummary> {
+    let toml_text = spec.planner_config_toml()?;
+    let cfg = PlannerConfig::from_toml_str(&toml_text).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let object: ObjectSpec = spec.object.parse().expect("infallible");
+    let condition: Condition = spec.condition.parse()?;
+    let nominal = Arc::new(PushModel::load(&object).with_context(|| format!("loading the {object} scene"))?);
+    let target_sampling = match spec.target_sampling {
+        crate::eval::suite::TargetSampling::Default => TargetSampling::Standard,
+        crate::eval::suite::TargetSampling::NearBoundary => TargetSampling::NearBoundary {
+            workspace: spec.workspace.unwrap_or(cfg.cost_params().workspace),
+            inside: 0.05,
+            outside: 0.02,
+        },
+    };
+    let setup = EpisodeSetup {
+        config: cfg,
+        object,
+        condition,
+        seed: spec.seed,
+        target_sampling,
+        out_dir: None,
+        log_samples: false,
+    };
+    let mut backend = InProcessBackend::new(nominal.clone(), prior.clone(), threads).map_err(|e| anyhow::anyhow!("{e}"))?;
+    run_episode(&setup, &nominal, prior, &mut backend)
+}
+
+/// `pgcem eval`.
+pub fn cmd_eval(a: &EvalArgs) -> Result<()> {
+    use crate::eval::runner::{run_suite, RunOptions, Shard};
+    use crate::eval::suite::Suite;
+    let suite = Suite::load(&a.suite).with_context(|| format!("loading suite {}", a.suite.display()))?;
+    let needs_prior = suite.cells.iter().any(|c| c.controller != "cem");
+    let prior = load_policy_opt(a.policy.as_deref(), needs_prior)?;
+    let out = a.out.clone().unwrap_or_else(|| PathBuf::from("results").join(&suite.name).join("run"));
+    let shard: Option<Shard> = match &a.shard {
+        Some(s) => Some(s.parse().map_err(|e| anyhow::anyhow!("--shard {s}: {e}"))?),
+        None => None,
+    };
+    let jobs = if a.jobs == 0 { rayon::current_num_threads() } else { a.jobs };
+    // Parallel episodes each roll out on one thread; a single episode uses every core.
+    let threads = if jobs > 1 { 1 } else { 0 };
+    let opts = RunOptions {
+        episodes: a.episodes,
+        shard,
+        jobs,
+        duration_s: a.duration,
+        keep_going: a.keep_going,
+        progress: true,
+        command_line: std::env::args().collect(),
+    };
+    let outcome = run_suite(&suite, &out, &opts, &|spec| run_spec_episode(spec, prior.clone(), threads))?;
+    println!(
+        "suite {}: {} planned, {} already done, {} completed, {} failed, {:.0} s; episodes in {}",
+        suite.name,
+        outcome.planned,
+        outcome.skipped,
+        outcome.completed,
+        outcome.failed.len(),
+        outcome.wall_s,
+        out.join("episodes.jsonl").display()
+    );
+    Ok(())
+}
+
+/// `pgcem report`.
+pub fn cmd_report(a: &ReportArgs) -> Result<()> {
+    let outcome = crate::eval::report::report(&a.dirs, &a.out)?;
+    for s in &outcome.suites {
+        println!("{}: {} episodes ({} duplicates dropped) -> {}", s.suite, s.episodes, s.duplicates, s.dir.display());
+        for f in &s.files {
+            println!("  {}", f.display());
+        }
+    }
+    Ok(())
 }

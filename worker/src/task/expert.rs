@@ -124,6 +124,8 @@ enum Phase {
 pub struct PushExpert {
     pub cfg: ExpertConfig,
     phase: Phase,
+    /// Control steps spent in the current phase.
+    phase_steps: usize,
     push: Push,
     /// World push direction when the current push was planned.
     planned_dir: [f64; 2],
@@ -131,12 +133,13 @@ pub struct PushExpert {
 
 impl PushExpert {
     pub fn new(cfg: ExpertConfig) -> PushExpert {
-        PushExpert { cfg, phase: Phase::Lift, push: Push::Translate, planned_dir: [1.0, 0.0] }
+        PushExpert { cfg, phase: Phase::Lift, phase_steps: 0, push: Push::Translate, planned_dir: [1.0, 0.0] }
     }
 
     /// Forgets the current plan (start of an episode).
     pub fn reset(&mut self) {
         self.phase = Phase::Lift;
+        self.phase_steps = 0;
         self.push = Push::Translate;
     }
 
@@ -160,7 +163,9 @@ impl PushExpert {
     /// The normalised joint action for the current state of `sim`.
     pub fn action(&mut self, sim: &mut PushSim) -> [f64; ACTION_DIM] {
         let p = sim.poses();
+        let before = self.phase;
         let target = self.next_target(&p);
+        self.phase_steps = if self.phase == before { self.phase_steps + 1 } else { 0 };
         let g = p.grip_pos;
         let mut step = [target[0] - g[0], target[1] - g[1], target[2] - g[2]];
         let n = norm3(&step);
@@ -198,7 +203,10 @@ impl PushExpert {
         }
         let (d, s) = self.push_line(p, e_yaw);
         let contact = contact_point(&c, p, d, s);
-        let pre = [contact[0] - (c.approach_margin + c.pusher_radius) * d[0], contact[1] - (c.approach_margin + c.pusher_radius) * d[1]];
+        // pre-contact point: on the push line, clear of the object's whole extent along d
+        let back = radius(&c, p, d) + c.pusher_radius + c.approach_margin;
+        let n = [-d[1], d[0]];
+        let pre = [p.obj_pos[0] + s * n[0] - back * d[0], p.obj_pos[1] + s * n[1] - back * d[1]];
         match self.phase {
             Phase::Approach => {
                 if (pre[0] - g[0]).hypot(pre[1] - g[1]) < 0.015 {
@@ -207,7 +215,8 @@ impl PushExpert {
                 [pre[0], pre[1], c.z_safe]
             }
             Phase::Descend => {
-                if g[2] < c.z_push + 0.02 {
+                // the pinch point may stall a little above z_push: go on after 0.6 s
+                if g[2] < c.z_push + 0.025 || self.phase_steps > 30 {
                     self.phase = Phase::Contact;
                 }
                 [pre[0], pre[1], c.z_push]
@@ -253,12 +262,13 @@ impl PushExpert {
         let c = self.cfg;
         let rel = [p.grip_pos[0] - contact[0], p.grip_pos[1] - contact[1]];
         let along = rel[0] * d[0] + rel[1] * d[1];
+        let behind = -(rel[0] + contact[0] - p.obj_pos[0]) * d[0] - (rel[1] + contact[1] - p.obj_pos[1]) * d[1];
         let lateral = -rel[0] * d[1] + rel[1] * d[0];
         let turned = d[0] * self.planned_dir[0] + d[1] * self.planned_dir[1] < c.replan_angle.cos();
         // lateral position of the gripper measured from the object's centre line
         let rel_c = [p.grip_pos[0] - p.obj_pos[0], p.grip_pos[1] - p.obj_pos[1]];
         let off_side = (-rel_c[0] * d[1] + rel_c[1] * d[0]).abs() > 0.85 * face_half_length(&c, p, d);
-        let lost = turned || off_side || lateral.abs() > c.lateral_tol || along > 0.0 || along < -(c.pusher_radius + c.approach_margin + 0.03);
+        let lost = turned || off_side || lateral.abs() > c.lateral_tol || along > 0.0 || behind > radius(&c, p, d) + c.pusher_radius + c.approach_margin + 0.03;
         if lost { eprintln!("LOST turned {turned} off_side {off_side} lateral {lateral:.3} along {along:.3} grip z {:.3}", p.grip_pos[2]); }
         lost
     }

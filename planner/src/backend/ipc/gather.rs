@@ -384,3 +384,180 @@ impl<T: PlannerTransport> RolloutBackend for DistributedBackend<T> {
         true
     }
 }
+
+#[cfg(test)]
+mod tests {
+    //! The gathering logic against a scripted in-memory transport.
+    use std::collections::VecDeque;
+
+    use super::*;
+    use pgcem_protocol::wire::WorkerIdentity;
+    use pgcem_protocol::{CostParams, DomainParams, Workspace};
+
+    type Reply = Box<dyn FnMut(&PlanHeader) -> Vec<(ResultHeader, Vec<f64>)>>;
+
+    /// Answers every published plan with what `reply` returns; fixed presence.
+    struct Scripted {
+        reply: Reply,
+        queue: VecDeque<(ResultHeader, Vec<f64>)>,
+        presence: Vec<Presence>,
+    }
+
+    impl PlannerTransport for Scripted {
+        fn name(&self) -> &'static str {
+            "scripted"
+        }
+        fn publish(&mut self, header: &PlanHeader, _samples: &[f32]) -> Result<(), TransportError> {
+            let replies = (self.reply)(header);
+            self.queue.extend(replies);
+            Ok(())
+        }
+        fn wait_and_drain(
+            &mut self,
+            timeout: Duration,
+            on_result: &mut dyn FnMut(&ResultHeader, &[f64]),
+        ) -> Result<usize, TransportError> {
+            if self.queue.is_empty() {
+                std::thread::sleep(timeout.min(Duration::from_millis(5)));
+            }
+            let n = self.queue.len();
+            while let Some((h, p)) = self.queue.pop_front() {
+                on_result(&h, &p);
+            }
+            Ok(n)
+        }
+        fn presence(&mut self, domains: usize) -> Result<Vec<Presence>, TransportError> {
+            Ok(self.presence.iter().copied().take(domains).collect())
+        }
+    }
+
+    fn who(domain: u32) -> WorkerIdentity {
+        WorkerIdentity { domain, pid: 100 + domain, state_len: 2, policy_checksum: 9 }
+    }
+
+    /// Ready to Hello; to a batch, the worker of domain d answers J_i = d + i, C_i = 0.
+    fn honest(domains: u32) -> Reply {
+        Box::new(move |h: &PlanHeader| {
+            (0..domains)
+                .map(|d| match h.plan_kind() {
+                    Ok(PlanKind::Hello) => (ResultHeader::ready(&who(d)), vec![]),
+                    _ => {
+                        let n = h.n_samples as usize;
+                        let mut payload: Vec<f64> = (0..n).map(|i| f64::from(d) + i as f64).collect();
+                        payload.extend(std::iter::repeat_n(0.0, n));
+                        (ResultHeader::result(&who(d), h, 0, 0.001), payload)
+                    }
+                })
+                .collect()
+        })
+    }
+
+    fn options(on_worker_loss: OnWorkerLoss, policy_checksum: u64) -> GatherOptions {
+        GatherOptions {
+            deadline: Duration::from_millis(200),
+            liveness_poll: Duration::from_millis(20),
+            on_worker_loss,
+            policy_checksum,
+        }
+    }
+
+    fn connect(reply: Reply, domains: usize, opts: GatherOptions) -> Result<DistributedBackend<Scripted>, BackendError> {
+        let presence = (0..domains).map(|d| Presence::Alive { pid: 100 + d as u32 }).collect();
+        let transport = Scripted { reply, queue: VecDeque::new(), presence };
+        DistributedBackend::connect(transport, "t", domains, opts, Duration::from_secs(1), || Ok(()))
+    }
+
+    fn evaluate(backend: &mut DistributedBackend<Scripted>, n: usize) -> Result<BatchResult, BackendError> {
+        let x0 = [0.0, 1.0];
+        let samples = vec![0.0f32; n * 7];
+        let domains = vec![DomainParams::NOMINAL; backend.domains()];
+        let cost = CostParams {
+            w_pos: 1.0,
+            w_grip: 1.0,
+            w_ori: 1.0,
+            eta: 0.0,
+            terminal_weight: 1.0,
+            approach_offset: 0.1,
+            workspace: Workspace { x_min: 0.0, x_max: 1.0, y_min: 0.0, y_max: 1.0 },
+        };
+        let batch = Batch { step: 3, iteration: 1, x0: &x0, samples: &samples, n_samples: n, horizon: 1, residual: false, domains: &domains, cost };
+        backend.evaluate(&batch)
+    }
+
+    #[test]
+    fn results_are_gathered_per_domain_and_stale_ones_dropped() {
+        let mut inner = honest(2);
+        let reply: Reply = Box::new(move |h: &PlanHeader| {
+            let mut out = inner(h);
+            if h.plan_kind() == Ok(PlanKind::Batch) {
+                // a stale answer (previous batch id) with absurd values arrives first
+                let stale = PlanHeader { batch_id: h.batch_id - 1, ..*h };
+                out.insert(0, (ResultHeader::result(&who(1), &stale, 0, 0.0), vec![-1.0; 2 * h.n_samples as usize]));
+            }
+            out
+        });
+        let mut backend = connect(reply, 2, options(OnWorkerLoss::Stop, 0)).unwrap();
+        assert_eq!(backend.worker_pids(), vec![100, 101]);
+        let r = evaluate(&mut backend, 3).unwrap();
+        assert_eq!(r.domains[0].costs, vec![0.0, 1.0, 2.0]);
+        assert_eq!(r.domains[1].costs, vec![1.0, 2.0, 3.0]);
+        assert_eq!(r.domains[1].worker_pid, 101);
+        assert!(r.lost.is_empty());
+        assert_eq!(backend.name(), "scripted");
+    }
+
+    #[test]
+    fn a_dead_worker_is_lost_early_or_stops_the_run() {
+        for policy in [OnWorkerLoss::Continue, OnWorkerLoss::Stop] {
+            let mut inner = honest(2);
+            // domain 1 answers the Hello, then never again
+            let reply: Reply = Box::new(move |h: &PlanHeader| {
+                let out = inner(h);
+                if h.plan_kind() == Ok(PlanKind::Hello) { out } else { out.into_iter().take(1).collect() }
+            });
+            let mut backend = connect(reply, 2, options(policy, 0)).unwrap();
+            backend.transport.presence[1] = Presence::Dead { pid: 101 };
+            let start = Instant::now();
+            let r = evaluate(&mut backend, 2);
+            assert!(start.elapsed() < Duration::from_millis(150), "not detected before the deadline");
+            match (policy, r) {
+                (OnWorkerLoss::Continue, Ok(r)) => assert_eq!((r.domains.len(), r.lost), (1, vec![1])),
+                (OnWorkerLoss::Stop, Err(BackendError::WorkerLost { domain: 1, reason })) => {
+                    assert!(reason.contains("101 died"), "{reason}")
+                }
+                (p, other) => panic!("{p:?}: unexpected {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn malformed_or_failed_answers_are_errors() {
+        // wrong sample count
+        let mut inner = honest(1);
+        let reply: Reply = Box::new(move |h: &PlanHeader| {
+            inner(h).into_iter().map(|(mut r, p)| { if r.kind == ResultKind::Result as u32 { r.n_samples += 1; } (r, p) }).collect()
+        });
+        let mut backend = connect(reply, 1, options(OnWorkerLoss::Continue, 0)).unwrap();
+        assert!(matches!(evaluate(&mut backend, 2), Err(BackendError::Protocol(m)) if m.contains("answered 3 samples")));
+
+        // a computation failure is not a protocol error
+        let mut inner = honest(1);
+        let reply: Reply = Box::new(move |h: &PlanHeader| match h.plan_kind() {
+            Ok(PlanKind::Batch) => vec![(ResultHeader::failure(&who(0), Some(h), FailureCode::Compute, "mj_step exploded"), vec![])],
+            _ => inner(h),
+        });
+        let mut backend = connect(reply, 1, options(OnWorkerLoss::Continue, 0)).unwrap();
+        assert!(matches!(evaluate(&mut backend, 2), Err(BackendError::Other(m)) if m.contains("mj_step exploded")));
+    }
+
+    #[test]
+    fn the_handshake_checks_version_and_policy() {
+        let wrong_version: Reply = Box::new(|_h: &PlanHeader| {
+            vec![(ResultHeader { version: pgcem_protocol::PROTOCOL_VERSION + 1, ..ResultHeader::ready(&who(0)) }, vec![])]
+        });
+        assert!(matches!(connect(wrong_version, 1, options(OnWorkerLoss::Stop, 0)), Err(BackendError::Protocol(m)) if m.contains("version")));
+        // the workers' policy checksum is 9
+        assert!(matches!(connect(honest(1), 1, options(OnWorkerLoss::Stop, 8)), Err(BackendError::Protocol(m)) if m.contains("another policy")));
+        assert!(connect(honest(1), 1, options(OnWorkerLoss::Stop, 9)).is_ok());
+    }
+}
