@@ -299,7 +299,34 @@ pub fn make_backend(
         crate::config::BackendKind::InProcess => {
             Ok(Box::new(InProcessBackend::new(nominal.clone(), prior, a.threads).map_err(|e| anyhow::anyhow!("{e}"))?))
         }
-        other => anyhow::bail!("backend '{other}' is not available in this build"),
+        crate::config::BackendKind::Iceoryx2 => {
+            use crate::backend::ipc::{sibling_worker_exe, IpcBackend, IpcOptions};
+            let options = IpcOptions {
+                deadline_s: cfg.runtime.worker_deadline_ms as f64 / 1000.0,
+                on_worker_loss: cfg.runtime.on_worker_loss,
+                policy_checksum: prior.as_ref().map(|p| p.checksum()),
+                ..IpcOptions::default()
+            };
+            let d = cfg.randomization.domains;
+            let backend = match &a.run_id {
+                // Workers started by deploy/supervise.sh under this run id.
+                Some(id) => {
+                    let run = pgcem_protocol::ipc::RunId::parse(id).map_err(|e| anyhow::anyhow!("--run-id {id}: {e}"))?;
+                    IpcBackend::connect(&run, d, &options)
+                }
+                // No run id: start the D workers as child processes.
+                None => {
+                    let mut args = vec!["--object".to_string(), a.object.clone()];
+                    if prior.is_some() {
+                        let p = a.policy.clone().unwrap_or_else(default_policy_path);
+                        args.extend(["--policy".to_string(), p.display().to_string()]);
+                    }
+                    IpcBackend::spawn_workers(&sibling_worker_exe()?, &args, d, &options)
+                }
+            }
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+            Ok(Box::new(backend))
+        }
     }
 }
 

@@ -305,3 +305,47 @@ fn sigterm_stops_a_worker_cleanly() {
     assert!(left.is_empty(), "{left:?}");
     pgcem_protocol::ipc::remove_run_files(&run).unwrap();
 }
+
+#[test]
+fn workers_exit_by_themselves_when_their_planner_is_sigkilled() {
+    const FAKE_PLANNER: &str = env!("CARGO_BIN_EXE_pgcem-fake-planner");
+    let run = RunId::unique();
+    let mut workers: Vec<_> = (0..2)
+        .map(|d| {
+            Command::new(FAKE_WORKER)
+                .args(["--run-id", run.as_str(), "--domain", &d.to_string(), "--heartbeat", "0.05"])
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    let mut planner = Command::new(FAKE_PLANNER)
+        .args(["episode", "--backend", "iceoryx2", "--run-id", run.as_str(), "--domains", "2"])
+        .args(["--batches", "100000", "--pause-ms", "5"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    std::io::BufRead::read_line(&mut std::io::BufReader::new(planner.stdout.take().unwrap()), &mut line).unwrap();
+    assert!(line.starts_with("connected"), "{line}");
+    sigkill(planner.id());
+    planner.wait().unwrap();
+    let start = Instant::now();
+    for worker in &mut workers {
+        let status = loop {
+            if let Some(status) = worker.try_wait().unwrap() {
+                break status;
+            }
+            assert!(start.elapsed() < Duration::from_secs(5), "a worker outlived its killed planner");
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        let mut stderr = String::new();
+        std::io::Read::read_to_string(worker.stderr.as_mut().unwrap(), &mut stderr).unwrap();
+        assert!(status.success() && stderr.contains("PlannerGone"), "{status}: {stderr}");
+    }
+    // the workers cleaned up after the dead planner; only the prefix's management file remains
+    let left: Vec<_> = run_files(&run).into_iter().filter(|p| !p.to_string_lossy().contains("global_mgmt")).collect();
+    assert!(left.is_empty(), "{left:?}");
+    pgcem_protocol::ipc::remove_run_files(&run).unwrap();
+    assert_no_run_files(&run);
+}

@@ -50,16 +50,8 @@ use pgcem_protocol::ipc::{quiet_iceoryx2_logs, remove_run_files, IceoryxPlanner}
 use crate::backend::{Batch, BatchResult, BackendError, RolloutBackend};
 use spawn::Children;
 
-/// What to do when a worker is lost (config key `on_worker_loss`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum OnWorkerLoss {
-    /// Log a warning and score the surviving domains.
-    #[default]
-    Continue,
-    /// Fail the batch with [`BackendError::WorkerLost`].
-    Stop,
-}
+/// What to do when a worker is lost: the config's `runtime.on_worker_loss`.
+pub use crate::config::WorkerLossPolicy as OnWorkerLoss;
 
 /// Settings of the iceoryx2 backend (a `[ipc]`-style config table).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -175,6 +175,8 @@ where
 
 /// Checks one batch against this worker, runs the computation and builds the
 /// header of the answer (`Err`: a `Failure` header to send instead).
+// Both arms are one header, copied into shared memory right after: no boxing.
+#[allow(clippy::result_large_err)]
 fn evaluate<F>(
     who: &WorkerIdentity,
     options: &WorkerOptions,

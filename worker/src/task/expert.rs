@@ -23,8 +23,10 @@ use pgcem_protocol::ACTION_DIM;
 /// Settings of the [`PushExpert`]. Lengths in metres, angles in radians.
 #[derive(Clone, Copy, Debug)]
 pub struct ExpertConfig {
-    /// Planar half-extents of the object's bounding box in its own frame (x, y).
+    /// Planar half-extents of the object's bounding box in its own frame (x, y),
+    /// and the box's centre in that frame.
     pub half_extents: [f64; 2],
+    pub box_centre: [f64; 2],
     /// Pinch-point height for moving over the object, and for pushing. The closed
     /// gripper's widest low part is its housing (radius 0.04 m, lowest sphere centre
     /// 0.055 m above the pinch point): pushes run low enough for that sphere to meet
@@ -67,6 +69,7 @@ impl ExpertConfig {
     pub fn new(half_extents: [f64; 2], height: f64) -> ExpertConfig {
         ExpertConfig {
             half_extents,
+            box_centre: [0.0, 0.0],
             z_safe: height + 0.06,
             z_push: (height - 0.06).max(0.02),
             approach_margin: 0.03,
@@ -94,8 +97,8 @@ impl ExpertConfig {
         match object {
             ObjectSpec::Prism | ObjectSpec::Path(_) => ExpertConfig::new([0.07553, 0.11482], 0.10146),
             ObjectSpec::Cube => ExpertConfig::new([0.05, 0.05], 0.1),
-            // bar y in [0.015, 0.075], stem y in [-0.135, 0.015]: the frame's bounding box
-            ObjectSpec::TBlock => ExpertConfig::new([0.12, 0.135], 0.08),
+            // bar y in [0.015, 0.075], stem y in [-0.135, 0.015]
+            ObjectSpec::TBlock => ExpertConfig { box_centre: [0.0, -0.03], ..ExpertConfig::new([0.12, 0.105], 0.08) },
         }
     }
 }
@@ -206,7 +209,8 @@ impl PushExpert {
         // pre-contact point: on the push line, clear of the object's whole extent along d
         let back = radius(&c, p, d) + c.pusher_radius + c.approach_margin;
         let n = [-d[1], d[0]];
-        let pre = [p.obj_pos[0] + s * n[0] - back * d[0], p.obj_pos[1] + s * n[1] - back * d[1]];
+        let o = geometric_centre(&c, p);
+        let pre = [o[0] + s * n[0] - back * d[0], o[1] + s * n[1] - back * d[1]];
         match self.phase {
             Phase::Approach => {
                 if (pre[0] - g[0]).hypot(pre[1] - g[1]) < 0.015 {
@@ -262,15 +266,18 @@ impl PushExpert {
         let c = self.cfg;
         let rel = [p.grip_pos[0] - contact[0], p.grip_pos[1] - contact[1]];
         let along = rel[0] * d[0] + rel[1] * d[1];
-        let behind = -(rel[0] + contact[0] - p.obj_pos[0]) * d[0] - (rel[1] + contact[1] - p.obj_pos[1]) * d[1];
+        let o = geometric_centre(&c, p);
+        let behind = -(rel[0] + contact[0] - o[0]) * d[0] - (rel[1] + contact[1] - o[1]) * d[1];
         let lateral = -rel[0] * d[1] + rel[1] * d[0];
         let turned = d[0] * self.planned_dir[0] + d[1] * self.planned_dir[1] < c.replan_angle.cos();
         // lateral position of the gripper measured from the object's centre line
-        let rel_c = [p.grip_pos[0] - p.obj_pos[0], p.grip_pos[1] - p.obj_pos[1]];
+        let rel_c = [p.grip_pos[0] - o[0], p.grip_pos[1] - o[1]];
         let off_side = (-rel_c[0] * d[1] + rel_c[1] * d[0]).abs() > 0.85 * face_half_length(&c, p, d);
-        let lost = turned || off_side || lateral.abs() > c.lateral_tol || along > 0.0 || behind > radius(&c, p, d) + c.pusher_radius + c.approach_margin + 0.03;
-        if lost { eprintln!("LOST turned {turned} off_side {off_side} lateral {lateral:.3} along {along:.3} grip z {:.3}", p.grip_pos[2]); }
-        lost
+        turned
+            || off_side
+            || lateral.abs() > c.lateral_tol
+            || along > 0.0
+            || behind > radius(&c, p, d) + c.pusher_radius + c.approach_margin + 0.03
     }
 
     /// World push direction and lateral offset of the current push.
@@ -323,7 +330,8 @@ fn rotating_push(c: &ExpertConfig, p: &PoseState, e_yaw: f64) -> Push {
 fn hold_point(c: &ExpertConfig, p: &PoseState) -> [f64; 3] {
     let away = planar_unit(p.obj_pos, [0.0; 3]);
     let r = radius(c, p, away) + 0.08;
-    [p.obj_pos[0] - r * away[0], p.obj_pos[1] - r * away[1], c.z_safe]
+    let o = geometric_centre(c, p);
+    [o[0] - r * away[0], o[1] - r * away[1], c.z_safe]
 }
 
 /// The point on the object's boundary where the line `p_obj + s n + t d` (n = z x d)
@@ -341,7 +349,14 @@ fn contact_point(c: &ExpertConfig, p: &PoseState, d: [f64; 2], s: f64) -> [f64; 
         }
     }
     let t = t_exit.max(0.0);
-    [p.obj_pos[0] + s * n[0] - t * d[0], p.obj_pos[1] + s * n[1] - t * d[1], c.z_push]
+    let o = geometric_centre(c, p);
+    [o[0] + s * n[0] - t * d[0], o[1] + s * n[1] - t * d[1], c.z_push]
+}
+
+/// World position of the centre of the object's bounding box.
+fn geometric_centre(c: &ExpertConfig, p: &PoseState) -> [f64; 2] {
+    let r = rotate(c.box_centre, yaw_of(&p.obj_quat));
+    [p.obj_pos[0] + r[0], p.obj_pos[1] + r[1]]
 }
 
 /// Half-length of the object's support along `d` plus a clearance: how far a point
