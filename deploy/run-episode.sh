@@ -9,5 +9,6 @@ bash deploy/setup.sh
 cargo build --release --bins
 run_id="main-$(date +%Y%m%d-%H%M%S)-$$"
 out="runs/$run_id"
-bash deploy/supervise.sh --domains 2 --run-id "$run_id" --object prism -- \
-  --config configs/default.toml --controller pg-cem --risk average --object prism --out "$out" "$@"
+policy=assets/policy/push_prism.safetensors
+bash deploy/supervise.sh --domains 2 --run-id "$run_id" --object prism --policy "$policy" -- \
+  --config configs/default.toml --controller pg-cem --risk average --object prism --policy "$policy" --out "$out" "$@"

@@ -12,6 +12,7 @@
 //! loaded by the planner as the prior.
 
 pub mod adam;
+pub mod bc;
 pub mod checkpoint;
 pub mod curve;
 pub mod env;

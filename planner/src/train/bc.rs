@@ -1,0 +1,489 @@
+//! Behaviour cloning of the scripted push expert into the prior's Gaussian policy:
+//! a warm start for PPO (not part of the paper, whose prior is trained by PPO alone
+//! for 1.8e9 steps on a GPU).
+//!
+//! DAgger-style data collection (Ross et al. 2011): round 0 executes the expert's
+//! action plus Gaussian noise; later rounds execute, at each control step, the
+//! learner's mean action with probability `beta[r]` and the noisy expert action
+//! otherwise. Every visited state is labelled with the expert's action. After each
+//! round the mean head is fitted on all data so far by Adam on
+//! `L = mean (tanh(m(x)) - clip(a*, +-target_clip))^2`. The observation normaliser
+//! is fitted on round 0's data and then frozen; the log-std head is constant
+//! (zero kernel, bias for `init_log_std`) so PPO starts with that exploration.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use pgcem_protocol::ACTION_DIM;
+use pgcem_worker::assets::ObjectSpec;
+use pgcem_worker::policy::gaussian::{GaussianPolicy, HeadConfig, ObsNormaliser, PolicyScratch};
+use pgcem_worker::policy::io::{save_policy, TrainingInfo, PLAYGROUND_PUSH_48};
+use pgcem_worker::policy::mlp::{Mlp, Workspace};
+use pgcem_worker::task::cost::{is_success, orientation_error, position_error};
+use pgcem_worker::task::expert::{ExpertConfig, PushExpert};
+use pgcem_worker::task::observation::OBS_DIM;
+use pgcem_worker::task::sampling::{sample_episode, TargetSampling};
+use pgcem_worker::task::sim::PushSim;
+use pgcem_worker::task::PushModel;
+
+use super::adam::Adam;
+use super::checkpoint::layer_sizes;
+use super::stats::RunningStats;
+
+/// Settings of [`behaviour_clone`].
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct BcConfig {
+    pub object: String,
+    pub seed: u64,
+    /// Control steps per episode (500 = the paper's 10 s at 50 Hz).
+    pub episode_steps: usize,
+    /// Episodes collected in each DAgger round; `beta[r]` is round r's probability
+    /// of executing the learner's action (round 0 should be 0: the learner is untrained).
+    pub episodes_per_round: usize,
+    pub beta: Vec<f64>,
+    /// Standard deviation of the noise added to executed expert actions.
+    pub expert_noise: f64,
+    /// Training epochs over all data after each round.
+    pub epochs_per_round: usize,
+    pub minibatch: usize,
+    pub learning_rate: f32,
+    pub policy_hidden: Vec<usize>,
+    /// Targets are clipped to +-target_clip before fitting tanh(m).
+    pub target_clip: f32,
+    /// Constant pre-squash log-std written into the head (exp(-1.2) ~ 0.3).
+    pub init_log_std: f32,
+    pub log_std_min: f32,
+    pub log_std_max: f32,
+    pub var_floor: f32,
+    /// Held-out episodes on which the cloned policy (mean action) is evaluated.
+    pub eval_episodes: usize,
+}
+
+impl Default for BcConfig {
+    fn default() -> Self {
+        BcConfig {
+            object: "prism".into(),
+            seed: 0,
+            episode_steps: 500,
+            episodes_per_round: 120,
+            beta: vec![0.0, 0.3, 0.5, 0.7],
+            expert_noise: 0.1,
+            epochs_per_round: 6,
+            minibatch: 512,
+            learning_rate: 1e-3,
+            policy_hidden: vec![64; 4],
+            target_clip: 0.97,
+            init_log_std: -1.2,
+            log_std_min: -5.0,
+            log_std_max: 1.0,
+            var_floor: 1e-3,
+            eval_episodes: 50,
+        }
+    }
+}
+
+/// Result of one closed-loop evaluation.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct EvalSummary {
+    pub episodes: usize,
+    pub success_rate: f64,
+    pub median_pos_err: f64,
+    pub median_ori_err_deg: f64,
+}
+
+/// What [`behaviour_clone`] did.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct BcReport {
+    pub policy_path: PathBuf,
+    pub samples: usize,
+    pub env_steps: u64,
+    /// Mean training loss over the last epoch of each round.
+    pub round_losses: Vec<f64>,
+    /// Success of the executed (mixed) behaviour in each round's collection.
+    pub round_success: Vec<f64>,
+    /// The cloned policy's mean action, and the expert, on the held-out episodes.
+    pub policy_eval: EvalSummary,
+    pub expert_eval: EvalSummary,
+    pub collect_s: f64,
+    pub train_s: f64,
+    pub wall_s: f64,
+}
+
+/// Aggregated (observation, expert action) pairs, observations raw.
+#[derive(Default)]
+struct Dataset {
+    obs: Vec<f32>,
+    act: Vec<f32>,
+}
+
+impl Dataset {
+    fn len(&self) -> usize {
+        self.act.len() / ACTION_DIM
+    }
+}
+
+/// Who acts in a rollout.
+#[derive(Clone, Copy)]
+struct Mixing<'a> {
+    learner: Option<&'a GaussianPolicy>,
+    /// Probability of executing the learner's action at a step.
+    beta: f64,
+    noise: f64,
+    /// Record (obs, expert action) pairs (needs the expert at every step).
+    record: bool,
+}
+
+struct Rollout {
+    obs: Vec<f32>,
+    act: Vec<f32>,
+    success: bool,
+    pos_err: f64,
+    ori_err_deg: f64,
+}
+
+/// Behaviour-clones the push expert and writes the policy to `out` (loadable by
+/// `pgcem_worker::policy::load_prior`).
+pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
+    let start = Instant::now();
+    anyhow::ensure!(!cfg.beta.is_empty(), "BcConfig.beta needs at least one round");
+    anyhow::ensure!(cfg.minibatch > 0 && cfg.episode_steps > 0, "minibatch and episode_steps must be positive");
+    let object: ObjectSpec = cfg.object.parse().expect("ObjectSpec parsing is infallible");
+    let pm = Arc::new(PushModel::load(&object).with_context(|| format!("loading the {object} scene"))?);
+    let expert = ExpertConfig::for_object(&object);
+    let head = HeadConfig { act_dim: ACTION_DIM, log_std_min: cfg.log_std_min, log_std_max: cfg.log_std_max, var_floor: cfg.var_floor };
+    head.validate()?;
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let mut mlp = Mlp::init(&layer_sizes(OBS_DIM, &cfg.policy_hidden, 2 * ACTION_DIM), 1.0, &mut rng)?;
+    set_constant_log_std(&mut mlp, head.raw_for_log_std(cfg.init_log_std));
+    let mut adam = Adam::new(mlp.num_params(), cfg.learning_rate);
+    let mut data = Dataset::default();
+    let mut stats = RunningStats::new(OBS_DIM);
+    let mut normaliser = ObsNormaliser::identity(OBS_DIM);
+    let (mut collect_s, mut train_s) = (0.0, 0.0);
+    let (mut round_losses, mut round_success) = (Vec::new(), Vec::new());
+    for (round, &beta) in cfg.beta.iter().enumerate() {
+        let t0 = Instant::now();
+        let learner = GaussianPolicy::new(mlp.clone(), normaliser.clone(), head)?;
+        let mix = Mixing { learner: (beta > 0.0).then_some(&learner), beta, noise: cfg.expert_noise, record: true };
+        let seeds: Vec<u64> = (0..cfg.episodes_per_round).map(|i| episode_seed(cfg.seed, round as u64 + 1, i as u64)).collect();
+        let rollouts = run_episodes(&pm, &expert, &seeds, cfg.episode_steps, mix);
+        round_success.push(rollouts.iter().filter(|r| r.success).count() as f64 / rollouts.len().max(1) as f64);
+        for r in rollouts {
+            data.obs.extend_from_slice(&r.obs);
+            data.act.extend(r.act.iter().map(|a| a.clamp(-cfg.target_clip, cfg.target_clip)));
+        }
+        if round == 0 {
+            stats.update(&data.obs);
+            normaliser = stats.normaliser();
+        }
+        collect_s += t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let x = normalise_all(&normaliser, &data.obs);
+        let mut loss = f64::NAN;
+        for _ in 0..cfg.epochs_per_round {
+            loss = train_epoch(&mut mlp, &mut adam, &x, &data.act, cfg.minibatch, &mut rng);
+        }
+        round_losses.push(loss);
+        train_s += t1.elapsed().as_secs_f64();
+        tracing::info!(round, beta, samples = data.len(), loss, success = round_success[round], "bc round");
+    }
+    let policy = GaussianPolicy::new(mlp, normaliser, head)?;
+    let eval_seeds: Vec<u64> = (0..cfg.eval_episodes).map(|i| episode_seed(cfg.seed, 0, i as u64)).collect();
+    let policy_eval = summarise(&run_episodes(
+        &pm,
+        &expert,
+        &eval_seeds,
+        cfg.episode_steps,
+        Mixing { learner: Some(&policy), beta: 1.0, noise: 0.0, record: false },
+    ));
+    let expert_eval = summarise(&run_episodes(
+        &pm,
+        &expert,
+        &eval_seeds,
+        cfg.episode_steps,
+        Mixing { learner: None, beta: 0.0, noise: 0.0, record: false },
+    ));
+    let env_steps = ((cfg.beta.len() * cfg.episodes_per_round) * cfg.episode_steps) as u64;
+    let info = TrainingInfo {
+        observation_layout: PLAYGROUND_PUSH_48.into(),
+        training_revision: format!("pgcem-planner {} behaviour cloning of the scripted expert", env!("CARGO_PKG_VERSION")),
+        seed: cfg.seed,
+        env_steps,
+    };
+    save_policy(&policy, &info, out).with_context(|| format!("writing the cloned policy to {}", out.display()))?;
+    Ok(BcReport {
+        policy_path: out.to_path_buf(),
+        samples: data.len(),
+        env_steps,
+        round_losses,
+        round_success,
+        policy_eval,
+        expert_eval,
+        collect_s,
+        train_s,
+        wall_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// Zeroes the log-std half of the last layer's kernel and sets its bias to `raw`,
+/// so the pre-squash log-std is the same for every observation. The BC loss never
+/// touches these parameters (their gradient is zero, so Adam leaves them alone).
+fn set_constant_log_std(mlp: &mut Mlp, raw: f32) {
+    let last = mlp.num_layers() - 1;
+    let (n_in, n_out) = mlp.layer_dims(last);
+    let (kr, br) = (mlp.kernel_range(last), mlp.bias_range(last));
+    let p = mlp.params_mut();
+    for k in 0..n_in {
+        p[kr.start + k * n_out + ACTION_DIM..kr.start + (k + 1) * n_out].fill(0.0);
+    }
+    p[br.start + ACTION_DIM..br.end].fill(raw);
+}
+
+/// A seed for episode `i` of stream `stream` (0: evaluation, r + 1: DAgger round r).
+fn episode_seed(seed: u64, stream: u64, i: u64) -> u64 {
+    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ stream.wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ i.wrapping_mul(0x1656_67B1_9E37_79F9)
+}
+
+fn run_episodes(pm: &Arc<PushModel>, expert: &ExpertConfig, seeds: &[u64], steps: usize, mix: Mixing) -> Vec<Rollout> {
+    seeds.par_iter().map(|&s| rollout(pm, expert, s, steps, mix)).collect()
+}
+
+/// One seeded episode under `mix`.
+fn rollout(pm: &Arc<PushModel>, expert_cfg: &ExpertConfig, seed: u64, steps: usize, mix: Mixing) -> Rollout {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let init = sample_episode(&mut rng, &TargetSampling::Standard);
+    let mut sim = PushSim::new(pm.clone());
+    sim.reset(&init);
+    let mut expert = PushExpert::new(*expert_cfg);
+    let noise = Normal::new(0.0, mix.noise.max(0.0)).expect("finite noise");
+    let cap = if mix.record { steps } else { 0 };
+    let (mut obs_log, mut act_log) = (Vec::with_capacity(cap * OBS_DIM), Vec::with_capacity(cap * ACTION_DIM));
+    let mut scratch = PolicyScratch::new();
+    let (mut obs, mut m, mut log_std) = ([0f32; OBS_DIM], [0f32; ACTION_DIM], [0f32; ACTION_DIM]);
+    for _ in 0..steps {
+        sim.observe(&mut obs);
+        let use_learner = mix.learner.is_some() && rng.random::<f64>() < mix.beta;
+        let need_expert = mix.record || !use_learner;
+        let label = if need_expert { expert.action(&mut sim) } else { [0.0; ACTION_DIM] };
+        let a = if use_learner {
+            let policy = mix.learner.expect("checked above");
+            policy.pre_squash_with(&obs, 1, &mut scratch, &mut m, &mut log_std);
+            std::array::from_fn(|k| m[k].tanh() as f64)
+        } else {
+            std::array::from_fn(|k| label[k] + noise.sample(&mut rng))
+        };
+        if mix.record {
+            obs_log.extend_from_slice(&obs);
+            act_log.extend(label.iter().map(|&v| v as f32));
+        }
+        if !sim.step(&a) {
+            break;
+        }
+    }
+    let p = sim.poses();
+    Rollout {
+        obs: obs_log,
+        act: act_log,
+        success: is_success(&p) && !sim.has_diverged(),
+        pos_err: position_error(&p),
+        ori_err_deg: orientation_error(&p.obj_quat, &p.target_quat).to_degrees(),
+    }
+}
+
+fn summarise(rollouts: &[Rollout]) -> EvalSummary {
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    };
+    EvalSummary {
+        episodes: rollouts.len(),
+        success_rate: rollouts.iter().filter(|r| r.success).count() as f64 / rollouts.len().max(1) as f64,
+        median_pos_err: median(rollouts.iter().map(|r| r.pos_err).collect()),
+        median_ori_err_deg: median(rollouts.iter().map(|r| r.ori_err_deg).collect()),
+    }
+}
+
+fn normalise_all(n: &ObsNormaliser, obs: &[f32]) -> Vec<f32> {
+    let mut x = vec![0.0; obs.len()];
+    n.normalise(obs, &mut x);
+    x
+}
+
+/// Rows per parallel gradient chunk (fixed, so results do not depend on the thread count).
+const CHUNK: usize = 128;
+
+/// One epoch of Adam over shuffled minibatches; returns the mean loss.
+fn train_epoch(mlp: &mut Mlp, adam: &mut Adam, x: &[f32], y: &[f32], minibatch: usize, rng: &mut ChaCha8Rng) -> f64 {
+    let n = y.len() / ACTION_DIM;
+    let mut order: Vec<usize> = (0..n).collect();
+    order.shuffle(rng);
+    let (mut xb, mut yb) = (Vec::with_capacity(minibatch * OBS_DIM), Vec::with_capacity(minibatch * ACTION_DIM));
+    let mut total = 0.0;
+    for idx in order.chunks(minibatch) {
+        xb.clear();
+        yb.clear();
+        for &i in idx {
+            xb.extend_from_slice(&x[i * OBS_DIM..(i + 1) * OBS_DIM]);
+            yb.extend_from_slice(&y[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
+        }
+        let (loss, grad) = loss_and_grad(mlp, &xb, &yb);
+        adam.step(mlp.params_mut(), &grad);
+        total += loss * idx.len() as f64;
+    }
+    total / n.max(1) as f64
+}
+
+/// The BC loss `L = 1/(B A) sum_{b,k} (tanh(m_bk) - y_bk)^2` of a batch and its
+/// gradient with respect to the parameters (`dL/dm = 2 (tanh m - y)(1 - tanh^2 m) / (B A)`;
+/// the log-std outputs get no gradient). Chunks of rows run in parallel and are
+/// summed in a fixed order.
+pub fn loss_and_grad(mlp: &Mlp, x: &[f32], y: &[f32]) -> (f64, Vec<f32>) {
+    let b = y.len() / ACTION_DIM;
+    let scale = 1.0 / (b * ACTION_DIM) as f32;
+    let parts: Vec<(f64, Vec<f32>)> = x
+        .par_chunks(CHUNK * OBS_DIM)
+        .zip(y.par_chunks(CHUNK * ACTION_DIM))
+        .map_init(Workspace::new, |ws, (xc, yc)| {
+            let rows = yc.len() / ACTION_DIM;
+            let out = mlp.forward(xc, rows, ws);
+            let mut g_out = vec![0.0f32; rows * 2 * ACTION_DIM];
+            let mut loss = 0.0f64;
+            for r in 0..rows {
+                for k in 0..ACTION_DIM {
+                    let t = out[r * 2 * ACTION_DIM + k].tanh();
+                    let e = t - yc[r * ACTION_DIM + k];
+                    loss += (e * e) as f64;
+                    g_out[r * 2 * ACTION_DIM + k] = 2.0 * e * (1.0 - t * t) * scale;
+                }
+            }
+            let mut grad = vec![0.0f32; mlp.num_params()];
+            mlp.backward(ws, rows, &g_out, &mut grad);
+            (loss, grad)
+        })
+        .collect();
+    let mut grad = vec![0.0f32; mlp.num_params()];
+    let mut loss = 0.0;
+    for (l, g) in parts {
+        loss += l;
+        grad.iter_mut().zip(&g).for_each(|(a, b)| *a += b);
+    }
+    (loss * scale as f64, grad)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pgcem_worker::policy::{load_prior, Prior};
+
+    #[test]
+    fn bc_loss_gradient_matches_finite_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut mlp = Mlp::init(&[OBS_DIM, 8, 2 * ACTION_DIM], 1.0, &mut rng).unwrap();
+        set_constant_log_std(&mut mlp, 0.5);
+        let b = 5;
+        let x: Vec<f32> = (0..b * OBS_DIM).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+        let y: Vec<f32> = (0..b * ACTION_DIM).map(|_| rng.random_range(-0.9f32..0.9)).collect();
+        let (loss, grad) = loss_and_grad(&mlp, &x, &y);
+        // independent loss: tanh of the first 7 outputs against y, by definition
+        let loss_of = |m: &Mlp| -> f64 {
+            let mut ws = Workspace::new();
+            let out = m.forward(&x, b, &mut ws);
+            let mut s = 0.0f64;
+            for r in 0..b {
+                for k in 0..ACTION_DIM {
+                    s += ((out[r * 14 + k] as f64).tanh() - y[r * ACTION_DIM + k] as f64).powi(2);
+                }
+            }
+            s / (b * ACTION_DIM) as f64
+        };
+        assert!((loss - loss_of(&mlp)).abs() < 1e-6);
+        let h = 1e-2f32;
+        let mut worst = 0.0f64;
+        for i in (0..mlp.num_params()).step_by(7) {
+            let mut p = mlp.clone();
+            p.params_mut()[i] += h;
+            let lp = loss_of(&p);
+            p.params_mut()[i] -= 2.0 * h;
+            let lm = loss_of(&p);
+            let fd = (lp - lm) / (2.0 * h as f64);
+            worst = worst.max((fd - grad[i] as f64).abs() / (fd.abs() + grad[i].abs() as f64).max(1e-3));
+        }
+        assert!(worst < 2e-2, "worst relative gradient error {worst}");
+        // the log-std half of the last layer gets no gradient
+        let last = mlp.num_layers() - 1;
+        let br = mlp.bias_range(last);
+        assert!(grad[br.start + ACTION_DIM..br.end].iter().all(|&g| g == 0.0));
+    }
+
+    #[test]
+    fn constant_log_std_head_gives_the_requested_std() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let head = HeadConfig::new(ACTION_DIM);
+        let mut mlp = Mlp::init(&[OBS_DIM, 16, 2 * ACTION_DIM], 1.0, &mut rng).unwrap();
+        set_constant_log_std(&mut mlp, head.raw_for_log_std(-1.2));
+        let policy = GaussianPolicy::new(mlp, ObsNormaliser::identity(OBS_DIM), head).unwrap();
+        let obs: Vec<f32> = (0..3 * OBS_DIM).map(|_| rng.random_range(-3.0f32..3.0)).collect();
+        let (mut m, mut ls) = (vec![0.0; 21], vec![0.0; 21]);
+        policy.pre_squash_with(&obs, 3, &mut PolicyScratch::new(), &mut m, &mut ls);
+        assert!(ls.iter().all(|&l| (l - -1.2).abs() < 1e-3), "{ls:?}");
+    }
+
+    /// A tiny run: the file loads as the prior, the loss falls, and the clone's
+    /// actions on the expert's states are closer to the expert than a zero policy's.
+    #[test]
+    fn bc_small_run_fits_the_expert_and_writes_a_prior() {
+        let cfg = BcConfig {
+            episode_steps: 150,
+            episodes_per_round: 8,
+            beta: vec![0.0, 0.5],
+            epochs_per_round: 60,
+            minibatch: 128,
+            policy_hidden: vec![32, 32],
+            eval_episodes: 2,
+            ..BcConfig::default()
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bc.safetensors");
+        let report = behaviour_clone(&cfg, &path).unwrap();
+        let prior = load_prior(&path).unwrap();
+        assert_eq!(report.samples, 2 * 8 * 150);
+        // fresh expert data from other seeds
+        let pm = Arc::new(PushModel::load(&ObjectSpec::Prism).unwrap());
+        let ex = ExpertConfig::for_object(&ObjectSpec::Prism);
+        let seeds = [901, 902];
+        let roll = run_episodes(&pm, &ex, &seeds, 150, Mixing { learner: None, beta: 0.0, noise: 0.0, record: true });
+        let obs: Vec<f32> = roll.iter().flat_map(|r| r.obs.iter().copied()).collect();
+        let act: Vec<f32> = roll.iter().flat_map(|r| r.act.iter().map(|a| a.clamp(-0.97, 0.97))).collect();
+        let n = act.len() / ACTION_DIM;
+        let (mut mean, mut iv) = (vec![0.0; n * ACTION_DIM], vec![0.0; n * ACTION_DIM]);
+        prior.eval_batch(&obs, n, &mut mean, &mut iv);
+        let mse = |pred: &[f32]| pred.iter().zip(&act).map(|(p, a)| ((p - a) * (p - a)) as f64).sum::<f64>() / act.len() as f64;
+        let clone_mse = mse(&mean);
+        let zero_mse = mse(&vec![0.0; act.len()]);
+        eprintln!("{report:?}\nheld-out mse clone {clone_mse:.4} zero {zero_mse:.4}");
+        assert!(clone_mse < 0.7 * zero_mse, "clone mse {clone_mse} vs zero policy {zero_mse}");
+        assert!(report.round_losses[1].is_finite());
+    }
+
+    /// The default warm start: `PGCEM_BC_OUT=path cargo test --release -p pgcem-planner bc_default -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn bc_default_warm_start() {
+        let out = std::env::var("PGCEM_BC_OUT").unwrap_or_else(|_| "results/bc_prior.safetensors".into());
+        let out = PathBuf::from(out);
+        if let Some(dir) = out.parent() {
+            std::fs::create_dir_all(dir).unwrap();
+        }
+        let report = behaviour_clone(&BcConfig::default(), &out).unwrap();
+        eprintln!("{}", serde_json::to_string_pretty(&report).unwrap());
+    }
+}

@@ -1,0 +1,159 @@
+//! Full closed-loop episodes with the real binaries: `pgcem episode` and D
+//! `pgcem-worker` processes under `deploy/supervise.sh`.
+//!
+//! Needs `target/release/{pgcem,pgcem-worker}` (`deploy/test.sh` builds them before
+//! the tests). The controller is `cem` so that no trained policy is needed.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use pgcem_planner::mcap_log::read_topic;
+use pgcem_planner::summary::EpisodeSummary;
+use pgcem_protocol::ipc::{run_files, RunId};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn bin(name: &str) -> PathBuf {
+    let p = repo().join("target/release").join(name);
+    assert!(p.is_file(), "{} missing: run `cargo build --release --workspace --bins` first", p.display());
+    p
+}
+
+fn episode_args(out: &Path, duration: &str) -> Vec<String> {
+    ["--controller", "cem", "--risk", "average", "--object", "prism", "--seed", "11", "--duration", duration, "--out"]
+        .iter()
+        .map(|s| s.to_string())
+        .chain([out.display().to_string()])
+        .collect()
+}
+
+fn supervise(run: &RunId, domains: &str, planner_args: &[String]) -> Command {
+    bin("pgcem");
+    bin("pgcem-worker");
+    let mut c = Command::new("bash");
+    c.arg(repo().join("deploy/supervise.sh"))
+        .args(["--domains", domains, "--run-id", run.as_str(), "--object", "prism", "--threads", "1", "--"])
+        .args(planner_args)
+        .env("PGCEM_BIN_DIR", repo().join("target/release"));
+    c
+}
+
+fn read_summary(dir: &Path) -> EpisodeSummary {
+    let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json written");
+    serde_json::from_str(&text).expect("summary.json is a valid EpisodeSummary")
+}
+
+#[test]
+fn an_episode_through_the_supervisor_writes_a_summary_and_a_readable_mcap() {
+    let out = tempfile::tempdir().unwrap();
+    let run = RunId::unique();
+    let output = supervise(&run, "2", &episode_args(out.path(), "0.3")).output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(stdout.contains("summary:") && stdout.contains("mcap:"), "{stdout}");
+    let s = read_summary(out.path());
+    assert_eq!((s.controller.as_str(), s.domains, s.backend.as_str()), ("cem", 2, "iceoryx2"));
+    assert_eq!(s.plan_steps, 15);
+    assert!(s.lost_domains.is_empty());
+    let steps = read_topic(out.path().join("plan.mcap"), Some("/plan/step")).unwrap();
+    assert_eq!(steps.len(), 15, "one /plan/step message per plan step");
+    assert_eq!(steps[0].json["domain_cost_mean"].as_array().unwrap().len(), 2);
+    let summaries = read_topic(out.path().join("plan.mcap"), Some("/episode/summary")).unwrap();
+    assert_eq!(summaries.len(), 1);
+    assert!(run_files(&run).is_empty(), "shared-memory files left: {:?}", run_files(&run));
+}
+
+#[test]
+fn in_process_and_iceoryx2_backends_give_the_same_episode() {
+    let a = tempfile::tempdir().unwrap();
+    let b = tempfile::tempdir().unwrap();
+    let run = RunId::unique();
+    let ipc = supervise(&run, "2", &episode_args(a.path(), "0.2")).output().unwrap();
+    assert!(ipc.status.success(), "{}", String::from_utf8_lossy(&ipc.stderr));
+    let local = Command::new(bin("pgcem"))
+        .arg("episode")
+        .args(episode_args(b.path(), "0.2"))
+        .args(["--domains", "2", "--backend", "in-process", "--threads", "1"])
+        .output()
+        .unwrap();
+    assert!(local.status.success(), "{}", String::from_utf8_lossy(&local.stderr));
+    let (sa, sb) = (read_summary(a.path()), read_summary(b.path()));
+    // Same seed, same samples, same per-sample costs: the same trajectory, bit for bit.
+    assert_eq!(sa.total_cost, sb.total_cost);
+    assert_eq!(sa.final_pos_err_m, sb.final_pos_err_m);
+    assert_eq!(sa.pos_err_trace, sb.pos_err_trace);
+    let steps_a = read_topic(a.path().join("plan.mcap"), Some("/plan/step")).unwrap();
+    let steps_b = read_topic(b.path().join("plan.mcap"), Some("/plan/step")).unwrap();
+    for (x, y) in steps_a.iter().zip(&steps_b) {
+        assert_eq!(x.json["domain_cost_mean"], y.json["domain_cost_mean"]);
+        assert_eq!(x.json["control"], y.json["control"]);
+    }
+}
+
+/// Starts a 2-domain episode, SIGKILLs worker 1 once planning is under way, and
+/// returns (exit status, stderr, output folder).
+fn episode_with_a_killed_worker(strict: bool) -> (std::process::ExitStatus, String, tempfile::TempDir) {
+    let out = tempfile::tempdir().unwrap();
+    let run = RunId::unique();
+    let mut args = episode_args(out.path(), "2.0");
+    if strict {
+        let cfg = out.path().join("strict.toml");
+        std::fs::write(&cfg, "[runtime]\non_worker_loss = \"stop\"\nworker_deadline_ms = 2000\n").unwrap();
+        args.extend(["--config".to_string(), cfg.display().to_string()]);
+    }
+    let mut child = supervise(&run, "2", &args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut err = BufReader::new(child.stderr.take().unwrap());
+    let mut log = String::new();
+    let mut pids: Vec<u32> = Vec::new();
+    let mut line = String::new();
+    while err.read_line(&mut line).unwrap() > 0 {
+        log.push_str(&line);
+        if let Some(rest) = line.split("(pids ").nth(1) {
+            pids = rest.trim_end().trim_end_matches(')').split_whitespace().map(|p| p.parse().unwrap()).collect();
+        }
+        if line.contains("all iceoryx2 workers are ready") {
+            break;
+        }
+        line.clear();
+    }
+    assert_eq!(pids.len(), 2, "worker pids not found in the supervisor's log:\n{log}");
+    // let a few plan steps run, then kill domain 1's worker
+    std::thread::sleep(Duration::from_millis(1500));
+    let killed_at = Instant::now();
+    Command::new("kill").args(["-KILL", &pids[1].to_string()]).status().unwrap();
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut err, &mut rest).unwrap();
+    log.push_str(&rest);
+    let status = child.wait().unwrap();
+    assert!(killed_at.elapsed() < Duration::from_secs(120));
+    assert!(run_files(&run).is_empty(), "shared-memory files left: {:?}", run_files(&run));
+    (status, log, out)
+}
+
+#[test]
+fn a_killed_worker_is_dropped_and_the_episode_finishes_on_the_other_domain() {
+    let (status, log, out) = episode_with_a_killed_worker(false);
+    assert!(status.success(), "{log}");
+    let s = read_summary(out.path());
+    assert_eq!(s.lost_domains, vec![1], "{log}");
+    assert_eq!(s.plan_steps, 100);
+    // the MCAP log is complete and readable, and later steps carry one domain only
+    let steps = read_topic(out.path().join("plan.mcap"), Some("/plan/step")).unwrap();
+    assert_eq!(steps.len(), 100);
+    assert_eq!(steps.last().unwrap().json["domain_cost_mean"].as_array().unwrap().len(), 1);
+}
+
+#[test]
+fn with_the_strict_switch_a_killed_worker_stops_the_episode_with_a_clear_error() {
+    let (status, log, out) = episode_with_a_killed_worker(true);
+    assert!(!status.success(), "{log}");
+    assert!(log.contains("worker of domain 1 is gone"), "{log}");
+    // what was planned before the loss is still readable
+    let steps = read_topic(out.path().join("plan.mcap"), Some("/plan/step")).unwrap();
+    assert!(!steps.is_empty() && steps.len() < 100);
+}
