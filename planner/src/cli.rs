@@ -39,6 +39,44 @@ pub enum Command {
     Eval(EvalArgs),
     /// Merge suite run folders (shards) and write tables, CSV/JSON and plots.
     Report(ReportArgs),
+    /// Plan-step time with the iceoryx2 backend against the in-process backend, same work.
+    BenchIpc(BenchIpcArgs),
+    /// Plan-step latency and rollout throughput against D (and N): CSV + PNG.
+    Scaling(ScalingArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct BenchIpcArgs {
+    #[arg(long, default_value_t = 96)]
+    pub n: usize,
+    #[arg(long, default_value_t = 25)]
+    pub horizon: usize,
+    /// Domain counts to measure (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    pub domains: Vec<usize>,
+    #[arg(long, default_value_t = 15)]
+    pub repeats: usize,
+    #[arg(long, default_value = "prism")]
+    pub object: String,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct ScalingArgs {
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
+    pub domains: Vec<usize>,
+    /// Sample counts N (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "96")]
+    pub samples: Vec<usize>,
+    #[arg(long, default_value_t = 25)]
+    pub horizon: usize,
+    #[arg(long, default_value_t = 7)]
+    pub repeats: usize,
+    #[arg(long, default_value = "prism")]
+    pub object: String,
+    #[arg(long, default_value = "results/scaling")]
+    pub out: PathBuf,
 }
 
 #[derive(Args, Debug)]
@@ -67,6 +105,9 @@ pub struct EvalArgs {
     /// Policy weights; default: the shipped one.
     #[arg(long)]
     pub policy: Option<PathBuf>,
+    /// Run only these cells (comma-separated ids; default: all).
+    #[arg(long, value_delimiter = ',')]
+    pub cells: Vec<String>,
 }
 
 #[derive(Args, Debug)]
@@ -494,7 +535,11 @@ pub fn cmd_eval(a: &EvalArgs) -> Result<()> {
     use crate::eval::runner::{run_suite, RunOptions, Shard};
     use crate::eval::suite::Suite;
     let suite = Suite::load(&a.suite).with_context(|| format!("loading suite {}", a.suite.display()))?;
-    let needs_prior = suite.cells.iter().any(|c| c.controller != "cem");
+    let needs_prior = suite
+        .cells
+        .iter()
+        .filter(|c| a.cells.is_empty() || a.cells.contains(&c.id))
+        .any(|c| c.controller != "cem");
     let prior = load_policy_opt(a.policy.as_deref(), needs_prior)?;
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from("results").join(&suite.name).join("run"));
     let shard: Option<Shard> = match &a.shard {
@@ -512,6 +557,7 @@ pub fn cmd_eval(a: &EvalArgs) -> Result<()> {
         keep_going: a.keep_going,
         progress: true,
         command_line: std::env::args().collect(),
+        cells: a.cells.clone(),
     };
     let outcome = run_suite(&suite, &out, &opts, &|spec| run_spec_episode(spec, prior.clone(), threads))?;
     println!(
@@ -536,5 +582,39 @@ pub fn cmd_report(a: &ReportArgs) -> Result<()> {
             println!("  {}", f.display());
         }
     }
+    Ok(())
+}
+
+/// `pgcem bench-ipc`.
+pub fn cmd_bench_ipc(a: &BenchIpcArgs) -> Result<()> {
+    let pm = scene(&a.object)?;
+    for &d in &a.domains {
+        let r = crate::scaling::bench_ipc(pm.clone(), &a.object, a.n, a.horizon, d, a.repeats)?;
+        if a.json {
+            println!(
+                "{}",
+                serde_json::json!({"domains": d, "n": a.n, "horizon": a.horizon, "repeats": r.repeats,
+                    "in_process_median_s": r.in_process_median_s, "ipc_median_s": r.ipc_median_s,
+                    "step_time_overhead_pct": r.step_time_overhead_pct, "ipc_overhead_pct": r.ipc_overhead_pct})
+            );
+        } else {
+            println!("D={d} N={} T={}: {r}", a.n, a.horizon);
+        }
+    }
+    Ok(())
+}
+
+/// `pgcem scaling`.
+pub fn cmd_scaling(a: &ScalingArgs) -> Result<()> {
+    let pm = scene(&a.object)?;
+    let rows = crate::scaling::scaling_study(pm, &a.object, &a.domains, &a.samples, a.horizon, a.repeats, &a.out)?;
+    println!("{:<11} {:>3} {:>5} {:>12} {:>12} {:>14}", "backend", "D", "N", "plan ms p50", "plan ms p90", "steps/s");
+    for r in &rows {
+        println!(
+            "{:<11} {:>3} {:>5} {:>12.1} {:>12.1} {:>14.0}",
+            r.backend, r.domains, r.n_samples, r.plan_ms_median, r.plan_ms_p90, r.steps_per_s
+        );
+    }
+    println!("wrote {} and {}", a.out.join("scaling.csv").display(), a.out.join("scaling.png").display());
     Ok(())
 }

@@ -11,6 +11,7 @@ pub mod config;
 pub mod controller;
 pub mod randomization;
 pub mod risk;
+pub mod scaling;
 pub mod scoring;
 pub mod eval;
 pub mod mcap_log;

@@ -15,6 +15,8 @@ fn main() -> ExitCode {
         Command::Train(a) => cli::cmd_train(a),
         Command::Eval(a) => cli::cmd_eval(a),
         Command::Report(a) => cli::cmd_report(a),
+        Command::BenchIpc(a) => cli::cmd_bench_ipc(a),
+        Command::Scaling(a) => cli::cmd_scaling(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -137,33 +137,3 @@ fn expert_trace() {
         }
     }
 }
-
-/// Probe of off-centre pushes for tuning: object at yaw 0, gripper pushes the -x face
-/// at lateral offset c along +x at speed v for 1 s.
-#[test]
-#[ignore]
-fn probe_offset_push() {
-    use pgcem_worker::task::scripted::{action_toward, PusherGains};
-    let pm = Arc::new(PushModel::load(&ObjectSpec::Prism).unwrap());
-    for (c, v, z) in [(0.0, 0.1, 0.066), (0.08, 0.05, 0.066), (0.08, 0.1, 0.066), (0.08, 0.2, 0.066), (0.1, 0.1, 0.066), (0.08, 0.1, 0.04), (-0.08, 0.1, 0.066)] {
-        let mut sim = PushSim::new(pm.clone());
-        sim.reset(&EpisodeInit { object: [0.57, 0.0, 0.0], target: [0.57, 0.0, 0.0] });
-        let g = PusherGains::default();
-        let x0 = 0.57 - 0.0755 - 0.04;
-        let mut t = 0.0;
-        let mut yaw_at_contact = None;
-        while t < 3.5 {
-            let p_des = if t < 1.0 { [x0, c, 0.16] } else if t < 2.0 { [x0, c, z] } else { [x0 + v * (t - 2.0), c, z] };
-            let a = action_toward(&mut sim, p_des, &g);
-            sim.step(&a);
-            if yaw_at_contact.is_none() && sim.poses().obj_pos[0] > 0.5705 {
-                yaw_at_contact = Some(t);
-            }
-            t += 0.02;
-        }
-        let p = sim.poses();
-        let dyaw = yaw_of(&p.obj_quat).to_degrees();
-        let dp = (p.obj_pos[0] - 0.57).hypot(p.obj_pos[1]);
-        eprintln!("c {c} v {v} z {z}: dyaw {dyaw:.1} deg, dpos {dp:.3} m ({:.3?}), grip {:.3?} contact at {yaw_at_contact:?}, m/rad {:.3}", &p.obj_pos[..2], p.grip_pos, dp / dyaw.to_radians().abs().max(1e-6));
-    }
-}

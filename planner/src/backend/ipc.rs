@@ -32,7 +32,7 @@
 //! ([`IpcTiming::overhead_fraction`]). [`compare_backends`] measures plan-step
 //! time against the in-process backend.
 
-mod bench;
+pub mod bench;
 mod gather;
 mod spawn;
 mod timing;

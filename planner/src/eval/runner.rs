@@ -95,6 +95,9 @@ pub struct RunOptions {
     pub progress: bool,
     /// Recorded in `run.json`; empty: this process's arguments.
     pub command_line: Vec<String>,
+    /// Run only the cells with these ids (empty: all); the others can be run later
+    /// into the same folder.
+    pub cells: Vec<String>,
 }
 
 /// An episode that returned an error.
@@ -155,6 +158,10 @@ pub fn run_suite(
         super::suite::check_duration(d).map_err(|e| anyhow!(e))?;
     }
     let episodes = opts.episodes.unwrap_or(suite.episodes);
+    if let Some(unknown) = opts.cells.iter().find(|id| suite.cell(id).is_none()) {
+        let known: Vec<&str> = suite.cells.iter().map(|c| c.id.as_str()).collect();
+        bail!("suite {} has no cell '{unknown}' (cells: {})", suite.name, known.join(", "));
+    }
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
@@ -171,7 +178,7 @@ pub fn run_suite(
         if opts.shard.is_some_and(|s| !s.owns(episode_index)) {
             continue;
         }
-        for cell in &suite.cells {
+        for cell in suite.cells.iter().filter(|c| opts.cells.is_empty() || opts.cells.contains(&c.id)) {
             planned += 1;
             if !done.contains(&(cell.id.clone(), episode_index)) {
                 work.push(suite.episode_spec(cell, episode_index, opts.duration_s));

@@ -108,8 +108,8 @@ impl ExpertConfig {
 enum Push {
     /// Toward the target, the lateral offset steering the yaw.
     Translate,
-    /// Along the inward normal of the face with outward normal `normal` (object frame),
-    /// at offset `offset` along `z x normal`.
+    /// Along d = the inward normal of the face with outward normal `normal` (object
+    /// frame), at lateral offset `offset` along `z x d`.
     Rotate { normal: [f64; 2], offset: f64 },
 }
 
@@ -264,20 +264,17 @@ impl PushExpert {
     /// The gripper is no longer behind the object on its push line.
     fn lost_contact(&self, p: &PoseState, d: [f64; 2], contact: [f64; 3]) -> bool {
         let c = self.cfg;
+        let n = [-d[1], d[0]];
+        // gripper relative to the contact point and to the object's centre
         let rel = [p.grip_pos[0] - contact[0], p.grip_pos[1] - contact[1]];
-        let along = rel[0] * d[0] + rel[1] * d[1];
         let o = geometric_centre(&c, p);
-        let behind = -(rel[0] + contact[0] - o[0]) * d[0] - (rel[1] + contact[1] - o[1]) * d[1];
-        let lateral = -rel[0] * d[1] + rel[1] * d[0];
-        let turned = d[0] * self.planned_dir[0] + d[1] * self.planned_dir[1] < c.replan_angle.cos();
-        // lateral position of the gripper measured from the object's centre line
-        let rel_c = [p.grip_pos[0] - o[0], p.grip_pos[1] - o[1]];
-        let off_side = (-rel_c[0] * d[1] + rel_c[1] * d[0]).abs() > 0.85 * face_half_length(&c, p, d);
-        turned
-            || off_side
-            || lateral.abs() > c.lateral_tol
-            || along > 0.0
-            || behind > radius(&c, p, d) + c.pusher_radius + c.approach_margin + 0.03
+        let rel_o = [p.grip_pos[0] - o[0], p.grip_pos[1] - o[1]];
+        let turned = dot2(d, self.planned_dir) < c.replan_angle.cos();
+        let off_line = dot2(rel, n).abs() > c.lateral_tol;
+        let off_side = dot2(rel_o, n).abs() > 0.85 * face_half_length(&c, p, d);
+        let passed = dot2(rel, d) > 0.0;
+        let too_far = -dot2(rel_o, d) > radius(&c, p, d) + c.pusher_radius + c.approach_margin + 0.03;
+        turned || off_line || off_side || passed || too_far
     }
 
     /// World push direction and lateral offset of the current push.
@@ -325,8 +322,8 @@ fn rotating_push(c: &ExpertConfig, p: &PoseState, e_yaw: f64) -> Push {
     best.1
 }
 
-/// Where the gripper waits once the task is done: above and beyond the object's
-/// side that faces the robot.
+/// Where the gripper waits once the task is done: at the safe height, 8 cm out
+/// from the object's side that faces the robot.
 fn hold_point(c: &ExpertConfig, p: &PoseState) -> [f64; 3] {
     let away = planar_unit(p.obj_pos, [0.0; 3]);
     let r = radius(c, p, away) + 0.08;
