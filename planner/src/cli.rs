@@ -35,6 +35,8 @@ pub enum Command {
     BenchPolicy(BenchPolicyArgs),
     /// Train the RL prior with PPO on the push task (checkpoints; resumable).
     Train(TrainArgs),
+    /// Behaviour-clone the scripted push expert into a policy file (PPO warm start).
+    Bc(BcArgs),
     /// Run (or resume) an evaluation suite: seeded episodes for every cell.
     Eval(EvalArgs),
     /// Merge suite run folders (shards) and write tables, CSV/JSON and plots.
@@ -77,6 +79,18 @@ pub struct ScalingArgs {
     pub object: String,
     #[arg(long, default_value = "results/scaling")]
     pub out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct BcArgs {
+    /// Output policy file.
+    #[arg(long, default_value = "runs/bc/bc_prior_prism.safetensors")]
+    pub out: PathBuf,
+    /// BcConfig fields as TOML (default: BcConfig::default()).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    #[arg(long)]
+    pub seed: Option<u64>,
 }
 
 #[derive(Args, Debug)]
@@ -616,5 +630,28 @@ pub fn cmd_scaling(a: &ScalingArgs) -> Result<()> {
         );
     }
     println!("wrote {} and {}", a.out.join("scaling.csv").display(), a.out.join("scaling.png").display());
+    Ok(())
+}
+
+/// `pgcem bc`.
+pub fn cmd_bc(a: &BcArgs) -> Result<()> {
+    use crate::train::bc::{behaviour_clone, BcConfig};
+    let mut cfg: BcConfig = match &a.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?
+        }
+        None => BcConfig::default(),
+    };
+    if let Some(s) = a.seed {
+        cfg.seed = s;
+    }
+    if let Some(dir) = a.out.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let r = behaviour_clone(&cfg, &a.out)?;
+    let report = a.out.with_extension("json");
+    std::fs::write(&report, serde_json::to_string_pretty(&r)? + "\n").with_context(|| format!("writing {}", report.display()))?;
+    println!("policy: {}  report: {}", r.policy_path.display(), report.display());
     Ok(())
 }

@@ -13,6 +13,7 @@ fn main() -> ExitCode {
         Command::BenchRollout(a) => cli::cmd_bench_rollout(a),
         Command::BenchPolicy(a) => cli::cmd_bench_policy(a),
         Command::Train(a) => cli::cmd_train(a),
+        Command::Bc(a) => cli::cmd_bc(a),
         Command::Eval(a) => cli::cmd_eval(a),
         Command::Report(a) => cli::cmd_report(a),
         Command::BenchIpc(a) => cli::cmd_bench_ipc(a),

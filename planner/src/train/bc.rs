@@ -55,7 +55,10 @@ pub struct BcConfig {
     /// Training epochs over all data after each round.
     pub epochs_per_round: usize,
     pub minibatch: usize,
+    /// Adam's step size decays exponentially from `learning_rate` to
+    /// `final_learning_rate` over all epochs.
     pub learning_rate: f32,
+    pub final_learning_rate: f32,
     pub policy_hidden: Vec<usize>,
     /// Targets are clipped to +-target_clip before fitting tanh(m).
     pub target_clip: f32,
@@ -75,11 +78,12 @@ impl Default for BcConfig {
             seed: 0,
             episode_steps: 500,
             episodes_per_round: 150,
-            beta: vec![0.0, 0.5, 0.8, 1.0, 1.0],
+            beta: vec![0.0, 0.3, 0.5, 0.7],
             expert_noise: 0.1,
-            epochs_per_round: 8,
+            epochs_per_round: 16,
             minibatch: 512,
             learning_rate: 1e-3,
+            final_learning_rate: 1e-4,
             policy_hidden: vec![64; 4],
             target_clip: 0.97,
             init_log_std: -1.2,
@@ -106,6 +110,8 @@ pub struct BcReport {
     pub policy_path: PathBuf,
     pub samples: usize,
     pub env_steps: u64,
+    /// Observations the normaliser was fitted on (round 0).
+    pub normaliser_count: f64,
     /// Mean training loss over the last epoch of each round.
     pub round_losses: Vec<f64>,
     /// Success of the executed (mixed) behaviour in each round's collection.
@@ -156,6 +162,12 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
     let start = Instant::now();
     anyhow::ensure!(!cfg.beta.is_empty(), "BcConfig.beta needs at least one round");
     anyhow::ensure!(cfg.minibatch > 0 && cfg.episode_steps > 0, "minibatch and episode_steps must be positive");
+    anyhow::ensure!(
+        cfg.learning_rate > 0.0 && cfg.final_learning_rate > 0.0,
+        "learning rates must be positive, got {} and {}",
+        cfg.learning_rate,
+        cfg.final_learning_rate
+    );
     let object: ObjectSpec = cfg.object.parse().expect("ObjectSpec parsing is infallible");
     let pm = Arc::new(PushModel::load(&object).with_context(|| format!("loading the {object} scene"))?);
     let expert = ExpertConfig::for_object(&object);
@@ -170,6 +182,7 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
     let mut normaliser = ObsNormaliser::identity(OBS_DIM);
     let (mut collect_s, mut train_s) = (0.0, 0.0);
     let (mut round_losses, mut round_success) = (Vec::new(), Vec::new());
+    let total_epochs = cfg.beta.len() * cfg.epochs_per_round;
     for (round, &beta) in cfg.beta.iter().enumerate() {
         let t0 = Instant::now();
         let learner = GaussianPolicy::new(mlp.clone(), normaliser.clone(), head)?;
@@ -189,7 +202,9 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
         let t1 = Instant::now();
         let x = normalise_all(&normaliser, &data.obs);
         let mut loss = f64::NAN;
-        for _ in 0..cfg.epochs_per_round {
+        for e in 0..cfg.epochs_per_round {
+            let progress = (round * cfg.epochs_per_round + e) as f32 / total_epochs.max(1) as f32;
+            adam.lr = cfg.learning_rate * (cfg.final_learning_rate / cfg.learning_rate).powf(progress);
             loss = train_epoch(&mut mlp, &mut adam, &x, &data.act, cfg.minibatch, &mut rng);
         }
         round_losses.push(loss);
@@ -224,6 +239,7 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
         policy_path: out.to_path_buf(),
         samples: data.len(),
         env_steps,
+        normaliser_count: stats.count,
         round_losses,
         round_success,
         policy_eval,
@@ -232,6 +248,17 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
         train_s,
         wall_s: start.elapsed().as_secs_f64(),
     })
+}
+
+/// Running statistics that reproduce a saved policy's normaliser, for a trainer that
+/// warm-starts from a BC file and keeps updating its statistics: mean and variance
+/// as stored, weighted as `count` observations (e.g. the BC report's `normaliser_count`).
+pub fn stats_from_normaliser(n: &ObsNormaliser, count: f64) -> RunningStats {
+    RunningStats {
+        count,
+        mean: n.mean().iter().map(|&m| m as f64).collect(),
+        m2: n.var().iter().map(|&v| v as f64 * count).collect(),
+    }
 }
 
 /// Zeroes the log-std half of the last layer's kernel and sets its bias to `raw`,
@@ -425,6 +452,18 @@ mod tests {
     }
 
     #[test]
+    fn stats_from_a_normaliser_give_back_that_normaliser() {
+        let n = ObsNormaliser::new(vec![0.5, -1.0], vec![4.0, 0.25], 1e-3, 10.0).unwrap();
+        let s = stats_from_normaliser(&n, 1000.0);
+        assert_eq!(s.var(), vec![4.0, 0.25]);
+        let back = s.normaliser();
+        let mut out = [0.0f32; 2];
+        back.normalise(&[2.5, 0.0], &mut out);
+        // (2.5 - 0.5) / 2 = 1, (0 + 1) / 0.5 = 2
+        assert!((out[0] - 1.0).abs() < 1e-6 && (out[1] - 2.0).abs() < 1e-6, "{out:?}");
+    }
+
+    #[test]
     fn constant_log_std_head_gives_the_requested_std() {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let head = HeadConfig::new(ACTION_DIM);
@@ -437,8 +476,8 @@ mod tests {
         assert!(ls.iter().all(|&l| (l - -1.2).abs() < 1e-3), "{ls:?}");
     }
 
-    /// A tiny run: the file loads as the prior, the clone fits its data, and its
-    /// actions on an unseen expert episode are closer to the expert's than a zero policy's.
+    /// A tiny run: the file loads as the prior and the clone's actions on unseen expert
+    /// episodes are much closer to the expert's than a zero policy's.
     #[test]
     fn bc_small_run_fits_the_expert_and_writes_a_prior() {
         let cfg = BcConfig {
@@ -470,17 +509,16 @@ mod tests {
         let clone_mse = mse(&mean);
         let zero_mse = mse(&vec![0.0; act.len()]);
         eprintln!("{report:?}\nheld-out mse clone {clone_mse:.4} zero {zero_mse:.4}");
-        // in-sample fit, and some generalisation to unseen episodes
-        let fit = *report.round_losses.last().unwrap();
-        assert!(fit < 0.5 * zero_mse, "training loss {fit} vs zero policy {zero_mse}");
-        assert!(clone_mse < 0.85 * zero_mse, "held-out mse {clone_mse} vs zero policy {zero_mse}");
+        assert!(clone_mse < 0.6 * zero_mse, "held-out mse {clone_mse} vs zero policy {zero_mse}");
+        assert!(report.round_losses.iter().all(|l| l.is_finite()));
     }
 
     /// The default warm start: `PGCEM_BC_OUT=path cargo test --release -p pgcem-planner bc_default -- --ignored --nocapture`.
     #[test]
     #[ignore]
     fn bc_default_warm_start() {
-        let out = std::env::var("PGCEM_BC_OUT").unwrap_or_else(|_| "results/bc_prior.safetensors".into());
+        let default = concat!(env!("CARGO_MANIFEST_DIR"), "/../results/bc_prior_prism.safetensors");
+        let out = std::env::var("PGCEM_BC_OUT").unwrap_or_else(|_| default.into());
         let out = PathBuf::from(out);
         if let Some(dir) = out.parent() {
             std::fs::create_dir_all(dir).unwrap();

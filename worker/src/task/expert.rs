@@ -8,11 +8,16 @@
 //!
 //! Two kinds of push, both along a direction `d` at a lateral offset `s` from the
 //! object centre (the offset is measured along `n = z x d`, to the left of `d`):
-//! * translate: `d = unit(p_tar - p_obj)`, `s = -k_yaw * yaw_error` (a force along `d`
+//! * translate: `d = unit(p_tar - p_obj)`, `s = -k_yaw * yaw_error / max(distance, d_min)` (a force along `d`
 //!   applied at `s n` gives the torque `-s` about z, so the object turns toward the
 //!   target yaw while it travels);
-//! * rotate (object near the target, yaw not): push one face along its inward normal
-//!   near a corner, which turns the object with little travel.
+//! * rotate (object near the target, yaw not): push one of the long faces along its
+//!   inward normal near a corner, which turns the object at less travel per radian
+//!   (measured on the prism: about 0.2 m/rad); the translating push that follows
+//!   brings it back while turning it further.
+//!
+//! The pusher is the closed gripper's housing (radius 0.04 m), low on the object's side.
+//! `worker/tests/expert.rs` measures the success rate against doing nothing.
 
 use super::cost::{position_error, PoseState};
 use super::scripted::{action_toward, PusherGains};
