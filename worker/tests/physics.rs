@@ -313,3 +313,22 @@ fn a_user_object_file_works_like_the_builtin_ones() {
     let dx = scripted_push(&mut sim, &push_init(), 0.06);
     assert!(dx > 0.03, "user object pushed only {dx} m");
 }
+
+#[test]
+fn euler_stays_stable_while_the_gripper_presses_the_object() {
+    // Press the gripper down onto the prism's top face (target 5 cm inside it) for 3 s:
+    // no divergence, the object stays on the floor and does not sink through it.
+    let pm = model(ObjectSpec::Prism);
+    let mut sim = PushSim::new(pm.clone());
+    sim.reset(&EpisodeInit { object: [0.55, 0.0, 0.0], target: [0.55, 0.0, 0.0] });
+    let g = PusherGains::default();
+    for i in 0..150 {
+        let z = if i < 50 { 0.25 } else { 0.05 };
+        let a = action_toward(&mut sim, [0.55, 0.0, z], &g);
+        assert!(sim.step(&a), "diverged at step {i}");
+    }
+    let p = sim.poses();
+    assert!(p.grip_pos[2] > 0.1, "the gripper went through the object: z = {}", p.grip_pos[2]);
+    assert!((p.obj_pos[2] - pm.object_rest_z).abs() < 0.01, "object z {} (rest {})", p.obj_pos[2], pm.object_rest_z);
+    assert!(sim.data.qvel().iter().all(|v| v.abs() < 5.0), "velocities blew up: {:?}", sim.data.qvel());
+}
