@@ -1,0 +1,72 @@
+//! The shipped prior (assets/policy/push_prism.safetensors) reproduces its recorded
+//! outputs on fixed observations (golden file assets/policy/push_prism.reference.json).
+//!
+//! After shipping new weights, re-record with
+//! `PGCEM_RECORD_POLICY=1 cargo test --release -p pgcem-worker --test shipped_policy`.
+
+use std::sync::Arc;
+
+use pgcem_worker::assets::{assets_dir, default_policy_path, ObjectSpec};
+use pgcem_worker::policy::{load_prior, Prior};
+use pgcem_worker::task::observation::OBS_DIM;
+use pgcem_worker::task::sampling::{sample_episode, TargetSampling};
+use pgcem_worker::task::sim::PushSim;
+use pgcem_worker::task::PushModel;
+use rand::SeedableRng;
+
+#[derive(serde::Serialize, serde::Deserialize, PartialEq, Debug)]
+struct Reference {
+    checksum: u64,
+    obs: Vec<Vec<f32>>,
+    mean: Vec<Vec<f32>>,
+    inv_var: Vec<Vec<f32>>,
+}
+
+/// Observations of the first states of a few seeded episodes (and a few steps in).
+fn fixed_observations() -> Vec<Vec<f32>> {
+    let pm = Arc::new(PushModel::load(&ObjectSpec::Prism).unwrap());
+    let mut sim = PushSim::new(pm);
+    let mut out = Vec::new();
+    for seed in 0..4u64 {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        sim.reset(&sample_episode(&mut rng, &TargetSampling::Standard));
+        for step in 0..3 {
+            let mut o = [0f32; OBS_DIM];
+            sim.observe(&mut o);
+            out.push(o.to_vec());
+            let a = [0.3 * (step as f64 + 1.0), -0.2, 0.1, 0.0, 0.2, -0.1, 0.05];
+            sim.step(&a);
+        }
+    }
+    out
+}
+
+#[test]
+fn the_shipped_policy_reproduces_its_recorded_outputs() {
+    let path = default_policy_path();
+    let policy = load_prior(&path).unwrap_or_else(|e| panic!("{e}"));
+    let obs = fixed_observations();
+    let n = obs.len();
+    let flat: Vec<f32> = obs.concat();
+    let mut mean = vec![0f32; n * 7];
+    let mut inv_var = vec![0f32; n * 7];
+    policy.eval_batch(&flat, n, &mut mean, &mut inv_var);
+    let got = Reference {
+        checksum: policy.checksum(),
+        obs,
+        mean: mean.chunks(7).map(|c| c.to_vec()).collect(),
+        inv_var: inv_var.chunks(7).map(|c| c.to_vec()).collect(),
+    };
+    let reference = assets_dir().join("policy").join("push_prism.reference.json");
+    if std::env::var_os("PGCEM_RECORD_POLICY").is_some() {
+        std::fs::write(&reference, serde_json::to_string_pretty(&got).unwrap()).unwrap();
+    }
+    let want: Reference = serde_json::from_str(&std::fs::read_to_string(&reference).unwrap()).unwrap();
+    assert_eq!(got.checksum, want.checksum, "the shipped weights changed: re-record the reference");
+    assert_eq!(got.obs, want.obs, "the observation layout changed");
+    assert_eq!(got.mean, want.mean);
+    assert_eq!(got.inv_var, want.inv_var);
+    // The prior acts: its means are not all zero and lie in [-1, 1].
+    assert!(got.mean.iter().flatten().any(|m| m.abs() > 1e-3));
+    assert!(got.mean.iter().flatten().all(|m| m.abs() <= 1.0));
+}
