@@ -30,8 +30,12 @@ impl Default for PusherGains {
 pub fn action_toward(sim: &mut PushSim, p_des: [f64; 3], g: &PusherGains) -> [f64; ACTION_DIM] {
     let pm = sim.pm.clone();
     let nv = pm.model.nv();
-    let mut jac = vec![0.0; 3 * nv];
-    sim.data.jac_site(&pm.model, pm.grip_site, &mut jac);
+    // A push scene has 13 dofs (7 arm + 6 free object): a stack buffer, no allocation per step.
+    const MAX_NV: usize = 32;
+    assert!(nv <= MAX_NV, "scripted pusher supports up to {MAX_NV} dofs, the scene has {nv}");
+    let mut jac_buf = [0.0; 3 * MAX_NV];
+    let jac = &mut jac_buf[..3 * nv];
+    sim.data.jac_site(&pm.model, pm.grip_site, jac);
     let s = pm.grip_site;
     let p = &sim.data.site_xpos()[3 * s..3 * s + 3];
     let qvel = sim.data.qvel();
