@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use crate::assets::ObjectSpec;
 use crate::domain::DomainCache;
-use crate::policy::{load_prior, GaussianPolicy, Prior};
+use crate::policy::{load_prior, Prior};
 use crate::rollout::{RolloutEngine, RolloutError, SampleOutcome};
 use crate::task::PushModel;
 use super::{BatchView, ComputeError, DomainOutput};
@@ -30,7 +30,7 @@ const CACHED_DOMAIN_MODELS: usize = 4;
 pub struct DomainRollouts {
     /// Domain models, rebuilt only when theta_d changes.
     models: DomainCache,
-    policy: Option<GaussianPolicy>,
+    policy: Option<Arc<dyn Prior>>,
     engine: RolloutEngine,
     outcomes: Vec<SampleOutcome>,
 }
@@ -41,12 +41,12 @@ impl DomainRollouts {
     pub fn new(object: &ObjectSpec, policy: Option<&Path>, threads: usize) -> Result<Self, SetupError> {
         let nominal = PushModel::load(object)
             .map_err(|source| SetupError::Scene { object: object.label(), source })?;
-        let policy = policy.map(load_prior).transpose()?;
+        let policy = policy.map(load_prior).transpose()?.map(|p| Arc::new(p) as Arc<dyn Prior>);
         Ok(Self::from_parts(Arc::new(nominal), policy, RolloutEngine::new(threads)?))
     }
 
     /// From already loaded parts (tests, benchmarks).
-    pub fn from_parts(nominal: Arc<PushModel>, policy: Option<GaussianPolicy>, engine: RolloutEngine) -> Self {
+    pub fn from_parts(nominal: Arc<PushModel>, policy: Option<Arc<dyn Prior>>, engine: RolloutEngine) -> Self {
         Self { models: DomainCache::new(nominal, CACHED_DOMAIN_MODELS), policy, engine, outcomes: Vec::new() }
     }
 
@@ -56,7 +56,7 @@ impl DomainRollouts {
 
     /// Checksum of the loaded prior, if any.
     pub fn policy_checksum(&self) -> Option<u64> {
-        self.policy.as_ref().map(Prior::checksum)
+        self.policy.as_ref().map(|p| p.checksum())
     }
 
     /// Evaluates `batch` in its domain into `out`.
@@ -69,7 +69,7 @@ impl DomainRollouts {
             let policy = self.policy.as_ref().ok_or_else(|| {
                 ComputeError::Protocol("residual batch, but no policy is loaded".into())
             })?;
-            Some(policy)
+            Some(policy.as_ref())
         } else {
             None
         };
