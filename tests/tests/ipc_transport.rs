@@ -237,7 +237,12 @@ fn a_worker_refuses_a_planner_of_another_protocol_version_and_exits_non_zero() {
         planner.publish(&forged, &[]).unwrap();
         planner.wait_and_drain(Duration::from_millis(50), &mut |h, _| refusal = Some(*h)).unwrap();
     }
-    let refusal = refusal.expect("the worker answers");
+    let Some(refusal) = refusal else {
+        let mut child = child;
+        let _ = child.kill();
+        let out = child.wait_with_output().unwrap();
+        panic!("the worker did not answer; its stderr: {}", String::from_utf8_lossy(&out.stderr));
+    };
     assert_eq!(refusal.version, PROTOCOL_VERSION, "the refusal carries the worker's own version");
     assert!(refusal.message().contains(&format!("v{}", PROTOCOL_VERSION + 7)), "{}", refusal.message());
     let output = child.wait_with_output().unwrap();

@@ -92,6 +92,9 @@ pub enum WorkerExit {
 }
 
 /// Why [`serve`] failed.
+/// How long a worker that refuses a planner stays alive after sending its refusal.
+const REFUSAL_LINGER: std::time::Duration = std::time::Duration::from_secs(1);
+
 #[derive(Debug, thiserror::Error)]
 pub enum WorkerError {
     #[error(transparent)]
@@ -150,6 +153,9 @@ where
                 let refusal = ResultHeader::failure(&who, None, FailureCode::Protocol, &e.to_string());
                 // Best effort: the planner may not be able to read it either.
                 let _ = endpoint.publish(&refusal, &[], &[]);
+                // The sample lives in this process's shared memory: stay a moment so the
+                // planner can read the refusal before the memory goes away with us.
+                std::thread::sleep(REFUSAL_LINGER);
                 return Err(WorkerError::Protocol(e));
             }
             match header.plan_kind() {
