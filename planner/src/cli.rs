@@ -462,7 +462,8 @@ pub fn cmd_bench_policy(a: &BenchPolicyArgs) -> Result<()> {
 /// `pgcem train`.
 pub fn cmd_train(a: &TrainArgs) -> Result<()> {
     use crate::train::push_env::{PushRewardConfig, PushVecEnv};
-    use crate::train::{train, PpoConfig};
+    use crate::train::{train_until, PpoConfig};
+    use std::sync::atomic::{AtomicBool, Ordering};
     if a.threads > 0 {
         rayon::ThreadPoolBuilder::new().num_threads(a.threads).build_global().ok();
     }
@@ -489,7 +490,20 @@ pub fn cmd_train(a: &TrainArgs) -> Result<()> {
     let pm = scene("prism")?;
     let approach = PlannerConfig::default().cost.approach_offset;
     let mut env = PushVecEnv::new(pm, a.num_envs, PushRewardConfig::default(), approach);
-    let r = train(&mut env, &cfg, &a.out, a.resume)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || {
+        if flag.swap(true, Ordering::Relaxed) {
+            eprintln!("second interrupt: exiting without a final checkpoint");
+            std::process::exit(130);
+        }
+        eprintln!("interrupt: finishing this iteration and writing the checkpoint (again to exit at once)");
+    })
+    .context("installing the Ctrl-C/SIGTERM handler")?;
+    let r = train_until(&mut env, &cfg, &a.out, a.resume, &stop)?;
+    if r.stopped {
+        println!("stopped by signal; continue with the same command and --resume");
+    }
     let last = r.curve.last();
     println!(
         "trained {} env steps in {:.0} s (physics {:.0} s, update {:.0} s, inference {:.0} s); last mean return {:.1}, success rate {:.2}",

@@ -41,6 +41,7 @@ use super::stats::RunningStats;
 
 /// Settings of [`behaviour_clone`].
 #[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct BcConfig {
     pub object: String,
     pub seed: u64,
@@ -69,6 +70,39 @@ pub struct BcConfig {
     pub var_floor: f32,
     /// Held-out episodes on which the cloned policy (mean action) is evaluated.
     pub eval_episodes: usize,
+    /// Changes to the expert's goal tolerances (default: the expert's own).
+    #[serde(default)]
+    pub expert: ExpertTolerances,
+}
+
+/// Optional overrides of the expert's stopping rule: it holds still once within
+/// `pos_tol` (m) and `yaw_tol_deg`, and pushes again beyond `reengage_pos` /
+/// `reengage_yaw_deg`. A wider holding basin than the expert's own (0.02 m, 6 deg)
+/// gives a clone an endgame it can imitate: the expert's fine corrections near the
+/// target depend on its hidden phase, which the observation does not show.
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExpertTolerances {
+    pub pos_tol: Option<f64>,
+    pub yaw_tol_deg: Option<f64>,
+    pub reengage_pos: Option<f64>,
+    pub reengage_yaw_deg: Option<f64>,
+}
+
+impl ExpertTolerances {
+    /// `base` with these overrides applied.
+    pub fn apply(&self, base: ExpertConfig) -> Result<ExpertConfig> {
+        let mut c = base;
+        c.pos_tol = self.pos_tol.unwrap_or(c.pos_tol);
+        c.yaw_tol = self.yaw_tol_deg.map_or(c.yaw_tol, f64::to_radians);
+        c.reengage_pos = self.reengage_pos.unwrap_or(c.reengage_pos);
+        c.reengage_yaw = self.reengage_yaw_deg.map_or(c.reengage_yaw, f64::to_radians);
+        anyhow::ensure!(
+            c.pos_tol > 0.0 && c.yaw_tol > 0.0 && c.reengage_pos >= c.pos_tol && c.reengage_yaw >= c.yaw_tol,
+            "expert tolerances need 0 < pos_tol <= reengage_pos and 0 < yaw_tol <= reengage_yaw, got {self:?}"
+        );
+        Ok(c)
+    }
 }
 
 impl Default for BcConfig {
@@ -91,6 +125,7 @@ impl Default for BcConfig {
             log_std_max: 1.0,
             var_floor: 1e-3,
             eval_episodes: 50,
+            expert: ExpertTolerances::default(),
         }
     }
 }
@@ -107,6 +142,8 @@ pub struct EvalSummary {
 /// What [`behaviour_clone`] did.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct BcReport {
+    /// The settings this run used.
+    pub config: BcConfig,
     pub policy_path: PathBuf,
     pub samples: usize,
     pub env_steps: u64,
@@ -170,7 +207,7 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
     );
     let object: ObjectSpec = cfg.object.parse().expect("ObjectSpec parsing is infallible");
     let pm = Arc::new(PushModel::load(&object).with_context(|| format!("loading the {object} scene"))?);
-    let expert = ExpertConfig::for_object(&object);
+    let expert = cfg.expert.apply(ExpertConfig::for_object(&object))?;
     let head = HeadConfig { act_dim: ACTION_DIM, log_std_min: cfg.log_std_min, log_std_max: cfg.log_std_max, var_floor: cfg.var_floor };
     head.validate()?;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
@@ -236,6 +273,7 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
     };
     save_policy(&policy, &info, out).with_context(|| format!("writing the cloned policy to {}", out.display()))?;
     Ok(BcReport {
+        config: cfg.clone(),
         policy_path: out.to_path_buf(),
         samples: data.len(),
         env_steps,

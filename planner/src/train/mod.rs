@@ -25,4 +25,4 @@ pub mod stats;
 
 pub use env::{Done, StepOut, VecEnv};
 pub use point_mass::PointMass;
-pub use ppo::{train, PpoConfig, TrainReport};
+pub use ppo::{train, train_until, PpoConfig, TrainReport};

@@ -38,6 +38,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 /// PPO hyperparameters. Defaults follow MuJoCo Playground's Brax PPO for
@@ -204,6 +205,9 @@ pub struct TrainReport {
     /// `None` when plotting failed (the reason is in `plot_error`).
     pub curve_png: Option<PathBuf>,
     pub plot_error: Option<String>,
+    /// True when the run ended early because `stop` was raised (Ctrl-C, SIGTERM);
+    /// the checkpoint and the policy were still written.
+    pub stopped: bool,
 }
 
 impl TrainReport {
@@ -474,6 +478,13 @@ fn reset_seed(seed: u64, iteration: u64) -> u64 {
 /// bit-identical to an uninterrupted one (the episode-statistics window also starts
 /// empty). A fresh run refuses an `out_dir` that already holds a checkpoint.
 pub fn train<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resume: bool) -> Result<TrainReport> {
+    train_until(env, cfg, out_dir, resume, &AtomicBool::new(false))
+}
+
+/// [`train`] that also ends, after the iteration in progress, once `stop` is set
+/// (the CLI sets it on Ctrl-C / SIGTERM): the checkpoint, curve and policy are
+/// written as at a normal end, so `--resume` loses nothing.
+pub fn train_until<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resume: bool, stop: &AtomicBool) -> Result<TrainReport> {
     let (n, d, a) = (env.num_envs(), env.obs_dim(), env.act_dim());
     cfg.validate(n)?;
     std::fs::create_dir_all(out_dir).with_context(|| format!("creating output folder {}", out_dir.display()))?;
@@ -532,8 +543,13 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resume: bo
     let mut normaliser = st.stats.normaliser();
     let mut window: VecDeque<(f64, bool)> = VecDeque::with_capacity(cfg.stats_window);
 
+    let mut stopped = false;
     while st.progress.env_steps < cfg.total_env_steps {
         if cfg.max_wall_s.is_some_and(|w| start.elapsed().as_secs_f64() >= w) {
+            break;
+        }
+        if stop.load(Ordering::Relaxed) {
+            stopped = true;
             break;
         }
         // 1. Rollout.
@@ -637,6 +653,7 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resume: bo
         curve_csv: paths.csv,
         curve_png: plot_error.is_none().then_some(paths.png),
         plot_error,
+        stopped,
     })
 }
 
