@@ -276,7 +276,7 @@ fn a_worker_exits_by_itself_when_its_planner_is_gone() {
     let mut stderr = String::new();
     std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut stderr).unwrap();
     assert!(status.success(), "{stderr}");
-    assert!(stderr.contains("PlannerGone"), "{stderr}");
+    assert!(stderr.contains("exiting (planner is gone)"), "{stderr}");
     pgcem_protocol::ipc::remove_run_files(&run).unwrap();
     assert_no_run_files(&run);
 }
@@ -304,7 +304,7 @@ fn sigterm_stops_a_worker_cleanly() {
     let output = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(output.status.success(), "{stderr}");
-    assert!(stderr.contains("Terminated"), "{stderr}");
+    assert!(stderr.contains("exiting (termination signal)"), "{stderr}");
     // the worker removed its own resources; only the prefix's management file may remain
     let left: Vec<_> = run_files(&run).into_iter().filter(|p| !p.to_string_lossy().contains("global_mgmt")).collect();
     assert!(left.is_empty(), "{left:?}");
@@ -346,7 +346,7 @@ fn workers_exit_by_themselves_when_their_planner_is_sigkilled() {
         };
         let mut stderr = String::new();
         std::io::Read::read_to_string(worker.stderr.as_mut().unwrap(), &mut stderr).unwrap();
-        assert!(status.success() && stderr.contains("PlannerGone"), "{status}: {stderr}");
+        assert!(status.success() && stderr.contains("exiting (planner is gone)"), "{status}: {stderr}");
     }
     // the workers cleaned up after the dead planner; only the prefix's management file remains
     let left: Vec<_> = run_files(&run).into_iter().filter(|p| !p.to_string_lossy().contains("global_mgmt")).collect();

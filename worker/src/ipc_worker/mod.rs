@@ -10,6 +10,7 @@
 //! protocol version is refused: the worker answers with a `Failure` carrying its
 //! own version (so the planner can report it too) and returns an error.
 
+pub mod cli;
 pub mod physics;
 
 use std::path::PathBuf;

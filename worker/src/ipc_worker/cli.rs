@@ -1,0 +1,133 @@
+//! The command-line options every worker binary shares (the real `pgcem-worker`
+//! and test doubles that flatten [`WorkerArgs`] into their own parser), their
+//! validation into [`WorkerOptions`], and the exit codes a supervisor sees.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use iceoryx2::prelude::SignalHandlingMode;
+use pgcem_protocol::ipc::RunId;
+
+use super::{WorkerError, WorkerExit, WorkerOptions};
+
+/// Exit code for bad options (EX_USAGE).
+pub const EXIT_USAGE: u8 = 64;
+/// Exit code for a planner speaking another protocol version.
+pub const EXIT_PROTOCOL: u8 = 2;
+
+/// Options of a worker process.
+#[derive(clap::Args, Debug, Clone)]
+pub struct WorkerArgs {
+    /// Run id shared with the planner (`pgcem episode --run-id`): [A-Za-z0-9-], at most 40 characters.
+    #[arg(long)]
+    pub run_id: String,
+    /// Index d of the physics domain this worker evaluates (0-based).
+    #[arg(long)]
+    pub domain: usize,
+    /// Object to push: prism, cube, tblock, or the path of an MJCF file with one free body.
+    #[arg(long, default_value = "prism")]
+    pub object: String,
+    /// Policy prior (safetensors) for residual (Policy-guided CEM) batches.
+    #[arg(long)]
+    pub policy: Option<PathBuf>,
+    /// Rollout threads (0: all cores; with D workers on one machine give each about cores / D).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// File to create once the worker is ready (for a supervisor to wait on).
+    #[arg(long)]
+    pub ready_file: Option<PathBuf>,
+    /// Seconds to wait for a planner that has not shown up yet before giving up.
+    #[arg(long, default_value_t = 120.0)]
+    pub planner_timeout: f64,
+    /// Idle seconds after which the worker checks that its planner still exists.
+    #[arg(long, default_value_t = 0.5)]
+    pub heartbeat: f64,
+}
+
+/// Why a worker process stops with an error.
+#[derive(Debug)]
+pub enum Failure {
+    /// Bad options (exit [`EXIT_USAGE`]).
+    Usage(String),
+    Worker(WorkerError),
+}
+
+impl WorkerArgs {
+    /// The tag that starts each of the worker's log lines.
+    pub fn tag(&self, binary: &str) -> String {
+        format!("{binary}[domain {} pid {}]", self.domain, std::process::id())
+    }
+
+    /// Validated serve options for a computation with `state_len` state values and
+    /// (for residual batches) a prior with `policy_checksum`.
+    pub fn options(&self, state_len: usize, policy_checksum: Option<u64>) -> Result<WorkerOptions, Failure> {
+        let (run, planner_timeout, heartbeat) = self.checked()?;
+        Ok(WorkerOptions {
+            run,
+            domain: self.domain,
+            state_len,
+            policy_checksum,
+            planner_timeout,
+            heartbeat,
+            ready_file: self.ready_file.clone(),
+            signals: SignalHandlingMode::HandleTerminationRequests,
+        })
+    }
+
+    /// Checks the options that need no set-up (run id, domain index, durations), so
+    /// a typo is refused before the scene loads.
+    pub fn validate(&self) -> Result<(), Failure> {
+        self.checked().map(|_| ())
+    }
+
+    fn checked(&self) -> Result<(RunId, Duration, Duration), Failure> {
+        let run = RunId::parse(&self.run_id).map_err(|e| Failure::Usage(e.to_string()))?;
+        if self.domain >= pgcem_protocol::MAX_DOMAINS {
+            return Err(Failure::Usage(format!(
+                "--domain {} is out of range: a run has at most {} domains",
+                self.domain,
+                pgcem_protocol::MAX_DOMAINS
+            )));
+        }
+        let heartbeat = seconds("heartbeat", self.heartbeat)?;
+        if heartbeat < Duration::from_millis(10) {
+            return Err(Failure::Usage("--heartbeat must be at least 0.01 s".into()));
+        }
+        Ok((run, seconds("planner-timeout", self.planner_timeout)?, heartbeat))
+    }
+}
+
+fn seconds(name: &str, value: f64) -> Result<Duration, Failure> {
+    Duration::try_from_secs_f64(value)
+        .map_err(|_| Failure::Usage(format!("--{name} must be a non-negative number of seconds, got {value}")))
+}
+
+/// Logs how the worker ended and maps it to the process exit code: 0 for a normal
+/// end, [`EXIT_USAGE`] for bad options, [`EXIT_PROTOCOL`] for a protocol mismatch,
+/// 1 for other errors.
+pub fn exit_code(tag: &str, result: Result<WorkerExit, Failure>) -> ExitCode {
+    match result {
+        Ok(exit) => {
+            let why = match exit {
+                WorkerExit::Shutdown => "planner finished",
+                WorkerExit::PlannerGone => "planner is gone",
+                WorkerExit::Terminated => "termination signal",
+            };
+            eprintln!("{tag}: exiting ({why})");
+            ExitCode::SUCCESS
+        }
+        Err(Failure::Usage(message)) => {
+            eprintln!("{tag}: error: {message}");
+            ExitCode::from(EXIT_USAGE)
+        }
+        Err(Failure::Worker(e @ WorkerError::Protocol(_))) => {
+            eprintln!("{tag}: error: {e}");
+            ExitCode::from(EXIT_PROTOCOL)
+        }
+        Err(Failure::Worker(e)) => {
+            eprintln!("{tag}: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
