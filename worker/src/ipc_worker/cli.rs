@@ -131,3 +131,43 @@ pub fn exit_code(tag: &str, result: Result<WorkerExit, Failure>) -> ExitCode {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Wrapper {
+        #[command(flatten)]
+        worker: WorkerArgs,
+    }
+
+    fn parse(args: &[&str]) -> WorkerArgs {
+        Wrapper::try_parse_from(std::iter::once("w").chain(args.iter().copied())).unwrap().worker
+    }
+
+    fn usage_error(args: &[&str]) -> String {
+        match parse(args).validate() {
+            Err(Failure::Usage(m)) => m,
+            other => panic!("expected a usage error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn defaults_become_the_serve_options() {
+        let a = parse(&["--run-id", "r1", "--domain", "2"]);
+        let o = a.options(10, Some(7)).unwrap();
+        assert_eq!((o.domain, o.state_len, o.policy_checksum), (2, 10, Some(7)));
+        assert_eq!((o.planner_timeout, o.heartbeat), (Duration::from_secs(120), Duration::from_millis(500)));
+        assert_eq!(a.object, "prism");
+    }
+
+    #[test]
+    fn bad_options_are_usage_errors_that_name_the_option() {
+        assert!(usage_error(&["--run-id", "a b", "--domain", "0"]).contains("invalid run id"));
+        assert!(usage_error(&["--run-id", "r", "--domain", "16"]).contains("--domain 16 is out of range"));
+        assert!(usage_error(&["--run-id", "r", "--domain", "0", "--heartbeat", "0.001"]).contains("--heartbeat"));
+        assert!(usage_error(&["--run-id", "r", "--domain", "0", "--planner-timeout=-1"]).contains("--planner-timeout"));
+    }
+}
