@@ -77,9 +77,9 @@ pub struct BcConfig {
 
 /// Optional overrides of the expert's stopping rule: it holds still once within
 /// `pos_tol` (m) and `yaw_tol_deg`, and pushes again beyond `reengage_pos` /
-/// `reengage_yaw_deg`. A wider holding basin than the expert's own (0.02 m, 6 deg)
-/// gives a clone an endgame it can imitate: the expert's fine corrections near the
-/// target depend on its hidden phase, which the observation does not show.
+/// `reengage_yaw_deg`. Meant to widen the holding basin beyond the expert's own
+/// (0.02 m, 6 deg) so the clone's endgame is easier to imitate; measured in
+/// `results/policy/bc-variants/` (tolA, tolB), it did not raise the clone's success.
 #[derive(Clone, Copy, Debug, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ExpertTolerances {
@@ -499,6 +499,23 @@ mod tests {
         back.normalise(&[2.5, 0.0], &mut out);
         // (2.5 - 0.5) / 2 = 1, (0 + 1) / 0.5 = 2
         assert!((out[0] - 1.0).abs() < 1e-6 && (out[1] - 2.0).abs() < 1e-6, "{out:?}");
+    }
+
+    #[test]
+    fn expert_tolerances_override_only_what_they_name_and_refuse_inverted_bounds() {
+        let base = ExpertConfig::for_object(&ObjectSpec::Prism);
+        let t = ExpertTolerances { pos_tol: Some(0.03), yaw_tol_deg: Some(10.0), ..Default::default() };
+        let c = t.apply(base).unwrap();
+        assert_eq!(c.pos_tol, 0.03);
+        assert!((c.yaw_tol - 10f64.to_radians()).abs() < 1e-15);
+        assert_eq!((c.reengage_pos, c.reengage_yaw), (base.reengage_pos, base.reengage_yaw));
+        // holding basin wider than the re-engage distance: refused
+        let bad = ExpertTolerances { pos_tol: Some(0.05), ..Default::default() };
+        let e = format!("{:#}", bad.apply(base).unwrap_err());
+        assert!(e.contains("pos_tol <= reengage_pos"), "{e}");
+        // a misspelt field in a config file is refused, not ignored
+        let e = toml::from_str::<ExpertTolerances>("pos_tolerance = 0.03").unwrap_err().to_string();
+        assert!(e.contains("pos_tolerance"), "{e}");
     }
 
     #[test]
