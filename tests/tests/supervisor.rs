@@ -64,7 +64,7 @@ fn a_run_ends_with_the_planners_exit_code_and_leaves_nothing_behind() {
     let pids = pids_after(connected, "connected");
     assert_eq!(pids.len(), 2);
     assert!(stdout.contains("done 5"), "{stdout}");
-    assert!(stderr.contains("exiting (Shutdown)"), "workers should stop on the planner's shutdown: {stderr}");
+    assert!(stderr.contains("exiting (planner finished)"), "workers should stop on the planner's shutdown: {stderr}");
     assert_gone(&pids);
     assert_no_run_files(&run);
 }
