@@ -467,13 +467,7 @@ pub fn cmd_train(a: &TrainArgs) -> Result<()> {
     if a.threads > 0 {
         rayon::ThreadPoolBuilder::new().num_threads(a.threads).build_global().ok();
     }
-    let mut cfg: PpoConfig = match &a.config {
-        Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?
-        }
-        None => PpoConfig::default(),
-    };
+    let mut cfg: PpoConfig = toml_or_default(a.config.as_deref())?;
     if let Some(n) = a.env_steps {
         cfg.total_env_steps = n;
     }
@@ -518,6 +512,13 @@ pub fn cmd_train(a: &TrainArgs) -> Result<()> {
     println!("curve: {}", r.curve_csv.display());
     println!("policy: {}", a.out.join("policy.safetensors").display());
     Ok(())
+}
+
+/// The settings in the TOML file `path`, or the defaults without one.
+fn toml_or_default<T: serde::de::DeserializeOwned + Default>(path: Option<&Path>) -> Result<T> {
+    let Some(p) = path else { return Ok(T::default()) };
+    let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+    toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))
 }
 
 /// `git rev-parse HEAD` of the working directory, if available.
@@ -650,13 +651,7 @@ pub fn cmd_scaling(a: &ScalingArgs) -> Result<()> {
 /// `pgcem bc`.
 pub fn cmd_bc(a: &BcArgs) -> Result<()> {
     use crate::train::bc::{behaviour_clone, BcConfig};
-    let mut cfg: BcConfig = match &a.config {
-        Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?
-        }
-        None => BcConfig::default(),
-    };
+    let mut cfg: BcConfig = toml_or_default(a.config.as_deref())?;
     if let Some(s) = a.seed {
         cfg.seed = s;
     }
