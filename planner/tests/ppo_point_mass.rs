@@ -186,3 +186,47 @@ fn a_stop_request_ends_the_run_after_the_iteration_with_a_checkpoint() {
     let c = train(&mut env, &small_config(3 * per_iter), dir.path(), true).unwrap();
     assert_eq!((c.resumed_from, c.iterations, c.stopped), (Some(2), 3, false));
 }
+
+/// A warm start with `value_warmup_iterations = 2`: after 2 iterations the policy is
+/// the warm-start file's (only the log-std head rewritten by `warm_start_std`), after
+/// 3 it has moved; a `warm_start_std` without a warm start is refused.
+#[test]
+fn value_warmup_freezes_the_warm_started_policy() {
+    let per_iter = (ENVS * 25) as u64;
+    let first = tempfile::tempdir().unwrap();
+    let mut env = PointMass::new(ENVS);
+    let init = train(&mut env, &small_config(per_iter), first.path(), false).unwrap().policy_path;
+    let (init_policy, _) = load_policy(&init).unwrap();
+    let warm = |steps: u64| {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = PpoConfig {
+            init_policy: Some(init.clone()),
+            warm_start_std: Some(0.2),
+            value_warmup_iterations: 2,
+            ..small_config(steps)
+        };
+        let mut env = PointMass::new(ENVS);
+        let r = train(&mut env, &cfg, dir.path(), false).unwrap();
+        load_policy(&r.policy_path).unwrap().0
+    };
+    // parameters other than the log-std biases (the running observation statistics
+    // go on updating, so outputs are not compared)
+    let split = |p: &pgcem_worker::policy::gaussian::GaussianPolicy| {
+        let mlp = p.mlp();
+        let b = mlp.bias_range(mlp.num_layers() - 1);
+        let log_std_bias = b.start + p.act_dim()..b.end;
+        let params = mlp.params();
+        let rest: Vec<f32> = params.iter().enumerate().filter(|(i, _)| !log_std_bias.contains(i)).map(|(_, v)| *v).collect();
+        (rest, params[log_std_bias].to_vec())
+    };
+    let (rest0, std0) = split(&init_policy);
+    let (rest1, std1) = split(&warm(2 * per_iter));
+    assert_eq!(rest0, rest1, "the policy moved during the value warm-up");
+    assert!(std1.iter().zip(&std0).all(|(a, b)| a != b), "warm_start_std did not reach the log-std head");
+    let (rest2, _) = split(&warm(3 * per_iter));
+    assert_ne!(rest2, rest0, "the policy never trained after the warm-up");
+
+    let bad = PpoConfig { warm_start_std: Some(0.2), ..small_config(per_iter) };
+    let e = format!("{:#}", train(&mut PointMass::new(ENVS), &bad, tempfile::tempdir().unwrap().path(), false).unwrap_err());
+    assert!(e.contains("warm_start_std Some(0.2) needs a warm start"), "{e}");
+}

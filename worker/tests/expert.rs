@@ -50,9 +50,19 @@ fn inits(n: usize, seed: u64) -> Vec<EpisodeInit> {
     (0..n).map(|_| sample_episode(&mut rng, &TargetSampling::Standard)).collect()
 }
 
-fn evaluate(object: ObjectSpec, n: usize, seed: u64, expert: bool) -> Vec<Outcome> {
+/// Which controller an evaluation runs.
+#[derive(Clone, Copy, PartialEq)]
+enum Driver {
+    Idle,
+    Expert,
+    /// The expert in reactive (Markov) mode.
+    Reactive,
+}
+
+fn evaluate(object: ObjectSpec, n: usize, seed: u64, driver: Driver) -> Vec<Outcome> {
     let pm = Arc::new(PushModel::load(&object).expect("scene loads"));
-    let cfg = expert.then(|| ExpertConfig::for_object(&object));
+    let reactive = driver == Driver::Reactive;
+    let cfg = (driver != Driver::Idle).then(|| ExpertConfig { reactive, ..ExpertConfig::for_object(&object) });
     inits(n, seed).par_iter().map(|init| episode(&pm, init, cfg)).collect()
 }
 
@@ -88,20 +98,59 @@ fn yaw_helpers_match_hand_values() {
 #[test]
 fn expert_solves_most_prism_episodes_and_beats_doing_nothing() {
     let n = 20;
-    let idle = summary("do nothing (prism)", &evaluate(ObjectSpec::Prism, n, 11, false));
-    let expert = summary("expert (prism)", &evaluate(ObjectSpec::Prism, n, 11, true));
-    assert!(expert > 0.5, "expert solved only {:.0}% of {n} episodes", 100.0 * expert);
-    assert!(expert >= idle + 0.3, "expert {expert} is not clearly better than doing nothing {idle}");
+    let idle = summary("do nothing (prism)", &evaluate(ObjectSpec::Prism, n, 11, Driver::Idle));
+    for (label, driver) in [("expert (prism)", Driver::Expert), ("reactive expert (prism)", Driver::Reactive)] {
+        let expert = summary(label, &evaluate(ObjectSpec::Prism, n, 11, driver));
+        assert!(expert > 0.5, "{label} solved only {:.0}% of {n} episodes", 100.0 * expert);
+        assert!(expert >= idle + 0.3, "{label} {expert} is not clearly better than doing nothing {idle}");
+    }
 }
 
-/// The full report: `cargo test --release -p pgcem-worker --test expert -- --ignored --nocapture`.
+/// The reactive expert's action depends on the state alone: a fresh expert, which
+/// has seen nothing of the episode, gives the same action as the one that drove it.
+#[test]
+fn reactive_expert_is_a_function_of_the_state() {
+    let pm = Arc::new(PushModel::load(&ObjectSpec::Prism).unwrap());
+    let cfg = ExpertConfig { reactive: true, ..ExpertConfig::for_object(&ObjectSpec::Prism) };
+    let init = inits(3, 5)[2];
+    let mut sim = PushSim::new(pm);
+    sim.reset(&init);
+    let mut driver = PushExpert::new(cfg);
+    let mut phases = std::collections::BTreeSet::new();
+    for i in 0..STEPS {
+        let a = driver.action(&mut sim);
+        phases.insert(driver.phase_name());
+        if i % 7 == 0 {
+            assert_eq!(PushExpert::new(cfg).action(&mut sim), a, "step {i} ({})", driver.phase_name());
+        }
+        sim.step(&a);
+    }
+    // and the episode went through the phases of a push
+    for phase in ["approach", "descend", "push"] {
+        assert!(phases.contains(phase), "phase {phase} never seen: {phases:?}");
+    }
+    // the phase-based expert is not: its memory changes the action
+    let mut sim2 = PushSim::new(Arc::new(PushModel::load(&ObjectSpec::Prism).unwrap()));
+    sim2.reset(&init);
+    let mut stateful = PushExpert::new(ExpertConfig::for_object(&ObjectSpec::Prism));
+    let differs = (0..STEPS).any(|_| {
+        let a = stateful.action(&mut sim2);
+        let fresh = PushExpert::new(stateful.cfg).action(&mut sim2);
+        sim2.step(&a);
+        fresh != a
+    });
+    assert!(differs, "the phase-based expert never used its memory in this episode");
+}
+
+/// The full report (`EXPERT_REACTIVE=1` for the reactive mode): `cargo test --release -p pgcem-worker --test expert -- --ignored --nocapture`.
 #[test]
 #[ignore]
 fn expert_report_100_episodes() {
     let objects = std::env::var("EXPERT_OBJECTS").unwrap_or("prism,cube,tblock".into());
     for object in objects.split(',').map(|s| s.parse::<ObjectSpec>().unwrap()) {
-        summary(&format!("do nothing ({object})"), &evaluate(object.clone(), 100, 2024, false));
-        let out = evaluate(object.clone(), 100, 2024, true);
+        summary(&format!("do nothing ({object})"), &evaluate(object.clone(), 100, 2024, Driver::Idle));
+        let driver = if std::env::var("EXPERT_REACTIVE").is_ok() { Driver::Reactive } else { Driver::Expert };
+        let out = evaluate(object.clone(), 100, 2024, driver);
         if std::env::var("EXPERT_VERBOSE").is_ok() {
             for (k, o) in out.iter().enumerate().filter(|(_, o)| !o.success) {
                 eprintln!("  failed {k}: {o:?}");
@@ -121,7 +170,8 @@ fn expert_trace() {
     let pm = Arc::new(PushModel::load(&object).unwrap());
     let mut sim = PushSim::new(pm);
     sim.reset(&init);
-    let mut ex = PushExpert::new(ExpertConfig::for_object(&object));
+    let reactive = std::env::var("EXPERT_REACTIVE").is_ok();
+    let mut ex = PushExpert::new(ExpertConfig { reactive, ..ExpertConfig::for_object(&object) });
     eprintln!("init {init:?}");
     for i in 0..STEPS {
         let a = ex.action(&mut sim);

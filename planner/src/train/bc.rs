@@ -70,26 +70,31 @@ pub struct BcConfig {
     pub var_floor: f32,
     /// Held-out episodes on which the cloned policy (mean action) is evaluated.
     pub eval_episodes: usize,
-    /// Changes to the expert's goal tolerances (default: the expert's own).
+    /// Changes to the expert (default: the phase-based expert with its own tolerances).
     #[serde(default)]
-    pub expert: ExpertTolerances,
+    pub expert: ExpertOverrides,
 }
 
-/// Optional overrides of the expert's stopping rule: it holds still once within
+/// Optional changes to the expert. `reactive = true` clones the expert's reactive
+/// (Markov) mode, whose labels are a function of the state
+/// ([`pgcem_worker::task::expert::PushExpert::infer_from_state`]).
+///
+/// The tolerances override the expert's stopping rule: it holds still once within
 /// `pos_tol` (m) and `yaw_tol_deg`, and pushes again beyond `reengage_pos` /
 /// `reengage_yaw_deg`. Meant to widen the holding basin beyond the expert's own
 /// (0.02 m, 6 deg) so the clone's endgame is easier to imitate; measured in
 /// `results/policy/bc-variants/` (tolA, tolB), it did not raise the clone's success.
 #[derive(Clone, Copy, Debug, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct ExpertTolerances {
+pub struct ExpertOverrides {
     pub pos_tol: Option<f64>,
     pub yaw_tol_deg: Option<f64>,
     pub reengage_pos: Option<f64>,
     pub reengage_yaw_deg: Option<f64>,
+    pub reactive: Option<bool>,
 }
 
-impl ExpertTolerances {
+impl ExpertOverrides {
     /// `base` with these overrides applied.
     pub fn apply(&self, base: ExpertConfig) -> Result<ExpertConfig> {
         let mut c = base;
@@ -97,6 +102,7 @@ impl ExpertTolerances {
         c.yaw_tol = self.yaw_tol_deg.map_or(c.yaw_tol, f64::to_radians);
         c.reengage_pos = self.reengage_pos.unwrap_or(c.reengage_pos);
         c.reengage_yaw = self.reengage_yaw_deg.map_or(c.reengage_yaw, f64::to_radians);
+        c.reactive = self.reactive.unwrap_or(c.reactive);
         anyhow::ensure!(
             c.pos_tol > 0.0 && c.yaw_tol > 0.0 && c.reengage_pos >= c.pos_tol && c.reengage_yaw >= c.yaw_tol,
             "expert tolerances need 0 < pos_tol <= reengage_pos and 0 < yaw_tol <= reengage_yaw, got {self:?}"
@@ -125,7 +131,7 @@ impl Default for BcConfig {
             log_std_max: 1.0,
             var_floor: 1e-3,
             eval_episodes: 50,
-            expert: ExpertTolerances::default(),
+            expert: ExpertOverrides::default(),
         }
     }
 }
@@ -502,19 +508,21 @@ mod tests {
     }
 
     #[test]
-    fn expert_tolerances_override_only_what_they_name_and_refuse_inverted_bounds() {
+    fn expert_overrides_change_only_what_they_name_and_refuse_inverted_bounds() {
         let base = ExpertConfig::for_object(&ObjectSpec::Prism);
-        let t = ExpertTolerances { pos_tol: Some(0.03), yaw_tol_deg: Some(10.0), ..Default::default() };
+        let t = ExpertOverrides { pos_tol: Some(0.03), yaw_tol_deg: Some(10.0), ..Default::default() };
         let c = t.apply(base).unwrap();
         assert_eq!(c.pos_tol, 0.03);
         assert!((c.yaw_tol - 10f64.to_radians()).abs() < 1e-15);
-        assert_eq!((c.reengage_pos, c.reengage_yaw), (base.reengage_pos, base.reengage_yaw));
+        assert_eq!((c.reengage_pos, c.reengage_yaw, c.reactive), (base.reengage_pos, base.reengage_yaw, false));
+        let r: ExpertOverrides = toml::from_str("reactive = true").unwrap();
+        assert!(r.apply(base).unwrap().reactive);
         // holding basin wider than the re-engage distance: refused
-        let bad = ExpertTolerances { pos_tol: Some(0.05), ..Default::default() };
+        let bad = ExpertOverrides { pos_tol: Some(0.05), ..Default::default() };
         let e = format!("{:#}", bad.apply(base).unwrap_err());
         assert!(e.contains("pos_tol <= reengage_pos"), "{e}");
         // a misspelt field in a config file is refused, not ignored
-        let e = toml::from_str::<ExpertTolerances>("pos_tolerance = 0.03").unwrap_err().to_string();
+        let e = toml::from_str::<ExpertOverrides>("pos_tolerance = 0.03").unwrap_err().to_string();
         assert!(e.contains("pos_tolerance"), "{e}");
     }
 

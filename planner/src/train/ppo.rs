@@ -94,6 +94,16 @@ pub struct PpoConfig {
     /// policy file (e.g. a behaviour-cloned one) instead of a random network.
     #[serde(default)]
     pub init_policy: Option<std::path::PathBuf>,
+    /// With a warm start: write this pre-squash standard deviation into the policy's
+    /// log-std head instead of keeping the file's (less exploration noise around a
+    /// good mean keeps the stochastic rollouts close to the deterministic prior).
+    #[serde(default)]
+    pub warm_start_std: Option<f32>,
+    /// The first this many iterations update the value network only (the policy is
+    /// frozen), so a warm-started policy is not moved by advantages from an
+    /// untrained critic.
+    #[serde(default)]
+    pub value_warmup_iterations: u64,
 }
 
 impl Default for PpoConfig {
@@ -127,6 +137,8 @@ impl Default for PpoConfig {
             observation_layout: io::PLAYGROUND_PUSH_48.into(),
             training_revision: concat!("pgcem-planner ", env!("CARGO_PKG_VERSION")).into(),
             init_policy: None,
+            warm_start_std: None,
+            value_warmup_iterations: 0,
         }
     }
 }
@@ -135,7 +147,8 @@ impl PpoConfig {
     /// Checks the values and their fit to an env with `num_envs` envs.
     pub fn validate(&self, num_envs: usize) -> Result<()> {
         let samples = self.unroll_length * num_envs;
-        let checks: [(bool, String); 9] = [
+        let std_ok = |s: f32| s > 0.0 && s.ln() > self.log_std_min && s.ln() < self.log_std_max;
+        let checks: [(bool, String); 10] = [
             (num_envs > 0, "the environment has no envs".into()),
             (
                 self.unroll_length > 0 && self.num_epochs > 0 && self.num_minibatches > 0,
@@ -154,9 +167,13 @@ impl PpoConfig {
                 self.clip_eps > 0.0 && self.learning_rate > 0.0 && self.max_grad_norm > 0.0,
                 "clip_eps, learning_rate and max_grad_norm must be positive".into(),
             ),
+            (std_ok(self.init_std), format!("init_std {} is not inside exp([log_std_min, log_std_max])", self.init_std)),
             (
-                self.init_std > 0.0 && self.init_std.ln() > self.log_std_min && self.init_std.ln() < self.log_std_max,
-                format!("init_std {} is not inside exp([log_std_min, log_std_max])", self.init_std),
+                self.warm_start_std.is_none_or(|s| std_ok(s) && self.init_policy.is_some()),
+                format!(
+                    "warm_start_std {:?} needs a warm start (init_policy) and a value inside exp([log_std_min, log_std_max])",
+                    self.warm_start_std
+                ),
             ),
             (
                 !self.policy_hidden.contains(&0) && !self.value_hidden.contains(&0),
@@ -427,11 +444,7 @@ fn fresh_state(cfg: &PpoConfig, obs_dim: usize, act_dim: usize) -> Result<Traine
     let head = cfg.head(act_dim);
     head.validate()?;
     let mut policy = Mlp::init(&layer_sizes(obs_dim, &cfg.policy_hidden, 2 * act_dim), 0.01, &mut rng)?;
-    let bias = policy.bias_range(policy.num_layers() - 1);
-    let raw = head.raw_for_log_std(cfg.init_std.ln());
-    for b in &mut policy.params_mut()[bias.start + act_dim..bias.end] {
-        *b = raw;
-    }
+    set_log_std_bias(&mut policy, &head, cfg.init_std, act_dim);
     let value = Mlp::init(&layer_sizes(obs_dim, &cfg.value_hidden, 1), 1.0, &mut rng)?;
     let mut stats = RunningStats::new(obs_dim);
     if let Some(path) = &cfg.init_policy {
@@ -445,6 +458,9 @@ fn fresh_state(cfg: &PpoConfig, obs_dim: usize, act_dim: usize) -> Result<Traine
             );
         }
         policy.params_mut().copy_from_slice(init.mlp().params());
+        if let Some(std) = cfg.warm_start_std {
+            set_log_std_bias(&mut policy, &head, std, act_dim);
+        }
         // Seed the running statistics with the file's normaliser, weighted as a large sample.
         let n = init.normaliser();
         let weight = 1e5;
@@ -462,6 +478,16 @@ fn fresh_state(cfg: &PpoConfig, obs_dim: usize, act_dim: usize) -> Result<Traine
         rng,
         progress: Progress::default(),
     })
+}
+
+/// Sets the log-std head's biases so that, with a zero or small kernel, the
+/// pre-squash standard deviation is `std`.
+fn set_log_std_bias(policy: &mut Mlp, head: &HeadConfig, std: f32, act_dim: usize) {
+    let bias = policy.bias_range(policy.num_layers() - 1);
+    let raw = head.raw_for_log_std(std.ln());
+    for b in &mut policy.params_mut()[bias.start + act_dim..bias.end] {
+        *b = raw;
+    }
 }
 
 /// Env reset seed for a (re)start at `iteration`.
@@ -571,7 +597,9 @@ pub fn train_until<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resu
                 let s =
                     minibatch_grad(nets, samples, mb, norm, &coefs, cfg.update_chunk, &mut chunks, &mut gp, &mut gv);
                 let gn = clip_global_norm(&mut [&mut gp, &mut gv], cfg.max_grad_norm);
-                st.policy_adam.step(st.policy.params_mut(), &gp);
+                if st.progress.iteration >= cfg.value_warmup_iterations {
+                    st.policy_adam.step(st.policy.params_mut(), &gp);
+                }
                 st.value_adam.step(st.value.params_mut(), &gv);
                 sums.add(&s);
                 grad_norm_sum += gn as f64;

@@ -17,6 +17,14 @@
 //!   brings it back while turning it further.
 //!
 //! The pusher is the closed gripper's housing (radius 0.04 m), low on the object's side.
+//!
+//! **Reactive mode** ([`ExpertConfig::reactive`]): the phase and the push are
+//! re-derived from the current poses before every step ([`PushExpert::infer_from_state`]),
+//! so the action is a function of the state alone (the observation shows all it
+//! uses). The hysteresis the state machine kept in memory is read off the gripper
+//! instead: a gripper low behind the object on a push line is pushing, one clear of
+//! the object at the holding point is holding. A clone of a Markov expert sees
+//! consistent labels on the states it reaches itself, which DAgger needs.
 //! `worker/tests/expert.rs` measures the success rate against doing nothing.
 
 use super::cost::{position_error, PoseState};
@@ -67,6 +75,8 @@ pub struct ExpertConfig {
     /// Largest step of the commanded point away from the gripper (a moving carrot).
     pub max_step: f64,
     pub gains: PusherGains,
+    /// Re-derive the phase from the state at every step (see the module doc).
+    pub reactive: bool,
 }
 
 impl ExpertConfig {
@@ -93,6 +103,7 @@ impl ExpertConfig {
             reengage_yaw: 11f64.to_radians(),
             max_step: 0.06,
             gains: PusherGains::default(),
+            reactive: false,
         }
     }
 
@@ -171,6 +182,9 @@ impl PushExpert {
     /// The normalised joint action for the current state of `sim`.
     pub fn action(&mut self, sim: &mut PushSim) -> [f64; ACTION_DIM] {
         let p = sim.poses();
+        if self.cfg.reactive {
+            self.infer_from_state(&p);
+        }
         let before = self.phase;
         let target = self.next_target(&p);
         self.phase_steps = if self.phase == before { self.phase_steps + 1 } else { 0 };
@@ -211,11 +225,7 @@ impl PushExpert {
         }
         let (d, s) = self.push_line(p, e_yaw);
         let contact = contact_point(&c, p, d, s);
-        // pre-contact point: on the push line, clear of the object's whole extent along d
-        let back = radius(&c, p, d) + c.pusher_radius + c.approach_margin;
-        let n = [-d[1], d[0]];
-        let o = geometric_centre(&c, p);
-        let pre = [o[0] + s * n[0] - back * d[0], o[1] + s * n[1] - back * d[1]];
+        let pre = pre_contact_point(&c, p, d, s);
         match self.phase {
             Phase::Approach => {
                 if (pre[0] - g[0]).hypot(pre[1] - g[1]) < 0.015 {
@@ -239,6 +249,60 @@ impl PushExpert {
                 [contact[0] + lead * d[0], contact[1] + lead * d[1], c.z_push]
             }
         }
+    }
+
+    /// Reactive mode: sets the phase and the push from the poses alone.
+    ///
+    /// * holding: within the goal tolerances, or within the re-engage tolerances
+    ///   with the gripper near the holding point;
+    /// * the push: a rotating push while the gripper sits on one that is not
+    ///   finished, else the one [`PushExpert::plan`] would choose;
+    /// * the phase, from the gripper against that push's line: low and behind the
+    ///   object on the line -> contact; over the pre-contact point -> descend; low
+    ///   elsewhere -> lift; high elsewhere -> approach.
+    pub fn infer_from_state(&mut self, p: &PoseState) {
+        let c = self.cfg;
+        let e_pos = position_error(p);
+        let e_yaw = yaw_error(p);
+        let g = p.grip_pos;
+        let hold = hold_point(&c, p);
+        let at_hold = (hold[0] - g[0]).hypot(hold[1] - g[1]) < 0.03 && g[2] > c.z_safe - 0.03;
+        let within = |pos: f64, yaw: f64| e_pos < pos && e_yaw.abs() < yaw;
+        if within(c.pos_tol, c.yaw_tol) || (at_hold && within(c.reengage_pos, c.reengage_yaw)) {
+            self.phase = Phase::Hold;
+            return;
+        }
+        let low = g[2] < c.z_safe - 0.03;
+        let pushing_on = |e: &PushExpert, push: Push| low && e.pushing_on(p, push, e_pos, e_yaw);
+        let wants_rotation = e_pos < c.rotate_radius && e_yaw.abs() >= c.yaw_tol;
+        let ongoing_rotation = rotating_pushes(&c, p, e_yaw).into_iter().map(|(_, push)| push).find(|&push| pushing_on(self, push));
+        self.push = match ongoing_rotation {
+            Some(push) => push,
+            None if wants_rotation => rotating_push(&c, p, e_yaw),
+            None => Push::Translate,
+        };
+        let (d, s) = self.push_line(p, e_yaw);
+        self.planned_dir = d;
+        let pre = pre_contact_point(&c, p, d, s);
+        let off_pre = (pre[0] - g[0]).hypot(pre[1] - g[1]);
+        self.phase = if pushing_on(self, self.push) {
+            Phase::Contact
+        } else if off_pre < if low { 0.035 } else { 0.025 } {
+            Phase::Descend
+        } else if low {
+            Phase::Lift
+        } else {
+            Phase::Approach
+        };
+    }
+
+    /// The gripper is at push height on `push`'s line behind the object, and that
+    /// push is not finished.
+    fn pushing_on(&self, p: &PoseState, push: Push, e_pos: f64, e_yaw: f64) -> bool {
+        let mut e = PushExpert { push, ..self.clone() };
+        let (d, s) = e.push_line(p, e_yaw);
+        e.planned_dir = d;
+        p.grip_pos[2] < self.cfg.z_push + 0.04 && !e.push_finished(e_pos, e_yaw) && !e.lost_contact(p, d, contact_point(&self.cfg, p, d, s))
     }
 
     /// Chooses the next push (or holding) from the errors.
@@ -305,26 +369,29 @@ impl PushExpert {
 /// the target or, when it is on the target, away from the robot; the offset sign
 /// turns the object toward the target yaw (torque = -offset for a unit push).
 fn rotating_push(c: &ExpertConfig, p: &PoseState, e_yaw: f64) -> Push {
+    rotating_pushes(c, p, e_yaw).into_iter().max_by(|a, b| a.0.total_cmp(&b.0)).map_or(Push::Translate, |(_, push)| push)
+}
+
+/// Every candidate of [`rotating_push`] with its score.
+fn rotating_pushes(c: &ExpertConfig, p: &PoseState, e_yaw: f64) -> Vec<(f64, Push)> {
     let yaw = yaw_of(&p.obj_quat);
     let to_target = planar_unit(p.target_pos, p.obj_pos);
     let away = planar_unit(p.obj_pos, [0.0; 3]);
     let [hx, hy] = c.half_extents;
     let axes: &[[f64; 2]] = if hx < hy - 1e-6 { &[[1.0, 0.0]] } else if hy < hx - 1e-6 { &[[0.0, 1.0]] } else { &[[1.0, 0.0], [0.0, 1.0]] };
-    let mut best = (f64::NEG_INFINITY, Push::Translate);
+    let mut out = Vec::with_capacity(4);
     for &a in axes {
         for sign in [1.0, -1.0] {
             let normal = [sign * a[0], sign * a[1]];
             let n = rotate(normal, yaw);
             let dir = [-n[0], -n[1]];
             let score = dot2(dir, to_target) * position_error(p) / c.rotate_radius + dot2(dir, away);
-            if score > best.0 {
-                let half_len = if a[0] != 0.0 { hy } else { hx };
-                let offset = -e_yaw.signum() * c.rotate_offset_frac * half_len;
-                best = (score, Push::Rotate { normal, offset });
-            }
+            let half_len = if a[0] != 0.0 { hy } else { hx };
+            let offset = -e_yaw.signum() * c.rotate_offset_frac * half_len;
+            out.push((score, Push::Rotate { normal, offset }));
         }
     }
-    best.1
+    out
 }
 
 /// Where the gripper waits once the task is done: at the safe height, 8 cm out
@@ -334,6 +401,14 @@ fn hold_point(c: &ExpertConfig, p: &PoseState) -> [f64; 3] {
     let r = radius(c, p, away) + 0.08;
     let o = geometric_centre(c, p);
     [o[0] - r * away[0], o[1] - r * away[1], c.z_safe]
+}
+
+/// Where a push along `d` at lateral offset `s` starts: on the push line, clear of
+/// the object's whole extent along `d` (planar).
+fn pre_contact_point(c: &ExpertConfig, p: &PoseState, d: [f64; 2], s: f64) -> [f64; 2] {
+    let back = radius(c, p, d) + c.pusher_radius + c.approach_margin;
+    let o = geometric_centre(c, p);
+    [o[0] - s * d[1] - back * d[0], o[1] + s * d[0] - back * d[1]]
 }
 
 /// The point on the object's boundary where the line `p_obj + s n + t d` (n = z x d)
