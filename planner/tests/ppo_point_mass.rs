@@ -189,7 +189,9 @@ fn a_stop_request_ends_the_run_after_the_iteration_with_a_checkpoint() {
 
 /// A warm start with `value_warmup_iterations = 2`: after 2 iterations the policy is
 /// the warm-start file's (only the log-std head rewritten by `warm_start_std`), after
-/// 3 it has moved; a `warm_start_std` without a warm start is refused.
+/// 3 it has moved; while frozen the update's probability ratios are exactly 1 (the
+/// update normalises observations as the rollout did); a `warm_start_std` without a
+/// warm start is refused.
 #[test]
 fn value_warmup_freezes_the_warm_started_policy() {
     let per_iter = (ENVS * 25) as u64;
@@ -207,6 +209,10 @@ fn value_warmup_freezes_the_warm_started_policy() {
         };
         let mut env = PointMass::new(ENVS);
         let r = train(&mut env, &cfg, dir.path(), false).unwrap();
+        // a frozen policy: the update sees exactly the rollout's action probabilities
+        for row in r.curve.iter().filter(|row| row.iteration <= 2) {
+            assert!(row.approx_kl == 0.0 && row.clip_frac == 0.0, "iteration {}: {row:?}", row.iteration);
+        }
         load_policy(&r.policy_path).unwrap().0
     };
     // parameters other than the log-std biases (the running observation statistics

@@ -50,6 +50,16 @@ fn inits(n: usize, seed: u64) -> Vec<EpisodeInit> {
     (0..n).map(|_| sample_episode(&mut rng, &TargetSampling::Standard)).collect()
 }
 
+/// `EXPERT_SLOW_DOWN="m,deg"` sets the expert's push slow-down (for the ignored reports).
+fn with_env_slow_down(mut cfg: ExpertConfig) -> ExpertConfig {
+    if let Ok(v) = std::env::var("EXPERT_SLOW_DOWN") {
+        let (m, deg) = v.split_once(',').expect("EXPERT_SLOW_DOWN=m,deg");
+        cfg.slow_down_pos = m.parse().unwrap();
+        cfg.slow_down_yaw = deg.parse::<f64>().unwrap().to_radians();
+    }
+    cfg
+}
+
 /// Which controller an evaluation runs.
 #[derive(Clone, Copy, PartialEq)]
 enum Driver {
@@ -62,7 +72,7 @@ enum Driver {
 fn evaluate(object: ObjectSpec, n: usize, seed: u64, driver: Driver) -> Vec<Outcome> {
     let pm = Arc::new(PushModel::load(&object).expect("scene loads"));
     let reactive = driver == Driver::Reactive;
-    let cfg = (driver != Driver::Idle).then(|| ExpertConfig { reactive, ..ExpertConfig::for_object(&object) });
+    let cfg = (driver != Driver::Idle).then(|| with_env_slow_down(ExpertConfig { reactive, ..ExpertConfig::for_object(&object) }));
     inits(n, seed).par_iter().map(|init| episode(&pm, init, cfg)).collect()
 }
 

@@ -77,7 +77,9 @@ pub struct BcConfig {
 
 /// Optional changes to the expert. `reactive = true` clones the expert's reactive
 /// (Markov) mode, whose labels are a function of the state
-/// ([`pgcem_worker::task::expert::PushExpert::infer_from_state`]).
+/// ([`pgcem_worker::task::expert::PushExpert::infer_from_state`]); `slow_down_pos`
+/// (m) and `slow_down_yaw_deg` make its pushes fade out near the goal
+/// ([`ExpertConfig::slow_down_pos`]).
 ///
 /// The tolerances override the expert's stopping rule: it holds still once within
 /// `pos_tol` (m) and `yaw_tol_deg`, and pushes again beyond `reengage_pos` /
@@ -92,6 +94,8 @@ pub struct ExpertOverrides {
     pub reengage_pos: Option<f64>,
     pub reengage_yaw_deg: Option<f64>,
     pub reactive: Option<bool>,
+    pub slow_down_pos: Option<f64>,
+    pub slow_down_yaw_deg: Option<f64>,
 }
 
 impl ExpertOverrides {
@@ -103,10 +107,13 @@ impl ExpertOverrides {
         c.reengage_pos = self.reengage_pos.unwrap_or(c.reengage_pos);
         c.reengage_yaw = self.reengage_yaw_deg.map_or(c.reengage_yaw, f64::to_radians);
         c.reactive = self.reactive.unwrap_or(c.reactive);
+        c.slow_down_pos = self.slow_down_pos.unwrap_or(c.slow_down_pos);
+        c.slow_down_yaw = self.slow_down_yaw_deg.map_or(c.slow_down_yaw, f64::to_radians);
         anyhow::ensure!(
             c.pos_tol > 0.0 && c.yaw_tol > 0.0 && c.reengage_pos >= c.pos_tol && c.reengage_yaw >= c.yaw_tol,
             "expert tolerances need 0 < pos_tol <= reengage_pos and 0 < yaw_tol <= reengage_yaw, got {self:?}"
         );
+        anyhow::ensure!(c.slow_down_pos >= 0.0 && c.slow_down_yaw >= 0.0, "expert slow-down scales must be >= 0, got {self:?}");
         Ok(c)
     }
 }
@@ -517,6 +524,10 @@ mod tests {
         assert_eq!((c.reengage_pos, c.reengage_yaw, c.reactive), (base.reengage_pos, base.reengage_yaw, false));
         let r: ExpertOverrides = toml::from_str("reactive = true").unwrap();
         assert!(r.apply(base).unwrap().reactive);
+        let slow: ExpertOverrides = toml::from_str("slow_down_pos = 0.05\nslow_down_yaw_deg = 15.0").unwrap();
+        let c = slow.apply(base).unwrap();
+        assert_eq!(c.slow_down_pos, 0.05);
+        assert!((c.slow_down_yaw - 15f64.to_radians()).abs() < 1e-15);
         // holding basin wider than the re-engage distance: refused
         let bad = ExpertOverrides { pos_tol: Some(0.05), ..Default::default() };
         let e = format!("{:#}", bad.apply(base).unwrap_err());

@@ -581,10 +581,10 @@ pub fn train_until<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resu
         // 1. Rollout.
         let (phys, infer) = ro.collect(env, &st.policy, &st.head, &normaliser, cfg.reward_scaling, &mut st.rng);
 
-        // 2.-4. Update.
+        // 2.-4. Update, with the normaliser the rollout used (so the probability
+        // ratio compares the same function of the raw observation); the statistics
+        // take in this batch for the next rollout afterwards.
         let t_up = Instant::now();
-        st.stats.update(&ro.raw_obs[..samples_per_iter * d]);
-        normaliser = st.stats.normaliser();
         ro.targets(&st.value, &normaliser, cfg.discount, cfg.gae_lambda);
         let mut sums = LossStats::default();
         let (mut grad_norm_sum, mut steps) = (0.0f64, 0usize);
@@ -606,6 +606,8 @@ pub fn train_until<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resu
                 steps += 1;
             }
         }
+        st.stats.update(&ro.raw_obs[..samples_per_iter * d]);
+        normaliser = st.stats.normaliser();
         let update = t_up.elapsed().as_secs_f64();
         let raw_obs_len = ro.raw_obs.len();
         ro.raw_obs.copy_within(samples_per_iter * d..raw_obs_len, 0);

@@ -77,6 +77,12 @@ pub struct ExpertConfig {
     pub gains: PusherGains,
     /// Re-derive the phase from the state at every step (see the module doc).
     pub reactive: bool,
+    /// Pushes ease off near their goal: the push lead is scaled by
+    /// `min(1, error / slow_down)` (position error in m for translating pushes, yaw
+    /// error in rad for rotating ones); 0 turns it off. A push that fades out as the
+    /// goal nears is easier to clone than one that stops by a switch.
+    pub slow_down_pos: f64,
+    pub slow_down_yaw: f64,
 }
 
 impl ExpertConfig {
@@ -104,6 +110,8 @@ impl ExpertConfig {
             max_step: 0.06,
             gains: PusherGains::default(),
             reactive: false,
+            slow_down_pos: 0.0,
+            slow_down_yaw: 0.0,
         }
     }
 
@@ -245,7 +253,7 @@ impl PushExpert {
                     self.phase = Phase::Lift;
                     return [g[0] - 0.02 * d[0], g[1] - 0.02 * d[1], c.z_safe];
                 }
-                let lead = c.push_lead - c.pusher_radius;
+                let lead = c.push_lead * self.push_strength(e_pos, e_yaw) - c.pusher_radius;
                 [contact[0] + lead * d[0], contact[1] + lead * d[1], c.z_push]
             }
         }
@@ -319,6 +327,15 @@ impl PushExpert {
         };
         self.planned_dir = self.push_line(p, e_yaw).0;
         self.phase = Phase::Approach;
+    }
+
+    /// Fraction of the full push lead for the current push (see [`ExpertConfig::slow_down_pos`]).
+    fn push_strength(&self, e_pos: f64, e_yaw: f64) -> f64 {
+        let (e, scale) = match self.push {
+            Push::Translate => (e_pos, self.cfg.slow_down_pos),
+            Push::Rotate { .. } => (e_yaw.abs(), self.cfg.slow_down_yaw),
+        };
+        if scale > 0.0 { (e / scale).min(1.0) } else { 1.0 }
     }
 
     /// A push ends when its goal is reached (the next plan takes over).
