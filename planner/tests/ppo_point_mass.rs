@@ -236,3 +236,37 @@ fn value_warmup_freezes_the_warm_started_policy() {
     let e = format!("{:#}", train(&mut PointMass::new(ENVS), &bad, tempfile::tempdir().unwrap().path(), false).unwrap_err());
     assert!(e.contains("warm_start_std Some(0.2) needs a warm start"), "{e}");
 }
+
+/// The anchor term keeps a fine-tuned policy's mean near the warm start's: after
+/// the same 4 iterations, the mean moved clearly less with `anchor_coef = 50` than
+/// without it; and an anchor without a warm start is refused.
+#[test]
+fn the_anchor_keeps_a_fine_tuned_mean_near_the_warm_start() {
+    use pgcem_worker::policy::gaussian::{GaussianPolicy, PolicyScratch};
+    let per_iter = (ENVS * 25) as u64;
+    let first = tempfile::tempdir().unwrap();
+    let init = train(&mut PointMass::new(ENVS), &small_config(per_iter), first.path(), false).unwrap().policy_path;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let obs: Vec<f32> = (0..64 * 6).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+    let means = |p: &GaussianPolicy| {
+        let (mut m, mut ls) = (vec![0.0f32; 64 * 2], vec![0.0f32; 64 * 2]);
+        p.pre_squash_with(&obs, 64, &mut PolicyScratch::new(), &mut m, &mut ls);
+        m
+    };
+    let m0 = means(&load_policy(&init).unwrap().0);
+    let moved = |anchor_coef: f32| {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = PpoConfig { init_policy: Some(init.clone()), anchor_coef, learning_rate: 3e-3, ..small_config(4 * per_iter) };
+        let r = train(&mut PointMass::new(ENVS), &cfg, dir.path(), false).unwrap();
+        let m = means(&load_policy(&r.policy_path).unwrap().0);
+        (m.iter().zip(&m0).map(|(a, b)| (a - b).powi(2)).sum::<f32>() / m.len() as f32).sqrt()
+    };
+    let (free, anchored) = (moved(0.0), moved(50.0));
+    eprintln!("rms change of the mean: free {free}, anchored {anchored}");
+    assert!(free > 1e-3, "the free fine-tune did not move ({free})");
+    assert!(anchored < 0.5 * free, "anchored rms change {anchored} vs free {free}");
+
+    let bad = PpoConfig { anchor_coef: 1.0, ..small_config(per_iter) };
+    let e = format!("{:#}", train(&mut PointMass::new(ENVS), &bad, tempfile::tempdir().unwrap().path(), false).unwrap_err());
+    assert!(e.contains("anchor_coef 1 must be >= 0, and > 0 only with a warm start"), "{e}");
+}

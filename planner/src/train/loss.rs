@@ -12,7 +12,9 @@
 //! Loss of a minibatch of `B` samples (Schulman et al. 2017, Eq. (9) with a
 //! `c1 = value_coef`, `c2 = entropy_coef`, written as a loss to minimise):
 //! `L = (1/B) sum_r [ -S_r - c2 H_r + c1 0.5 (V(x_r) - R_r)^2 ]`,
-//! `S_r` the clipped surrogate ([`clipped_surrogate`]).
+//! `S_r` the clipped surrogate ([`clipped_surrogate`]). With `anchor_coef = c3 > 0`
+//! the term `c3 0.5 |m(x_r) - m0_r|^2` keeps the pre-squash mean near an anchor
+//! policy's `m0` (a behaviour-cloning regulariser for fine-tuning a warm start).
 //!
 //! The gradient of a minibatch is computed on fixed chunks of rows in parallel and the
 //! chunk gradients are summed in chunk order, so the result does not depend on the
@@ -31,6 +33,8 @@ pub struct LossCoefs {
     pub clip_eps: f32,
     pub entropy_coef: f32,
     pub value_coef: f32,
+    /// Weight of the anchor term (0: off).
+    pub anchor_coef: f32,
 }
 
 /// `log N(u; m, diag(exp(log_std)^2)) = sum_i [-0.5 ((u_i - m_i)/s_i)^2 - log s_i - 0.5 ln 2 pi]`.
@@ -74,12 +78,14 @@ pub struct LossStats {
     pub approx_kl: f32,
     /// Fraction of rows whose clipped branch was active.
     pub clip_frac: f32,
+    /// `(1/B) sum 0.5 |m - m0|^2` (0 without an anchor).
+    pub anchor_loss: f32,
 }
 
 impl LossStats {
     /// The loss being minimised.
     pub fn total(&self, c: &LossCoefs) -> f32 {
-        self.policy_loss + c.value_coef * self.value_loss - c.entropy_coef * self.entropy
+        self.policy_loss + c.value_coef * self.value_loss - c.entropy_coef * self.entropy + c.anchor_coef * self.anchor_loss
     }
     /// Adds `o` term by term.
     pub fn add(&mut self, o: &LossStats) {
@@ -88,6 +94,7 @@ impl LossStats {
         self.entropy += o.entropy;
         self.approx_kl += o.approx_kl;
         self.clip_frac += o.clip_frac;
+        self.anchor_loss += o.anchor_loss;
     }
 }
 
@@ -96,7 +103,8 @@ impl LossStats {
 ///
 /// With `z = (u - m)/s` and `p = dS/dr * r` (`r = exp(logp - logp_old)`):
 /// `dL/dm = -w p z / s`, `dL/dlog s = -w p (z^2 - 1) - w c2`, chained through
-/// [`HeadConfig::log_std_grad`] for the raw head.
+/// [`HeadConfig::log_std_grad`] for the raw head; with an anchor mean `m0`,
+/// `dL/dm += w c3 (m - m0)`.
 #[allow(clippy::too_many_arguments)]
 pub fn policy_row(
     head: &HeadConfig,
@@ -104,6 +112,7 @@ pub fn policy_row(
     u: &[f32],
     logp_old: f32,
     adv: f32,
+    anchor: Option<&[f32]>,
     coefs: &LossCoefs,
     w: f32,
     grad_row: &mut [f32],
@@ -131,7 +140,16 @@ pub fn policy_row(
         let dl_dls = -w * p * (z * z - 1.0) - w * coefs.entropy_coef;
         grad_row[a + i] = dl_dls * head.log_std_grad(raw[i]);
     }
+    let mut anchor_loss = 0.0;
+    if let Some(m0) = anchor {
+        for i in 0..a {
+            let e = m[i] - m0[i];
+            anchor_loss += 0.5 * e * e;
+            grad_row[i] += w * coefs.anchor_coef * e;
+        }
+    }
     LossStats {
+        anchor_loss: w * anchor_loss,
         policy_loss: -w * surrogate,
         value_loss: 0.0,
         entropy: w * entropy,
@@ -150,7 +168,8 @@ pub struct Nets<'a> {
 
 /// Training samples (row-major, indexed by sample): normalised observations
 /// (`n x obs_dim`), pre-squash actions (`n x act_dim`), behaviour log-probs,
-/// advantages and value targets (`n`).
+/// advantages and value targets (`n`), and the anchor policy's pre-squash means
+/// (`n x act_dim`, or empty without an anchor).
 #[derive(Clone, Copy)]
 pub struct Samples<'a> {
     pub obs: &'a [f32],
@@ -158,6 +177,7 @@ pub struct Samples<'a> {
     pub logp: &'a [f32],
     pub adv: &'a [f32],
     pub ret: &'a [f32],
+    pub anchor: &'a [f32],
 }
 
 /// Per-minibatch advantage normalisation `(A - mean) * inv_std`.
@@ -239,6 +259,7 @@ pub fn minibatch_grad(
                 &samples.u[r * a..(r + 1) * a],
                 samples.logp[r],
                 adv,
+                (!samples.anchor.is_empty()).then(|| &samples.anchor[r * a..(r + 1) * a]),
                 coefs,
                 w,
                 &mut s.policy_gout[k * 2 * a..(k + 1) * 2 * a],
@@ -354,6 +375,7 @@ mod tests {
         logp: Vec<f32>,
         adv: Vec<f32>,
         ret: Vec<f32>,
+        anchor: Vec<f32>,
         n: usize,
     }
 
@@ -378,7 +400,8 @@ mod tests {
             let s = (ratio * adv).min(ratio.clamp(1.0 - eps, 1.0 + eps) * adv);
             let v = mlp_f64(&c.value, vp, &x)[0];
             let vl = 0.5 * (v - c.ret[r] as f64).powi(2);
-            total += -s - coefs.entropy_coef as f64 * ent + coefs.value_coef as f64 * vl;
+            let al: f64 = (0..a).map(|i| 0.5 * (out[i] - c.anchor[r * a + i] as f64).powi(2)).sum();
+            total += -s - coefs.entropy_coef as f64 * ent + coefs.value_coef as f64 * vl + coefs.anchor_coef as f64 * al;
         }
         total / c.n as f64
     }
@@ -396,9 +419,10 @@ mod tests {
         let u: Vec<f32> = (0..n * a).map(|_| rng.random_range(-1.0f32..1.0)).collect();
         let adv: Vec<f32> = (0..n).map(|_| rng.random_range(-2.0f32..2.0)).collect();
         let ret: Vec<f32> = (0..n).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+        let anchor: Vec<f32> = (0..n * a).map(|_| rng.random_range(-1.0f32..1.0)).collect();
         // Behaviour log-probs: current log-prob shifted so ratios spread over
         // [0.6, 1.6] (some rows clipped with eps = 0.2), away from the kinks.
-        let mut c = Case { policy, value, head, obs, u, logp: vec![0.0; n], adv, ret, n };
+        let mut c = Case { policy, value, head, obs, u, logp: vec![0.0; n], adv, ret, anchor, n };
         let pp: Vec<f64> = c.policy.params().iter().map(|&v| v as f64).collect();
         let shifts = [0.0f64, 0.1, -0.1, 0.4, -0.4, 0.15, -0.5, 0.3, 0.05];
         for (r, &shift) in shifts.iter().enumerate() {
@@ -418,10 +442,10 @@ mod tests {
     #[test]
     fn ppo_loss_gradient_matches_finite_differences() {
         let c = case(42);
-        let coefs = LossCoefs { clip_eps: 0.2, entropy_coef: 0.05, value_coef: 0.5 };
+        let coefs = LossCoefs { clip_eps: 0.2, entropy_coef: 0.05, value_coef: 0.5, anchor_coef: 0.7 };
         let rows: Vec<usize> = (0..c.n).rev().collect();
         let norm = AdvNorm::of(&c.adv, &rows);
-        let samples = Samples { obs: &c.obs, u: &c.u, logp: &c.logp, adv: &c.adv, ret: &c.ret };
+        let samples = Samples { obs: &c.obs, u: &c.u, logp: &c.logp, adv: &c.adv, ret: &c.ret, anchor: &c.anchor };
         let nets = Nets { policy: &c.policy, value: &c.value, head: &c.head };
         let (mut gp, mut gv) = (vec![0.0; c.policy.num_params()], vec![0.0; c.value.num_params()]);
         let mut scratch = Vec::new();

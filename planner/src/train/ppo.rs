@@ -104,6 +104,10 @@ pub struct PpoConfig {
     /// untrained critic.
     #[serde(default)]
     pub value_warmup_iterations: u64,
+    /// With a warm start: weight of `0.5 |m(x) - m0(x)|^2`, which keeps the policy's
+    /// pre-squash mean near the warm-start file's `m0` (0: off).
+    #[serde(default)]
+    pub anchor_coef: f32,
 }
 
 impl Default for PpoConfig {
@@ -139,6 +143,7 @@ impl Default for PpoConfig {
             init_policy: None,
             warm_start_std: None,
             value_warmup_iterations: 0,
+            anchor_coef: 0.0,
         }
     }
 }
@@ -148,7 +153,7 @@ impl PpoConfig {
     pub fn validate(&self, num_envs: usize) -> Result<()> {
         let samples = self.unroll_length * num_envs;
         let std_ok = |s: f32| s > 0.0 && s.ln() > self.log_std_min && s.ln() < self.log_std_max;
-        let checks: [(bool, String); 10] = [
+        let checks: [(bool, String); 11] = [
             (num_envs > 0, "the environment has no envs".into()),
             (
                 self.unroll_length > 0 && self.num_epochs > 0 && self.num_minibatches > 0,
@@ -166,6 +171,10 @@ impl PpoConfig {
             (
                 self.clip_eps > 0.0 && self.learning_rate > 0.0 && self.max_grad_norm > 0.0,
                 "clip_eps, learning_rate and max_grad_norm must be positive".into(),
+            ),
+ (
+                self.anchor_coef >= 0.0 && (self.anchor_coef == 0.0 || self.init_policy.is_some()),
+                format!("anchor_coef {} must be >= 0, and > 0 only with a warm start (init_policy)", self.anchor_coef),
             ),
             (std_ok(self.init_std), format!("init_std {} is not inside exp([log_std_min, log_std_max])", self.init_std)),
             (
@@ -197,7 +206,12 @@ impl PpoConfig {
     }
 
     fn coefs(&self) -> LossCoefs {
-        LossCoefs { clip_eps: self.clip_eps, entropy_coef: self.entropy_coef, value_coef: self.value_coef }
+        LossCoefs {
+            clip_eps: self.clip_eps,
+            entropy_coef: self.entropy_coef,
+            value_coef: self.value_coef,
+            anchor_coef: self.anchor_coef,
+        }
     }
 }
 
@@ -558,6 +572,13 @@ pub fn train_until<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resu
     bar.set_position(st.progress.env_steps.min(cfg.total_env_steps));
 
     let coefs = cfg.coefs();
+    // The anchor: the warm-start policy as loaded (its own normaliser), re-read on resume.
+    let anchor = match (&cfg.init_policy, cfg.anchor_coef > 0.0) {
+        (Some(path), true) => Some(io::load_policy(path)?.0),
+        _ => None,
+    };
+    let mut anchor_m: Vec<f32> = Vec::new();
+    let mut anchor_scratch = pgcem_worker::policy::gaussian::PolicyScratch::new();
     let samples_per_iter = cfg.unroll_length * n;
     let mb_size = samples_per_iter / cfg.num_minibatches;
     let mut order: Vec<usize> = (0..samples_per_iter).collect();
@@ -586,6 +607,12 @@ pub fn train_until<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resu
         // take in this batch for the next rollout afterwards.
         let t_up = Instant::now();
         ro.targets(&st.value, &normaliser, cfg.discount, cfg.gae_lambda);
+        if let Some(anchor) = &anchor {
+            anchor_m.resize(samples_per_iter * a, 0.0);
+            let mut ls = vec![0.0f32; samples_per_iter * a];
+            let raw = &ro.raw_obs[..samples_per_iter * d];
+            anchor.pre_squash_with(raw, samples_per_iter, &mut anchor_scratch, &mut anchor_m, &mut ls);
+        }
         let mut sums = LossStats::default();
         let (mut grad_norm_sum, mut steps) = (0.0f64, 0usize);
         for _ in 0..cfg.num_epochs {
@@ -593,7 +620,8 @@ pub fn train_until<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resu
             for mb in order.chunks_exact(mb_size) {
                 let norm = if cfg.normalize_advantage { AdvNorm::of(&ro.adv, mb) } else { AdvNorm::IDENTITY };
                 let nets = Nets { policy: &st.policy, value: &st.value, head: &st.head };
-                let samples = Samples { obs: &ro.obs, u: &ro.u, logp: &ro.logp, adv: &ro.adv, ret: &ro.ret };
+                let samples =
+                    Samples { obs: &ro.obs, u: &ro.u, logp: &ro.logp, adv: &ro.adv, ret: &ro.ret, anchor: &anchor_m };
                 let s =
                     minibatch_grad(nets, samples, mb, norm, &coefs, cfg.update_chunk, &mut chunks, &mut gp, &mut gv);
                 let gn = clip_global_norm(&mut [&mut gp, &mut gv], cfg.max_grad_norm);
