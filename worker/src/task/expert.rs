@@ -25,6 +25,7 @@
 //! instead: a gripper low behind the object on a push line is pushing, one clear of
 //! the object at the holding point is holding. A clone of a Markov expert sees
 //! consistent labels on the states it reaches itself, which DAgger needs.
+//!
 //! `worker/tests/expert.rs` measures the success rate against doing nothing.
 
 use super::cost::{position_error, PoseState};
