@@ -34,6 +34,21 @@ fn draw_err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> PlotError + '_ {
     }
 }
 
+/// The series legend every figure draws: upper right, on a light box.
+fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>>
+where
+    DB::ErrorType: 'static,
+{
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+}
+
 /// Fails early, with a clear error, when no font can be loaded.
 pub fn check_fonts(path: &Path) -> Result<(), PlotError> {
     FontDesc::new(FontFamily::SansSerif, 14.0, FontStyle::Normal)
@@ -122,13 +137,7 @@ pub fn success_bars(path: &Path, title: &str, groups: &[String], series: &[BarSe
                 .map_err(&e)?;
         }
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(&e)?;
+    draw_legend(&mut chart).map_err(&e)?;
     root.present().map_err(&e)
 }
 
@@ -191,13 +200,7 @@ pub fn error_traces(path: &Path, title: &str, series: &[TraceSeries]) -> Result<
                 .label(ser.label.as_str())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(&e)?;
+        draw_legend(&mut chart).map_err(&e)?;
     }
     root.present().map_err(&e)
 }
@@ -277,12 +280,6 @@ pub fn workspace_plot(
         .map_err(&e)?
         .label("target")
         .legend(move |(x, y)| Circle::new((x + 9, y), 4, green.filled()));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(&e)?;
+    draw_legend(&mut chart).map_err(&e)?;
     root.present().map_err(&e)
 }
