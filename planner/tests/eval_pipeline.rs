@@ -278,6 +278,26 @@ fn eval_sharded_run_merged_equals_unsharded() {
 }
 
 #[test]
+fn eval_report_leaves_out_groups_without_episodes() {
+    let toml = "name = \"small\"\nplanner_config = \"planner.toml\"\nseed = 5\nepisodes = 2\n\n[report]\n\
+                group_by = \"object\"\nplots = [\"success-bars\"]\n\n[[cells]]\ncontroller = \"pg-cem\"\n\
+                object = [\"prism\", \"cube\", \"tblock\"]\n";
+    let suite = Suite::from_toml(toml, Path::new("/cfg")).unwrap();
+    assert_eq!(suite.groups(), ["prism", "cube", "tblock"]);
+    let root = tempfile::tempdir().unwrap();
+    let run = root.path().join("run");
+    let only_cube = RunOptions { cells: vec![suite.cells[1].id.clone()], ..quiet(None, None) };
+    run_suite(&suite, &run, &only_cube, &|s: &EpisodeSpec| Ok(fake_episode(s))).unwrap();
+    let out = root.path().join("report");
+    report(&[run], &out).unwrap();
+    let md = read(&out, "report.md");
+    let headings: Vec<&str> = md.lines().filter(|l| l.starts_with("## ")).collect();
+    assert_eq!(headings, ["## cube"], "{md}");
+    assert!(md.contains("No episodes yet (not reported): prism, tblock."), "{md}");
+    assert!(md.contains("| Episodes (n) | 2 |"), "{md}");
+}
+
+#[test]
 fn eval_report_writes_tables_and_figures() {
     let root = tempfile::tempdir().unwrap();
     let suite = small_suite();

@@ -11,6 +11,8 @@
 //! - PNG figures: `success_rate.png`, `error_traces_<group>.png`, `workspace.png`.
 //!
 //! Records are deduplicated by `(cell, episode_index)`; the first folder given wins.
+//! Groups none of whose cells has an episode yet (a suite run with `--cells`)
+//! are left out of the tables and figures and named in one line of `report.md`.
 
 use std::collections::{BTreeMap, HashSet};
 use std::fmt::Write as _;
@@ -117,9 +119,10 @@ fn suite_report(suite: &Suite, records: Vec<EpisodeRecord>, dir: &Path) -> anyho
         .map(|c| CellMetrics::from_episodes(&by_cell(c).iter().map(|r| &r.summary).collect::<Vec<_>>()))
         .collect();
 
+    let groups = groups_with_episodes(suite, &metrics);
     let mut files = Vec::new();
     let md = dir.join("report.md");
-    std::fs::write(&md, markdown(suite, &metrics)).with_context(|| format!("cannot write {}", md.display()))?;
+    std::fs::write(&md, markdown(suite, &groups, &metrics)).with_context(|| format!("cannot write {}", md.display()))?;
     files.push(md);
 
     let csv = dir.join("episodes.csv");
@@ -145,7 +148,6 @@ fn suite_report(suite: &Suite, records: Vec<EpisodeRecord>, dir: &Path) -> anyho
     write_json_file(&metrics_path, &entries)?;
     files.push(metrics_path);
 
-    let groups = suite.groups();
     let labels = suite.labels();
     let cell_at = |group: &str, label: &str| {
         suite.cells.iter().position(|c| c.group(suite.report.group_by) == group && c.label == label)
@@ -221,6 +223,22 @@ fn trace_series(cell: &Cell, records: &[&EpisodeRecord]) -> Option<TraceSeries> 
     Some(TraceSeries { label: cell.label.clone(), dt_s, pos, ori: mean_std_band(&ori) })
 }
 
+/// The suite's groups that hold at least one episode (all of them when none
+/// does), so that a partly run suite reports and plots only what was run.
+fn groups_with_episodes(suite: &Suite, metrics: &[CellMetrics]) -> Vec<String> {
+    let all = suite.groups();
+    let run: Vec<String> = all
+        .iter()
+        .filter(|g| suite.cells.iter().zip(metrics).any(|(c, m)| c.group(suite.report.group_by) == g.as_str() && m.n > 0))
+        .cloned()
+        .collect();
+    if run.is_empty() {
+        all
+    } else {
+        run
+    }
+}
+
 /// Heading of a group: the group value, or for ungrouped suites the common object.
 fn group_title(suite: &Suite, group: &str) -> String {
     if suite.report.group_by != GroupBy::None {
@@ -245,8 +263,9 @@ fn fmt_median_iqr(m: Option<MedianIqr>, decimals: usize) -> String {
     }
 }
 
-/// The Markdown report: a heading and one table per group.
-fn markdown(suite: &Suite, metrics: &[CellMetrics]) -> String {
+/// The Markdown report: a heading, one table per group in `groups`, and a line
+/// naming the suite's groups left out for want of episodes.
+fn markdown(suite: &Suite, groups: &[String], metrics: &[CellMetrics]) -> String {
     let mut out = String::new();
     let _ = writeln!(out, "# {}", suite.name);
     if !suite.paper.is_empty() {
@@ -262,10 +281,14 @@ fn markdown(suite: &Suite, metrics: &[CellMetrics]) -> String {
          the success test held, over the episodes that reached it (their number r beside it). Seed {}.",
         suite.seed
     );
-    for group in suite.groups() {
+    let missing: Vec<String> = suite.groups().into_iter().filter(|g| !groups.contains(g)).collect();
+    if !missing.is_empty() {
+        let _ = writeln!(out, "\nNo episodes yet (not reported): {}.", missing.join(", "));
+    }
+    for group in groups {
         let cells: Vec<usize> =
             (0..suite.cells.len()).filter(|&i| suite.cells[i].group(suite.report.group_by) == group).collect();
-        let _ = writeln!(out, "\n## {}\n", group_title(suite, &group));
+        let _ = writeln!(out, "\n## {}\n", group_title(suite, group));
         let mut row = |name: &str, cell: &dyn Fn(usize) -> String| {
             let _ = write!(out, "| {name} |");
             for &i in &cells {
