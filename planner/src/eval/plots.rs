@@ -185,17 +185,21 @@ pub fn error_traces(path: &Path, title: &str, series: &[TraceSeries]) -> Result<
             .build_cartesian_2d(0f64..t_max.max(1e-3), 0f64..(1.05 * y_max).max(1e-6))
             .map_err(&e)?;
         chart.configure_mesh().x_desc("Time [s]").y_desc(y_desc).draw().map_err(&e)?;
+        // Every band first, then every mean line, so no band veils another series' line.
         for (s, ser) in series.iter().enumerate() {
-            let c = colour(s);
             let band = band_of(ser);
             let t = |i: usize| i as f64 * ser.dt_s;
             let upper = band.mean.iter().zip(&band.std).enumerate().map(|(i, (m, sd))| (t(i), m + sd));
             let lower = band.mean.iter().zip(&band.std).enumerate().map(|(i, (m, sd))| (t(i), (m - sd).max(0.0)));
             let mut outline: Vec<(f64, f64)> = upper.collect();
             outline.extend(lower.collect::<Vec<_>>().into_iter().rev());
-            chart.draw_series(std::iter::once(Polygon::new(outline, c.mix(0.18).filled()))).map_err(&e)?;
+            chart.draw_series(std::iter::once(Polygon::new(outline, colour(s).mix(0.18).filled()))).map_err(&e)?;
+        }
+        for (s, ser) in series.iter().enumerate() {
+            let c = colour(s);
+            let mean = band_of(ser).mean.iter().enumerate().map(|(i, m)| (i as f64 * ser.dt_s, *m));
             chart
-                .draw_series(LineSeries::new(band.mean.iter().enumerate().map(|(i, m)| (t(i), *m)), c.stroke_width(2)))
+                .draw_series(LineSeries::new(mean, c.stroke_width(2)))
                 .map_err(&e)?
                 .label(ser.label.as_str())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));

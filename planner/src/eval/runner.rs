@@ -154,6 +154,10 @@ pub fn run_suite(
 ) -> anyhow::Result<RunOutcome> {
     let started = Instant::now();
     let started_unix_s = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0);
+    // Read before any episode is appended: a run into a tracked folder would
+    // otherwise always record its own output as a dirty tree.
+    let git_revision = git(&["rev-parse", "HEAD"]);
+    let git_dirty = git(&["status", "--porcelain"]).map(|s| !s.is_empty());
     if let Some(d) = opts.duration_s {
         super::suite::check_duration(d).map_err(|e| anyhow!(e))?;
     }
@@ -269,8 +273,8 @@ pub fn run_suite(
     let info = RunInfo {
         suite: &suite.name,
         command_line,
-        git_revision: git(&["rev-parse", "HEAD"]),
-        git_dirty: git(&["status", "--porcelain"]).map(|s| !s.is_empty()),
+        git_revision,
+        git_dirty,
         machine: Machine {
             hostname: hostname(),
             nproc: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
