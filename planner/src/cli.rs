@@ -480,7 +480,7 @@ pub fn cmd_train(a: &TrainArgs) -> Result<()> {
     if a.init.is_some() {
         cfg.init_policy = a.init.clone();
     }
-    cfg.training_revision = git_revision().unwrap_or_else(|| cfg.training_revision.clone());
+    cfg.training_revision = crate::eval::runner::git(&["rev-parse", "HEAD"]).unwrap_or_else(|| cfg.training_revision.clone());
     let pm = scene("prism")?;
     let approach = PlannerConfig::default().cost.approach_offset;
     let mut env = PushVecEnv::new(pm, a.num_envs, PushRewardConfig::default(), approach);
@@ -519,12 +519,6 @@ fn toml_or_default<T: serde::de::DeserializeOwned + Default>(path: Option<&Path>
     let Some(p) = path else { return Ok(T::default()) };
     let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
     toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))
-}
-
-/// `git rev-parse HEAD` of the working directory, if available.
-pub fn git_revision() -> Option<String> {
-    let out = std::process::Command::new("git").args(["rev-parse", "HEAD"]).output().ok()?;
-    out.status.success().then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
 }
 
 /// Runs the episode an evaluation suite asks for, in-process.

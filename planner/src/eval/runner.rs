@@ -446,7 +446,8 @@ fn progress_bar(len: u64, visible: bool) -> indicatif::ProgressBar {
     indicatif::ProgressBar::new(len).with_style(style)
 }
 
-fn git(args: &[&str]) -> Option<String> {
+/// Trimmed stdout of `git ARGS` in the working directory, if git runs and succeeds.
+pub(crate) fn git(args: &[&str]) -> Option<String> {
     let out = std::process::Command::new("git").args(args).output().ok()?;
     out.status.success().then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
 }
