@@ -1,6 +1,7 @@
 //! The `pgcem` command line: argument types and the commands built from the library.
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
 use anyhow::{Context, Result};
@@ -320,6 +321,7 @@ pub fn cmd_episode(a: &EpisodeArgs) -> Result<()> {
         target_sampling,
         out_dir: Some(out.clone()),
         log_samples: a.log_samples,
+        cancel: None,
     };
     let mut backend = make_backend(&cfg, a, &nominal, prior.clone())?;
     let s = run_episode(&setup, &nominal, prior, backend.as_mut())?;
@@ -463,7 +465,6 @@ pub fn cmd_bench_policy(a: &BenchPolicyArgs) -> Result<()> {
 pub fn cmd_train(a: &TrainArgs) -> Result<()> {
     use crate::train::push_env::{PushRewardConfig, PushVecEnv};
     use crate::train::{train_until, PpoConfig};
-    use std::sync::atomic::{AtomicBool, Ordering};
     if a.threads > 0 {
         rayon::ThreadPoolBuilder::new().num_threads(a.threads).build_global().ok();
     }
@@ -484,16 +485,10 @@ pub fn cmd_train(a: &TrainArgs) -> Result<()> {
     let pm = scene("prism")?;
     let approach = PlannerConfig::default().cost.approach_offset;
     let mut env = PushVecEnv::new(pm, a.num_envs, PushRewardConfig::default(), approach);
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = stop.clone();
-    ctrlc::set_handler(move || {
-        if flag.swap(true, Ordering::Relaxed) {
-            eprintln!("second interrupt: exiting without a final checkpoint");
-            std::process::exit(130);
-        }
-        eprintln!("interrupt: finishing this iteration and writing the checkpoint (again to exit at once)");
-    })
-    .context("installing the Ctrl-C/SIGTERM handler")?;
+    let stop = stop_on_signal(
+        "interrupt: finishing this iteration and writing the checkpoint (again to exit at once)",
+        "second interrupt: exiting without a final checkpoint",
+    )?;
     let r = train_until(&mut env, &cfg, &a.out, a.resume, &stop)?;
     if r.stopped {
         println!("stopped by signal; continue with the same command and --resume");
@@ -526,6 +521,7 @@ pub fn run_spec_episode(
     spec: &crate::eval::suite::EpisodeSpec,
     prior: Option<Arc<dyn Prior>>,
     threads: usize,
+    cancel: Option<Arc<AtomicBool>>,
 ) -> Result<crate::summary::EpisodeSummary> {
     let toml_text = spec.planner_config_toml()?;
     let cfg = PlannerConfig::from_toml_str(&toml_text).map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -548,9 +544,27 @@ pub fn run_spec_episode(
         target_sampling,
         out_dir: None,
         log_samples: false,
+        cancel,
     };
     let mut backend = InProcessBackend::new(nominal.clone(), prior.clone(), threads).map_err(|e| anyhow::anyhow!("{e}"))?;
     run_episode(&setup, &nominal, prior, &mut backend)
+}
+
+/// A flag raised by the first Ctrl-C or SIGTERM (printing `first`); a second
+/// signal prints `second` and exits at once with status 130.
+fn stop_on_signal(first: &'static str, second: &'static str) -> Result<Arc<AtomicBool>> {
+    use std::sync::atomic::Ordering;
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || {
+        if flag.swap(true, Ordering::SeqCst) {
+            eprintln!("{second}");
+            std::process::exit(130);
+        }
+        eprintln!("{first}");
+    })
+    .context("installing the Ctrl-C/SIGTERM handler")?;
+    Ok(stop)
 }
 
 /// `pgcem eval`.
@@ -581,8 +595,13 @@ pub fn cmd_eval(a: &EvalArgs) -> Result<()> {
         progress: true,
         command_line: std::env::args().collect(),
         cells: a.cells.clone(),
+        interrupt: Some(stop_on_signal(
+            "interrupt: stopping the episodes in flight (they run again on resume) and writing run.json (again to exit at once)",
+            "second interrupt: exiting without run.json",
+        )?),
     };
-    let outcome = run_suite(&suite, &out, &opts, &|spec| run_spec_episode(spec, prior.clone(), threads))?;
+    let cancel = opts.interrupt.clone();
+    let outcome = run_suite(&suite, &out, &opts, &|spec| run_spec_episode(spec, prior.clone(), threads, cancel.clone()))?;
     println!(
         "suite {}: {} planned, {} already done, {} completed, {} failed, {:.0} s; episodes in {}",
         suite.name,

@@ -3,6 +3,7 @@
 //! the plant; record the paper's metrics, log every plan step to MCAP.
 
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -94,6 +95,9 @@ pub struct EpisodeSetup {
     /// Folder for `summary.json` and `plan.mcap`; `None` writes nothing.
     pub out_dir: Option<PathBuf>,
     pub log_samples: bool,
+    /// Raised from outside (a signal handler): the episode ends at its next
+    /// control step with an error and no summary.
+    pub cancel: Option<Arc<AtomicBool>>,
 }
 
 /// Seconds between trace samples in the summary.
@@ -154,6 +158,9 @@ pub fn run_episode(
     let mut obs = [0f32; OBS_DIM];
     let (mut mean, mut inv_var) = ([0f32; ACTION_DIM], [0f32; ACTION_DIM]);
     for step in 0..steps {
+        if setup.cancel.as_ref().is_some_and(|c| c.load(Ordering::SeqCst)) {
+            bail!("interrupted at step {step} of {steps}");
+        }
         let p = plant.poses();
         if step % trace_every == 0 {
             pos_trace.push(position_error(&p));

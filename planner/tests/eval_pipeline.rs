@@ -1,7 +1,8 @@
 //! Suites, the resumable / shardable runner and the report, with a fake episode runner.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
 
 use pgcem_planner::eval::metrics::CellMetrics;
 use pgcem_planner::eval::runner::{read_records, EPISODES_FILE, RUN_FILE};
@@ -236,6 +237,44 @@ fn eval_failed_episode_is_retried_on_resume() {
     };
     run_suite(&suite, dir.path(), &quiet(Some(3), None), &counting).unwrap();
     assert_eq!(calls.load(Ordering::SeqCst), 1);
+}
+
+#[test]
+fn eval_interrupt_records_the_run_and_drops_the_episode_in_flight() {
+    let dir = tempfile::tempdir().unwrap();
+    let suite = small_suite();
+    let flag = Arc::new(AtomicBool::new(false));
+    let calls = AtomicUsize::new(0);
+    // The third episode is in flight when the signal comes: it sees the flag
+    // and ends with an error, as the CLI's episodes do.
+    let interrupted_third = |spec: &EpisodeSpec| {
+        if calls.fetch_add(1, Ordering::SeqCst) == 2 {
+            flag.store(true, Ordering::SeqCst);
+            anyhow::bail!("interrupted at step 7")
+        }
+        Ok(fake_episode(spec))
+    };
+    let opts = RunOptions { jobs: 1, interrupt: Some(flag.clone()), ..quiet(Some(3), None) };
+    let err = run_suite(&suite, dir.path(), &opts, &interrupted_third).unwrap_err().to_string();
+    assert!(err.contains("interrupted") && err.contains("resume"), "{err}");
+    assert_eq!(calls.load(Ordering::SeqCst), 3, "no episode starts after the interrupt");
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join(RUN_FILE)).unwrap()).unwrap();
+    assert_eq!(run["interrupted"], true);
+    assert_eq!((run["completed"].as_u64(), run["dropped"].as_u64()), (Some(2), Some(1)));
+    assert_eq!((run["not_started"].as_u64(), run["failed"].as_array().map(Vec::len)), (Some(3), Some(0)));
+    let (records, _) = read_records(&dir.path().join(EPISODES_FILE)).unwrap();
+    assert_eq!(records.len(), 2, "the dropped episode is not recorded");
+
+    // Resume runs the dropped episode and the three never started.
+    let resumed = AtomicUsize::new(0);
+    let counting = |spec: &EpisodeSpec| {
+        resumed.fetch_add(1, Ordering::SeqCst);
+        Ok(fake_episode(spec))
+    };
+    let out = run_suite(&suite, dir.path(), &quiet(Some(3), None), &counting).unwrap();
+    assert_eq!((out.skipped, out.completed, out.interrupted), (2, 4, false));
+    assert_eq!(resumed.load(Ordering::SeqCst), 4);
 }
 
 #[test]

@@ -8,6 +8,12 @@
 //! - `run.json`: the latest invocation (command line, git revision, machine,
 //!   wall time, counts); `runs.jsonl` keeps every invocation.
 //!
+//! Interrupt: when [`RunOptions::interrupt`] is raised (the CLI raises it on
+//! Ctrl-C or SIGTERM) no new episode starts; episodes in flight are expected to
+//! end early with an error (the CLI's episodes watch the same flag), are
+//! counted as `dropped`, not as failures, and run again on resume. `run.json`
+//! and `runs.jsonl` are written as after any other run, with `interrupted`.
+//!
 //! Resume: episodes whose `(cell, episode_index)` is already in
 //! `episodes.jsonl` are skipped; a half-written last line (a crash while
 //! appending) is cut off and that episode runs again.
@@ -22,7 +28,7 @@ use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{anyhow, bail, Context};
@@ -98,6 +104,8 @@ pub struct RunOptions {
     /// Run only the cells with these ids (empty: all); the others can be run later
     /// into the same folder.
     pub cells: Vec<String>,
+    /// Raised from outside to stop the run early (see the module docs).
+    pub interrupt: Option<Arc<AtomicBool>>,
 }
 
 /// An episode that returned an error.
@@ -119,6 +127,12 @@ pub struct RunOutcome {
     /// Not started because an earlier episode failed.
     pub not_started: usize,
     pub failed: Vec<FailedEpisode>,
+    /// Episodes cut short by the interrupt (not recorded; they run on resume).
+    #[serde(default)]
+    pub dropped: usize,
+    /// The run was stopped by [`RunOptions::interrupt`].
+    #[serde(default)]
+    pub interrupted: bool,
     pub wall_s: f64,
 }
 
@@ -145,7 +159,8 @@ struct RunInfo<'a> {
 }
 
 /// Runs (or resumes) `suite` into `out_dir`. Returns an error after writing
-/// `run.json` if any episode failed; finished episodes stay recorded.
+/// `run.json` if any episode failed or the run was interrupted; finished
+/// episodes stay recorded.
 pub fn run_suite(
     suite: &Suite,
     out_dir: &Path,
@@ -206,6 +221,8 @@ pub fn run_suite(
     let started_count = AtomicUsize::new(0);
     let stop = AtomicBool::new(false);
     let completed = AtomicUsize::new(0);
+    let dropped = AtomicUsize::new(0);
+    let interrupted = || opts.interrupt.as_ref().is_some_and(|f| f.load(Ordering::SeqCst));
     let failed = Mutex::new(Vec::new());
     let write_error: Mutex<Option<anyhow::Error>> = Mutex::new(None);
 
@@ -217,7 +234,7 @@ pub fn run_suite(
     pool.scope(|scope| {
         for _ in 0..jobs {
             scope.spawn(|_| loop {
-                if stop.load(Ordering::SeqCst) {
+                if stop.load(Ordering::SeqCst) || interrupted() {
                     break;
                 }
                 let i = next.fetch_add(1, Ordering::SeqCst);
@@ -239,6 +256,10 @@ pub fn run_suite(
                         }
                         completed.fetch_add(1, Ordering::SeqCst);
                         progress.set_message(format!("{} #{}", spec.cell, spec.episode_index));
+                    }
+                    Err(e) if interrupted() => {
+                        tracing::warn!("episode {} of {} dropped: {e:#}", spec.episode_index, spec.cell);
+                        dropped.fetch_add(1, Ordering::SeqCst);
                     }
                     Err(e) => {
                         tracing::error!("episode {} of {} failed: {e:#}", spec.episode_index, spec.cell);
@@ -266,6 +287,8 @@ pub fn run_suite(
         completed: completed.into_inner(),
         not_started: work.len() - started_count.into_inner().min(work.len()),
         failed,
+        dropped: dropped.into_inner(),
+        interrupted: interrupted(),
         wall_s: started.elapsed().as_secs_f64(),
     };
     let command_line =
@@ -289,6 +312,14 @@ pub fn run_suite(
     write_run_info(out_dir, &info)?;
     if let Some(e) = write_error.into_inner().unwrap_or_else(|p| p.into_inner()) {
         return Err(e);
+    }
+    if outcome.interrupted {
+        bail!(
+            "interrupted: {} episode(s) recorded, {} in flight dropped, {} not started; rerun the same command to resume",
+            outcome.completed,
+            outcome.dropped,
+            outcome.not_started
+        );
     }
     if let Some(first) = outcome.failed.first() {
         bail!(
