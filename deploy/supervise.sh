@@ -10,7 +10,10 @@
 # 2. waits until every worker wrote its ready file (fails if one exits first or
 #    S seconds, default 120, pass);
 # 3. starts the planner: pgcem episode --backend iceoryx2 --run-id ID --domains D <args>;
-# 4. forwards Ctrl-C / SIGTERM to every child (as SIGTERM), reaps everything, removes
+# 4. forwards Ctrl-C / SIGTERM as SIGTERM: to the planner once it runs (it ends at
+#    its next control step and finishes its log; the workers then exit on their own,
+#    and are killed after 5 s if not; a second signal makes the planner exit at once),
+#    to every worker before that. Reaps everything, removes
 #    the run's shared-memory files (/dev/shm and /tmp/iceoryx2 entries named
 #    pgcem_<ID>_*), and exits with the planner's exit code (1 if it never started).
 #
@@ -19,7 +22,7 @@
 set -u
 
 usage() {
-    sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//'
+    sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'
     exit "${1:-64}"
 }
 
@@ -85,8 +88,13 @@ terminate_children() {
 
 on_signal() {
     stopping=1
-    log "$1 received, stopping the run"
-    terminate_children
+    if [ -n "$planner_pid" ] && alive "$planner_pid"; then
+        log "$1 received, stopping the planner"
+        kill -TERM "$planner_pid" 2>/dev/null
+    else
+        log "$1 received, stopping the run"
+        terminate_children
+    fi
 }
 trap 'on_signal SIGINT' INT
 trap 'on_signal SIGTERM' TERM
@@ -144,8 +152,12 @@ for (( d = 0; d < domains; d++ )); do
 done
 log "all workers ready"
 
-# 3. planner
-"$planner_exe" episode --backend iceoryx2 --run-id "$run_id" --domains "$domains" "$@" &
+# 3. planner, in its own session where setsid exists: a terminal's Ctrl-C then
+# reaches it only through this script, as one SIGTERM (two signals would make it
+# exit without finishing its log). Not a group leader, setsid keeps its pid.
+launcher=()
+command -v setsid >/dev/null 2>&1 && launcher=(setsid)
+"${launcher[@]}" "$planner_exe" episode --backend iceoryx2 --run-id "$run_id" --domains "$domains" "$@" &
 planner_pid=$!
 # `wait` returns early (status > 128) whenever a trapped signal arrives: loop until
 # the planner is really gone, then collect its status.

@@ -321,7 +321,10 @@ pub fn cmd_episode(a: &EpisodeArgs) -> Result<()> {
         target_sampling,
         out_dir: Some(out.clone()),
         log_samples: a.log_samples,
-        cancel: None,
+        cancel: Some(stop_on_signal(
+            "interrupt: ending the episode at the next control step and finishing plan.mcap (again to exit at once)",
+            "second interrupt: exiting; plan.mcap is readable up to its last flushed step",
+        )?),
     };
     let mut backend = make_backend(&cfg, a, &nominal, prior.clone())?;
     let s = run_episode(&setup, &nominal, prior, backend.as_mut())?;

@@ -159,7 +159,7 @@ pub fn run_episode(
     let (mut mean, mut inv_var) = ([0f32; ACTION_DIM], [0f32; ACTION_DIM]);
     for step in 0..steps {
         if setup.cancel.as_ref().is_some_and(|c| c.load(Ordering::SeqCst)) {
-            bail!("interrupted at step {step} of {steps}");
+            bail!("interrupted at control step {step} of {steps}");
         }
         let p = plant.poses();
         if step % trace_every == 0 {

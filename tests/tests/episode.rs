@@ -157,3 +157,51 @@ fn with_the_strict_switch_a_killed_worker_stops_the_episode_with_a_clear_error()
     let steps = read_topic(out.path().join("plan.mcap"), Some("/plan/step")).unwrap();
     assert!(!steps.is_empty() && steps.len() < 100);
 }
+
+/// Stops a 20 s episode under the supervisor once planning is under way: with
+/// `terminal_ctrl_c`, SIGINT to the supervisor's whole process group, as a
+/// terminal's Ctrl-C sends it; otherwise SIGTERM to the supervisor alone.
+fn interrupted_episode(terminal_ctrl_c: bool) {
+    use std::os::unix::process::CommandExt;
+    let out = tempfile::tempdir().unwrap();
+    let run = RunId::unique();
+    let mcap = out.path().join("plan.mcap");
+    let mut child = supervise(&run, "2", &episode_args(out.path(), "20"))
+        .process_group(0)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until planning is under way: the first steps are flushed to the log.
+    let t0 = Instant::now();
+    while read_topic(&mcap, Some("/plan/step")).map_or(true, |s| s.len() < 3) {
+        assert!(t0.elapsed() < Duration::from_secs(120), "no plan steps logged");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let (signal, target) =
+        if terminal_ctrl_c { ("-INT", format!("-{}", child.id())) } else { ("-TERM", child.id().to_string()) };
+    assert!(Command::new("kill").args([signal, "--", &target]).status().unwrap().success());
+    let log = std::io::read_to_string(child.stderr.take().unwrap()).unwrap();
+    let status = child.wait().unwrap();
+    // The planner ends by itself at its next control step with an error, which
+    // the supervisor passes on (a planner killed by the signal would give 143).
+    assert_eq!(status.code(), Some(1), "{log}");
+    assert!(log.contains("interrupted at control step"), "{log}");
+    let steps = read_topic(&mcap, Some("/plan/step")).unwrap();
+    assert!(steps.len() >= 3 && steps.len() < 1000, "{} steps", steps.len());
+    // Finished, not just flushed: the file ends with the MCAP magic after its footer.
+    let bytes = std::fs::read(&mcap).unwrap();
+    assert!(bytes.ends_with(b"\x89MCAP0\r\n"), "plan.mcap was not finished");
+    assert!(!out.path().join("summary.json").exists(), "no summary for an interrupted episode");
+    assert!(run_files(&run).is_empty(), "shared-memory files left: {:?}", run_files(&run));
+}
+
+#[test]
+fn sigterm_to_the_supervisor_ends_the_episode_with_a_finished_mcap() {
+    interrupted_episode(false);
+}
+
+#[test]
+fn ctrl_c_in_the_terminal_ends_the_episode_with_a_finished_mcap() {
+    interrupted_episode(true);
+}
