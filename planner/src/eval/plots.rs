@@ -96,12 +96,13 @@ pub fn success_bars(path: &Path, title: &str, groups: &[String], series: &[BarSe
         .x_label_area_size(36)
         .y_label_area_size(56)
         // Head room above 100% for the value labels and the legend.
-        .build_cartesian_2d((0..n_groups * UNITS).with_key_points(centres), 0f64..(110.0 + 9.0 * series.len() as f64))
+        .build_cartesian_2d((0..n_groups * UNITS).with_key_points(centres), 0f64..(115.0 + 9.0 * series.len() as f64))
         .map_err(&e)?;
     chart
         .configure_mesh()
         .disable_x_mesh()
         .x_label_formatter(&|x| groups.get((x / UNITS) as usize).cloned().unwrap_or_default())
+        .light_line_style(TRANSPARENT)
         .y_desc("Success rate [%]")
         .y_label_formatter(&|y| if *y <= 100.0 { format!("{y:.0}") } else { String::new() })
         .draw()
@@ -131,10 +132,13 @@ pub fn success_bars(path: &Path, title: &str, groups: &[String], series: &[BarSe
             chart
                 .draw_series(whisker.into_iter().map(|pts| PathElement::new(pts, BLACK.stroke_width(1))))
                 .map_err(&e)?;
-            let label_style = ("sans-serif", 12).into_font().color(&BLACK).pos(Pos::new(HPos::Center, VPos::Bottom));
-            chart
-                .draw_series(std::iter::once(Text::new(format!("{:.0}", 100.0 * v.rate), (mid, hi + 1.0), label_style)))
-                .map_err(&e)?;
+            // The rate, and under it the episode count it rests on.
+            let style = |size| ("sans-serif", size).into_font().color(&BLACK).pos(Pos::new(HPos::Center, VPos::Bottom));
+            let labels = [
+                Text::new(format!("n={}", v.n), (mid, hi + 1.0), style(11)),
+                Text::new(format!("{:.0}", 100.0 * v.rate), (mid, hi + 6.0), style(12)),
+            ];
+            chart.draw_series(labels).map_err(&e)?;
         }
     }
     draw_legend(&mut chart).map_err(&e)?;
