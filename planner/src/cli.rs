@@ -680,3 +680,38 @@ pub fn cmd_bc(a: &BcArgs) -> Result<()> {
     println!("policy: {}  report: {}", r.policy_path.display(), report.display());
     Ok(())
 }
+
+/// The one line `pgcem` prints for a failed command: the error and each of its causes,
+/// joined by ": ", leaving out a cause whose text the message before it already ends with
+/// (this crate's thiserror messages spell out their source, anyhow's `{:#}` would repeat it).
+pub fn error_line(e: &anyhow::Error) -> String {
+    let mut line = String::new();
+    let mut previous = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if !previous.ends_with(&text) {
+            if !line.is_empty() {
+                line.push_str(": ");
+            }
+            line.push_str(&text);
+        }
+        previous = text;
+    }
+    line
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn error_line_names_each_cause_once() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        let suite = crate::eval::suite::SuiteError::Read { path: "s.toml".into(), source: io };
+        let e = anyhow::Error::new(suite).context("loading suite s.toml");
+        assert_eq!(error_line(&e), "loading suite s.toml: cannot read suite file s.toml: no such file");
+        // A cause the message does not spell out is kept.
+        let e = anyhow::Error::new(std::io::Error::other("disk full")).context("cannot write a.json");
+        assert_eq!(error_line(&e), "cannot write a.json: disk full");
+    }
+}

@@ -205,3 +205,22 @@ fn sigterm_to_the_supervisor_ends_the_episode_with_a_finished_mcap() {
 fn ctrl_c_in_the_terminal_ends_the_episode_with_a_finished_mcap() {
     interrupted_episode(true);
 }
+
+#[test]
+fn a_missing_config_file_is_refused_with_one_clear_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("missing.toml");
+    let output = Command::new(bin("pgcem"))
+        .args(["episode", "--config"])
+        .arg(&missing)
+        .arg("--out")
+        .arg(dir.path().join("out"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success(), "{stderr}");
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert_eq!(lines.len(), 1, "one line, no backtrace: {stderr}");
+    assert!(lines[0].starts_with("error: ") && lines[0].contains(&missing.display().to_string()), "{stderr}");
+    assert_eq!(lines[0].matches("os error 2").count(), 1, "the cause is named once: {stderr}");
+}
