@@ -256,7 +256,7 @@ pub fn run_episode(
         final_ori_err_deg: orientation_error(&p.obj_quat, &p.target_quat).to_degrees(),
         total_cost,
         time_to_success_s: first_success,
-        violation_pct: if steps > 0 { 100.0 * violations as f64 / steps as f64 } else { 0.0 },
+        violation_pct: crate::eval::metrics::violation_pct(violations, steps),
         plan_steps: steps,
         plan_ms_median: percentile(&sorted, 0.5),
         plan_ms_p99: percentile(&sorted, 0.99),

@@ -119,6 +119,17 @@ pub fn time_to_success(times: &[Option<f64>]) -> TimeToSuccess {
     TimeToSuccess { reached: reached.len(), n: times.len(), reached_stats: median_iqr(&reached), censored_median }
 }
 
+/// Table VI's constraint violation of one episode: the percentage of its control steps
+/// at which c(x) > 0 (Eq. (20)), 0 for an episode without steps. The tables report its
+/// median (IQR) over a cell's episodes.
+pub fn violation_pct(violating_steps: u64, steps: u64) -> f64 {
+    if steps == 0 {
+        0.0
+    } else {
+        100.0 * violating_steps as f64 / steps as f64
+    }
+}
+
 /// Per-time-index mean and one-standard-deviation band of several traces.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Band {
