@@ -117,7 +117,7 @@ pub struct EvalArgs {
     /// Keep going after a failed episode.
     #[arg(long)]
     pub keep_going: bool,
-    /// Policy weights; default: the shipped one.
+    /// Policy weights; default: the suite's `policy`, else the shipped one.
     #[arg(long)]
     pub policy: Option<PathBuf>,
     /// Run only these cells (comma-separated ids; default: all).
@@ -580,7 +580,12 @@ pub fn cmd_eval(a: &EvalArgs) -> Result<()> {
         .iter()
         .filter(|c| a.cells.is_empty() || a.cells.contains(&c.id))
         .any(|c| c.controller != "cem");
-    let prior = load_policy_opt(a.policy.as_deref(), needs_prior)?;
+    let policy_path = a.policy.clone().or_else(|| suite.policy.clone());
+    let prior = load_policy_opt(policy_path.as_deref(), needs_prior)?;
+    let policy = prior.as_ref().map(|p| crate::eval::runner::PolicyRecord {
+        path: policy_path.clone().unwrap_or_else(default_policy_path),
+        checksum: format!("{:016x}", p.checksum()),
+    });
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from("results").join(&suite.name).join("run"));
     let shard: Option<Shard> = match &a.shard {
         Some(s) => Some(s.parse().map_err(|e| anyhow::anyhow!("--shard {s}: {e}"))?),
@@ -598,6 +603,7 @@ pub fn cmd_eval(a: &EvalArgs) -> Result<()> {
         progress: true,
         command_line: std::env::args().collect(),
         cells: a.cells.clone(),
+        policy,
         interrupt: Some(stop_on_signal(
             "interrupt: stopping the episodes in flight (they run again on resume) and writing run.json (again to exit at once)",
             "second interrupt: exiting without run.json",

@@ -5,7 +5,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
 
 use pgcem_planner::eval::metrics::CellMetrics;
-use pgcem_planner::eval::runner::{read_records, EPISODES_FILE, RUN_FILE};
+use pgcem_planner::eval::runner::{read_records, PolicyRecord, EPISODES_FILE, RUN_FILE};
 use pgcem_planner::eval::suite::{apply_overrides, episode_seed, TargetSampling};
 use pgcem_planner::eval::{report, run_suite, EpisodeSpec, RunOptions, Shard, Suite};
 use pgcem_planner::summary::EpisodeSummary;
@@ -110,6 +110,9 @@ fn eval_suite_files_load() {
 fn eval_suite_expands_lists_and_rejects_bad_cells() {
     let suite = small_suite();
     assert_eq!(suite.planner_config, Path::new("/cfg/planner.toml"));
+    assert_eq!(suite.policy, None, "no pin: the shipped prior");
+    let pinned = Suite::from_toml(&format!("policy = \"../p/old.safetensors\"\n{SMALL_SUITE}"), Path::new("/cfg")).unwrap();
+    assert_eq!(pinned.policy.as_deref(), Some(Path::new("/cfg/../p/old.safetensors")));
     let ids: Vec<&str> = suite.cells.iter().map(|c| c.id.as_str()).collect();
     assert_eq!(ids, ["policy:prism:nominal:d1:nominal", "pg-cem:prism:nominal:d1:nominal"]);
     assert_eq!(suite.labels(), ["Policy", "PG-CEM"]);
@@ -214,6 +217,13 @@ fn eval_resumed_run_skips_finished_episodes() {
     assert_eq!(run["command_line"][0], "test");
     assert!(run["machine"]["nproc"].as_u64().unwrap() >= 1);
     assert!(run["wall_s"].as_f64().is_some());
+    assert!(run["policy"].is_null(), "no prior given");
+    // The prior a run used is recorded with its checksum.
+    let policy = PolicyRecord { path: "assets/policy/p.safetensors".into(), checksum: "00ff".into() };
+    run_suite(&suite, dir.path(), &RunOptions { policy: Some(policy), ..quiet(Some(4), None) }, &counting).unwrap();
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join(RUN_FILE)).unwrap()).unwrap();
+    assert_eq!((run["policy"]["path"].as_str(), run["policy"]["checksum"].as_str()), (Some("assets/policy/p.safetensors"), Some("00ff")));
 }
 
 #[test]

@@ -104,6 +104,8 @@ pub struct RunOptions {
     /// Run only the cells with these ids (empty: all); the others can be run later
     /// into the same folder.
     pub cells: Vec<String>,
+    /// The policy prior the episodes use, recorded in `run.json` (`None`: no prior).
+    pub policy: Option<PolicyRecord>,
     /// Raised from outside to stop the run early (see the module docs).
     pub interrupt: Option<Arc<AtomicBool>>,
 }
@@ -136,6 +138,14 @@ pub struct RunOutcome {
     pub wall_s: f64,
 }
 
+/// Which policy file a run used: its path and the checksum of its weights
+/// ([`pgcem_worker::policy::Prior::checksum`], hex).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PolicyRecord {
+    pub path: PathBuf,
+    pub checksum: String,
+}
+
 #[derive(Serialize)]
 struct Machine {
     hostname: String,
@@ -154,6 +164,7 @@ struct RunInfo<'a> {
     episodes_per_cell: u64,
     duration_s: Option<f64>,
     shard: Option<Shard>,
+    policy: Option<&'a PolicyRecord>,
     #[serde(flatten)]
     outcome: &'a RunOutcome,
 }
@@ -307,6 +318,7 @@ pub fn run_suite(
         episodes_per_cell: episodes,
         duration_s: opts.duration_s.or(suite.duration_s),
         shard: opts.shard,
+        policy: opts.policy.as_ref(),
         outcome: &outcome,
     };
     write_run_info(out_dir, &info)?;

@@ -7,6 +7,7 @@
 //! name = "performance"
 //! paper = "Table II, Fig. 2"           # shown in the report headings
 //! planner_config = "../default.toml"   # relative to this file
+//! policy = "../../assets/policy/x.safetensors"  # optional prior pin, relative to this file
 //! seed = 2025
 //! episodes = 100                       # default 100, the paper's
 //! duration_s = 15.0                    # optional episode length override
@@ -153,6 +154,9 @@ pub struct Suite {
     pub paper: String,
     /// Base planner config, resolved against the suite file's folder.
     pub planner_config: PathBuf,
+    /// The policy prior the suite's cells use, resolved like `planner_config`;
+    /// `None`: the shipped default. `pgcem eval --policy` overrides it.
+    pub policy: Option<PathBuf>,
     pub seed: u64,
     pub episodes: u64,
     pub duration_s: Option<f64>,
@@ -268,6 +272,7 @@ struct SuiteFile {
     #[serde(default)]
     paper: String,
     planner_config: PathBuf,
+    policy: Option<PathBuf>,
     seed: u64,
     #[serde(default = "default_episodes")]
     episodes: u64,
@@ -341,16 +346,13 @@ impl Suite {
                 }
             }
         }
-        let planner_config = if file.planner_config.is_absolute() {
-            file.planner_config.clone()
-        } else {
-            base_dir.join(&file.planner_config)
-        };
+        let resolve = |p: &Path| if p.is_absolute() { p.to_path_buf() } else { base_dir.join(p) };
         Ok(Suite {
             name: file.name,
             description: file.description,
             paper: file.paper,
-            planner_config,
+            planner_config: resolve(&file.planner_config),
+            policy: file.policy.as_deref().map(resolve),
             seed: file.seed,
             episodes: file.episodes,
             duration_s: file.duration_s,

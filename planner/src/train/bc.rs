@@ -73,6 +73,10 @@ pub struct BcConfig {
     /// Changes to the expert (default: the phase-based expert with its own tolerances).
     #[serde(default)]
     pub expert: ExpertOverrides,
+    /// Also write the policy fitted after each round r to `<out stem>.round<r>.safetensors`,
+    /// so the rounds can be compared on held-out episodes.
+    #[serde(default)]
+    pub save_each_round: bool,
 }
 
 /// Optional changes to the expert. `reactive = true` clones the expert's reactive
@@ -96,6 +100,10 @@ pub struct ExpertOverrides {
     pub reactive: Option<bool>,
     pub slow_down_pos: Option<f64>,
     pub slow_down_yaw_deg: Option<f64>,
+    /// How hard translating pushes steer the yaw ([`ExpertConfig::yaw_gain`], m^2/rad)
+    /// and the bound on their lateral offset ([`ExpertConfig::max_offset_frac`]).
+    pub yaw_gain: Option<f64>,
+    pub max_offset_frac: Option<f64>,
 }
 
 impl ExpertOverrides {
@@ -109,11 +117,17 @@ impl ExpertOverrides {
         c.reactive = self.reactive.unwrap_or(c.reactive);
         c.slow_down_pos = self.slow_down_pos.unwrap_or(c.slow_down_pos);
         c.slow_down_yaw = self.slow_down_yaw_deg.map_or(c.slow_down_yaw, f64::to_radians);
+        c.yaw_gain = self.yaw_gain.unwrap_or(c.yaw_gain);
+        c.max_offset_frac = self.max_offset_frac.unwrap_or(c.max_offset_frac);
         anyhow::ensure!(
             c.pos_tol > 0.0 && c.yaw_tol > 0.0 && c.reengage_pos >= c.pos_tol && c.reengage_yaw >= c.yaw_tol,
             "expert tolerances need 0 < pos_tol <= reengage_pos and 0 < yaw_tol <= reengage_yaw, got {self:?}"
         );
         anyhow::ensure!(c.slow_down_pos >= 0.0 && c.slow_down_yaw >= 0.0, "expert slow-down scales must be >= 0, got {self:?}");
+        anyhow::ensure!(
+            c.yaw_gain >= 0.0 && (0.0..=1.0).contains(&c.max_offset_frac),
+            "expert yaw_gain must be >= 0 and max_offset_frac in [0, 1], got {self:?}"
+        );
         Ok(c)
     }
 }
@@ -139,6 +153,7 @@ impl Default for BcConfig {
             var_floor: 1e-3,
             eval_episodes: 50,
             expert: ExpertOverrides::default(),
+            save_each_round: false,
         }
     }
 }
@@ -260,6 +275,12 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
         round_losses.push(loss);
         train_s += t1.elapsed().as_secs_f64();
         tracing::info!(round, beta, samples = data.len(), loss, success = round_success[round], "bc round");
+        if cfg.save_each_round {
+            let path = round_path(out, round);
+            let info = training_info(cfg, (round + 1) * cfg.episodes_per_round);
+            save_policy(&GaussianPolicy::new(mlp.clone(), normaliser.clone(), head)?, &info, &path)
+                .with_context(|| format!("writing round {round}'s policy to {}", path.display()))?;
+        }
     }
     let policy = GaussianPolicy::new(mlp, normaliser, head)?;
     let eval_seeds: Vec<u64> = (0..cfg.eval_episodes).map(|i| episode_seed(cfg.seed, 0, i as u64)).collect();
@@ -277,13 +298,8 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
         cfg.episode_steps,
         Mixing { learner: None, beta: 0.0, noise: 0.0, record: false },
     ));
-    let env_steps = ((cfg.beta.len() * cfg.episodes_per_round) * cfg.episode_steps) as u64;
-    let info = TrainingInfo {
-        observation_layout: PLAYGROUND_PUSH_48.into(),
-        training_revision: format!("pgcem-planner {} behaviour cloning of the scripted expert", env!("CARGO_PKG_VERSION")),
-        seed: cfg.seed,
-        env_steps,
-    };
+    let info = training_info(cfg, cfg.beta.len() * cfg.episodes_per_round);
+    let env_steps = info.env_steps;
     save_policy(&policy, &info, out).with_context(|| format!("writing the cloned policy to {}", out.display()))?;
     Ok(BcReport {
         config: cfg.clone(),
@@ -299,6 +315,26 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
         train_s,
         wall_s: start.elapsed().as_secs_f64(),
     })
+}
+
+/// Metadata of a clone fitted on `episodes` collected episodes.
+fn training_info(cfg: &BcConfig, episodes: usize) -> TrainingInfo {
+    TrainingInfo {
+        observation_layout: PLAYGROUND_PUSH_48.into(),
+        training_revision: format!(
+            "pgcem-planner {} behaviour cloning of the scripted expert, git {}",
+            env!("CARGO_PKG_VERSION"),
+            crate::eval::runner::git(&["rev-parse", "HEAD"]).unwrap_or_else(|| "unknown".into())
+        ),
+        seed: cfg.seed,
+        env_steps: (episodes * cfg.episode_steps) as u64,
+    }
+}
+
+/// Where [`BcConfig::save_each_round`] writes round `round`'s policy: `dir/stem.round<r>.safetensors`.
+pub fn round_path(out: &Path, round: usize) -> PathBuf {
+    let stem = out.file_stem().map_or_else(|| "policy".into(), |s| s.to_string_lossy().into_owned());
+    out.with_file_name(format!("{stem}.round{round}.safetensors"))
 }
 
 /// Running statistics that reproduce a saved policy's normaliser, for a trainer that
@@ -528,6 +564,11 @@ mod tests {
         let c = slow.apply(base).unwrap();
         assert_eq!(c.slow_down_pos, 0.05);
         assert!((c.slow_down_yaw - 15f64.to_radians()).abs() < 1e-15);
+        let steer: ExpertOverrides = toml::from_str("yaw_gain = 0.03\nmax_offset_frac = 0.8").unwrap();
+        let c = steer.apply(base).unwrap();
+        assert_eq!((c.yaw_gain, c.max_offset_frac, c.pos_tol), (0.03, 0.8, base.pos_tol));
+        let e = format!("{:#}", ExpertOverrides { max_offset_frac: Some(1.5), ..Default::default() }.apply(base).unwrap_err());
+        assert!(e.contains("max_offset_frac in [0, 1]"), "{e}");
         // holding basin wider than the re-engage distance: refused
         let bad = ExpertOverrides { pos_tol: Some(0.05), ..Default::default() };
         let e = format!("{:#}", bad.apply(base).unwrap_err());
@@ -562,12 +603,18 @@ mod tests {
             minibatch: 128,
             policy_hidden: vec![32, 32],
             eval_episodes: 2,
+            save_each_round: true,
             ..BcConfig::default()
         };
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("bc.safetensors");
         let report = behaviour_clone(&cfg, &path).unwrap();
         let prior = load_prior(&path).unwrap();
+        // each round's policy is written next to it; the last round's is the final policy
+        assert_eq!(round_path(&path, 1), dir.path().join("bc.round1.safetensors"));
+        let last = load_prior(&round_path(&path, 1)).unwrap();
+        assert!(load_prior(&round_path(&path, 0)).is_ok());
+        assert_eq!(last.checksum(), prior.checksum());
         assert_eq!(report.samples, 2 * 12 * 150);
         // fresh expert data from other seeds
         let pm = Arc::new(PushModel::load(&ObjectSpec::Prism).unwrap());
