@@ -92,6 +92,9 @@ fn eval_suite_files_load() {
         assert_eq!(suite.cells.len(), cells, "{name}");
         assert_eq!(suite.groups().len(), groups, "{name}");
         assert!(suite.planner_config.ends_with("suites/../default.toml"), "{name}: {:?}", suite.planner_config);
+        // The committed experiments ran with the first cloned prior: pinned, and shipped.
+        let pin = suite.policy.as_deref().unwrap_or_else(|| panic!("{name}: no policy pin"));
+        assert!(pin.ends_with("assets/policy/push_prism_bc1.safetensors") && pin.is_file(), "{name}: {pin:?}");
     }
     let dr = Suite::load(suites_dir().join("domain-randomization.toml")).unwrap();
     assert_eq!(

@@ -1,5 +1,5 @@
-//! The shipped prior (assets/policy/push_prism.safetensors) reproduces its recorded
-//! outputs on fixed observations (golden file assets/policy/push_prism.reference.json).
+//! The shipped priors (assets/policy/<name>.safetensors) reproduce their recorded
+//! outputs on fixed observations (golden files assets/policy/<name>.reference.json).
 //!
 //! After shipping new weights, re-record with
 //! `PGCEM_RECORD_POLICY=1 cargo test --release -p pgcem-worker --test shipped_policy`.
@@ -41,32 +41,43 @@ fn fixed_observations() -> Vec<Vec<f32>> {
     out
 }
 
+/// Every policy file shipped in `assets/policy/`: the default prior and the earlier
+/// prior that the committed experiments pin (see `configs/suites/*.toml`).
+const SHIPPED: [&str; 2] = ["push_prism", "push_prism_bc1"];
+
 #[test]
-fn the_shipped_policy_reproduces_its_recorded_outputs() {
-    let path = default_policy_path();
-    let policy = load_prior(&path).unwrap_or_else(|e| panic!("{e}"));
+fn the_shipped_policy_is_the_default_prior() {
+    assert_eq!(default_policy_path(), assets_dir().join("policy").join(format!("{}.safetensors", SHIPPED[0])));
+}
+
+#[test]
+fn the_shipped_policies_reproduce_their_recorded_outputs() {
     let obs = fixed_observations();
-    let n = obs.len();
-    let flat: Vec<f32> = obs.concat();
-    let mut mean = vec![0f32; n * 7];
-    let mut inv_var = vec![0f32; n * 7];
-    policy.eval_batch(&flat, n, &mut mean, &mut inv_var);
-    let got = Reference {
-        checksum: policy.checksum(),
-        obs,
-        mean: mean.chunks(7).map(|c| c.to_vec()).collect(),
-        inv_var: inv_var.chunks(7).map(|c| c.to_vec()).collect(),
-    };
-    let reference = assets_dir().join("policy").join("push_prism.reference.json");
-    if std::env::var_os("PGCEM_RECORD_POLICY").is_some() {
-        std::fs::write(&reference, serde_json::to_string_pretty(&got).unwrap()).unwrap();
+    for name in SHIPPED {
+        let path = assets_dir().join("policy").join(format!("{name}.safetensors"));
+        let policy = load_prior(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let n = obs.len();
+        let flat: Vec<f32> = obs.concat();
+        let mut mean = vec![0f32; n * 7];
+        let mut inv_var = vec![0f32; n * 7];
+        policy.eval_batch(&flat, n, &mut mean, &mut inv_var);
+        let got = Reference {
+            checksum: policy.checksum(),
+            obs: obs.clone(),
+            mean: mean.chunks(7).map(|c| c.to_vec()).collect(),
+            inv_var: inv_var.chunks(7).map(|c| c.to_vec()).collect(),
+        };
+        let reference = assets_dir().join("policy").join(format!("{name}.reference.json"));
+        if std::env::var_os("PGCEM_RECORD_POLICY").is_some() {
+            std::fs::write(&reference, serde_json::to_string_pretty(&got).unwrap()).unwrap();
+        }
+        let want: Reference = serde_json::from_str(&std::fs::read_to_string(&reference).unwrap()).unwrap();
+        assert_eq!(got.checksum, want.checksum, "{name}: the shipped weights changed: re-record the reference");
+        assert_eq!(got.obs, want.obs, "the observation layout changed");
+        assert_eq!(got.mean, want.mean, "{name}");
+        assert_eq!(got.inv_var, want.inv_var, "{name}");
+        // The prior acts: its means are not all zero and lie in [-1, 1].
+        assert!(got.mean.iter().flatten().any(|m| m.abs() > 1e-3), "{name}");
+        assert!(got.mean.iter().flatten().all(|m| m.abs() <= 1.0), "{name}");
     }
-    let want: Reference = serde_json::from_str(&std::fs::read_to_string(&reference).unwrap()).unwrap();
-    assert_eq!(got.checksum, want.checksum, "the shipped weights changed: re-record the reference");
-    assert_eq!(got.obs, want.obs, "the observation layout changed");
-    assert_eq!(got.mean, want.mean);
-    assert_eq!(got.inv_var, want.inv_var);
-    // The prior acts: its means are not all zero and lie in [-1, 1].
-    assert!(got.mean.iter().flatten().any(|m| m.abs() > 1e-3));
-    assert!(got.mean.iter().flatten().all(|m| m.abs() <= 1.0));
 }
