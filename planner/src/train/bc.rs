@@ -10,6 +10,8 @@
 //! `L = mean (tanh(m(x)) - clip(a*, +-target_clip))^2`. The observation normaliser
 //! is fitted on round 0's data and then frozen; the log-std head is constant
 //! (zero kernel, bias for `init_log_std`) so PPO starts with that exploration.
+//! With `features` set the network sees the observation followed by fixed features
+//! computed from it ([`Features`]); the normaliser covers both.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -25,6 +27,7 @@ use serde::{Deserialize, Serialize};
 
 use pgcem_protocol::ACTION_DIM;
 use pgcem_worker::assets::ObjectSpec;
+use pgcem_worker::policy::features::Features;
 use pgcem_worker::policy::gaussian::{GaussianPolicy, HeadConfig, ObsNormaliser, PolicyScratch};
 use pgcem_worker::policy::io::{save_policy, TrainingInfo, PLAYGROUND_PUSH_48};
 use pgcem_worker::policy::mlp::{Mlp, Workspace};
@@ -77,6 +80,10 @@ pub struct BcConfig {
     /// so the rounds can be compared on held-out episodes.
     #[serde(default)]
     pub save_each_round: bool,
+    /// Input features the policy computes from its observation
+    /// ([`Features`]: `"none"` or `"push-relative-14"`; default none).
+    #[serde(default)]
+    pub features: String,
 }
 
 /// Optional changes to the expert. `reactive = true` clones the expert's reactive
@@ -154,6 +161,7 @@ impl Default for BcConfig {
             eval_episodes: 50,
             expert: ExpertOverrides::default(),
             save_each_round: false,
+            features: String::new(),
         }
     }
 }
@@ -238,19 +246,22 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
     let expert = cfg.expert.apply(ExpertConfig::for_object(&object))?;
     let head = HeadConfig { act_dim: ACTION_DIM, log_std_min: cfg.log_std_min, log_std_max: cfg.log_std_max, var_floor: cfg.var_floor };
     head.validate()?;
+    let features: Features = cfg.features.parse().map_err(anyhow::Error::msg)?;
+    let n_in = OBS_DIM + features.extra_dim();
+    let assemble = |mlp: &Mlp, normaliser: &ObsNormaliser| GaussianPolicy::with_features(mlp.clone(), normaliser.clone(), head, features);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let mut mlp = Mlp::init(&layer_sizes(OBS_DIM, &cfg.policy_hidden, 2 * ACTION_DIM), 1.0, &mut rng)?;
+    let mut mlp = Mlp::init(&layer_sizes(n_in, &cfg.policy_hidden, 2 * ACTION_DIM), 1.0, &mut rng)?;
     set_constant_log_std(&mut mlp, head.raw_for_log_std(cfg.init_log_std));
     let mut adam = Adam::new(mlp.num_params(), cfg.learning_rate);
     let mut data = Dataset::default();
-    let mut stats = RunningStats::new(OBS_DIM);
-    let mut normaliser = ObsNormaliser::identity(OBS_DIM);
+    let mut stats = RunningStats::new(n_in);
+    let mut normaliser = ObsNormaliser::identity(n_in);
     let (mut collect_s, mut train_s) = (0.0, 0.0);
     let (mut round_losses, mut round_success) = (Vec::new(), Vec::new());
     let total_epochs = cfg.beta.len() * cfg.epochs_per_round;
     for (round, &beta) in cfg.beta.iter().enumerate() {
         let t0 = Instant::now();
-        let learner = GaussianPolicy::new(mlp.clone(), normaliser.clone(), head)?;
+        let learner = assemble(&mlp, &normaliser)?;
         let mix = Mixing { learner: (beta > 0.0).then_some(&learner), beta, noise: cfg.expert_noise, record: true };
         let seeds: Vec<u64> = (0..cfg.episodes_per_round).map(|i| episode_seed(cfg.seed, round as u64 + 1, i as u64)).collect();
         let rollouts = run_episodes(&pm, &expert, &seeds, cfg.episode_steps, mix);
@@ -259,13 +270,15 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
             data.obs.extend_from_slice(&r.obs);
             data.act.extend(r.act.iter().map(|a| a.clamp(-cfg.target_clip, cfg.target_clip)));
         }
+        let inputs = with_features(features, &data.obs);
         if round == 0 {
-            stats.update(&data.obs);
+            stats.update(&inputs);
             normaliser = stats.normaliser();
         }
         collect_s += t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
-        let x = normalise_all(&normaliser, &data.obs);
+        let x = normalise_all(&normaliser, &inputs);
+        drop(inputs);
         let mut loss = f64::NAN;
         for e in 0..cfg.epochs_per_round {
             let progress = (round * cfg.epochs_per_round + e) as f32 / total_epochs.max(1) as f32;
@@ -278,11 +291,11 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
         if cfg.save_each_round {
             let path = round_path(out, round);
             let info = training_info(cfg, (round + 1) * cfg.episodes_per_round);
-            save_policy(&GaussianPolicy::new(mlp.clone(), normaliser.clone(), head)?, &info, &path)
+            save_policy(&assemble(&mlp, &normaliser)?, &info, &path)
                 .with_context(|| format!("writing round {round}'s policy to {}", path.display()))?;
         }
     }
-    let policy = GaussianPolicy::new(mlp, normaliser, head)?;
+    let policy = assemble(&mlp, &normaliser)?;
     let eval_seeds: Vec<u64> = (0..cfg.eval_episodes).map(|i| episode_seed(cfg.seed, 0, i as u64)).collect();
     let policy_eval = summarise(&run_episodes(
         &pm,
@@ -426,6 +439,13 @@ fn summarise(rollouts: &[Rollout]) -> EvalSummary {
     }
 }
 
+/// The network inputs of raw observations: each row followed by its `features`.
+fn with_features(features: Features, obs: &[f32]) -> Vec<f32> {
+    let mut x = vec![0.0; obs.len() / OBS_DIM * (OBS_DIM + features.extra_dim())];
+    features.expand(obs, OBS_DIM, &mut x);
+    x
+}
+
 fn normalise_all(n: &ObsNormaliser, obs: &[f32]) -> Vec<f32> {
     let mut x = vec![0.0; obs.len()];
     n.normalise(obs, &mut x);
@@ -438,15 +458,16 @@ const CHUNK: usize = 128;
 /// One epoch of Adam over shuffled minibatches; returns the mean loss.
 fn train_epoch(mlp: &mut Mlp, adam: &mut Adam, x: &[f32], y: &[f32], minibatch: usize, rng: &mut ChaCha8Rng) -> f64 {
     let n = y.len() / ACTION_DIM;
+    let w = mlp.in_dim();
     let mut order: Vec<usize> = (0..n).collect();
     order.shuffle(rng);
-    let (mut xb, mut yb) = (Vec::with_capacity(minibatch * OBS_DIM), Vec::with_capacity(minibatch * ACTION_DIM));
+    let (mut xb, mut yb) = (Vec::with_capacity(minibatch * w), Vec::with_capacity(minibatch * ACTION_DIM));
     let mut total = 0.0;
     for idx in order.chunks(minibatch) {
         xb.clear();
         yb.clear();
         for &i in idx {
-            xb.extend_from_slice(&x[i * OBS_DIM..(i + 1) * OBS_DIM]);
+            xb.extend_from_slice(&x[i * w..(i + 1) * w]);
             yb.extend_from_slice(&y[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
         }
         let (loss, grad) = loss_and_grad(mlp, &xb, &yb);
@@ -464,7 +485,7 @@ pub fn loss_and_grad(mlp: &Mlp, x: &[f32], y: &[f32]) -> (f64, Vec<f32>) {
     let b = y.len() / ACTION_DIM;
     let scale = 1.0 / (b * ACTION_DIM) as f32;
     let parts: Vec<(f64, Vec<f32>)> = x
-        .par_chunks(CHUNK * OBS_DIM)
+        .par_chunks(CHUNK * mlp.in_dim())
         .zip(y.par_chunks(CHUNK * ACTION_DIM))
         .map_init(Workspace::new, |ws, (xc, yc)| {
             let rows = yc.len() / ACTION_DIM;
@@ -604,6 +625,7 @@ mod tests {
             policy_hidden: vec![32, 32],
             eval_episodes: 2,
             save_each_round: true,
+            features: "push-relative-14".into(),
             ..BcConfig::default()
         };
         let dir = tempfile::tempdir().unwrap();
@@ -615,6 +637,7 @@ mod tests {
         let last = load_prior(&round_path(&path, 1)).unwrap();
         assert!(load_prior(&round_path(&path, 0)).is_ok());
         assert_eq!(last.checksum(), prior.checksum());
+        assert_eq!(prior.features(), Features::PushRelative);
         assert_eq!(report.samples, 2 * 12 * 150);
         // fresh expert data from other seeds
         let pm = Arc::new(PushModel::load(&ObjectSpec::Prism).unwrap());

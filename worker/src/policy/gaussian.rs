@@ -10,6 +10,7 @@
 //! normalised space. Its moments are those of the linearised push-forward of
 //! `N(m, s^2)` through tanh ([`squashed_moments`]).
 
+use super::features::Features;
 use super::mlp::{sigmoid, Mlp, Workspace};
 use super::Prior;
 use std::cell::RefCell;
@@ -19,6 +20,8 @@ use std::cell::RefCell;
 pub enum PolicyError {
     #[error("network input size {net_in} does not match the observation normaliser's size {norm}")]
     InputMismatch { net_in: usize, norm: usize },
+    #[error("features '{features}' need a {needs}-D observation, but the network's input size {net_in} leaves {obs_dim}")]
+    FeatureMismatch { features: Features, needs: usize, net_in: usize, obs_dim: usize },
     #[error("network output size {net_out} must be 2 * act_dim = {expected} (mean and log-std heads)")]
     OutputMismatch { net_out: usize, expected: usize },
     #[error("invalid head configuration: {0}")]
@@ -173,9 +176,11 @@ impl ObsNormaliser {
     }
 }
 
-/// Scratch for [`GaussianPolicy`] inference: normalised observations plus the MLP's.
+/// Scratch for [`GaussianPolicy`] inference: observations with their features,
+/// normalised observations, plus the MLP's.
 #[derive(Debug, Default)]
 pub struct PolicyScratch {
+    expanded: Vec<f32>,
     normalised: Vec<f32>,
     mlp: Workspace,
 }
@@ -192,28 +197,56 @@ thread_local! {
     static SCRATCH: RefCell<PolicyScratch> = RefCell::new(PolicyScratch::new());
 }
 
-/// A tanh-squashed Gaussian MLP policy with its frozen observation normaliser.
+/// A tanh-squashed Gaussian MLP policy with its frozen observation normaliser
+/// and the fixed [`Features`] it appends to each observation before normalising.
 #[derive(Debug, Clone)]
 pub struct GaussianPolicy {
     mlp: Mlp,
     normaliser: ObsNormaliser,
     head: HeadConfig,
+    features: Features,
     checksum: u64,
 }
 
 impl GaussianPolicy {
-    /// Assembles a policy; the network must map `normaliser.dim()` inputs to
-    /// `2 * head.act_dim` outputs (mean head first, then the raw log-std head).
+    /// Assembles a policy without features; the network must map `normaliser.dim()`
+    /// inputs to `2 * head.act_dim` outputs (mean head first, then the raw log-std head).
     pub fn new(mlp: Mlp, normaliser: ObsNormaliser, head: HeadConfig) -> Result<Self, PolicyError> {
+        Self::with_features(mlp, normaliser, head, Features::None)
+    }
+
+    /// As [`Self::new`], the network's input being the observation followed by
+    /// `features` (the normaliser covers both).
+    pub fn with_features(
+        mlp: Mlp,
+        normaliser: ObsNormaliser,
+        head: HeadConfig,
+        features: Features,
+    ) -> Result<Self, PolicyError> {
         head.validate()?;
         if mlp.in_dim() != normaliser.dim() {
             return Err(PolicyError::InputMismatch { net_in: mlp.in_dim(), norm: normaliser.dim() });
         }
+        if let Some(needs) = features.obs_dim() {
+            if mlp.in_dim() != needs + features.extra_dim() {
+                let obs_dim = mlp.in_dim().saturating_sub(features.extra_dim());
+                return Err(PolicyError::FeatureMismatch { features, needs, net_in: mlp.in_dim(), obs_dim });
+            }
+        }
         if mlp.out_dim() != 2 * head.act_dim {
             return Err(PolicyError::OutputMismatch { net_out: mlp.out_dim(), expected: 2 * head.act_dim });
         }
-        let checksum = weights_checksum(&mlp, &normaliser, &head);
-        Ok(Self { mlp, normaliser, head, checksum })
+        let mut checksum = weights_checksum(&mlp, &normaliser, &head);
+        if features != Features::None {
+            let mut h = Fnv1a(checksum);
+            h.update(features.name().as_bytes());
+            checksum = h.finish();
+        }
+        Ok(Self { mlp, normaliser, head, features, checksum })
+    }
+
+    pub fn features(&self) -> Features {
+        self.features
     }
 
     pub fn mlp(&self) -> &Mlp {
@@ -243,12 +276,22 @@ impl GaussianPolicy {
         let a = self.head.act_dim;
         assert_eq!(obs.len(), batch * self.obs_dim(), "GaussianPolicy: obs length != batch * obs_dim");
         assert!(m.len() >= batch * a && log_std.len() >= batch * a, "GaussianPolicy: output too short");
-        let PolicyScratch { normalised, mlp: ws } = scratch;
-        if normalised.len() < obs.len() {
-            normalised.resize(obs.len(), 0.0);
+        let PolicyScratch { expanded, normalised, mlp: ws } = scratch;
+        let n_in = batch * self.mlp.in_dim();
+        let input = if self.features == Features::None {
+            obs
+        } else {
+            if expanded.len() < n_in {
+                expanded.resize(n_in, 0.0);
+            }
+            self.features.expand(obs, self.obs_dim(), &mut expanded[..n_in]);
+            &expanded[..n_in]
+        };
+        if normalised.len() < n_in {
+            normalised.resize(n_in, 0.0);
         }
-        let x = &mut normalised[..obs.len()];
-        self.normaliser.normalise(obs, x);
+        let x = &mut normalised[..n_in];
+        self.normaliser.normalise(input, x);
         let out = self.mlp.forward(x, batch, ws);
         for r in 0..batch {
             split_head(
@@ -292,7 +335,7 @@ pub fn split_head(head: &HeadConfig, out_row: &[f32], m: &mut [f32], log_std: &m
 
 impl Prior for GaussianPolicy {
     fn obs_dim(&self) -> usize {
-        self.normaliser.dim()
+        self.normaliser.dim() - self.features.extra_dim()
     }
 
     /// Writes `batch x act_dim` values into `mean` and `inv_var` (act_dim = 7 for the
@@ -479,6 +522,31 @@ mod tests {
         let mut h = Fnv1a::default();
         h.update(b"a");
         assert_eq!(h.finish(), 0xaf63dc4c8601ec8c);
+    }
+
+    #[test]
+    fn features_are_computed_before_the_normaliser() {
+        use crate::policy::features::PUSH_RELATIVE_DIM;
+        let f = Features::PushRelative;
+        let n_in = 48 + PUSH_RELATIVE_DIM;
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let mlp = Mlp::init(&[n_in, 16, 14], 1.0, &mut rng).unwrap();
+        let norm = ObsNormaliser::new(vec![0.1; n_in], vec![2.0; n_in], OBS_STD_MIN, OBS_CLIP).unwrap();
+        let p = GaussianPolicy::with_features(mlp.clone(), norm.clone(), HeadConfig::new(7), f).unwrap();
+        assert_eq!(p.obs_dim(), 48);
+        // the same network fed the expanded observation by hand
+        let plain = GaussianPolicy::new(mlp.clone(), norm.clone(), HeadConfig::new(7)).unwrap();
+        let obs: Vec<f32> = (0..2 * 48).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+        let mut expanded = vec![0.0; 2 * n_in];
+        f.expand(&obs, 48, &mut expanded);
+        let (mut m1, mut v1, mut m2, mut v2) = (vec![0.0; 14], vec![0.0; 14], vec![0.0; 14], vec![0.0; 14]);
+        p.eval_batch(&obs, 2, &mut m1, &mut v1);
+        plain.eval_batch(&expanded, 2, &mut m2, &mut v2);
+        assert_eq!((m1, v1), (m2, v2));
+        // a network whose input leaves no 48-D observation is refused
+        let small = Mlp::init(&[40 + PUSH_RELATIVE_DIM, 8, 14], 1.0, &mut rng).unwrap();
+        let e = GaussianPolicy::with_features(small, ObsNormaliser::identity(54), HeadConfig::new(7), f).unwrap_err();
+        assert_eq!(e, PolicyError::FeatureMismatch { features: f, needs: 48, net_in: 54, obs_dim: 40 });
     }
 
     #[test]

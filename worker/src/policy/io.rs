@@ -4,7 +4,11 @@
 //! Tensors (all little-endian F32):
 //! * `policy.layer{l}.kernel`: `[n_in, n_out]` (row-major, `x @ kernel`),
 //! * `policy.layer{l}.bias`: `[n_out]`,
-//! * `obs_norm.mean`, `obs_norm.var`: `[obs_dim]`.
+//! * `obs_norm.mean`, `obs_norm.var`: `[obs_dim + feature count]`.
+//!
+//! A policy with input [`Features`] names them in the metadata's `features`
+//! (absent for none); its first layer and normaliser take the observation followed
+//! by the features, while `obs_dim` stays the observation's size.
 //!
 //! Metadata: the safetensors `__metadata__` key [`METADATA_KEY`] holds a
 //! [`PolicyMetadata`] as a JSON string.
@@ -14,6 +18,7 @@
 //! naming the file and what is wrong. The generic [`TensorWriter`] /
 //! [`TensorReader`] are reused by the trainer's checkpoints.
 
+use super::features::Features;
 use super::gaussian::{GaussianPolicy, HeadConfig, ObsNormaliser};
 use super::mlp::Mlp;
 use safetensors::{Dtype, SafeTensors};
@@ -66,6 +71,9 @@ pub struct PolicyMetadata {
     pub format_version: u32,
     pub observation_layout: String,
     pub obs_dim: usize,
+    /// Input features computed from the observation ([`Features::name`]); absent: none.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub features: String,
     pub act_dim: usize,
     pub layer_sizes: Vec<usize>,
     pub activation: String,
@@ -97,6 +105,7 @@ impl PolicyMetadata {
             format_version: FORMAT_VERSION,
             observation_layout: info.observation_layout.clone(),
             obs_dim: policy.obs_dim(),
+            features: policy.features().name().into(),
             act_dim: head.act_dim,
             layer_sizes: policy.mlp().sizes().to_vec(),
             activation: ACTIVATION.into(),
@@ -338,12 +347,15 @@ pub fn policy_from_bytes(bytes: &[u8], path: &Path) -> Result<(GaussianPolicy, P
     if meta.activation != ACTIVATION {
         return Err(r.invalid(format!("activation '{}' is not supported (only '{ACTIVATION}')", meta.activation)));
     }
+    let features: Features = meta.features.parse().map_err(|e: String| r.invalid(e))?;
     let sizes = &meta.layer_sizes;
     if sizes.len() < 2 {
         return Err(r.invalid(format!("layer sizes {sizes:?} need at least an input and an output")));
     }
-    if sizes[0] != meta.obs_dim {
-        return Err(r.invalid(format!("first layer size {} does not match obs_dim {}", sizes[0], meta.obs_dim)));
+    let n_in = meta.obs_dim + features.extra_dim();
+    if sizes[0] != n_in {
+        let with = if features == Features::None { String::new() } else { format!(" plus {} features", features.extra_dim()) };
+        return Err(r.invalid(format!("first layer size {} does not match obs_dim {}{with}", sizes[0], meta.obs_dim)));
     }
     if sizes[sizes.len() - 1] != 2 * meta.act_dim {
         return Err(r.invalid(format!(
@@ -353,8 +365,8 @@ pub fn policy_from_bytes(bytes: &[u8], path: &Path) -> Result<(GaussianPolicy, P
         )));
     }
     let mlp = read_mlp(&r, "policy", sizes)?;
-    let mean = r.f32("obs_norm.mean", &[meta.obs_dim])?;
-    let var = r.f32("obs_norm.var", &[meta.obs_dim])?;
+    let mean = r.f32("obs_norm.mean", &[n_in])?;
+    let var = r.f32("obs_norm.var", &[n_in])?;
     let norm = ObsNormaliser::new(mean, var, meta.obs_std_min, meta.obs_clip).map_err(|e| r.invalid(e.to_string()))?;
     let head = HeadConfig {
         act_dim: meta.act_dim,
@@ -362,7 +374,7 @@ pub fn policy_from_bytes(bytes: &[u8], path: &Path) -> Result<(GaussianPolicy, P
         log_std_max: meta.log_std_max,
         var_floor: meta.var_floor,
     };
-    let policy = GaussianPolicy::new(mlp, norm, head).map_err(|e| r.invalid(e.to_string()))?;
+    let policy = GaussianPolicy::with_features(mlp, norm, head, features).map_err(|e| r.invalid(e.to_string()))?;
     Ok((policy, meta))
 }
 
@@ -466,6 +478,41 @@ mod tests {
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&m1), bits(&m2));
         assert_eq!(bits(&v1), bits(&v2));
+    }
+
+    #[test]
+    fn a_policy_with_features_round_trips_and_loads_as_the_prior() {
+        let f = Features::PushRelative;
+        let n_in = 48 + f.extra_dim();
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        let mlp = Mlp::init(&[n_in, 16, 14], 1.0, &mut rng).unwrap();
+        let p = GaussianPolicy::with_features(mlp, ObsNormaliser::identity(n_in), HeadConfig::new(7), f).unwrap();
+        assert_eq!(p.obs_dim(), 48);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("feat.safetensors");
+        save_policy(&p, &info(), &path).unwrap();
+        let q = load_prior(&path).unwrap();
+        assert_eq!((q.features(), q.checksum()), (f, p.checksum()));
+        let plain = GaussianPolicy::new(p.mlp().clone(), p.normaliser().clone(), *p.head()).unwrap();
+        assert_ne!(plain.checksum(), p.checksum(), "the features are part of the checksum");
+        let obs: Vec<f32> = (0..3 * 48).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+        let (mut m1, mut v1, mut m2, mut v2) = (vec![0.0; 21], vec![0.0; 21], vec![0.0; 21], vec![0.0; 21]);
+        p.eval_batch(&obs, 3, &mut m1, &mut v1);
+        q.eval_batch(&obs, 3, &mut m2, &mut v2);
+        assert_eq!((m1, v1), (m2, v2));
+        // unknown feature names and a first layer without room for the features are refused
+        let bytes = policy_to_bytes(&p, &info()).unwrap();
+        let mut meta = PolicyMetadata::describe(&p, &info());
+        meta.features = "push-relative-99".into();
+        let bad = rewrite(&bytes, |_, s, v| Some((s, v)), Some(serde_json::to_string(&meta).unwrap()));
+        assert!(err_text(&bad).contains("unknown policy features 'push-relative-99'"), "{}", err_text(&bad));
+        let plain_bytes = policy_to_bytes(&policy(48, 7), &info()).unwrap();
+        let mut meta = PolicyMetadata::describe(&policy(48, 7), &info());
+        meta.features = f.name().into();
+        let bad = rewrite(&plain_bytes, |_, s, v| Some((s, v)), Some(serde_json::to_string(&meta).unwrap()));
+        assert_eq!(err_text(&bad), "bad.safetensors: first layer size 48 does not match obs_dim 48 plus 14 features");
+        // files without features keep their metadata unchanged (no `features` key)
+        assert!(!serde_json::to_string(&PolicyMetadata::describe(&policy(48, 7), &info())).unwrap().contains("features"));
     }
 
     #[test]

@@ -4,6 +4,7 @@
 //! a in [-1, 1]^7 (after the tanh squashing of the network's Gaussian).
 
 pub mod bench;
+pub mod features;
 pub mod gaussian;
 pub mod io;
 pub mod mlp;
