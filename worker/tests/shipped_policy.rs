@@ -41,9 +41,10 @@ fn fixed_observations() -> Vec<Vec<f32>> {
     out
 }
 
-/// Every policy file shipped in `assets/policy/`: the default prior and the earlier
-/// prior that the committed experiments pin (see `configs/suites/*.toml`).
-const SHIPPED: [&str; 2] = ["push_prism", "push_prism_bc1"];
+/// Every policy file shipped in `assets/policy/`: the default prior, the first prior
+/// that the committed experiments pin (see `configs/suites/*.toml`) and the second,
+/// which `results/policy/eval-v2*` and `pgcem-v2` used.
+const SHIPPED: [&str; 3] = ["push_prism", "push_prism_bc1", "push_prism_bc2"];
 
 #[test]
 fn the_shipped_policy_is_the_default_prior() {

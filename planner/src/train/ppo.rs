@@ -463,6 +463,14 @@ fn fresh_state(cfg: &PpoConfig, obs_dim: usize, act_dim: usize) -> Result<Traine
     let mut stats = RunningStats::new(obs_dim);
     if let Some(path) = &cfg.init_policy {
         let (init, _meta) = io::load_policy(path)?;
+        if init.features() != pgcem_worker::policy::features::Features::None {
+            bail!(
+                "warm-start policy {} computes input features '{}', which `pgcem train` does not support; \
+                 warm-start from a policy without features (e.g. assets/policy/push_prism_bc1.safetensors)",
+                path.display(),
+                init.features()
+            );
+        }
         if init.mlp().sizes() != policy.sizes() {
             bail!(
                 "warm-start policy {} has layers {:?}, the trainer is configured for {:?}",
