@@ -600,6 +600,14 @@ mod tests {
     }
 
     #[test]
+    fn unknown_features_are_refused_before_any_episode() {
+        let cfg = BcConfig { features: "push-relative-15".into(), ..BcConfig::default() };
+        let dir = tempfile::tempdir().unwrap();
+        let e = format!("{:#}", behaviour_clone(&cfg, &dir.path().join("p.safetensors")).unwrap_err());
+        assert!(e.contains("unknown policy features 'push-relative-15'"), "{e}");
+    }
+
+    #[test]
     fn constant_log_std_head_gives_the_requested_std() {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let head = HeadConfig::new(ACTION_DIM);
