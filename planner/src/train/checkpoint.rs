@@ -9,6 +9,7 @@ use super::adam::Adam;
 use super::ppo::PpoConfig;
 use super::stats::RunningStats;
 use anyhow::{bail, Context, Result};
+use pgcem_worker::policy::features::Features;
 use pgcem_worker::policy::gaussian::{GaussianPolicy, HeadConfig};
 use pgcem_worker::policy::io::{self, read_mlp, TensorReader, TensorWriter, TrainingInfo};
 use pgcem_worker::policy::mlp::Mlp;
@@ -42,6 +43,9 @@ pub struct TrainerState {
     pub policy: Mlp,
     pub value: Mlp,
     pub head: HeadConfig,
+    /// The policy's input features (its network and the statistics see the
+    /// observation followed by them).
+    pub features: Features,
     pub stats: RunningStats,
     pub policy_adam: Adam,
     pub value_adam: Adam,
@@ -68,7 +72,8 @@ struct StateRecord {
 impl TrainerState {
     /// The policy as a [`GaussianPolicy`] with the current running normaliser.
     pub fn gaussian_policy(&self) -> Result<GaussianPolicy> {
-        GaussianPolicy::new(self.policy.clone(), self.stats.normaliser(), self.head).context("assembling the policy")
+        GaussianPolicy::with_features(self.policy.clone(), self.stats.normaliser(), self.head, self.features)
+            .context("assembling the policy")
     }
 
     /// Writes `dir/policy.safetensors` and `dir/state.safetensors`.
@@ -130,6 +135,13 @@ impl TrainerState {
                 rec.policy_checksum
             );
         }
+        let features = cfg.features()?;
+        if policy.features() != features {
+            bail!(
+                "checkpoint policy computes input features '{}', this run is configured for '{features}'",
+                policy.features()
+            );
+        }
         let want_policy = layer_sizes(obs_dim, &cfg.policy_hidden, 2 * act_dim);
         if policy.mlp().sizes() != want_policy.as_slice() {
             bail!(
@@ -162,6 +174,7 @@ impl TrainerState {
             policy: policy.mlp().clone(),
             value,
             head: *policy.head(),
+            features,
             stats,
             policy_adam,
             value_adam,

@@ -21,13 +21,14 @@
 use super::adam::Adam;
 use super::checkpoint::{layer_sizes, Progress, TrainerState, STATE_FILE};
 use super::curve::{self, CurveRow};
-use super::env::{Done, StepOut, VecEnv};
+use super::env::{Done, FeatureEnv, StepOut, VecEnv};
 use super::gae::gae;
 use super::loss::{clip_global_norm, minibatch_grad, AdvNorm, ChunkScratch, LossCoefs, LossStats, Nets, Samples};
 use super::stats::RunningStats;
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use pgcem_worker::policy::gaussian::{split_head, HeadConfig, ObsNormaliser};
+use pgcem_worker::policy::features::Features;
+use pgcem_worker::policy::gaussian::{split_head, GaussianPolicy, HeadConfig, ObsNormaliser};
 use pgcem_worker::policy::io::{self, TrainingInfo};
 use pgcem_worker::policy::mlp::{Mlp, Workspace};
 use rand::seq::SliceRandom;
@@ -108,6 +109,10 @@ pub struct PpoConfig {
     /// pre-squash mean near the warm-start file's `m0` (0: off).
     #[serde(default)]
     pub anchor_coef: f32,
+    /// Input features the policy computes from its observation
+    /// ([`Features`]: `"none"` or `"push-relative-14"`); a warm start must have the same.
+    #[serde(default)]
+    pub features: String,
 }
 
 impl Default for PpoConfig {
@@ -144,6 +149,7 @@ impl Default for PpoConfig {
             warm_start_std: None,
             value_warmup_iterations: 0,
             anchor_coef: 0.0,
+            features: String::new(),
         }
     }
 }
@@ -199,6 +205,11 @@ impl PpoConfig {
             }
         }
         Ok(())
+    }
+
+    /// The configured [`PpoConfig::features`].
+    pub fn features(&self) -> Result<Features> {
+        self.features.parse().map_err(|e: String| anyhow::anyhow!("invalid PPO config: {e}"))
     }
 
     fn head(&self, act_dim: usize) -> HeadConfig {
@@ -457,17 +468,19 @@ fn fresh_state(cfg: &PpoConfig, obs_dim: usize, act_dim: usize) -> Result<Traine
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let head = cfg.head(act_dim);
     head.validate()?;
+    let features = cfg.features()?;
     let mut policy = Mlp::init(&layer_sizes(obs_dim, &cfg.policy_hidden, 2 * act_dim), 0.01, &mut rng)?;
     set_log_std_bias(&mut policy, &head, cfg.init_std, act_dim);
     let value = Mlp::init(&layer_sizes(obs_dim, &cfg.value_hidden, 1), 1.0, &mut rng)?;
     let mut stats = RunningStats::new(obs_dim);
     if let Some(path) = &cfg.init_policy {
         let (init, _meta) = io::load_policy(path)?;
-        if init.features() != pgcem_worker::policy::features::Features::None {
+        if init.features() != features {
             bail!(
-                "warm-start policy {} computes input features '{}', which `pgcem train` does not support; \
-                 warm-start from a policy without features (e.g. assets/policy/push_prism_bc1.safetensors)",
+                "warm-start policy {} computes input features '{}', this run is configured for '{features}' \
+                 (set `features = \"{}\"` in the config)",
                 path.display(),
+                init.features(),
                 init.features()
             );
         }
@@ -496,6 +509,7 @@ fn fresh_state(cfg: &PpoConfig, obs_dim: usize, act_dim: usize) -> Result<Traine
         policy,
         value,
         head,
+        features,
         stats,
         rng,
         progress: Progress::default(),
@@ -533,6 +547,9 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resume: bo
 /// (the CLI sets it on Ctrl-C / SIGTERM): the checkpoint, curve and policy are
 /// written as at a normal end, so `--resume` loses nothing.
 pub fn train_until<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resume: bool, stop: &AtomicBool) -> Result<TrainReport> {
+    // From here on observations carry the policy's input features (none: a copy).
+    let mut with_features = FeatureEnv::new(env, cfg.features()?)?;
+    let env = &mut with_features;
     let (n, d, a) = (env.num_envs(), env.obs_dim(), env.act_dim());
     cfg.validate(n)?;
     std::fs::create_dir_all(out_dir).with_context(|| format!("creating output folder {}", out_dir.display()))?;
@@ -580,9 +597,14 @@ pub fn train_until<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resu
     bar.set_position(st.progress.env_steps.min(cfg.total_env_steps));
 
     let coefs = cfg.coefs();
-    // The anchor: the warm-start policy as loaded (its own normaliser), re-read on resume.
+    // The anchor: the warm-start policy as loaded (its own normaliser), re-read on
+    // resume. Its network is applied to the trainer's observations, which already
+    // carry the features (see `FeatureEnv`).
     let anchor = match (&cfg.init_policy, cfg.anchor_coef > 0.0) {
-        (Some(path), true) => Some(io::load_policy(path)?.0),
+        (Some(path), true) => {
+            let p = io::load_policy(path)?.0;
+            Some(GaussianPolicy::new(p.mlp().clone(), p.normaliser().clone(), *p.head())?)
+        }
         _ => None,
     };
     let mut anchor_m: Vec<f32> = Vec::new();
