@@ -17,6 +17,10 @@
 //!
 //! The physics time (inside `VecEnv::step`), rollout inference time and update time
 //! are measured separately and written to the learning curve.
+//!
+//! With [`PpoConfig::features`] set, the env's observations are extended by those
+//! features ([`FeatureEnv`]) before anything else sees them: statistics, networks and
+//! the saved policy's normaliser cover the observation followed by its features.
 
 use super::adam::Adam;
 use super::checkpoint::{layer_sizes, Progress, TrainerState, STATE_FILE};
