@@ -26,7 +26,7 @@ fn push_env() -> PushVecEnv {
 /// Two iterations warm-started from the shipped prior with the policy frozen
 /// (value warm-up), so the result must be the prior up to the drift of the
 /// normaliser's statistics.
-fn warm_config(features: &str) -> PpoConfig {
+fn warm_config(features: Features) -> PpoConfig {
     PpoConfig {
         total_env_steps: (2 * ENVS * UNROLL) as u64,
         unroll_length: UNROLL,
@@ -36,7 +36,7 @@ fn warm_config(features: &str) -> PpoConfig {
         value_hidden: vec![32, 32],
         init_policy: Some(default_policy_path()),
         value_warmup_iterations: 2,
-        features: features.into(),
+        features,
         show_progress: false,
         training_revision: "test".into(),
         ..PpoConfig::default()
@@ -48,7 +48,7 @@ fn a_warm_start_with_features_trains_and_stays_a_prior_with_those_features() {
     let shipped = load_prior(&default_policy_path()).unwrap();
     assert_eq!(shipped.features(), Features::PushRelative, "the shipped prior is expected to use features");
     let dir = tempfile::tempdir().unwrap();
-    let r = train(&mut push_env(), &warm_config("push-relative-14"), dir.path(), false).unwrap();
+    let r = train(&mut push_env(), &warm_config(Features::PushRelative), dir.path(), false).unwrap();
     // frozen policy: the update saw exactly the rollout's probabilities, so it fed the
     // network the same feature-carrying, normalised inputs as the rollout did
     assert_eq!(r.curve.len(), 2);
@@ -82,7 +82,7 @@ fn a_warm_start_with_features_trains_and_stays_a_prior_with_those_features() {
     assert!(worst < 0.05, "outputs moved by {worst}");
 
     // resuming that checkpoint without the features is refused
-    let e = format!("{:#}", train(&mut push_env(), &warm_config("none"), dir.path(), true).unwrap_err());
+    let e = format!("{:#}", train(&mut push_env(), &warm_config(Features::None), dir.path(), true).unwrap_err());
     assert!(e.contains("checkpoint policy computes input features 'push-relative-14', this run is configured for 'none'"), "{e}");
 }
 
@@ -95,14 +95,16 @@ fn refusal<E: pgcem_planner::train::VecEnv>(mut env: E, cfg: &PpoConfig) -> Stri
 #[test]
 fn mismatched_feature_settings_are_refused() {
     // a warm start with features into a run without them
-    let e = refusal(push_env(), &warm_config("none"));
+    let e = refusal(push_env(), &warm_config(Features::None));
     assert!(e.contains("computes input features 'push-relative-14', this run is configured for 'none'"), "{e}");
     assert!(e.contains("features = \"push-relative-14\""), "{e}");
-    // an unknown feature set
-    let e = refusal(push_env(), &warm_config("push-relative-7"));
-    assert!(e.contains("invalid PPO config: unknown policy features 'push-relative-7'"), "{e}");
+    // an unknown feature set in a config file
+    let e = toml::from_str::<PpoConfig>("features = \"push-relative-7\"").unwrap_err().to_string();
+    assert!(e.contains("unknown policy features 'push-relative-7'"), "{e}");
+    let cfg: PpoConfig = toml::from_str("features = \"push-relative-14\"").unwrap();
+    assert_eq!(cfg.features, Features::PushRelative);
     // features that need the push observation, on the point mass
-    let cfg = PpoConfig { features: "push-relative-14".into(), show_progress: false, ..PpoConfig::default() };
+    let cfg = PpoConfig { features: Features::PushRelative, show_progress: false, ..PpoConfig::default() };
     let e = refusal(PointMass::new(32), &cfg);
     assert!(e.contains("policy features 'push-relative-14' need a 48-D observation, the environment gives 6"), "{e}");
 }

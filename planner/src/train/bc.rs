@@ -83,7 +83,7 @@ pub struct BcConfig {
     /// Input features the policy computes from its observation
     /// ([`Features`]: `"none"` or `"push-relative-14"`; default none).
     #[serde(default)]
-    pub features: String,
+    pub features: Features,
 }
 
 /// Optional changes to the expert. `reactive = true` clones the expert's reactive
@@ -161,7 +161,7 @@ impl Default for BcConfig {
             eval_episodes: 50,
             expert: ExpertOverrides::default(),
             save_each_round: false,
-            features: String::new(),
+            features: Features::None,
         }
     }
 }
@@ -246,7 +246,7 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
     let expert = cfg.expert.apply(ExpertConfig::for_object(&object))?;
     let head = HeadConfig { act_dim: ACTION_DIM, log_std_min: cfg.log_std_min, log_std_max: cfg.log_std_max, var_floor: cfg.var_floor };
     head.validate()?;
-    let features: Features = cfg.features.parse().map_err(anyhow::Error::msg)?;
+    let features = cfg.features;
     let n_in = OBS_DIM + features.extra_dim();
     let assemble = |mlp: &Mlp, normaliser: &ObsNormaliser| GaussianPolicy::with_features(mlp.clone(), normaliser.clone(), head, features);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
@@ -600,10 +600,12 @@ mod tests {
     }
 
     #[test]
-    fn unknown_features_are_refused_before_any_episode() {
-        let cfg = BcConfig { features: "push-relative-15".into(), ..BcConfig::default() };
-        let dir = tempfile::tempdir().unwrap();
-        let e = format!("{:#}", behaviour_clone(&cfg, &dir.path().join("p.safetensors")).unwrap_err());
+    fn config_files_name_the_features_and_unknown_names_are_refused() {
+        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../results/policy/bc-v3/config.toml")).unwrap();
+        let cfg: BcConfig = toml::from_str(&text).unwrap();
+        assert_eq!(cfg.features, Features::PushRelative);
+        let bad = text.replace("push-relative-14", "push-relative-15");
+        let e = toml::from_str::<BcConfig>(&bad).unwrap_err().to_string();
         assert!(e.contains("unknown policy features 'push-relative-15'"), "{e}");
     }
 
@@ -633,7 +635,7 @@ mod tests {
             policy_hidden: vec![32, 32],
             eval_episodes: 2,
             save_each_round: true,
-            features: "push-relative-14".into(),
+            features: Features::PushRelative,
             ..BcConfig::default()
         };
         let dir = tempfile::tempdir().unwrap();

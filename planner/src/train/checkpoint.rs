@@ -135,7 +135,7 @@ impl TrainerState {
                 rec.policy_checksum
             );
         }
-        let features = cfg.features()?;
+        let features = cfg.features;
         if policy.features() != features {
             bail!(
                 "checkpoint policy computes input features '{}', this run is configured for '{features}'",

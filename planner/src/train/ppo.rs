@@ -116,7 +116,7 @@ pub struct PpoConfig {
     /// Input features the policy computes from its observation
     /// ([`Features`]: `"none"` or `"push-relative-14"`); a warm start must have the same.
     #[serde(default)]
-    pub features: String,
+    pub features: Features,
 }
 
 impl Default for PpoConfig {
@@ -153,7 +153,7 @@ impl Default for PpoConfig {
             warm_start_std: None,
             value_warmup_iterations: 0,
             anchor_coef: 0.0,
-            features: String::new(),
+            features: Features::None,
         }
     }
 }
@@ -209,11 +209,6 @@ impl PpoConfig {
             }
         }
         Ok(())
-    }
-
-    /// The configured [`PpoConfig::features`].
-    pub fn features(&self) -> Result<Features> {
-        self.features.parse().map_err(|e: String| anyhow::anyhow!("invalid PPO config: {e}"))
     }
 
     fn head(&self, act_dim: usize) -> HeadConfig {
@@ -472,7 +467,7 @@ fn fresh_state(cfg: &PpoConfig, obs_dim: usize, act_dim: usize) -> Result<Traine
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let head = cfg.head(act_dim);
     head.validate()?;
-    let features = cfg.features()?;
+    let features = cfg.features;
     let mut policy = Mlp::init(&layer_sizes(obs_dim, &cfg.policy_hidden, 2 * act_dim), 0.01, &mut rng)?;
     set_log_std_bias(&mut policy, &head, cfg.init_std, act_dim);
     let value = Mlp::init(&layer_sizes(obs_dim, &cfg.value_hidden, 1), 1.0, &mut rng)?;
@@ -552,7 +547,7 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resume: bo
 /// written as at a normal end, so `--resume` loses nothing.
 pub fn train_until<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resume: bool, stop: &AtomicBool) -> Result<TrainReport> {
     // From here on observations carry the policy's input features (none: a copy).
-    let mut with_features = FeatureEnv::new(env, cfg.features()?)?;
+    let mut with_features = FeatureEnv::new(env, cfg.features)?;
     let env = &mut with_features;
     let (n, d, a) = (env.num_envs(), env.obs_dim(), env.act_dim());
     cfg.validate(n)?;

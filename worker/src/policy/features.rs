@@ -12,8 +12,10 @@
 use std::fmt;
 use std::str::FromStr;
 
-/// Which features are appended to the observation.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+/// Which features are appended to the observation. In config files and reports
+/// it is its name: `"none"` or `"push-relative-14"` (an unknown name is a parse error).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "String", into = "String")]
 pub enum Features {
     /// The observation as it is.
     #[default]
@@ -68,6 +70,19 @@ impl Features {
 impl fmt::Display for Features {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(if *self == Features::None { "none" } else { self.name() })
+    }
+}
+
+impl TryFrom<String> for Features {
+    type Error = String;
+    fn try_from(s: String) -> Result<Self, String> {
+        s.parse()
+    }
+}
+
+impl From<Features> for String {
+    fn from(f: Features) -> String {
+        f.to_string()
     }
 }
 
@@ -199,5 +214,15 @@ mod tests {
             assert_eq!(f.to_string().parse::<Features>().unwrap(), f);
         }
         assert!("push-relative".parse::<Features>().unwrap_err().contains("unknown policy features"));
+        // in config files and reports: by name, unknown names refused
+        #[derive(Debug, serde::Deserialize, serde::Serialize)]
+        struct Cfg {
+            features: Features,
+        }
+        let c: Cfg = serde_json::from_str(r#"{"features": "push-relative-14"}"#).unwrap();
+        assert_eq!(c.features, Features::PushRelative);
+        assert_eq!(serde_json::to_string(&Cfg { features: Features::None }).unwrap(), r#"{"features":"none"}"#);
+        let e = serde_json::from_str::<Cfg>(r#"{"features": "push-relative-7"}"#).unwrap_err().to_string();
+        assert!(e.contains("unknown policy features 'push-relative-7'"), "{e}");
     }
 }
