@@ -44,12 +44,17 @@ impl Features {
         }
     }
 
-    /// Name stored in the policy metadata (empty for none).
+    /// The name in config files, reports and policy metadata.
     pub fn name(self) -> &'static str {
         match self {
-            Features::None => "",
+            Features::None => "none",
             Features::PushRelative => "push-relative-14",
         }
+    }
+
+    /// True for [`Features::None`] (policy files then omit the `features` record).
+    pub fn is_none(&self) -> bool {
+        *self == Features::None
     }
 
     /// Writes each row of `obs` (`batch x obs_dim`) followed by its features into
@@ -69,7 +74,7 @@ impl Features {
 
 impl fmt::Display for Features {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(if *self == Features::None { "none" } else { self.name() })
+        f.write_str(self.name())
     }
 }
 
@@ -90,7 +95,7 @@ impl FromStr for Features {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
         match s {
-            "" | "none" => Ok(Features::None),
+            "none" => Ok(Features::None),
             "push-relative-14" => Ok(Features::PushRelative),
             other => Err(format!("unknown policy features '{other}' (known: none, push-relative-14)")),
         }

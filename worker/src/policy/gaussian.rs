@@ -237,7 +237,7 @@ impl GaussianPolicy {
             return Err(PolicyError::OutputMismatch { net_out: mlp.out_dim(), expected: 2 * head.act_dim });
         }
         let mut checksum = weights_checksum(&mlp, &normaliser, &head);
-        if features != Features::None {
+        if !features.is_none() {
             let mut h = Fnv1a(checksum);
             h.update(features.name().as_bytes());
             checksum = h.finish();

@@ -71,9 +71,9 @@ pub struct PolicyMetadata {
     pub format_version: u32,
     pub observation_layout: String,
     pub obs_dim: usize,
-    /// Input features computed from the observation ([`Features::name`]); absent: none.
-    #[serde(default, skip_serializing_if = "String::is_empty")]
-    pub features: String,
+    /// Input features computed from the observation (by [`Features::name`]); absent: none.
+    #[serde(default, skip_serializing_if = "Features::is_none")]
+    pub features: Features,
     pub act_dim: usize,
     pub layer_sizes: Vec<usize>,
     pub activation: String,
@@ -105,7 +105,7 @@ impl PolicyMetadata {
             format_version: FORMAT_VERSION,
             observation_layout: info.observation_layout.clone(),
             obs_dim: policy.obs_dim(),
-            features: policy.features().name().into(),
+            features: policy.features(),
             act_dim: head.act_dim,
             layer_sizes: policy.mlp().sizes().to_vec(),
             activation: ACTIVATION.into(),
@@ -347,14 +347,14 @@ pub fn policy_from_bytes(bytes: &[u8], path: &Path) -> Result<(GaussianPolicy, P
     if meta.activation != ACTIVATION {
         return Err(r.invalid(format!("activation '{}' is not supported (only '{ACTIVATION}')", meta.activation)));
     }
-    let features: Features = meta.features.parse().map_err(|e: String| r.invalid(e))?;
+    let features = meta.features;
     let sizes = &meta.layer_sizes;
     if sizes.len() < 2 {
         return Err(r.invalid(format!("layer sizes {sizes:?} need at least an input and an output")));
     }
     let n_in = meta.obs_dim + features.extra_dim();
     if sizes[0] != n_in {
-        let with = if features == Features::None { String::new() } else { format!(" plus {} features", features.extra_dim()) };
+        let with = if features.is_none() { String::new() } else { format!(" plus {} features", features.extra_dim()) };
         return Err(r.invalid(format!("first layer size {} does not match obs_dim {}{with}", sizes[0], meta.obs_dim)));
     }
     if sizes[sizes.len() - 1] != 2 * meta.act_dim {
@@ -502,13 +502,13 @@ mod tests {
         assert_eq!((m1, v1), (m2, v2));
         // unknown feature names and a first layer without room for the features are refused
         let bytes = policy_to_bytes(&p, &info()).unwrap();
-        let mut meta = PolicyMetadata::describe(&p, &info());
-        meta.features = "push-relative-99".into();
-        let bad = rewrite(&bytes, |_, s, v| Some((s, v)), Some(serde_json::to_string(&meta).unwrap()));
+        let mut meta = serde_json::to_value(PolicyMetadata::describe(&p, &info())).unwrap();
+        meta["features"] = "push-relative-99".into();
+        let bad = rewrite(&bytes, |_, s, v| Some((s, v)), Some(meta.to_string()));
         assert!(err_text(&bad).contains("unknown policy features 'push-relative-99'"), "{}", err_text(&bad));
         let plain_bytes = policy_to_bytes(&policy(48, 7), &info()).unwrap();
         let mut meta = PolicyMetadata::describe(&policy(48, 7), &info());
-        meta.features = f.name().into();
+        meta.features = f;
         let bad = rewrite(&plain_bytes, |_, s, v| Some((s, v)), Some(serde_json::to_string(&meta).unwrap()));
         assert_eq!(err_text(&bad), "bad.safetensors: first layer size 48 does not match obs_dim 48 plus 14 features");
         // files without features keep their metadata unchanged (no `features` key)
