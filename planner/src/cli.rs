@@ -287,7 +287,10 @@ pub fn load_policy_opt(path: Option<&Path>, required: bool) -> Result<Option<Arc
     let p = path.map(Path::to_path_buf).unwrap_or_else(default_policy_path);
     if !p.exists() {
         if required || path.is_some() {
-            anyhow::bail!("policy file {} does not exist (train one with `pgcem train` or pass --policy)", p.display());
+            anyhow::bail!(
+                "policy file {} does not exist (train one with `pgcem train` or pass --policy)",
+                p.display()
+            );
         }
         return Ok(None);
     }
@@ -306,7 +309,12 @@ pub fn cmd_episode(a: &EpisodeArgs) -> Result<()> {
     let prior = load_policy_opt(a.policy.as_deref(), needs_prior)?;
     let seed = cfg.episode.seed;
     let out = a.out.clone().unwrap_or_else(|| {
-        PathBuf::from("runs").join(format!("{}-{}-{}-s{seed}", cfg.planner.controller, object, condition.as_str()))
+        PathBuf::from("runs").join(format!(
+            "{}-{}-{}-s{seed}",
+            cfg.planner.controller,
+            object,
+            condition.as_str()
+        ))
     });
     let target_sampling = if a.near_boundary {
         TargetSampling::NearBoundary { workspace: cfg.cost_params().workspace, inside: 0.05, outside: 0.02 }
@@ -356,9 +364,9 @@ pub fn make_backend(
     prior: Option<Arc<dyn Prior>>,
 ) -> Result<Box<dyn RolloutBackend>> {
     match cfg.runtime.backend {
-        crate::config::BackendKind::InProcess => {
-            Ok(Box::new(InProcessBackend::new(nominal.clone(), prior, a.threads).map_err(|e| anyhow::anyhow!("{e}"))?))
-        }
+        crate::config::BackendKind::InProcess => Ok(Box::new(
+            InProcessBackend::new(nominal.clone(), prior, a.threads).map_err(|e| anyhow::anyhow!("{e}"))?,
+        )),
         crate::config::BackendKind::Iceoryx2 => {
             use crate::backend::ipc::{sibling_worker_exe, IpcBackend, IpcOptions};
             let options = IpcOptions {
@@ -371,7 +379,8 @@ pub fn make_backend(
             let backend = match &a.run_id {
                 // Workers started by deploy/supervise.sh under this run id.
                 Some(id) => {
-                    let run = pgcem_protocol::ipc::RunId::parse(id).map_err(|e| anyhow::anyhow!("--run-id {id}: {e}"))?;
+                    let run = pgcem_protocol::ipc::RunId::parse(id)
+                        .map_err(|e| anyhow::anyhow!("--run-id {id}: {e}"))?;
                     IpcBackend::connect(&run, d, &options)
                 }
                 // No run id: start the D workers as child processes.
@@ -406,9 +415,14 @@ fn bench_prior(path: Option<&Path>) -> Result<(Arc<dyn Prior>, String)> {
     use pgcem_worker::task::observation::OBS_DIM;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let act = pgcem_protocol::ACTION_DIM;
-    let mlp = Mlp::init(&[OBS_DIM, 64, 64, 64, 64, 2 * act], 0.01, &mut rng).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let p = pgcem_worker::policy::GaussianPolicy::new(mlp, ObsNormaliser::identity(OBS_DIM), HeadConfig::new(act))
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mlp =
+        Mlp::init(&[OBS_DIM, 64, 64, 64, 64, 2 * act], 0.01, &mut rng).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let p = pgcem_worker::policy::GaussianPolicy::new(
+        mlp,
+        ObsNormaliser::identity(OBS_DIM),
+        HeadConfig::new(act),
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok((Arc::new(p), "untrained 4x64 (same architecture)".into()))
 }
 
@@ -418,15 +432,34 @@ pub fn cmd_bench_rollout(a: &BenchRolloutArgs) -> Result<()> {
     let x0 = pgcem_worker::task::scripted::pushing_state(pm.clone());
     let cost = PlannerConfig::default().cost_params();
     let (prior, kind) = bench_prior(a.policy.as_deref())?;
-    let r = pgcem_worker::bench::bench_rollout(pm, &x0, a.n, a.horizon, a.threads, a.repeats, Some(prior.as_ref()), &cost)
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let r = pgcem_worker::bench::bench_rollout(
+        pm,
+        &x0,
+        a.n,
+        a.horizon,
+        a.threads,
+        a.repeats,
+        Some(prior.as_ref()),
+        &cost,
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
     if a.json {
         println!("{}", serde_json::to_string(&r)?);
     } else {
-        println!("rollout benchmark: N={} T={} ({} physics steps each), {} threads, median of {} repeats", r.n_samples, r.horizon, r.horizon * 4, r.threads, r.repeats);
+        println!(
+            "rollout benchmark: N={} T={} ({} physics steps each), {} threads, median of {} repeats",
+            r.n_samples,
+            r.horizon,
+            r.horizon * 4,
+            r.threads,
+            r.repeats
+        );
         println!("  raw mj_step, 1 thread      {:>12.0} steps/s", r.raw_steps_per_s_1thread);
         println!("  raw mj_step, all threads   {:>12.0} steps/s", r.raw_steps_per_s_all_cores);
-        println!("  engine, no policy          {:>12.0} steps/s   ratio {:.3}", r.engine_steps_per_s, r.ratio);
+        println!(
+            "  engine, no policy          {:>12.0} steps/s   ratio {:.3}",
+            r.engine_steps_per_s, r.ratio
+        );
         if let (Some(w), Some(rw)) = (r.engine_with_policy_steps_per_s, r.ratio_with_policy) {
             println!("  engine, with policy ({kind}) {:>8.0} steps/s   ratio {:.3}", w, rw);
         }
@@ -447,7 +480,9 @@ pub fn cmd_bench_policy(a: &BenchPolicyArgs) -> Result<()> {
     let mut phys = Vec::new();
     for _ in 0..a.repeats.max(1) {
         let t0 = std::time::Instant::now();
-        engine.rollout(&pm, &x0, &controls, a.n, 1, None, &cost, &mut out).map_err(|e| anyhow::anyhow!("{e}"))?;
+        engine
+            .rollout(&pm, &x0, &controls, a.n, 1, None, &cost, &mut out)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
         phys.push(t0.elapsed().as_secs_f64());
     }
     phys.sort_by(|x, y| x.total_cmp(y));
@@ -455,7 +490,10 @@ pub fn cmd_bench_policy(a: &BenchPolicyArgs) -> Result<()> {
     let inference_s = pgcem_worker::policy::time_inference(prior.as_ref(), a.n, a.repeats.max(1));
     let ratio = inference_s / physics_s;
     if a.json {
-        println!("{}", serde_json::json!({"n": a.n, "policy": kind, "inference_s": inference_s, "physics_s": physics_s, "ratio": ratio}));
+        println!(
+            "{}",
+            serde_json::json!({"n": a.n, "policy": kind, "inference_s": inference_s, "physics_s": physics_s, "ratio": ratio})
+        );
     } else {
         println!("policy inference ({kind}) for {} observations: {:.1} us", a.n, inference_s * 1e6);
         println!("physics of one control step for {} samples:   {:.1} us", a.n, physics_s * 1e6);
@@ -484,7 +522,8 @@ pub fn cmd_train(a: &TrainArgs) -> Result<()> {
     if a.init.is_some() {
         cfg.init_policy = a.init.clone();
     }
-    cfg.training_revision = crate::eval::runner::git(&["rev-parse", "HEAD"]).unwrap_or_else(|| cfg.training_revision.clone());
+    cfg.training_revision =
+        crate::eval::runner::git(&["rev-parse", "HEAD"]).unwrap_or_else(|| cfg.training_revision.clone());
     let pm = scene("prism")?;
     let approach = PlannerConfig::default().cost.approach_offset;
     let mut env = PushVecEnv::new(pm, a.num_envs, PushRewardConfig::default(), approach);
@@ -549,7 +588,8 @@ pub fn run_spec_episode(
         log_samples: false,
         cancel,
     };
-    let mut backend = InProcessBackend::new(nominal.clone(), prior.clone(), threads).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut backend =
+        InProcessBackend::new(nominal.clone(), prior.clone(), threads).map_err(|e| anyhow::anyhow!("{e}"))?;
     run_episode(&setup, &nominal, prior, &mut backend)
 }
 
@@ -610,7 +650,9 @@ pub fn cmd_eval(a: &EvalArgs) -> Result<()> {
         )?),
     };
     let cancel = opts.interrupt.clone();
-    let outcome = run_suite(&suite, &out, &opts, &|spec| run_spec_episode(spec, prior.clone(), threads, cancel.clone()))?;
+    let outcome = run_suite(&suite, &out, &opts, &|spec| {
+        run_spec_episode(spec, prior.clone(), threads, cancel.clone())
+    })?;
     println!(
         "suite {}: {} planned, {} already done, {} completed, {} failed, {:.0} s; episodes in {}",
         suite.name,
@@ -628,7 +670,13 @@ pub fn cmd_eval(a: &EvalArgs) -> Result<()> {
 pub fn cmd_report(a: &ReportArgs) -> Result<()> {
     let outcome = crate::eval::report::report(&a.dirs, &a.out)?;
     for s in &outcome.suites {
-        println!("{}: {} episodes ({} duplicates dropped) -> {}", s.suite, s.episodes, s.duplicates, s.dir.display());
+        println!(
+            "{}: {} episodes ({} duplicates dropped) -> {}",
+            s.suite,
+            s.episodes,
+            s.duplicates,
+            s.dir.display()
+        );
         for f in &s.files {
             println!("  {}", f.display());
         }
@@ -658,8 +706,12 @@ pub fn cmd_bench_ipc(a: &BenchIpcArgs) -> Result<()> {
 /// `pgcem scaling`.
 pub fn cmd_scaling(a: &ScalingArgs) -> Result<()> {
     let pm = scene(&a.object)?;
-    let rows = crate::scaling::scaling_study(pm, &a.object, &a.domains, &a.samples, a.horizon, a.repeats, &a.out)?;
-    println!("{:<11} {:>3} {:>5} {:>12} {:>12} {:>14}", "backend", "D", "N", "plan ms p50", "plan ms p90", "steps/s");
+    let rows =
+        crate::scaling::scaling_study(pm, &a.object, &a.domains, &a.samples, a.horizon, a.repeats, &a.out)?;
+    println!(
+        "{:<11} {:>3} {:>5} {:>12} {:>12} {:>14}",
+        "backend", "D", "N", "plan ms p50", "plan ms p90", "steps/s"
+    );
     for r in &rows {
         println!(
             "{:<11} {:>3} {:>5} {:>12.1} {:>12.1} {:>14.0}",
@@ -682,7 +734,8 @@ pub fn cmd_bc(a: &BcArgs) -> Result<()> {
     }
     let r = behaviour_clone(&cfg, &a.out)?;
     let report = a.out.with_extension("json");
-    std::fs::write(&report, serde_json::to_string_pretty(&r)? + "\n").with_context(|| format!("writing {}", report.display()))?;
+    std::fs::write(&report, serde_json::to_string_pretty(&r)? + "\n")
+        .with_context(|| format!("writing {}", report.display()))?;
     println!("policy: {}  report: {}", r.policy_path.display(), report.display());
     Ok(())
 }

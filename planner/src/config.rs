@@ -367,7 +367,10 @@ impl PlannerConfig {
             (p.sigma_min..=p.sigma_max).contains(&p.sigma_start),
             "planner.sigma_start",
             p.sigma_start,
-            &format!("must lie in [planner.sigma_min, planner.sigma_max] = [{}, {}]", p.sigma_min, p.sigma_max),
+            &format!(
+                "must lie in [planner.sigma_min, planner.sigma_max] = [{}, {}]",
+                p.sigma_min, p.sigma_max
+            ),
         )?;
         check(
             (0.0..=1.0).contains(&p.explore_fraction),
@@ -407,8 +410,18 @@ impl PlannerConfig {
         finite("constraints.x_max", k.x_max)?;
         finite("constraints.y_min", k.y_min)?;
         finite("constraints.y_max", k.y_max)?;
-        check(k.x_min < k.x_max, "constraints.x_min", k.x_min, &format!("must be below constraints.x_max ({})", k.x_max))?;
-        check(k.y_min < k.y_max, "constraints.y_min", k.y_min, &format!("must be below constraints.y_max ({})", k.y_max))?;
+        check(
+            k.x_min < k.x_max,
+            "constraints.x_min",
+            k.x_min,
+            &format!("must be below constraints.x_max ({})", k.x_max),
+        )?;
+        check(
+            k.y_min < k.y_max,
+            "constraints.y_min",
+            k.y_min,
+            &format!("must be below constraints.y_max ({})", k.y_max),
+        )?;
 
         let r = &self.randomization;
         check(
@@ -655,15 +668,24 @@ mod tests {
 
     #[test]
     fn bad_randomization_fields_are_named() {
-        assert_eq!(invalid_field(with("randomization", "domains = 0\nrisk = \"average\"")), "randomization.domains");
+        assert_eq!(
+            invalid_field(with("randomization", "domains = 0\nrisk = \"average\"")),
+            "randomization.domains"
+        );
         let too_many = format!("domains = {}\nrisk = \"average\"", MAX_DOMAINS + 1);
         assert_eq!(invalid_field(with("randomization", &too_many)), "randomization.domains");
         assert_eq!(invalid_field(with("randomization", "domains = 4")), "randomization.risk");
         assert_eq!(invalid_field(with("randomization", "cvar_beta = 1.0")), "randomization.cvar_beta");
         assert_eq!(invalid_field(with("randomization", "cvar_beta = -0.1")), "randomization.cvar_beta");
         assert_eq!(invalid_field(with("randomization", "exp_alpha = -1.0")), "randomization.exp_alpha");
-        assert_eq!(invalid_field(with("randomization", "mass_range = [2.0, 0.5]")), "randomization.mass_range");
-        assert_eq!(invalid_field(with("randomization", "friction_range = [0.0, 1.0]")), "randomization.friction_range");
+        assert_eq!(
+            invalid_field(with("randomization", "mass_range = [2.0, 0.5]")),
+            "randomization.mass_range"
+        );
+        assert_eq!(
+            invalid_field(with("randomization", "friction_range = [0.0, 1.0]")),
+            "randomization.friction_range"
+        );
         assert!(with("randomization", "domains = 4\nrisk = \"worst-case\"").is_ok());
         assert!(with("randomization", "domains = 1\nrisk = \"average\"").is_ok());
     }

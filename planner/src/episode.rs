@@ -77,10 +77,11 @@ impl Condition {
 impl std::str::FromStr for Condition {
     type Err = anyhow::Error;
     fn from_str(s: &str) -> Result<Self> {
-        Condition::ALL
-            .into_iter()
-            .find(|c| c.as_str() == s)
-            .with_context(|| format!("unknown condition '{s}' (expected nominal, light, heavy, slippery, sticky, light-slippery)"))
+        Condition::ALL.into_iter().find(|c| c.as_str() == s).with_context(|| {
+            format!(
+                "unknown condition '{s}' (expected nominal, light, heavy, slippery, sticky, light-slippery)"
+            )
+        })
     }
 }
 
@@ -134,7 +135,8 @@ pub fn run_episode(
     if controller.uses_prior() && prior.is_none() {
         bail!("controller '{}' needs a policy (--policy FILE)", cfg.planner.controller);
     }
-    let plant_model = Arc::new(nominal.with_domain(&setup.condition.params()).context("building the plant model")?);
+    let plant_model =
+        Arc::new(nominal.with_domain(&setup.condition.params()).context("building the plant model")?);
     let mut plant = PushSim::new(plant_model);
     let init = episode_init(setup.seed, &setup.target_sampling);
     plant.reset(&init);

@@ -191,7 +191,8 @@ impl McapLogger {
     /// Creates `path` (truncating it) with the given options.
     pub fn create_with(path: impl AsRef<Path>, options: LogOptions) -> Result<Self, McapLogError> {
         let path = path.as_ref().to_path_buf();
-        let file = File::create(&path).map_err(|source| McapLogError::Create { path: path.clone(), source })?;
+        let file =
+            File::create(&path).map_err(|source| McapLogError::Create { path: path.clone(), source })?;
         let write_err = |source| McapLogError::Write { path: path.clone(), source };
         let mut writer = WriteOptions::new()
             .compression(Some(Compression::Zstd))
@@ -206,13 +207,17 @@ impl McapLogger {
             let schema_id = writer.add_schema(schema_name, "jsonschema", &schema_bytes)?;
             writer.add_channel(schema_id, topic, "json", &no_metadata)
         };
-        let step = add(&mut writer, "pgcem.StepRecord", step_record_schema(), TOPIC_STEP).map_err(write_err)?;
-        let poses =
-            add(&mut writer, "foxglove.FrameTransforms", frame_transforms_schema(), TOPIC_POSES).map_err(write_err)?;
-        let summary =
-            add(&mut writer, "pgcem.EpisodeSummary", episode_summary_schema(), TOPIC_SUMMARY).map_err(write_err)?;
+        let step =
+            add(&mut writer, "pgcem.StepRecord", step_record_schema(), TOPIC_STEP).map_err(write_err)?;
+        let poses = add(&mut writer, "foxglove.FrameTransforms", frame_transforms_schema(), TOPIC_POSES)
+            .map_err(write_err)?;
+        let summary = add(&mut writer, "pgcem.EpisodeSummary", episode_summary_schema(), TOPIC_SUMMARY)
+            .map_err(write_err)?;
         let samples = if options.log_samples {
-            Some(add(&mut writer, "pgcem.SamplesRecord", samples_record_schema(), TOPIC_SAMPLES).map_err(write_err)?)
+            Some(
+                add(&mut writer, "pgcem.SamplesRecord", samples_record_schema(), TOPIC_SAMPLES)
+                    .map_err(write_err)?,
+            )
         } else {
             None
         };
@@ -249,7 +254,8 @@ impl McapLogger {
 
     /// Writes one raw sample batch (requires [`LogOptions::log_samples`]).
     pub fn log_samples(&mut self, record: &SamplesRecord<'_>) -> Result<(), McapLogError> {
-        let channel = self.channels.samples.ok_or_else(|| McapLogError::SamplesDisabled { path: self.path.clone() })?;
+        let channel =
+            self.channels.samples.ok_or_else(|| McapLogError::SamplesDisabled { path: self.path.clone() })?;
         self.write_json(channel, TOPIC_SAMPLES, sim_time_ns(record.t_s), record)
     }
 
@@ -286,9 +292,11 @@ impl McapLogger {
         log_time: u64,
         message: &T,
     ) -> Result<(), McapLogError> {
-        let writer = self.writer.as_mut().ok_or_else(|| McapLogError::Finished { path: self.path.clone() })?;
+        let writer =
+            self.writer.as_mut().ok_or_else(|| McapLogError::Finished { path: self.path.clone() })?;
         self.buf.clear();
-        serde_json::to_writer(&mut self.buf, message).map_err(|source| McapLogError::Encode { topic, source })?;
+        serde_json::to_writer(&mut self.buf, message)
+            .map_err(|source| McapLogError::Encode { topic, source })?;
         let header = MessageHeader { channel_id, sequence: self.sequence, log_time, publish_time: log_time };
         writer
             .write_to_known_channel(&header, &self.buf)

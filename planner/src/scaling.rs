@@ -62,17 +62,26 @@ fn threads_per_worker(d: usize) -> usize {
 
 fn spawn_ipc(object: &str, d: usize) -> Result<IpcBackend> {
     let args = vec!["--object".into(), object.into(), "--threads".into(), threads_per_worker(d).to_string()];
-    IpcBackend::spawn_workers(&sibling_worker_exe()?, &args, d, &IpcOptions::default()).map_err(|e| anyhow::anyhow!("{e}"))
+    IpcBackend::spawn_workers(&sibling_worker_exe()?, &args, d, &IpcOptions::default())
+        .map_err(|e| anyhow::anyhow!("{e}"))
 }
 
 /// One run of `bench-ipc`: the same batch through both backends, alternating.
-pub fn bench_ipc(pm: Arc<PushModel>, object: &str, n: usize, horizon: usize, d: usize, repeats: usize) -> Result<BenchReport> {
+pub fn bench_ipc(
+    pm: Arc<PushModel>,
+    object: &str,
+    n: usize,
+    horizon: usize,
+    d: usize,
+    repeats: usize,
+) -> Result<BenchReport> {
     let work = BenchBatch::new(pm.clone(), n, horizon, d);
     // In-process rolls the D domains one after the other on all cores; the IPC
     // workers run them side by side on cores / D threads each: the same core count.
     let mut local = InProcessBackend::new(pm, None, 0).map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut ipc = spawn_ipc(object, d)?;
-    compare_backends(&mut local, &mut ipc, repeats, fixed_plan_step(work.batch(), 1)).map_err(|e| anyhow::anyhow!("{e}"))
+    compare_backends(&mut local, &mut ipc, repeats, fixed_plan_step(work.batch(), 1))
+        .map_err(|e| anyhow::anyhow!("{e}"))
 }
 
 /// One row of the scaling study.
@@ -154,12 +163,23 @@ pub fn scaling_study(
 
 fn write_csv(rows: &[ScalingRow], path: &Path) -> Result<()> {
     let mut f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    writeln!(f, "backend,domains,n_samples,horizon,repeats,plan_ms_median,plan_ms_p90,steps_per_s,rollouts_per_s")?;
+    writeln!(
+        f,
+        "backend,domains,n_samples,horizon,repeats,plan_ms_median,plan_ms_p90,steps_per_s,rollouts_per_s"
+    )?;
     for r in rows {
         writeln!(
             f,
             "{},{},{},{},{},{:.3},{:.3},{:.0},{:.1}",
-            r.backend, r.domains, r.n_samples, r.horizon, r.repeats, r.plan_ms_median, r.plan_ms_p90, r.steps_per_s, r.rollouts_per_s
+            r.backend,
+            r.domains,
+            r.n_samples,
+            r.horizon,
+            r.repeats,
+            r.plan_ms_median,
+            r.plan_ms_p90,
+            r.steps_per_s,
+            r.rollouts_per_s
         )?;
     }
     Ok(())
@@ -181,7 +201,13 @@ fn plot(rows: &[ScalingRow], path: &Path) -> Result<()> {
         }
     }
     for (area, title, ymax, ylabel, pick) in [
-        (&left, "plan-step latency vs D", tmax, "plan step (ms, median)", (|r: &ScalingRow| r.plan_ms_median) as fn(&ScalingRow) -> f64),
+        (
+            &left,
+            "plan-step latency vs D",
+            tmax,
+            "plan step (ms, median)",
+            (|r: &ScalingRow| r.plan_ms_median) as fn(&ScalingRow) -> f64,
+        ),
         (&right, "rollout throughput vs D", smax, "physics steps / s", |r: &ScalingRow| r.steps_per_s),
     ] {
         let mut chart = ChartBuilder::on(area)
@@ -194,10 +220,15 @@ fn plot(rows: &[ScalingRow], path: &Path) -> Result<()> {
         for (i, (key, pts)) in series.iter().enumerate() {
             let color = Palette99::pick(i).to_rgba();
             chart
-                .draw_series(LineSeries::new(pts.iter().map(|r| (r.domains as f64, pick(r))), color.stroke_width(2)))?
+                .draw_series(LineSeries::new(
+                    pts.iter().map(|r| (r.domains as f64, pick(r))),
+                    color.stroke_width(2),
+                ))?
                 .label(key.clone())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2)));
-            chart.draw_series(pts.iter().map(|r| Circle::new((r.domains as f64, pick(r)), 3, color.filled())))?;
+            chart.draw_series(
+                pts.iter().map(|r| Circle::new((r.domains as f64, pick(r)), 3, color.filled())),
+            )?;
         }
         chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
     }

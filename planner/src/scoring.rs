@@ -284,7 +284,8 @@ mod tests {
     fn batch() -> impl Strategy<Value = (Vec<f64>, Vec<f64>)> {
         (1usize..64).prop_flat_map(|n| {
             let j = prop::collection::vec(prop_oneof![9 => 0.0f64..1e6, 1 => Just(INF)], n);
-            let c = prop::collection::vec(prop_oneof![3 => Just(0.0), 2 => 1e-9f64..100.0, 1 => Just(INF)], n);
+            let c =
+                prop::collection::vec(prop_oneof![3 => Just(0.0), 2 => 1e-9f64..100.0, 1 => Just(INF)], n);
             (j, c)
         })
     }

@@ -6,8 +6,8 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use pgcem_planner::mcap_log::{
-    read_topic, step_record_schema, LogOptions, McapLogger, SamplesRecord, StepRecord, TOPIC_POSES, TOPIC_SAMPLES,
-    TOPIC_STEP, TOPIC_SUMMARY,
+    read_topic, step_record_schema, LogOptions, McapLogger, SamplesRecord, StepRecord, TOPIC_POSES,
+    TOPIC_SAMPLES, TOPIC_STEP, TOPIC_SUMMARY,
 };
 use pgcem_planner::summary::EpisodeSummary;
 
@@ -73,7 +73,11 @@ fn summary() -> EpisodeSummary {
 }
 
 fn steps_of(path: &Path) -> Vec<StepRecord> {
-    read_topic(path, Some(TOPIC_STEP)).unwrap().into_iter().map(|m| serde_json::from_value(m.json).unwrap()).collect()
+    read_topic(path, Some(TOPIC_STEP))
+        .unwrap()
+        .into_iter()
+        .map(|m| serde_json::from_value(m.json).unwrap())
+        .collect()
 }
 
 #[test]

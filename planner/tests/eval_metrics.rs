@@ -1,7 +1,8 @@
 //! Evaluation statistics against hand-computed values.
 
 use pgcem_planner::eval::metrics::{
-    mean_std_band, median_iqr, quantile_sorted, success_rate, time_to_success, violation_pct, wilson_interval, Z_95,
+    mean_std_band, median_iqr, quantile_sorted, success_rate, time_to_success, violation_pct,
+    wilson_interval, Z_95,
 };
 
 fn close(a: f64, b: f64) -> bool {
@@ -113,6 +114,7 @@ fn eval_violation_pct_counts_steps_outside_the_workspace() {
     assert_eq!(violation_pct(0, 0), 0.0);
     // The table's "median % of steps" over four episodes 0, 0, 37.5, 100:
     // median (0 + 37.5) / 2 = 18.75, Q1 at h = 0.75 -> 0, Q3 at h = 2.25 -> 37.5 + 0.25 * 62.5 = 53.125.
-    let m = median_iqr(&[violation_pct(0, 8), violation_pct(8, 8), violation_pct(3, 8), violation_pct(0, 8)]).unwrap();
+    let m = median_iqr(&[violation_pct(0, 8), violation_pct(8, 8), violation_pct(3, 8), violation_pct(0, 8)])
+        .unwrap();
     assert!(close(m.median, 18.75) && close(m.q1, 0.0) && close(m.q3, 53.125), "{m:?}");
 }

@@ -86,20 +86,34 @@ fn eval_suite_files_load() {
         ("constraints", 3, 1),
     ];
     for (name, cells, groups) in expect {
-        let suite = Suite::load(suites_dir().join(format!("{name}.toml"))).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let suite =
+            Suite::load(suites_dir().join(format!("{name}.toml"))).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(suite.name, name);
         assert_eq!(suite.episodes, 100, "{name}: the paper's 100 episodes");
         assert_eq!(suite.cells.len(), cells, "{name}");
         assert_eq!(suite.groups().len(), groups, "{name}");
-        assert!(suite.planner_config.ends_with("suites/../default.toml"), "{name}: {:?}", suite.planner_config);
+        assert!(
+            suite.planner_config.ends_with("suites/../default.toml"),
+            "{name}: {:?}",
+            suite.planner_config
+        );
         // The committed experiments ran with the first cloned prior: pinned, and shipped.
         let pin = suite.policy.as_deref().unwrap_or_else(|| panic!("{name}: no policy pin"));
-        assert!(pin.ends_with("assets/policy/push_prism_bc1.safetensors") && pin.is_file(), "{name}: {pin:?}");
+        assert!(
+            pin.ends_with("assets/policy/push_prism_bc1.safetensors") && pin.is_file(),
+            "{name}: {pin:?}"
+        );
     }
     let dr = Suite::load(suites_dir().join("domain-randomization.toml")).unwrap();
     assert_eq!(
         dr.labels(),
-        ["PG-CEM", "PG-CEM DR + AVERAGE", "PG-CEM DR + CVAR", "PG-CEM DR + WORST-CASE", "PG-CEM DR + EXP-WEIGHT"]
+        [
+            "PG-CEM",
+            "PG-CEM DR + AVERAGE",
+            "PG-CEM DR + CVAR",
+            "PG-CEM DR + WORST-CASE",
+            "PG-CEM DR + EXP-WEIGHT"
+        ]
     );
     assert!(dr.cells.iter().all(|c| (c.domains == 1) == (c.risk == "nominal")));
     let constraints = Suite::load(suites_dir().join("constraints.toml")).unwrap();
@@ -114,7 +128,9 @@ fn eval_suite_expands_lists_and_rejects_bad_cells() {
     let suite = small_suite();
     assert_eq!(suite.planner_config, Path::new("/cfg/planner.toml"));
     assert_eq!(suite.policy, None, "no pin: the shipped prior");
-    let pinned = Suite::from_toml(&format!("policy = \"../p/old.safetensors\"\n{SMALL_SUITE}"), Path::new("/cfg")).unwrap();
+    let pinned =
+        Suite::from_toml(&format!("policy = \"../p/old.safetensors\"\n{SMALL_SUITE}"), Path::new("/cfg"))
+            .unwrap();
     assert_eq!(pinned.policy.as_deref(), Some(Path::new("/cfg/../p/old.safetensors")));
     let ids: Vec<&str> = suite.cells.iter().map(|c| c.id.as_str()).collect();
     assert_eq!(ids, ["policy:prism:nominal:d1:nominal", "pg-cem:prism:nominal:d1:nominal"]);
@@ -161,7 +177,8 @@ fn eval_overrides_merge_deeply() {
     let mut base: toml::Table = toml::from_str("[cem]\nn = 96\nsigma = 0.1\n[cost]\nw = [1, 2]").unwrap();
     let over: toml::Table = toml::from_str("[cem]\nsigma = 0.2\n[cost]\nw = [3]\n[new]\nk = true").unwrap();
     apply_overrides(&mut base, &over);
-    let want: toml::Table = toml::from_str("[cem]\nn = 96\nsigma = 0.2\n[cost]\nw = [3]\n[new]\nk = true").unwrap();
+    let want: toml::Table =
+        toml::from_str("[cem]\nn = 96\nsigma = 0.2\n[cost]\nw = [3]\n[new]\nk = true").unwrap();
     assert_eq!(base, want);
 }
 
@@ -223,10 +240,14 @@ fn eval_resumed_run_skips_finished_episodes() {
     assert!(run["policy"].is_null(), "no prior given");
     // The prior a run used is recorded with its checksum.
     let policy = PolicyRecord { path: "assets/policy/p.safetensors".into(), checksum: "00ff".into() };
-    run_suite(&suite, dir.path(), &RunOptions { policy: Some(policy), ..quiet(Some(4), None) }, &counting).unwrap();
+    run_suite(&suite, dir.path(), &RunOptions { policy: Some(policy), ..quiet(Some(4), None) }, &counting)
+        .unwrap();
     let run: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join(RUN_FILE)).unwrap()).unwrap();
-    assert_eq!((run["policy"]["path"].as_str(), run["policy"]["checksum"].as_str()), (Some("assets/policy/p.safetensors"), Some("00ff")));
+    assert_eq!(
+        (run["policy"]["path"].as_str(), run["policy"]["checksum"].as_str()),
+        (Some("assets/policy/p.safetensors"), Some("00ff"))
+    );
 }
 
 #[test]
@@ -295,8 +316,10 @@ fn eval_resume_refuses_another_seed() {
     let dir = tempfile::tempdir().unwrap();
     let suite = small_suite();
     run_suite(&suite, dir.path(), &quiet(Some(1), None), &|s: &EpisodeSpec| Ok(fake_episode(s))).unwrap();
-    let other = Suite::from_toml(&SMALL_SUITE.replace("seed = 1234567", "seed = 9"), Path::new("/cfg")).unwrap();
-    let err = run_suite(&other, dir.path(), &quiet(Some(1), None), &|s: &EpisodeSpec| Ok(fake_episode(s))).unwrap_err();
+    let other =
+        Suite::from_toml(&SMALL_SUITE.replace("seed = 1234567", "seed = 9"), Path::new("/cfg")).unwrap();
+    let err = run_suite(&other, dir.path(), &quiet(Some(1), None), &|s: &EpisodeSpec| Ok(fake_episode(s)))
+        .unwrap_err();
     assert!(err.to_string().contains("seed"), "{err}");
 }
 
@@ -386,7 +409,10 @@ fn eval_report_writes_tables_and_figures() {
             .to_string()
     };
     assert_eq!(row("Metric"), "| Metric | Policy | PG-CEM |");
-    assert_eq!(row("Final Pos. Err (m)"), "| Final Pos. Err (m) | 0.030 (0.020-0.040) | 0.030 (0.020-0.040) |");
+    assert_eq!(
+        row("Final Pos. Err (m)"),
+        "| Final Pos. Err (m) | 0.030 (0.020-0.040) | 0.030 (0.020-0.040) |"
+    );
     assert_eq!(row("Final Ori. Err (deg)"), "| Final Ori. Err (deg) | 6.0 (4.0-8.0) | 6.0 (4.0-8.0) |");
     assert_eq!(row("Total Cost"), "| Total Cost | 300 (200-400) | 300 (200-400) |");
     assert_eq!(row("Time (s)"), "| Time (s) | 2.00 (1.50-2.50), r=3 | 2.00 (1.50-2.50), r=3 |");
@@ -398,9 +424,9 @@ fn eval_report_writes_tables_and_figures() {
     let lines: Vec<&str> = csv.lines().collect();
     assert_eq!(lines.len(), 11);
     assert!(lines[0].starts_with("suite,cell,label,group,"));
-    assert!(
-        lines[1].starts_with("small,policy:prism:nominal:d1:nominal,Policy,all,policy,prism,nominal,1,nominal,fake,0,")
-    );
+    assert!(lines[1].starts_with(
+        "small,policy:prism:nominal:d1:nominal,Policy,all,policy,prism,nominal,1,nominal,fake,0,"
+    ));
 
     let metrics: Vec<serde_json::Value> = serde_json::from_str(&read(&out, "metrics.json")).unwrap();
     let m: CellMetrics = serde_json::from_value(metrics[1]["metrics"].clone()).unwrap();
@@ -432,7 +458,12 @@ fn eval_every_suite_cell_resolves_to_a_valid_planner_config() {
             assert_eq!(cfg.episode.duration_s, 3.0);
             if let Some(w) = suite.workspace {
                 assert_eq!(
-                    [cfg.constraints.x_min, cfg.constraints.x_max, cfg.constraints.y_min, cfg.constraints.y_max],
+                    [
+                        cfg.constraints.x_min,
+                        cfg.constraints.x_max,
+                        cfg.constraints.y_min,
+                        cfg.constraints.y_max
+                    ],
                     [w.x_min, w.x_max, w.y_min, w.y_max]
                 );
             }
@@ -452,8 +483,10 @@ overrides = { planner = { controller = "policy", n_samples = 48 }, cost = { eta 
 "#;
     let suite = Suite::from_toml(text, Path::new(".")).unwrap();
     let spec = suite.episode_spec(&suite.cells[0], 0, None);
-    let base: toml::Table =
-        toml::from_str("[planner]\ncontroller = \"pg-cem\"\nn_samples = 96\n[cost]\neta = 0.01\nw_pos = 10.0").unwrap();
+    let base: toml::Table = toml::from_str(
+        "[planner]\ncontroller = \"pg-cem\"\nn_samples = 96\n[cost]\neta = 0.01\nw_pos = 10.0",
+    )
+    .unwrap();
     let got = spec.resolve_planner_config(base);
     let want: toml::Table = toml::from_str(
         "[planner]\ncontroller = \"cem\"\nn_samples = 48\n[cost]\neta = 0.0\nw_pos = 10.0\n[randomization]\ndomains = 1\nrisk = \"nominal\"",

@@ -82,8 +82,14 @@ fn a_warm_start_with_features_trains_and_stays_a_prior_with_those_features() {
     assert!(worst < 0.05, "outputs moved by {worst}");
 
     // resuming that checkpoint without the features is refused
-    let e = format!("{:#}", train(&mut push_env(), &warm_config(Features::None), dir.path(), true).unwrap_err());
-    assert!(e.contains("checkpoint policy computes input features 'push-relative-14', this run is configured for 'none'"), "{e}");
+    let e =
+        format!("{:#}", train(&mut push_env(), &warm_config(Features::None), dir.path(), true).unwrap_err());
+    assert!(
+        e.contains(
+            "checkpoint policy computes input features 'push-relative-14', this run is configured for 'none'"
+        ),
+        "{e}"
+    );
 }
 
 /// The error of a fresh run of `cfg` on `env`.
@@ -96,7 +102,10 @@ fn refusal<E: pgcem_planner::train::VecEnv>(mut env: E, cfg: &PpoConfig) -> Stri
 fn mismatched_feature_settings_are_refused() {
     // a warm start with features into a run without them
     let e = refusal(push_env(), &warm_config(Features::None));
-    assert!(e.contains("computes input features 'push-relative-14', this run is configured for 'none'"), "{e}");
+    assert!(
+        e.contains("computes input features 'push-relative-14', this run is configured for 'none'"),
+        "{e}"
+    );
     assert!(e.contains("features = \"push-relative-14\""), "{e}");
     // an unknown feature set in a config file
     let e = toml::from_str::<PpoConfig>("features = \"push-relative-7\"").unwrap_err().to_string();
@@ -106,5 +115,8 @@ fn mismatched_feature_settings_are_refused() {
     // features that need the push observation, on the point mass
     let cfg = PpoConfig { features: Features::PushRelative, show_progress: false, ..PpoConfig::default() };
     let e = refusal(PointMass::new(32), &cfg);
-    assert!(e.contains("policy features 'push-relative-14' need a 48-D observation, the environment gives 6"), "{e}");
+    assert!(
+        e.contains("policy features 'push-relative-14' need a 48-D observation, the environment gives 6"),
+        "{e}"
+    );
 }

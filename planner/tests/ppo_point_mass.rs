@@ -2,9 +2,9 @@
 
 use pgcem_planner::train::curve::read_csv;
 use pgcem_planner::train::{train, train_until, Done, PointMass, PpoConfig, StepOut, VecEnv};
-use std::sync::atomic::{AtomicBool, Ordering};
 use pgcem_worker::policy::{load_policy, Prior};
 use rand::{Rng, SeedableRng};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 const ENVS: usize = 32;
@@ -222,7 +222,8 @@ fn value_warmup_freezes_the_warm_started_policy() {
         let b = mlp.bias_range(mlp.num_layers() - 1);
         let log_std_bias = b.start + p.act_dim()..b.end;
         let params = mlp.params();
-        let rest: Vec<f32> = params.iter().enumerate().filter(|(i, _)| !log_std_bias.contains(i)).map(|(_, v)| *v).collect();
+        let rest: Vec<f32> =
+            params.iter().enumerate().filter(|(i, _)| !log_std_bias.contains(i)).map(|(_, v)| *v).collect();
         (rest, params[log_std_bias].to_vec())
     };
     let (rest0, std0) = split(&init_policy);
@@ -233,7 +234,10 @@ fn value_warmup_freezes_the_warm_started_policy() {
     assert_ne!(rest2, rest0, "the policy never trained after the warm-up");
 
     let bad = PpoConfig { warm_start_std: Some(0.2), ..small_config(per_iter) };
-    let e = format!("{:#}", train(&mut PointMass::new(ENVS), &bad, tempfile::tempdir().unwrap().path(), false).unwrap_err());
+    let e = format!(
+        "{:#}",
+        train(&mut PointMass::new(ENVS), &bad, tempfile::tempdir().unwrap().path(), false).unwrap_err()
+    );
     assert!(e.contains("warm_start_std Some(0.2) needs a warm start"), "{e}");
 }
 
@@ -245,7 +249,8 @@ fn the_anchor_keeps_a_fine_tuned_mean_near_the_warm_start() {
     use pgcem_worker::policy::gaussian::{GaussianPolicy, PolicyScratch};
     let per_iter = (ENVS * 25) as u64;
     let first = tempfile::tempdir().unwrap();
-    let init = train(&mut PointMass::new(ENVS), &small_config(per_iter), first.path(), false).unwrap().policy_path;
+    let init =
+        train(&mut PointMass::new(ENVS), &small_config(per_iter), first.path(), false).unwrap().policy_path;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let obs: Vec<f32> = (0..64 * 6).map(|_| rng.random_range(-1.0f32..1.0)).collect();
     let means = |p: &GaussianPolicy| {
@@ -256,7 +261,12 @@ fn the_anchor_keeps_a_fine_tuned_mean_near_the_warm_start() {
     let m0 = means(&load_policy(&init).unwrap().0);
     let moved = |anchor_coef: f32| {
         let dir = tempfile::tempdir().unwrap();
-        let cfg = PpoConfig { init_policy: Some(init.clone()), anchor_coef, learning_rate: 3e-3, ..small_config(4 * per_iter) };
+        let cfg = PpoConfig {
+            init_policy: Some(init.clone()),
+            anchor_coef,
+            learning_rate: 3e-3,
+            ..small_config(4 * per_iter)
+        };
         let r = train(&mut PointMass::new(ENVS), &cfg, dir.path(), false).unwrap();
         let m = means(&load_policy(&r.policy_path).unwrap().0);
         (m.iter().zip(&m0).map(|(a, b)| (a - b).powi(2)).sum::<f32>() / m.len() as f32).sqrt()
@@ -267,6 +277,9 @@ fn the_anchor_keeps_a_fine_tuned_mean_near_the_warm_start() {
     assert!(anchored < 0.5 * free, "anchored rms change {anchored} vs free {free}");
 
     let bad = PpoConfig { anchor_coef: 1.0, ..small_config(per_iter) };
-    let e = format!("{:#}", train(&mut PointMass::new(ENVS), &bad, tempfile::tempdir().unwrap().path(), false).unwrap_err());
+    let e = format!(
+        "{:#}",
+        train(&mut PointMass::new(ENVS), &bad, tempfile::tempdir().unwrap().path(), false).unwrap_err()
+    );
     assert!(e.contains("anchor_coef 1 must be >= 0, and > 0 only with a warm start"), "{e}");
 }

@@ -6,7 +6,7 @@
 //! Sigma_pi = SIGMA_PI^2 I) to J, and reports C of Eq. (13) for a wall at
 //! `wall`: c(x) = pos - wall.
 
-use pgcem_planner::backend::{Batch, BackendError, BatchResult, DomainResult, RolloutBackend};
+use pgcem_planner::backend::{BackendError, Batch, BatchResult, DomainResult, RolloutBackend};
 use pgcem_planner::config::{ControllerKind, PlannerConfig, RiskKind, WorkerLossPolicy};
 use pgcem_planner::controller::{build_controller, Controller, PlanContext, PlanStats};
 use pgcem_protocol::{DomainParams, ACTION_DIM};
@@ -203,7 +203,8 @@ fn pg_cem_with_a_good_prior_and_small_eta_reaches_the_target() {
 /// all coordinates, mean signed u_0 - mu_pi,0 of the force coordinate).
 fn deviation_from_prior(t: &Trace) -> (f32, f32, f32) {
     let pairs = || t.actions.iter().zip(&t.priors).skip(20);
-    let devs: Vec<f32> = pairs().flat_map(|(a, p)| a.iter().zip(p).map(|(x, y)| (x - y).abs()).collect::<Vec<_>>()).collect();
+    let devs: Vec<f32> =
+        pairs().flat_map(|(a, p)| a.iter().zip(p).map(|(x, y)| (x - y).abs()).collect::<Vec<_>>()).collect();
     let max = devs.iter().copied().fold(0.0, f32::max);
     let mean = devs.iter().sum::<f32>() / devs.len() as f32;
     let force = pairs().map(|(a, p)| a[0] - p[0]).sum::<f32>() / pairs().count() as f32;
@@ -219,7 +220,10 @@ fn pg_cem_with_huge_eta_returns_the_prior_action() {
     let (max, mean, force) = deviation_from_prior(&run(&cfg, 3, &mut backend, 60).unwrap());
     // The residual mean is only the noise of 8-elite estimates (about
     // sigma / sqrt(8) per update): small, and without a drift.
-    assert!(max < 0.15 && mean < 0.035 && force.abs() < 0.03, "huge eta: max {max} mean {mean} force {force}");
+    assert!(
+        max < 0.15 && mean < 0.035 && force.abs() < 0.03,
+        "huge eta: max {max} mean {mean} force {force}"
+    );
 
     // Control: without the KL term the planner overrides the bad prior
     // (it pushes towards the target, opposite to the prior).
@@ -242,7 +246,11 @@ fn pg_ccem_keeps_elites_feasible_and_respects_the_wall() {
     for (k, s) in t.stats.iter().enumerate() {
         if s.feasible > 0 {
             steps_with_feasible += 1;
-            assert_eq!(s.elite_feasible, s.feasible.min(s.n_elites), "step {k}: an infeasible elite was chosen");
+            assert_eq!(
+                s.elite_feasible,
+                s.feasible.min(s.n_elites),
+                "step {k}: an infeasible elite was chosen"
+            );
             assert_eq!(s.best_score, s.best_cost, "step {k}: the best sample is feasible, so S = J");
         }
     }
@@ -400,8 +408,14 @@ fn diverged_samples_never_produce_nan() {
             }
             assert!(s.mean_u0.iter().all(|v| v.is_finite()));
         }
-        assert!(t.stats.iter().any(|s| s.median_cost == f64::INFINITY), "the test should produce divergences");
-        assert!(t.stats.iter().all(|s| s.domains.iter().all(|d| d.cost_mean.is_finite() || d.diverged == 96)));
+        assert!(
+            t.stats.iter().any(|s| s.median_cost == f64::INFINITY),
+            "the test should produce divergences"
+        );
+        assert!(t
+            .stats
+            .iter()
+            .all(|s| s.domains.iter().all(|d| d.cost_mean.is_finite() || d.diverged == 96)));
     }
     // Every sample diverges: the distribution is kept and actions stay finite.
     let cfg = config(ControllerKind::Cem);
@@ -443,7 +457,17 @@ fn stats_serialize_to_json() {
     let mut backend = ToyBackend::new(Toy { wall: 0.3, ..Toy::new() }, prior_pd);
     let t = run(&cfg, 1, &mut backend, 2).unwrap();
     let json = serde_json::to_string(&t.stats[1]).unwrap();
-    for key in ["mean_u0", "mean_sigma", "best_cost", "feasible", "domains", "compute_s", "worker_pid", "lost_domains", "backend_s"] {
+    for key in [
+        "mean_u0",
+        "mean_sigma",
+        "best_cost",
+        "feasible",
+        "domains",
+        "compute_s",
+        "worker_pid",
+        "lost_domains",
+        "backend_s",
+    ] {
         assert!(json.contains(key), "{key} missing in {json}");
     }
 }

@@ -390,12 +390,7 @@ pub fn check_version(theirs: u32, ours_role: &'static str, peer: &str) -> Result
     if theirs == PROTOCOL_VERSION {
         Ok(())
     } else {
-        Err(WireError::VersionMismatch {
-            ours: PROTOCOL_VERSION,
-            theirs,
-            ours_role,
-            peer: peer.to_owned(),
-        })
+        Err(WireError::VersionMismatch { ours: PROTOCOL_VERSION, theirs, ours_role, peer: peer.to_owned() })
     }
 }
 

@@ -30,7 +30,11 @@ pub const FAKE_STATE_LEN: usize = 3;
 /// The fake computation: for sample i,
 /// J_i = mass_scale * (x0[0] + sum of sample i's controls), C_i = friction_scale * i.
 /// Sleeps `delay` first to stand in for rollouts.
-pub fn fake_compute(view: &BatchView<'_>, out: &mut DomainOutput, delay: Duration) -> Result<(), ComputeError> {
+pub fn fake_compute(
+    view: &BatchView<'_>,
+    out: &mut DomainOutput,
+    delay: Duration,
+) -> Result<(), ComputeError> {
     std::thread::sleep(delay);
     let per_sample = view.horizon * ACTION_DIM;
     out.costs.clear();
@@ -75,10 +79,17 @@ pub struct BatchData {
 
 impl BatchData {
     /// A fake batch: x0 = [x0_first, 0, 0], every control of sample i equal to `value(i)`.
-    pub fn constant(x0_first: f64, n_samples: usize, horizon: usize, domains: usize, value: impl Fn(usize) -> f32) -> Self {
+    pub fn constant(
+        x0_first: f64,
+        n_samples: usize,
+        horizon: usize,
+        domains: usize,
+        value: impl Fn(usize) -> f32,
+    ) -> Self {
         let mut x0 = vec![0.0; FAKE_STATE_LEN];
         x0[0] = x0_first;
-        let samples = (0..n_samples).flat_map(|i| std::iter::repeat_n(value(i), horizon * ACTION_DIM)).collect();
+        let samples =
+            (0..n_samples).flat_map(|i| std::iter::repeat_n(value(i), horizon * ACTION_DIM)).collect();
         Self { x0, samples, n_samples, horizon, domains: test_domains(domains) }
     }
 

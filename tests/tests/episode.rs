@@ -24,11 +24,23 @@ fn bin(name: &str) -> PathBuf {
 }
 
 fn episode_args(out: &Path, duration: &str) -> Vec<String> {
-    ["--controller", "cem", "--risk", "average", "--object", "prism", "--seed", "11", "--duration", duration, "--out"]
-        .iter()
-        .map(|s| s.to_string())
-        .chain([out.display().to_string()])
-        .collect()
+    [
+        "--controller",
+        "cem",
+        "--risk",
+        "average",
+        "--object",
+        "prism",
+        "--seed",
+        "11",
+        "--duration",
+        duration,
+        "--out",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .chain([out.display().to_string()])
+    .collect()
 }
 
 fn supervise(run: &RunId, domains: &str, planner_args: &[String]) -> Command {
@@ -106,7 +118,8 @@ fn episode_with_a_killed_worker(strict: bool) -> (std::process::ExitStatus, Stri
         std::fs::write(&cfg, "[runtime]\non_worker_loss = \"stop\"\nworker_deadline_ms = 2000\n").unwrap();
         args.extend(["--config".to_string(), cfg.display().to_string()]);
     }
-    let mut child = supervise(&run, "2", &args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut child =
+        supervise(&run, "2", &args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
     let mut err = BufReader::new(child.stderr.take().unwrap());
     let mut log = String::new();
     let mut pids: Vec<u32> = Vec::new();
@@ -114,7 +127,12 @@ fn episode_with_a_killed_worker(strict: bool) -> (std::process::ExitStatus, Stri
     while err.read_line(&mut line).unwrap() > 0 {
         log.push_str(&line);
         if let Some(rest) = line.split("(pids ").nth(1) {
-            pids = rest.trim_end().trim_end_matches(')').split_whitespace().map(|p| p.parse().unwrap()).collect();
+            pids = rest
+                .trim_end()
+                .trim_end_matches(')')
+                .split_whitespace()
+                .map(|p| p.parse().unwrap())
+                .collect();
         }
         if line.contains("all iceoryx2 workers are ready") {
             break;
@@ -178,8 +196,11 @@ fn interrupted_episode(terminal_ctrl_c: bool) {
         assert!(t0.elapsed() < Duration::from_secs(120), "no plan steps logged");
         std::thread::sleep(Duration::from_millis(100));
     }
-    let (signal, target) =
-        if terminal_ctrl_c { ("-INT", format!("-{}", child.id())) } else { ("-TERM", child.id().to_string()) };
+    let (signal, target) = if terminal_ctrl_c {
+        ("-INT", format!("-{}", child.id()))
+    } else {
+        ("-TERM", child.id().to_string())
+    };
     assert!(Command::new("kill").args([signal, "--", &target]).status().unwrap().success());
     let log = std::io::read_to_string(child.stderr.take().unwrap()).unwrap();
     let status = child.wait().unwrap();

@@ -31,7 +31,13 @@ fn sigterm_stops_eval_and_writes_its_run_record() {
     // always finds it in flight (or about to start).
     let mut child = Command::new(&bin)
         .current_dir(repo())
-        .args(["eval", "--suite", "configs/suites/performance.toml", "--cells", "cem:prism:nominal:d1:nominal"])
+        .args([
+            "eval",
+            "--suite",
+            "configs/suites/performance.toml",
+            "--cells",
+            "cem:prism:nominal:d1:nominal",
+        ])
         .args(["--episodes", "2", "--jobs", "1", "--duration", "20", "--out"])
         .arg(out.path())
         .stdout(Stdio::null())
@@ -56,7 +62,8 @@ fn sigterm_stops_eval_and_writes_its_run_record() {
     assert!(stderr.contains("interrupted") && stderr.contains("resume"), "{stderr}");
 
     let run: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.path().join(RUN_FILE)).expect("run.json written")).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(out.path().join(RUN_FILE)).expect("run.json written"))
+            .unwrap();
     assert_eq!(run["interrupted"], true, "{run}");
     assert_eq!(run["completed"], 0, "{run}");
     assert_eq!(run["failed"].as_array().map(Vec::len), Some(0), "a dropped episode is no failure: {run}");

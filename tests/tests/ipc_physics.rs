@@ -96,7 +96,17 @@ fn iceoryx2_and_in_process_backends_give_identical_costs() {
     let mut ipc = IpcBackend::spawn_workers(&worker_exe(), &worker_args, domains.len(), &options).unwrap();
 
     for (step, residual) in [(0, false), (1, true)] {
-        let batch = Batch { step, iteration: 0, x0: &x0, samples: &samples, n_samples: n, horizon, residual, domains: &domains, cost };
+        let batch = Batch {
+            step,
+            iteration: 0,
+            x0: &x0,
+            samples: &samples,
+            n_samples: n,
+            horizon,
+            residual,
+            domains: &domains,
+            cost,
+        };
         let a = in_process.evaluate(&batch).unwrap();
         let b = ipc.evaluate(&batch).unwrap();
         let what = if residual { "residual batch" } else { "control batch" };
@@ -125,9 +135,20 @@ fn bench_ipc_overhead() {
     for d in [1usize, 2] {
         let domains: Vec<DomainParams> =
             (0..d).map(|k| DomainParams { mass_scale: 1.0 + 0.2 * k as f64, friction_scale: 1.0 }).collect();
-        let batch = Batch { step: 0, iteration: 0, x0: &x0, samples: &samples, n_samples: n, horizon, residual: false, domains: &domains, cost };
+        let batch = Batch {
+            step: 0,
+            iteration: 0,
+            x0: &x0,
+            samples: &samples,
+            n_samples: n,
+            horizon,
+            residual: false,
+            domains: &domains,
+            cost,
+        };
         let mut in_process = InProcessBackend::new(pm.clone(), None, threads).unwrap();
-        let args: Vec<String> = ["--object", "prism", "--threads", &threads.to_string()].iter().map(|s| s.to_string()).collect();
+        let args: Vec<String> =
+            ["--object", "prism", "--threads", &threads.to_string()].iter().map(|s| s.to_string()).collect();
         let mut ipc = IpcBackend::spawn_workers(&worker_exe(), &args, d, &IpcOptions::default()).unwrap();
         let report = compare_backends(&mut in_process, &mut ipc, 15, fixed_plan_step(batch, 1)).unwrap();
         println!("D = {d}, N = {n}, T = {horizon}, threads/domain = {threads}: {report}");

@@ -21,7 +21,13 @@ fn args(list: &[&str]) -> Vec<String> {
 }
 
 fn options(deadline_s: f64, on_worker_loss: OnWorkerLoss) -> IpcOptions {
-    IpcOptions { deadline_s, ready_timeout_s: 20.0, liveness_poll_s: 0.1, on_worker_loss, ..IpcOptions::default() }
+    IpcOptions {
+        deadline_s,
+        ready_timeout_s: 20.0,
+        liveness_poll_s: 0.1,
+        on_worker_loss,
+        ..IpcOptions::default()
+    }
 }
 
 fn sigkill(pid: u32) {
@@ -38,7 +44,8 @@ fn assert_no_run_files(run: &RunId) {
 fn batch_round_trip_gives_the_hand_computed_costs_and_cleans_up() {
     // x0[0] = 1, sample i: 2 steps x 7 controls all equal to i -> sum = 14 i.
     let data = BatchData::constant(1.0, 4, 2, 2, |i| i as f32);
-    let mut backend = IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 2, &options(5.0, OnWorkerLoss::Stop)).unwrap();
+    let mut backend =
+        IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 2, &options(5.0, OnWorkerLoss::Stop)).unwrap();
     let run = backend.run_id().clone();
     let result = backend.evaluate(&data.batch(0, 0, false)).unwrap();
     assert!(result.lost.is_empty());
@@ -66,8 +73,13 @@ fn a_late_result_is_dropped_as_stale_and_the_next_batch_is_complete() {
     let first = BatchData::constant(1.0, 3, 1, 2, |_| 1.0);
     let second = BatchData::constant(100.0, 3, 1, 2, |_| 0.0);
     let worker_args = args(&["--slow-domain", "1", "--slow-ms", "500", "--slow-batches", "1"]);
-    let mut backend =
-        IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &worker_args, 2, &options(0.25, OnWorkerLoss::Continue)).unwrap();
+    let mut backend = IpcBackend::spawn_workers(
+        Path::new(FAKE_WORKER),
+        &worker_args,
+        2,
+        &options(0.25, OnWorkerLoss::Continue),
+    )
+    .unwrap();
     let r1 = backend.evaluate(&first.batch(0, 0, false)).unwrap();
     assert_eq!(r1.lost, vec![1]);
     assert_eq!(r1.domains.len(), 1);
@@ -86,8 +98,13 @@ fn a_sigkilled_worker_is_detected_within_one_deadline_and_the_batch_completes() 
     let data = BatchData::constant(1.0, 4, 2, 2, |i| i as f32);
     let worker_args = args(&["--compute-ms", "20", "--slow-domain", "1", "--slow-ms", "600"]);
     let deadline = 3.0;
-    let mut backend =
-        IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &worker_args, 2, &options(deadline, OnWorkerLoss::Continue)).unwrap();
+    let mut backend = IpcBackend::spawn_workers(
+        Path::new(FAKE_WORKER),
+        &worker_args,
+        2,
+        &options(deadline, OnWorkerLoss::Continue),
+    )
+    .unwrap();
     let run = backend.run_id().clone();
     assert_eq!(backend.evaluate(&data.batch(0, 0, false)).unwrap().domains.len(), 2);
 
@@ -111,7 +128,11 @@ fn a_sigkilled_worker_is_detected_within_one_deadline_and_the_batch_completes() 
     let start = Instant::now();
     let r = backend.evaluate(&data.batch(2, 0, false)).unwrap();
     assert_eq!(r.lost, vec![1]);
-    assert!(start.elapsed() < Duration::from_millis(500), "waited {:?} for a known-dead worker", start.elapsed());
+    assert!(
+        start.elapsed() < Duration::from_millis(500),
+        "waited {:?} for a known-dead worker",
+        start.elapsed()
+    );
     drop(backend);
     assert_no_run_files(&run);
 }
@@ -119,7 +140,8 @@ fn a_sigkilled_worker_is_detected_within_one_deadline_and_the_batch_completes() 
 #[test]
 fn with_on_worker_loss_stop_a_dead_worker_fails_the_batch() {
     let data = BatchData::constant(1.0, 2, 1, 2, |_| 0.0);
-    let mut backend = IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 2, &options(3.0, OnWorkerLoss::Stop)).unwrap();
+    let mut backend =
+        IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 2, &options(3.0, OnWorkerLoss::Stop)).unwrap();
     backend.evaluate(&data.batch(0, 0, false)).unwrap();
     sigkill(backend.worker_pids()[0]);
     let start = Instant::now();
@@ -132,13 +154,18 @@ fn with_on_worker_loss_stop_a_dead_worker_fails_the_batch() {
     }
     assert!(start.elapsed() < Duration::from_secs(3));
     // and it keeps refusing
-    assert!(matches!(backend.evaluate(&data.batch(2, 0, false)), Err(BackendError::WorkerLost { domain: 0, .. })));
+    assert!(matches!(
+        backend.evaluate(&data.batch(2, 0, false)),
+        Err(BackendError::WorkerLost { domain: 0, .. })
+    ));
 }
 
 #[test]
 fn all_workers_lost_is_an_error() {
     let data = BatchData::constant(1.0, 2, 1, 1, |_| 0.0);
-    let mut backend = IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 1, &options(2.0, OnWorkerLoss::Continue)).unwrap();
+    let mut backend =
+        IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 1, &options(2.0, OnWorkerLoss::Continue))
+            .unwrap();
     sigkill(backend.worker_pids()[0]);
     assert!(matches!(
         backend.evaluate(&data.batch(4, 1, false)),
@@ -152,7 +179,8 @@ fn two_runs_at_once_do_not_interfere() {
         std::thread::spawn(move || {
             let data = BatchData::constant(x0, 5, 3, 1, |i| 0.5 * i as f32);
             let mut backend =
-                IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 1, &options(5.0, OnWorkerLoss::Stop)).unwrap();
+                IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 1, &options(5.0, OnWorkerLoss::Stop))
+                    .unwrap();
             for step in 0..30 {
                 let r = backend.evaluate(&data.batch(step, 0, false)).unwrap();
                 // sample i: 3 x 7 controls of 0.5 i -> sum 10.5 i; domain 0 has mass 1
@@ -181,9 +209,14 @@ fn workers_that_never_come_give_a_clear_error() {
 
 #[test]
 fn a_worker_that_exits_early_is_reported_during_the_handshake() {
-    let err = IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &args(&["--no-such-flag"]), 1, &options(1.0, OnWorkerLoss::Stop))
-        .err()
-        .expect("the worker cannot start");
+    let err = IpcBackend::spawn_workers(
+        Path::new(FAKE_WORKER),
+        &args(&["--no-such-flag"]),
+        1,
+        &options(1.0, OnWorkerLoss::Stop),
+    )
+    .err()
+    .expect("the worker cannot start");
     assert!(matches!(err, BackendError::WorkerLost { domain: 0, .. }), "{err}");
 }
 
@@ -213,7 +246,10 @@ fn the_planner_refuses_a_worker_of_another_protocol_version() {
     forger.join().unwrap();
     match err {
         BackendError::Protocol(text) => {
-            assert!(text.contains(&format!("v{}", PROTOCOL_VERSION + 1)) && text.contains("version"), "{text}")
+            assert!(
+                text.contains(&format!("v{}", PROTOCOL_VERSION + 1)) && text.contains("version"),
+                "{text}"
+            )
         }
         other => panic!("expected a protocol error, got {other}"),
     }
@@ -229,7 +265,8 @@ fn a_worker_refuses_a_planner_of_another_protocol_version_and_exits_non_zero() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let forged = PlanHeader { version: PROTOCOL_VERSION + 7, ..PlanHeader::control(PlanKind::Hello, run.as_str()) };
+    let forged =
+        PlanHeader { version: PROTOCOL_VERSION + 7, ..PlanHeader::control(PlanKind::Hello, run.as_str()) };
     // Repeat until the worker has subscribed and answered with its refusal.
     let start = Instant::now();
     let mut refusal = None;
@@ -306,7 +343,8 @@ fn sigterm_stops_a_worker_cleanly() {
     assert!(output.status.success(), "{stderr}");
     assert!(stderr.contains("exiting (termination signal)"), "{stderr}");
     // the worker removed its own resources; only the prefix's management file may remain
-    let left: Vec<_> = run_files(&run).into_iter().filter(|p| !p.to_string_lossy().contains("global_mgmt")).collect();
+    let left: Vec<_> =
+        run_files(&run).into_iter().filter(|p| !p.to_string_lossy().contains("global_mgmt")).collect();
     assert!(left.is_empty(), "{left:?}");
     pgcem_protocol::ipc::remove_run_files(&run).unwrap();
 }
@@ -331,7 +369,8 @@ fn workers_exit_by_themselves_when_their_planner_is_sigkilled() {
         .spawn()
         .unwrap();
     let mut line = String::new();
-    std::io::BufRead::read_line(&mut std::io::BufReader::new(planner.stdout.take().unwrap()), &mut line).unwrap();
+    std::io::BufRead::read_line(&mut std::io::BufReader::new(planner.stdout.take().unwrap()), &mut line)
+        .unwrap();
     assert!(line.starts_with("connected"), "{line}");
     sigkill(planner.id());
     planner.wait().unwrap();
@@ -349,7 +388,8 @@ fn workers_exit_by_themselves_when_their_planner_is_sigkilled() {
         assert!(status.success() && stderr.contains("exiting (planner is gone)"), "{status}: {stderr}");
     }
     // the workers cleaned up after the dead planner; only the prefix's management file remains
-    let left: Vec<_> = run_files(&run).into_iter().filter(|p| !p.to_string_lossy().contains("global_mgmt")).collect();
+    let left: Vec<_> =
+        run_files(&run).into_iter().filter(|p| !p.to_string_lossy().contains("global_mgmt")).collect();
     assert!(left.is_empty(), "{left:?}");
     pgcem_protocol::ipc::remove_run_files(&run).unwrap();
     assert_no_run_files(&run);

@@ -55,7 +55,11 @@ fn assert_no_run_files(run: &RunId) {
 fn a_run_ends_with_the_planners_exit_code_and_leaves_nothing_behind() {
     let bins = bin_dir(FAKE_PLANNER, FAKE_WORKER);
     let run = RunId::unique();
-    let child = supervise(bins.path(), &["--domains", "2", "--run-id", run.as_str()], &["--batches", "5", "--exit-code", "7"]);
+    let child = supervise(
+        bins.path(),
+        &["--domains", "2", "--run-id", run.as_str()],
+        &["--batches", "5", "--exit-code", "7"],
+    );
     let output = child.wait_with_output().unwrap();
     let stdout = String::from_utf8_lossy(&output.stdout);
     let stderr = String::from_utf8_lossy(&output.stderr);
@@ -64,7 +68,10 @@ fn a_run_ends_with_the_planners_exit_code_and_leaves_nothing_behind() {
     let pids = pids_after(connected, "connected");
     assert_eq!(pids.len(), 2);
     assert!(stdout.contains("done 5"), "{stdout}");
-    assert!(stderr.contains("exiting (planner finished)"), "workers should stop on the planner's shutdown: {stderr}");
+    assert!(
+        stderr.contains("exiting (planner finished)"),
+        "workers should stop on the planner's shutdown: {stderr}"
+    );
     assert_gone(&pids);
     assert_no_run_files(&run);
 }
@@ -73,8 +80,11 @@ fn a_run_ends_with_the_planners_exit_code_and_leaves_nothing_behind() {
 fn sigterm_to_the_supervisor_stops_everything() {
     let bins = bin_dir(FAKE_PLANNER, FAKE_WORKER);
     let run = RunId::unique();
-    let mut child =
-        supervise(bins.path(), &["--domains", "2", "--run-id", run.as_str()], &["--batches", "100000", "--pause-ms", "5"]);
+    let mut child = supervise(
+        bins.path(),
+        &["--domains", "2", "--run-id", run.as_str()],
+        &["--batches", "100000", "--pause-ms", "5"],
+    );
     let mut stdout = BufReader::new(child.stdout.take().unwrap());
     let mut line = String::new();
     stdout.read_line(&mut line).unwrap();
@@ -93,7 +103,9 @@ fn sigterm_to_the_supervisor_stops_everything() {
 fn a_worker_that_dies_before_it_is_ready_fails_the_run() {
     let bins = bin_dir(FAKE_PLANNER, "/bin/false");
     let run = RunId::unique();
-    let output = supervise(bins.path(), &["--domains", "1", "--run-id", run.as_str()], &[]).wait_with_output().unwrap();
+    let output = supervise(bins.path(), &["--domains", "1", "--run-id", run.as_str()], &[])
+        .wait_with_output()
+        .unwrap();
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(1), "{stderr}");
     assert!(stderr.contains("exited (status 1) before it became ready"), "{stderr}");

@@ -47,9 +47,18 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// restored first, with the state's controls and the arm's gravity load of x0
 /// applied as a constant force (so the arm stays up and the contact load is the
 /// engine's), on `threads` threads.
-fn raw_steps_per_s(pm: &PushModel, x0: &[f64], n: usize, steps: usize, threads: usize) -> Result<f64, RolloutError> {
+fn raw_steps_per_s(
+    pm: &PushModel,
+    x0: &[f64],
+    n: usize,
+    steps: usize,
+    threads: usize,
+) -> Result<f64, RolloutError> {
     use rayon::prelude::*;
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| RolloutError::Pool(e.to_string()))?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| RolloutError::Pool(e.to_string()))?;
     let t0 = Instant::now();
     pool.install(|| {
         (0..n).into_par_iter().for_each_init(
@@ -85,7 +94,8 @@ pub fn bench_rollout(
     let engine = RolloutEngine::new(threads)?;
     let threads = engine.threads();
     let steps = horizon * SUBSTEPS;
-    let controls: Vec<f32> = (0..n * horizon * ACTION_DIM).map(|k| 0.3 * ((k as f32) * 0.618).sin()).collect();
+    let controls: Vec<f32> =
+        (0..n * horizon * ACTION_DIM).map(|k| 0.3 * ((k as f32) * 0.618).sin()).collect();
     let mut out = Vec::new();
     // warm-up: page in the model and the data pool
     engine.rollout(&pm, x0, &controls, n, horizon, prior, cost, &mut out)?;

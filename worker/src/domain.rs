@@ -8,7 +8,9 @@ use pgcem_protocol::DomainParams;
 pub fn validate(params: &DomainParams) -> Result<(), MjError> {
     for (name, v) in [("mass_scale", params.mass_scale), ("friction_scale", params.friction_scale)] {
         if !(v.is_finite() && v > 0.0) {
-            return Err(MjError::Model(format!("domain parameter {name} must be a positive finite number, got {v}")));
+            return Err(MjError::Model(format!(
+                "domain parameter {name} must be a positive finite number, got {v}"
+            )));
         }
     }
     Ok(())
@@ -17,7 +19,12 @@ pub fn validate(params: &DomainParams) -> Result<(), MjError> {
 /// Returns a copy of `nominal` with the object's mass and inertia scaled by
 /// `mass_scale` and the sliding friction of its geoms by `friction_scale`,
 /// with the model's derived constants recomputed by `mj_setConst`.
-pub fn apply(nominal: &Model, object_body: usize, object_geoms: &[usize], params: &DomainParams) -> Result<Model, MjError> {
+pub fn apply(
+    nominal: &Model,
+    object_body: usize,
+    object_geoms: &[usize],
+    params: &DomainParams,
+) -> Result<Model, MjError> {
     validate(params)?;
     let mut m = nominal.try_clone()?;
     m.body_mass_mut()[object_body] *= params.mass_scale;

@@ -95,7 +95,11 @@ impl RolloutEngine {
         out: &mut Vec<SampleOutcome>,
     ) -> Result<(), RolloutError> {
         if x0.len() != pm.state_len() {
-            return Err(RolloutError::Shape(format!("x0 has {} values, the model's state has {}", x0.len(), pm.state_len())));
+            return Err(RolloutError::Shape(format!(
+                "x0 has {} values, the model's state has {}",
+                x0.len(),
+                pm.state_len()
+            )));
         }
         if samples.len() != n * horizon * ACTION_DIM {
             return Err(RolloutError::Shape(format!(
@@ -104,7 +108,10 @@ impl RolloutEngine {
             )));
         }
         if let Some(p) = prior.filter(|p| p.obs_dim() != OBS_DIM) {
-            return Err(RolloutError::Shape(format!("the prior expects {} observations, the task gives {OBS_DIM}", p.obs_dim())));
+            return Err(RolloutError::Shape(format!(
+                "the prior expects {} observations, the task gives {OBS_DIM}",
+                p.obs_dim()
+            )));
         }
         out.clear();
         out.resize(n, SampleOutcome { cost: 0.0, violation: 0.0, diverged: false });
@@ -214,7 +221,8 @@ impl ChunkRollout {
                     u[k] = (base + du[k]).clamp(-1.0, 1.0);
                 }
                 if prior.is_some() && cost.eta != 0.0 {
-                    outs[i].cost += kl_penalty(cost.eta, &du, &self.inv_var[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
+                    outs[i].cost +=
+                        kl_penalty(cost.eta, &du, &self.inv_var[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
                 }
                 if !control_step(pm, d, &u) {
                     self.alive[i] = false;

@@ -10,7 +10,10 @@ fn every_scene_compiles_with_mujoco_compile() {
     let scenes: Vec<_> = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| e.unwrap().path())
-        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("push_") && p.extension().is_some_and(|e| e == "xml"))
+        .filter(|p| {
+            p.file_name().unwrap().to_string_lossy().starts_with("push_")
+                && p.extension().is_some_and(|e| e == "xml")
+        })
         .filter(|p| !p.ends_with("push_base.xml"))
         .collect();
     assert_eq!(scenes.len(), 3, "expected the prism, cube and tblock scenes in {}", dir.display());
@@ -22,7 +25,8 @@ fn every_scene_compiles_with_mujoco_compile() {
             .arg(&mjb)
             .output()
             .expect("mujoco-compile not found: run deploy/setup.sh (libmujoco-samples)");
-        let text = String::from_utf8_lossy(&status.stdout).to_string() + &String::from_utf8_lossy(&status.stderr);
+        let text =
+            String::from_utf8_lossy(&status.stdout).to_string() + &String::from_utf8_lossy(&status.stderr);
         assert!(status.status.success() && text.contains("Done"), "{}: {text}", scene.display());
         assert!(mjb.metadata().unwrap().len() > 0);
     }

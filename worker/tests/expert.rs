@@ -72,7 +72,8 @@ enum Driver {
 fn evaluate(object: ObjectSpec, n: usize, seed: u64, driver: Driver) -> Vec<Outcome> {
     let pm = Arc::new(PushModel::load(&object).expect("scene loads"));
     let reactive = driver == Driver::Reactive;
-    let cfg = (driver != Driver::Idle).then(|| with_env_slow_down(ExpertConfig { reactive, ..ExpertConfig::for_object(&object) }));
+    let cfg = (driver != Driver::Idle)
+        .then(|| with_env_slow_down(ExpertConfig { reactive, ..ExpertConfig::for_object(&object) }));
     inits(n, seed).par_iter().map(|init| episode(&pm, init, cfg)).collect()
 }
 
@@ -100,7 +101,10 @@ fn yaw_helpers_match_hand_values() {
     let pm = Arc::new(PushModel::load(&ObjectSpec::Prism).unwrap());
     let mut sim = PushSim::new(pm);
     // target 350 deg vs object 10 deg: the short way is -20 deg
-    sim.reset(&EpisodeInit { object: [0.56, 0.0, 10f64.to_radians()], target: [0.56, 0.0, 350f64.to_radians()] });
+    sim.reset(&EpisodeInit {
+        object: [0.56, 0.0, 10f64.to_radians()],
+        target: [0.56, 0.0, 350f64.to_radians()],
+    });
     let e = yaw_error(&sim.poses()).to_degrees();
     assert!((e + 20.0).abs() < 1e-6, "yaw error {e}");
 }
@@ -109,7 +113,8 @@ fn yaw_helpers_match_hand_values() {
 fn expert_solves_most_prism_episodes_and_beats_doing_nothing() {
     let n = 20;
     let idle = summary("do nothing (prism)", &evaluate(ObjectSpec::Prism, n, 11, Driver::Idle));
-    for (label, driver) in [("expert (prism)", Driver::Expert), ("reactive expert (prism)", Driver::Reactive)] {
+    for (label, driver) in [("expert (prism)", Driver::Expert), ("reactive expert (prism)", Driver::Reactive)]
+    {
         let expert = summary(label, &evaluate(ObjectSpec::Prism, n, 11, driver));
         assert!(expert > 0.5, "{label} solved only {:.0}% of {n} episodes", 100.0 * expert);
         assert!(expert >= idle + 0.3, "{label} {expert} is not clearly better than doing nothing {idle}");

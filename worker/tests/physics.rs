@@ -7,7 +7,8 @@ use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::mujoco::{MjError, Model};
 use pgcem_worker::rollout::RolloutEngine;
 use pgcem_worker::task::cost::{
-    approach_point, constraint, is_success, kl_penalty, orientation_error, position_error, stage_cost, PoseState,
+    approach_point, constraint, is_success, kl_penalty, orientation_error, position_error, stage_cost,
+    PoseState,
 };
 use pgcem_worker::task::sampling::{yaw_quat, EpisodeInit};
 use pgcem_worker::task::scripted::{action_toward, PusherGains};
@@ -101,7 +102,8 @@ fn without_compensation_the_arm_would_fall() {
 
 #[test]
 fn a_scripted_push_moves_each_object() {
-    for (object, back) in [(ObjectSpec::Prism, 0.0755), (ObjectSpec::Cube, 0.05), (ObjectSpec::TBlock, 0.12)] {
+    for (object, back) in [(ObjectSpec::Prism, 0.0755), (ObjectSpec::Cube, 0.05), (ObjectSpec::TBlock, 0.12)]
+    {
         let mut sim = PushSim::new(model(object.clone()));
         let dx = scripted_push(&mut sim, &push_init(), back);
         assert!(dx > 0.03, "{object}: pushed only {dx} m");
@@ -194,16 +196,23 @@ fn kl_penalty_is_the_mahalanobis_form() {
 #[test]
 fn mass_and_friction_scaling_change_the_response() {
     let nominal = model(ObjectSpec::Prism);
-    let heavy = Arc::new(nominal.with_domain(&DomainParams { mass_scale: 2.0, friction_scale: 1.0 }).unwrap());
-    let slippery = Arc::new(nominal.with_domain(&DomainParams { mass_scale: 1.0, friction_scale: 0.3 }).unwrap());
+    let heavy =
+        Arc::new(nominal.with_domain(&DomainParams { mass_scale: 2.0, friction_scale: 1.0 }).unwrap());
+    let slippery =
+        Arc::new(nominal.with_domain(&DomainParams { mass_scale: 1.0, friction_scale: 0.3 }).unwrap());
     let b = nominal.object_body;
     assert!((heavy.model.body_mass()[b] - 2.0 * nominal.model.body_mass()[b]).abs() < 1e-12);
     assert!((heavy.model.body_inertia()[3 * b] - 2.0 * nominal.model.body_inertia()[3 * b]).abs() < 1e-12);
     // mj_setConst recomputed the derived subtree mass of the object's body.
     let subtree = |pm: &PushModel| unsafe { *pm.model.raw().body_subtreemass.add(b) };
-    assert!((subtree(&heavy) - 2.0 * subtree(&nominal)).abs() < 1e-9, "subtree mass not updated: mj_setConst missing");
+    assert!(
+        (subtree(&heavy) - 2.0 * subtree(&nominal)).abs() < 1e-9,
+        "subtree mass not updated: mj_setConst missing"
+    );
     let g = nominal.object_geoms[0];
-    assert!((slippery.model.geom_friction()[3 * g] - 0.3 * nominal.model.geom_friction()[3 * g]).abs() < 1e-12);
+    assert!(
+        (slippery.model.geom_friction()[3 * g] - 0.3 * nominal.model.geom_friction()[3 * g]).abs() < 1e-12
+    );
 
     // Same scripted push: a slippery object slides further after the push than a nominal
     // one; a heavy one responds differently from the nominal.
@@ -284,7 +293,8 @@ fn bad_asset_path_and_malformed_mjcf_name_the_file() {
 
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("broken.xml");
-    std::fs::write(&bad, "<mujoco><worldbody><body><geom type='box' size='0.1 0.1'></worldbody></mujoco>").unwrap();
+    std::fs::write(&bad, "<mujoco><worldbody><body><geom type='box' size='0.1 0.1'></worldbody></mujoco>")
+        .unwrap();
     let err = Model::from_xml(&bad).err().expect("must fail");
     assert!(matches!(err, MjError::Load { .. }));
     assert!(err.to_string().contains("broken.xml"), "{err}");
@@ -329,6 +339,11 @@ fn euler_stays_stable_while_the_gripper_presses_the_object() {
     }
     let p = sim.poses();
     assert!(p.grip_pos[2] > 0.1, "the gripper went through the object: z = {}", p.grip_pos[2]);
-    assert!((p.obj_pos[2] - pm.object_rest_z).abs() < 0.01, "object z {} (rest {})", p.obj_pos[2], pm.object_rest_z);
+    assert!(
+        (p.obj_pos[2] - pm.object_rest_z).abs() < 0.01,
+        "object z {} (rest {})",
+        p.obj_pos[2],
+        pm.object_rest_z
+    );
     assert!(sim.data.qvel().iter().all(|v| v.abs() < 5.0), "velocities blew up: {:?}", sim.data.qvel());
 }

@@ -48,7 +48,10 @@ const SHIPPED: [&str; 3] = ["push_prism", "push_prism_bc1", "push_prism_bc2"];
 
 #[test]
 fn the_shipped_policy_is_the_default_prior() {
-    assert_eq!(default_policy_path(), assets_dir().join("policy").join(format!("{}.safetensors", SHIPPED[0])));
+    assert_eq!(
+        default_policy_path(),
+        assets_dir().join("policy").join(format!("{}.safetensors", SHIPPED[0]))
+    );
 }
 
 #[test]
@@ -73,7 +76,10 @@ fn the_shipped_policies_reproduce_their_recorded_outputs() {
             std::fs::write(&reference, serde_json::to_string_pretty(&got).unwrap()).unwrap();
         }
         let want: Reference = serde_json::from_str(&std::fs::read_to_string(&reference).unwrap()).unwrap();
-        assert_eq!(got.checksum, want.checksum, "{name}: the shipped weights changed: re-record the reference");
+        assert_eq!(
+            got.checksum, want.checksum,
+            "{name}: the shipped weights changed: re-record the reference"
+        );
         assert_eq!(got.obs, want.obs, "the observation layout changed");
         assert_eq!(got.mean, want.mean, "{name}");
         assert_eq!(got.inv_var, want.inv_var, "{name}");

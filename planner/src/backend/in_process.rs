@@ -11,7 +11,7 @@ use pgcem_worker::policy::Prior;
 use pgcem_worker::rollout::RolloutEngine;
 use pgcem_worker::task::PushModel;
 
-use super::{Batch, BackendError, BatchResult, DomainResult, RolloutBackend};
+use super::{BackendError, Batch, BatchResult, DomainResult, RolloutBackend};
 
 /// Rollouts in this process, on the engine's own thread pool.
 pub struct InProcessBackend {
@@ -21,9 +21,16 @@ pub struct InProcessBackend {
 
 impl InProcessBackend {
     /// `threads` = 0 uses every core. `prior` is required for residual batches.
-    pub fn new(nominal: Arc<PushModel>, prior: Option<Arc<dyn Prior>>, threads: usize) -> Result<Self, BackendError> {
+    pub fn new(
+        nominal: Arc<PushModel>,
+        prior: Option<Arc<dyn Prior>>,
+        threads: usize,
+    ) -> Result<Self, BackendError> {
         let engine = RolloutEngine::new(threads).map_err(|e| BackendError::Other(e.to_string()))?;
-        Ok(InProcessBackend { rollouts: DomainRollouts::from_parts(nominal, prior, engine), out: DomainOutput::default() })
+        Ok(InProcessBackend {
+            rollouts: DomainRollouts::from_parts(nominal, prior, engine),
+            out: DomainOutput::default(),
+        })
     }
 }
 

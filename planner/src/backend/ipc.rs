@@ -47,7 +47,7 @@ use std::time::Duration;
 
 use pgcem_protocol::ipc::{quiet_iceoryx2_logs, remove_run_files, IceoryxPlanner};
 
-use crate::backend::{Batch, BatchResult, BackendError, RolloutBackend};
+use crate::backend::{BackendError, Batch, BatchResult, RolloutBackend};
 use spawn::Children;
 
 /// What to do when a worker is lost: the config's `runtime.on_worker_loss`.
@@ -88,7 +88,8 @@ impl Default for IpcOptions {
 
 fn positive_seconds(name: &str, value: f64) -> Result<Duration, BackendError> {
     if value > 0.0 {
-        Duration::try_from_secs_f64(value).map_err(|_| BackendError::Other(format!("ipc.{name} = {value} is not a usable duration")))
+        Duration::try_from_secs_f64(value)
+            .map_err(|_| BackendError::Other(format!("ipc.{name} = {value} is not a usable duration")))
     } else {
         Err(BackendError::Other(format!("ipc.{name} must be > 0 seconds, got {value}")))
     }
@@ -121,7 +122,8 @@ pub struct IpcBackend {
 /// `pgcem-worker` next to the running executable (where cargo puts both), for
 /// [`IpcBackend::spawn_workers`].
 pub fn sibling_worker_exe() -> Result<std::path::PathBuf, BackendError> {
-    let exe = std::env::current_exe().map_err(|e| BackendError::Other(format!("cannot locate the running executable: {e}")))?;
+    let exe = std::env::current_exe()
+        .map_err(|e| BackendError::Other(format!("cannot locate the running executable: {e}")))?;
     let worker = exe.with_file_name("pgcem-worker");
     if worker.is_file() {
         Ok(worker)
@@ -148,7 +150,8 @@ impl IpcBackend {
         let gather = options.gather_options()?;
         let ready_timeout = positive_seconds("ready_timeout_s", options.ready_timeout_s)?;
         let transport = open_planner(run)?;
-        let inner = DistributedBackend::connect(transport, run.as_str(), domains, gather, ready_timeout, || Ok(()))?;
+        let inner =
+            DistributedBackend::connect(transport, run.as_str(), domains, gather, ready_timeout, || Ok(()))?;
         Ok(Self { inner: Some(inner), run: run.clone(), children: Children::none() })
     }
 
@@ -167,9 +170,10 @@ impl IpcBackend {
         let run = RunId::unique();
         let transport = open_planner(&run)?;
         let mut children = Children::spawn(worker_exe, worker_args, &run, domains, grace)?;
-        let connected = DistributedBackend::connect(transport, run.as_str(), domains, gather, ready_timeout, || {
-            children.check_alive()
-        });
+        let connected =
+            DistributedBackend::connect(transport, run.as_str(), domains, gather, ready_timeout, || {
+                children.check_alive()
+            });
         match connected {
             Ok(inner) => Ok(Self { inner: Some(inner), run, children }),
             Err(e) => {

@@ -6,8 +6,8 @@
 
 use pgcem_protocol::ACTION_DIM;
 
-use super::sampling::{SamplingController, SearchSpace};
 use super::clip_action;
+use super::sampling::{SamplingController, SearchSpace};
 use crate::config::{ControllerKind, PlannerConfig};
 
 /// A CEM controller from `cfg` (ranked by J, or by Eq. (14) when

@@ -80,7 +80,13 @@ impl DiagonalGaussian {
     /// Draws one sequence into `out` (length [`Self::len`]): mean + std * z, with
     /// every std replaced by `explore_sigma` when given, each value clipped to
     /// [-limit, limit].
-    pub fn sample_into<R: Rng + ?Sized>(&self, rng: &mut R, explore_sigma: Option<f64>, limit: f64, out: &mut [f32]) {
+    pub fn sample_into<R: Rng + ?Sized>(
+        &self,
+        rng: &mut R,
+        explore_sigma: Option<f64>,
+        limit: f64,
+        out: &mut [f32],
+    ) {
         for ((o, &m), &s) in out.iter_mut().zip(&self.mean).zip(&self.std) {
             let z: f64 = rng.sample(StandardNormal);
             let sigma = explore_sigma.unwrap_or(s);

@@ -110,7 +110,11 @@ pub trait Controller: Send {
     /// Chooses the action for `ctx`, running its rollouts on `backend`.
     /// Fails when the backend fails, when a worker is lost under
     /// `on_worker_loss = "stop"`, or when a needed prior action is missing.
-    fn plan(&mut self, ctx: &PlanContext<'_>, backend: &mut dyn RolloutBackend) -> Result<PlanOutput, BackendError>;
+    fn plan(
+        &mut self,
+        ctx: &PlanContext<'_>,
+        backend: &mut dyn RolloutBackend,
+    ) -> Result<PlanOutput, BackendError>;
 
     /// Forgets everything learnt (mean, sigma, warm start) and reseeds: call it
     /// at the start of each episode.

@@ -7,8 +7,8 @@
 
 use pgcem_protocol::ACTION_DIM;
 
-use super::sampling::{SamplingController, SearchSpace};
 use super::clip_action;
+use super::sampling::{SamplingController, SearchSpace};
 use crate::config::PlannerConfig;
 
 /// A `pg-cem` or `pg-ccem` controller from `cfg` (the kind is `cfg.planner.controller`;

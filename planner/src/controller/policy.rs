@@ -17,7 +17,11 @@ impl Controller for PolicyController {
         true
     }
 
-    fn plan(&mut self, ctx: &PlanContext<'_>, _backend: &mut dyn RolloutBackend) -> Result<PlanOutput, BackendError> {
+    fn plan(
+        &mut self,
+        ctx: &PlanContext<'_>,
+        _backend: &mut dyn RolloutBackend,
+    ) -> Result<PlanOutput, BackendError> {
         let prior = ctx.prior_action.ok_or_else(|| missing_prior(ControllerKind::Policy))?;
         Ok(PlanOutput { action: clip_action(prior.map(f64::from)), stats: PlanStats::default() })
     }

@@ -25,7 +25,7 @@ use pgcem_protocol::{CostParams, DomainParams, ACTION_DIM, MAX_DOMAINS};
 
 use super::gaussian::{DiagonalGaussian, TailFill};
 use super::{missing_prior, Controller, DomainStats, PlanContext, PlanOutput, PlanStats};
-use crate::backend::{Batch, BackendError, BatchResult, RolloutBackend};
+use crate::backend::{BackendError, Batch, BatchResult, RolloutBackend};
 use crate::config::{ControllerKind, PlannerConfig, RandomizationSection, WorkerLossPolicy};
 use crate::randomization::{stream_rng, DomainSampler, RngStream};
 use crate::risk::RiskAggregator;
@@ -177,7 +177,13 @@ impl SamplingController {
     }
 
     /// Records lost domains; under `on_worker_loss = "stop"` a loss is an error.
-    fn check_result(&self, result: &BatchResult, step: u64, iteration: u32, lost: &mut Vec<usize>) -> Result<(), BackendError> {
+    fn check_result(
+        &self,
+        result: &BatchResult,
+        step: u64,
+        iteration: u32,
+        lost: &mut Vec<usize>,
+    ) -> Result<(), BackendError> {
         if let Some(&d) = result.lost.first() {
             if self.on_worker_loss == WorkerLossPolicy::Stop {
                 return Err(BackendError::WorkerLost {
@@ -218,7 +224,11 @@ impl SamplingController {
                 DomainStats {
                     domain: r.domain,
                     params: self.domains[r.domain],
-                    cost_mean: if n_finite == 0 { f64::INFINITY } else { finite().sum::<f64>() / n_finite as f64 },
+                    cost_mean: if n_finite == 0 {
+                        f64::INFINITY
+                    } else {
+                        finite().sum::<f64>() / n_finite as f64
+                    },
                     cost_min: r.costs.iter().copied().filter(|v| !v.is_nan()).fold(f64::INFINITY, f64::min),
                     diverged: r.diverged,
                     compute_s: 0.0,
@@ -238,13 +248,18 @@ impl Controller for SamplingController {
         self.space.is_residual()
     }
 
-    fn plan(&mut self, ctx: &PlanContext<'_>, backend: &mut dyn RolloutBackend) -> Result<PlanOutput, BackendError> {
+    fn plan(
+        &mut self,
+        ctx: &PlanContext<'_>,
+        backend: &mut dyn RolloutBackend,
+    ) -> Result<PlanOutput, BackendError> {
         let prior = match self.space {
             SearchSpace::Residual { .. } => Some(ctx.prior_action.ok_or_else(|| missing_prior(self.kind))?),
             SearchSpace::Raw => None,
         };
         self.warm_start(ctx.step);
-        let mut stats = PlanStats { n_samples: self.n_samples, n_elites: self.n_elites, ..PlanStats::default() };
+        let mut stats =
+            PlanStats { n_samples: self.n_samples, n_elites: self.n_elites, ..PlanStats::default() };
         let mut compute_s = [0.0f64; MAX_DOMAINS];
         for iteration in 0..self.iterations {
             self.draw_samples(ctx.step, iteration);

@@ -113,10 +113,16 @@ pub struct TimeToSuccess {
 /// Time-to-success statistics of one cell; `None` entries never reached success.
 pub fn time_to_success(times: &[Option<f64>]) -> TimeToSuccess {
     let reached: Vec<f64> = times.iter().flatten().copied().filter(|t| !t.is_nan()).collect();
-    let mut censored: Vec<f64> = times.iter().map(|t| t.filter(|t| !t.is_nan()).unwrap_or(f64::INFINITY)).collect();
+    let mut censored: Vec<f64> =
+        times.iter().map(|t| t.filter(|t| !t.is_nan()).unwrap_or(f64::INFINITY)).collect();
     censored.sort_by(f64::total_cmp);
     let censored_median = quantile_sorted(&censored, 0.5).filter(|m| m.is_finite());
-    TimeToSuccess { reached: reached.len(), n: times.len(), reached_stats: median_iqr(&reached), censored_median }
+    TimeToSuccess {
+        reached: reached.len(),
+        n: times.len(),
+        reached_stats: median_iqr(&reached),
+        censored_median,
+    }
 }
 
 /// Table VI's constraint violation of one episode: the percentage of its control steps
@@ -179,7 +185,8 @@ pub struct CellMetrics {
 impl CellMetrics {
     /// Aggregates the episodes of one cell.
     pub fn from_episodes(episodes: &[&EpisodeSummary]) -> Self {
-        let column = |f: fn(&EpisodeSummary) -> f64| median_iqr(&episodes.iter().map(|e| f(e)).collect::<Vec<_>>());
+        let column =
+            |f: fn(&EpisodeSummary) -> f64| median_iqr(&episodes.iter().map(|e| f(e)).collect::<Vec<_>>());
         let times: Vec<Option<f64>> = episodes.iter().map(|e| e.time_to_success_s).collect();
         let successes = episodes.iter().filter(|e| e.success).count();
         CellMetrics {

@@ -80,7 +80,12 @@ pub struct BarSeries {
 }
 
 /// Grouped success-rate bars (%) with Wilson 95% whiskers (Figs. 4-6).
-pub fn success_bars(path: &Path, title: &str, groups: &[String], series: &[BarSeries]) -> Result<(), PlotError> {
+pub fn success_bars(
+    path: &Path,
+    title: &str,
+    groups: &[String],
+    series: &[BarSeries],
+) -> Result<(), PlotError> {
     check_fonts(path)?;
     let e = draw_err(path);
     let width = (240 + 110 * groups.len() * series.len().max(1)).clamp(640, 1800) as u32;
@@ -96,7 +101,10 @@ pub fn success_bars(path: &Path, title: &str, groups: &[String], series: &[BarSe
         .x_label_area_size(36)
         .y_label_area_size(56)
         // Head room above 100% for the value labels and the legend.
-        .build_cartesian_2d((0..n_groups * UNITS).with_key_points(centres), 0f64..(115.0 + 9.0 * series.len() as f64))
+        .build_cartesian_2d(
+            (0..n_groups * UNITS).with_key_points(centres),
+            0f64..(115.0 + 9.0 * series.len() as f64),
+        )
         .map_err(&e)?;
     chart
         .configure_mesh()
@@ -115,7 +123,10 @@ pub fn success_bars(path: &Path, title: &str, groups: &[String], series: &[BarSe
         let bars = ser.values.iter().enumerate().filter_map(|(g, v)| v.map(|v| (g, v)));
         chart
             .draw_series(bars.clone().map(|(g, v)| {
-                Rectangle::new([(left(g) + slot / 20, 0.0), (left(g) + slot - slot / 20, 100.0 * v.rate)], c.filled())
+                Rectangle::new(
+                    [(left(g) + slot / 20, 0.0), (left(g) + slot - slot / 20, 100.0 * v.rate)],
+                    c.filled(),
+                )
             }))
             .map_err(&e)?
             .label(ser.label.as_str())
@@ -133,7 +144,9 @@ pub fn success_bars(path: &Path, title: &str, groups: &[String], series: &[BarSe
                 .draw_series(whisker.into_iter().map(|pts| PathElement::new(pts, BLACK.stroke_width(1))))
                 .map_err(&e)?;
             // The rate, and under it the episode count it rests on.
-            let style = |size| ("sans-serif", size).into_font().color(&BLACK).pos(Pos::new(HPos::Center, VPos::Bottom));
+            let style = |size| {
+                ("sans-serif", size).into_font().color(&BLACK).pos(Pos::new(HPos::Center, VPos::Bottom))
+            };
             let labels = [
                 Text::new(format!("n={}", v.n), (mid, hi + 1.0), style(11)),
                 Text::new(format!("{:.0}", 100.0 * v.rate), (mid, hi + 6.0), style(12)),
@@ -172,7 +185,8 @@ pub fn error_traces(path: &Path, title: &str, series: &[TraceSeries]) -> Result<
         ("(b) Orientation error", "Orientation error [deg]", |s| &s.ori),
     ];
     for (area, (caption, y_desc, band_of)) in panels.iter().zip(panel_specs) {
-        let t_max = series.iter().map(|s| s.dt_s * s.pos.mean.len().saturating_sub(1) as f64).fold(0.0, f64::max);
+        let t_max =
+            series.iter().map(|s| s.dt_s * s.pos.mean.len().saturating_sub(1) as f64).fold(0.0, f64::max);
         let y_max = series
             .iter()
             .flat_map(|s| {
@@ -194,10 +208,13 @@ pub fn error_traces(path: &Path, title: &str, series: &[TraceSeries]) -> Result<
             let band = band_of(ser);
             let t = |i: usize| i as f64 * ser.dt_s;
             let upper = band.mean.iter().zip(&band.std).enumerate().map(|(i, (m, sd))| (t(i), m + sd));
-            let lower = band.mean.iter().zip(&band.std).enumerate().map(|(i, (m, sd))| (t(i), (m - sd).max(0.0)));
+            let lower =
+                band.mean.iter().zip(&band.std).enumerate().map(|(i, (m, sd))| (t(i), (m - sd).max(0.0)));
             let mut outline: Vec<(f64, f64)> = upper.collect();
             outline.extend(lower.collect::<Vec<_>>().into_iter().rev());
-            chart.draw_series(std::iter::once(Polygon::new(outline, colour(s).mix(0.18).filled()))).map_err(&e)?;
+            chart
+                .draw_series(std::iter::once(Polygon::new(outline, colour(s).mix(0.18).filled())))
+                .map_err(&e)?;
         }
         for (s, ser) in series.iter().enumerate() {
             let c = colour(s);
@@ -225,7 +242,8 @@ pub fn workspace_plot(
     check_fonts(path)?;
     let e = draw_err(path);
     let points = initial.iter().chain(targets).filter(|p| p[0].is_finite() && p[1].is_finite());
-    let (mut x0, mut x1, mut y0, mut y1) = (workspace.x_min, workspace.x_max, workspace.y_min, workspace.y_max);
+    let (mut x0, mut x1, mut y0, mut y1) =
+        (workspace.x_min, workspace.x_max, workspace.y_min, workspace.y_max);
     for p in points {
         x0 = x0.min(p[0]);
         x1 = x1.max(p[0]);
@@ -272,10 +290,9 @@ pub fn workspace_plot(
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], blue.stroke_width(3)));
     chart
         .draw_series(
-            initial
-                .iter()
-                .zip(targets)
-                .map(|(a, b)| PathElement::new(vec![(a[0], a[1]), (b[0], b[1])], grey.mix(0.25).stroke_width(1))),
+            initial.iter().zip(targets).map(|(a, b)| {
+                PathElement::new(vec![(a[0], a[1]), (b[0], b[1])], grey.mix(0.25).stroke_width(1))
+            }),
         )
         .map_err(&e)?;
     chart

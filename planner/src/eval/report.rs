@@ -63,8 +63,8 @@ pub fn report(dirs: &[PathBuf], out_dir: &Path) -> anyhow::Result<ReportOutcome>
         let suite_path = dir.join(SUITE_FILE);
         let text = std::fs::read_to_string(&suite_path)
             .with_context(|| format!("{} is not a suite run folder (no {SUITE_FILE})", dir.display()))?;
-        let suite: Suite =
-            serde_json::from_str(&text).with_context(|| format!("{} is not a suite", suite_path.display()))?;
+        let suite: Suite = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not a suite", suite_path.display()))?;
         let (records, _) = read_records(&dir.join(EPISODES_FILE))?;
         match suites.get_mut(&suite.name) {
             Some((known, all)) => {
@@ -122,11 +122,13 @@ fn suite_report(suite: &Suite, records: Vec<EpisodeRecord>, dir: &Path) -> anyho
     let groups = groups_with_episodes(suite, &metrics);
     let mut files = Vec::new();
     let md = dir.join("report.md");
-    std::fs::write(&md, markdown(suite, &groups, &metrics)).with_context(|| format!("cannot write {}", md.display()))?;
+    std::fs::write(&md, markdown(suite, &groups, &metrics))
+        .with_context(|| format!("cannot write {}", md.display()))?;
     files.push(md);
 
     let csv = dir.join("episodes.csv");
-    std::fs::write(&csv, episodes_csv(suite, &kept)).with_context(|| format!("cannot write {}", csv.display()))?;
+    std::fs::write(&csv, episodes_csv(suite, &kept))
+        .with_context(|| format!("cannot write {}", csv.display()))?;
     files.push(csv);
 
     let json = dir.join("episodes.json");
@@ -159,12 +161,20 @@ fn suite_report(suite: &Suite, records: Vec<EpisodeRecord>, dir: &Path) -> anyho
                     .iter()
                     .map(|label| BarSeries {
                         label: label.clone(),
-                        values: groups.iter().map(|g| cell_at(g, label).and_then(|i| metrics[i].success)).collect(),
+                        values: groups
+                            .iter()
+                            .map(|g| cell_at(g, label).and_then(|i| metrics[i].success))
+                            .collect(),
                     })
                     .collect();
                 let names: Vec<String> = groups.iter().map(|g| group_title(suite, g)).collect();
                 let path = dir.join("success_rate.png");
-                plots::success_bars(&path, &format!("{}: success rate, Wilson 95% CI", suite.name), &names, &series)?;
+                plots::success_bars(
+                    &path,
+                    &format!("{}: success rate, Wilson 95% CI", suite.name),
+                    &names,
+                    &series,
+                )?;
                 files.push(path);
             }
             PlotKind::ErrorTraces => {
@@ -177,14 +187,18 @@ fn suite_report(suite: &Suite, records: Vec<EpisodeRecord>, dir: &Path) -> anyho
                     if series.is_empty() {
                         continue;
                     }
-                    let path = dir.join(format!("error_traces_{}.png", file_stem(&group_title(suite, group))));
-                    let title = format!("{} / {}: mean error, 1-sigma band", suite.name, group_title(suite, group));
+                    let path =
+                        dir.join(format!("error_traces_{}.png", file_stem(&group_title(suite, group))));
+                    let title =
+                        format!("{} / {}: mean error, 1-sigma band", suite.name, group_title(suite, group));
                     plots::error_traces(&path, &title, &series)?;
                     files.push(path);
                 }
             }
             PlotKind::Workspace => {
-                let Some(workspace) = &suite.workspace else { bail!("suite {} has no workspace to plot", suite.name) };
+                let Some(workspace) = &suite.workspace else {
+                    bail!("suite {} has no workspace to plot", suite.name)
+                };
                 // Poses depend on the episode only, so take each episode once.
                 let mut episodes = HashSet::new();
                 let (mut initial, mut targets) = (Vec::new(), Vec::new());
@@ -206,7 +220,13 @@ fn suite_report(suite: &Suite, records: Vec<EpisodeRecord>, dir: &Path) -> anyho
             }
         }
     }
-    Ok(SuiteReport { suite: suite.name.clone(), dir: dir.to_path_buf(), episodes: kept.len(), duplicates, files })
+    Ok(SuiteReport {
+        suite: suite.name.clone(),
+        dir: dir.to_path_buf(),
+        episodes: kept.len(),
+        duplicates,
+        files,
+    })
 }
 
 fn trace_series(cell: &Cell, records: &[&EpisodeRecord]) -> Option<TraceSeries> {
@@ -229,7 +249,13 @@ fn groups_with_episodes(suite: &Suite, metrics: &[CellMetrics]) -> Vec<String> {
     let all = suite.groups();
     let run: Vec<String> = all
         .iter()
-        .filter(|g| suite.cells.iter().zip(metrics).any(|(c, m)| c.group(suite.report.group_by) == g.as_str() && m.n > 0))
+        .filter(|g| {
+            suite
+                .cells
+                .iter()
+                .zip(metrics)
+                .any(|(c, m)| c.group(suite.report.group_by) == g.as_str() && m.n > 0)
+        })
         .cloned()
         .collect();
     if run.is_empty() {
@@ -286,8 +312,9 @@ fn markdown(suite: &Suite, groups: &[String], metrics: &[CellMetrics]) -> String
         let _ = writeln!(out, "\nNo episodes yet (not reported): {}.", missing.join(", "));
     }
     for group in groups {
-        let cells: Vec<usize> =
-            (0..suite.cells.len()).filter(|&i| suite.cells[i].group(suite.report.group_by) == group).collect();
+        let cells: Vec<usize> = (0..suite.cells.len())
+            .filter(|&i| suite.cells[i].group(suite.report.group_by) == group)
+            .collect();
         let _ = writeln!(out, "\n## {}\n", group_title(suite, group));
         let mut row = |name: &str, cell: &dyn Fn(usize) -> String| {
             let _ = write!(out, "| {name} |");

@@ -195,7 +195,8 @@ pub fn run_suite(
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    std::fs::create_dir_all(out_dir).with_context(|| format!("cannot create output folder {}", out_dir.display()))?;
+    std::fs::create_dir_all(out_dir)
+        .with_context(|| format!("cannot create output folder {}", out_dir.display()))?;
     write_suite_json(suite, out_dir)?;
 
     let episodes_path = out_dir.join(EPISODES_FILE);
@@ -217,8 +218,11 @@ pub fn run_suite(
     }
     let skipped = planned - work.len();
 
-    let jobs =
-        if opts.jobs == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { opts.jobs };
+    let jobs = if opts.jobs == 0 {
+        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    } else {
+        opts.jobs
+    };
     let jobs = jobs.min(work.len()).max(1);
     let progress = progress_bar(work.len() as u64, opts.progress);
     let out = Mutex::new(
@@ -442,7 +446,8 @@ fn append_record(out: &Mutex<File>, record: &EpisodeRecord) -> anyhow::Result<()
 fn write_suite_json(suite: &Suite, out_dir: &Path) -> anyhow::Result<()> {
     let path = out_dir.join(SUITE_FILE);
     if let Ok(text) = std::fs::read_to_string(&path) {
-        let old: Suite = serde_json::from_str(&text).with_context(|| format!("{} is not a suite", path.display()))?;
+        let old: Suite =
+            serde_json::from_str(&text).with_context(|| format!("{} is not a suite", path.display()))?;
         if old.name != suite.name || old.seed != suite.seed {
             bail!(
                 "{} holds suite {:?} with seed {}, not {:?} with seed {}: use another output folder",

@@ -200,7 +200,8 @@ impl EpisodeSpec {
     /// [`EpisodeSpec::seed`] to the episode directly.
     pub fn planner_config_toml(&self) -> Result<String, SuiteError> {
         let path = &self.planner_config;
-        let text = std::fs::read_to_string(path).map_err(|source| SuiteError::Read { path: path.clone(), source })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| SuiteError::Read { path: path.clone(), source })?;
         let base: toml::Table =
             toml::from_str(&text).map_err(|source| SuiteError::Parse { path: path.clone(), source })?;
         Ok(self.resolve_planner_config(base).to_string())
@@ -210,7 +211,8 @@ impl EpisodeSpec {
     pub fn resolve_planner_config(&self, mut config: toml::Table) -> toml::Table {
         apply_overrides(&mut config, &self.overrides);
         let mut set = |section: &str, key: &str, value: toml::Value| {
-            let entry = config.entry(section.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+            let entry =
+                config.entry(section.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
             if !entry.is_table() {
                 *entry = toml::Value::Table(toml::Table::new());
             }
@@ -293,7 +295,8 @@ impl Suite {
     /// Reads and validates a suite file.
     pub fn load(path: impl AsRef<Path>) -> Result<Suite, SuiteError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|source| SuiteError::Read { path: path.into(), source })?;
+        let text =
+            std::fs::read_to_string(path).map_err(|source| SuiteError::Read { path: path.into(), source })?;
         let base = path.parent().unwrap_or(Path::new("."));
         Suite::from_toml(&text, base).map_err(|e| match e {
             SuiteError::Parse { source, .. } => SuiteError::Parse { path: path.into(), source },
@@ -303,10 +306,12 @@ impl Suite {
 
     /// Parses suite text; a relative `planner_config` is taken relative to `base_dir`.
     pub fn from_toml(text: &str, base_dir: &Path) -> Result<Suite, SuiteError> {
-        let file: SuiteFile =
-            toml::from_str(text).map_err(|source| SuiteError::Parse { path: PathBuf::from("<text>"), source })?;
+        let file: SuiteFile = toml::from_str(text)
+            .map_err(|source| SuiteError::Parse { path: PathBuf::from("<text>"), source })?;
         let invalid = |reason: String| SuiteError::Invalid { suite: file.name.clone(), reason };
-        if file.name.is_empty() || !file.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
+        if file.name.is_empty()
+            || !file.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        {
             return Err(invalid(format!("name {:?} must be non-empty [A-Za-z0-9_-]", file.name)));
         }
         if file.episodes == 0 {
@@ -317,7 +322,9 @@ impl Suite {
         }
         if let Some(w) = &file.workspace {
             if !(w.x_min < w.x_max && w.y_min < w.y_max) {
-                return Err(invalid(format!("workspace {w:?} is empty (needs x_min < x_max, y_min < y_max)")));
+                return Err(invalid(format!(
+                    "workspace {w:?} is empty (needs x_min < x_max, y_min < y_max)"
+                )));
             }
         }
         if file.target_sampling == TargetSampling::NearBoundary && file.workspace.is_none() {

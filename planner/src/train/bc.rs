@@ -130,7 +130,10 @@ impl ExpertOverrides {
             c.pos_tol > 0.0 && c.yaw_tol > 0.0 && c.reengage_pos >= c.pos_tol && c.reengage_yaw >= c.yaw_tol,
             "expert tolerances need 0 < pos_tol <= reengage_pos and 0 < yaw_tol <= reengage_yaw, got {self:?}"
         );
-        anyhow::ensure!(c.slow_down_pos >= 0.0 && c.slow_down_yaw >= 0.0, "expert slow-down scales must be >= 0, got {self:?}");
+        anyhow::ensure!(
+            c.slow_down_pos >= 0.0 && c.slow_down_yaw >= 0.0,
+            "expert slow-down scales must be >= 0, got {self:?}"
+        );
         anyhow::ensure!(
             c.yaw_gain >= 0.0 && (0.0..=1.0).contains(&c.max_offset_frac),
             "expert yaw_gain must be >= 0 and max_offset_frac in [0, 1], got {self:?}"
@@ -234,7 +237,10 @@ struct Rollout {
 pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
     let start = Instant::now();
     anyhow::ensure!(!cfg.beta.is_empty(), "BcConfig.beta needs at least one round");
-    anyhow::ensure!(cfg.minibatch > 0 && cfg.episode_steps > 0, "minibatch and episode_steps must be positive");
+    anyhow::ensure!(
+        cfg.minibatch > 0 && cfg.episode_steps > 0,
+        "minibatch and episode_steps must be positive"
+    );
     anyhow::ensure!(
         cfg.learning_rate > 0.0 && cfg.final_learning_rate > 0.0,
         "learning rates must be positive, got {} and {}",
@@ -244,11 +250,18 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
     let object: ObjectSpec = cfg.object.parse().expect("ObjectSpec parsing is infallible");
     let pm = Arc::new(PushModel::load(&object).with_context(|| format!("loading the {object} scene"))?);
     let expert = cfg.expert.apply(ExpertConfig::for_object(&object))?;
-    let head = HeadConfig { act_dim: ACTION_DIM, log_std_min: cfg.log_std_min, log_std_max: cfg.log_std_max, var_floor: cfg.var_floor };
+    let head = HeadConfig {
+        act_dim: ACTION_DIM,
+        log_std_min: cfg.log_std_min,
+        log_std_max: cfg.log_std_max,
+        var_floor: cfg.var_floor,
+    };
     head.validate()?;
     let features = cfg.features;
     let n_in = OBS_DIM + features.extra_dim();
-    let assemble = |mlp: &Mlp, normaliser: &ObsNormaliser| GaussianPolicy::with_features(mlp.clone(), normaliser.clone(), head, features);
+    let assemble = |mlp: &Mlp, normaliser: &ObsNormaliser| {
+        GaussianPolicy::with_features(mlp.clone(), normaliser.clone(), head, features)
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut mlp = Mlp::init(&layer_sizes(n_in, &cfg.policy_hidden, 2 * ACTION_DIM), 1.0, &mut rng)?;
     set_constant_log_std(&mut mlp, head.raw_for_log_std(cfg.init_log_std));
@@ -262,10 +275,13 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
     for (round, &beta) in cfg.beta.iter().enumerate() {
         let t0 = Instant::now();
         let learner = assemble(&mlp, &normaliser)?;
-        let mix = Mixing { learner: (beta > 0.0).then_some(&learner), beta, noise: cfg.expert_noise, record: true };
-        let seeds: Vec<u64> = (0..cfg.episodes_per_round).map(|i| episode_seed(cfg.seed, round as u64 + 1, i as u64)).collect();
+        let mix =
+            Mixing { learner: (beta > 0.0).then_some(&learner), beta, noise: cfg.expert_noise, record: true };
+        let seeds: Vec<u64> =
+            (0..cfg.episodes_per_round).map(|i| episode_seed(cfg.seed, round as u64 + 1, i as u64)).collect();
         let rollouts = run_episodes(&pm, &expert, &seeds, cfg.episode_steps, mix);
-        round_success.push(rollouts.iter().filter(|r| r.success).count() as f64 / rollouts.len().max(1) as f64);
+        round_success
+            .push(rollouts.iter().filter(|r| r.success).count() as f64 / rollouts.len().max(1) as f64);
         for r in rollouts {
             data.obs.extend_from_slice(&r.obs);
             data.act.extend(r.act.iter().map(|a| a.clamp(-cfg.target_clip, cfg.target_clip)));
@@ -313,7 +329,8 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
     ));
     let info = training_info(cfg, cfg.beta.len() * cfg.episodes_per_round);
     let env_steps = info.env_steps;
-    save_policy(&policy, &info, out).with_context(|| format!("writing the cloned policy to {}", out.display()))?;
+    save_policy(&policy, &info, out)
+        .with_context(|| format!("writing the cloned policy to {}", out.display()))?;
     Ok(BcReport {
         config: cfg.clone(),
         policy_path: out.to_path_buf(),
@@ -377,10 +394,18 @@ fn set_constant_log_std(mlp: &mut Mlp, raw: f32) {
 
 /// A seed for episode `i` of stream `stream` (0: evaluation, r + 1: DAgger round r).
 fn episode_seed(seed: u64, stream: u64, i: u64) -> u64 {
-    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ stream.wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ i.wrapping_mul(0x1656_67B1_9E37_79F9)
+    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ stream.wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+        ^ i.wrapping_mul(0x1656_67B1_9E37_79F9)
 }
 
-fn run_episodes(pm: &Arc<PushModel>, expert: &ExpertConfig, seeds: &[u64], steps: usize, mix: Mixing) -> Vec<Rollout> {
+fn run_episodes(
+    pm: &Arc<PushModel>,
+    expert: &ExpertConfig,
+    seeds: &[u64],
+    steps: usize,
+    mix: Mixing,
+) -> Vec<Rollout> {
     seeds.par_iter().map(|&s| rollout(pm, expert, s, steps, mix)).collect()
 }
 
@@ -393,7 +418,8 @@ fn rollout(pm: &Arc<PushModel>, expert_cfg: &ExpertConfig, seed: u64, steps: usi
     let mut expert = PushExpert::new(*expert_cfg);
     let noise = Normal::new(0.0, mix.noise.max(0.0)).expect("finite noise");
     let cap = if mix.record { steps } else { 0 };
-    let (mut obs_log, mut act_log) = (Vec::with_capacity(cap * OBS_DIM), Vec::with_capacity(cap * ACTION_DIM));
+    let (mut obs_log, mut act_log) =
+        (Vec::with_capacity(cap * OBS_DIM), Vec::with_capacity(cap * ACTION_DIM));
     let mut scratch = PolicyScratch::new();
     let (mut obs, mut m, mut log_std) = ([0f32; OBS_DIM], [0f32; ACTION_DIM], [0f32; ACTION_DIM]);
     for _ in 0..steps {
@@ -456,7 +482,14 @@ fn normalise_all(n: &ObsNormaliser, obs: &[f32]) -> Vec<f32> {
 const CHUNK: usize = 128;
 
 /// One epoch of Adam over shuffled minibatches; returns the mean loss.
-fn train_epoch(mlp: &mut Mlp, adam: &mut Adam, x: &[f32], y: &[f32], minibatch: usize, rng: &mut ChaCha8Rng) -> f64 {
+fn train_epoch(
+    mlp: &mut Mlp,
+    adam: &mut Adam,
+    x: &[f32],
+    y: &[f32],
+    minibatch: usize,
+    rng: &mut ChaCha8Rng,
+) -> f64 {
     let n = y.len() / ACTION_DIM;
     let w = mlp.in_dim();
     let mut order: Vec<usize> = (0..n).collect();
@@ -578,7 +611,10 @@ mod tests {
         let c = t.apply(base).unwrap();
         assert_eq!(c.pos_tol, 0.03);
         assert!((c.yaw_tol - 10f64.to_radians()).abs() < 1e-15);
-        assert_eq!((c.reengage_pos, c.reengage_yaw, c.reactive), (base.reengage_pos, base.reengage_yaw, false));
+        assert_eq!(
+            (c.reengage_pos, c.reengage_yaw, c.reactive),
+            (base.reengage_pos, base.reengage_yaw, false)
+        );
         let r: ExpertOverrides = toml::from_str("reactive = true").unwrap();
         assert!(r.apply(base).unwrap().reactive);
         let slow: ExpertOverrides = toml::from_str("slow_down_pos = 0.05\nslow_down_yaw_deg = 15.0").unwrap();
@@ -588,7 +624,10 @@ mod tests {
         let steer: ExpertOverrides = toml::from_str("yaw_gain = 0.03\nmax_offset_frac = 0.8").unwrap();
         let c = steer.apply(base).unwrap();
         assert_eq!((c.yaw_gain, c.max_offset_frac, c.pos_tol), (0.03, 0.8, base.pos_tol));
-        let e = format!("{:#}", ExpertOverrides { max_offset_frac: Some(1.5), ..Default::default() }.apply(base).unwrap_err());
+        let e = format!(
+            "{:#}",
+            ExpertOverrides { max_offset_frac: Some(1.5), ..Default::default() }.apply(base).unwrap_err()
+        );
         assert!(e.contains("max_offset_frac in [0, 1]"), "{e}");
         // holding basin wider than the re-engage distance: refused
         let bad = ExpertOverrides { pos_tol: Some(0.05), ..Default::default() };
@@ -601,7 +640,11 @@ mod tests {
 
     #[test]
     fn config_files_name_the_features_and_unknown_names_are_refused() {
-        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../results/policy/bc-v3/config.toml")).unwrap();
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../results/policy/bc-v3/config.toml"
+        ))
+        .unwrap();
         let cfg: BcConfig = toml::from_str(&text).unwrap();
         assert_eq!(cfg.features, Features::PushRelative);
         let bad = text.replace("push-relative-14", "push-relative-15");
@@ -653,13 +696,21 @@ mod tests {
         let pm = Arc::new(PushModel::load(&ObjectSpec::Prism).unwrap());
         let ex = ExpertConfig::for_object(&ObjectSpec::Prism);
         let seeds = [901, 902];
-        let roll = run_episodes(&pm, &ex, &seeds, 150, Mixing { learner: None, beta: 0.0, noise: 0.0, record: true });
+        let roll = run_episodes(
+            &pm,
+            &ex,
+            &seeds,
+            150,
+            Mixing { learner: None, beta: 0.0, noise: 0.0, record: true },
+        );
         let obs: Vec<f32> = roll.iter().flat_map(|r| r.obs.iter().copied()).collect();
         let act: Vec<f32> = roll.iter().flat_map(|r| r.act.iter().map(|a| a.clamp(-0.97, 0.97))).collect();
         let n = act.len() / ACTION_DIM;
         let (mut mean, mut iv) = (vec![0.0; n * ACTION_DIM], vec![0.0; n * ACTION_DIM]);
         prior.eval_batch(&obs, n, &mut mean, &mut iv);
-        let mse = |pred: &[f32]| pred.iter().zip(&act).map(|(p, a)| ((p - a) * (p - a)) as f64).sum::<f64>() / act.len() as f64;
+        let mse = |pred: &[f32]| {
+            pred.iter().zip(&act).map(|(p, a)| ((p - a) * (p - a)) as f64).sum::<f64>() / act.len() as f64
+        };
         let clone_mse = mse(&mean);
         let zero_mse = mse(&vec![0.0; act.len()]);
         eprintln!("{report:?}\nheld-out mse clone {clone_mse:.4} zero {zero_mse:.4}");

@@ -78,7 +78,8 @@ impl TrainerState {
 
     /// Writes `dir/policy.safetensors` and `dir/state.safetensors`.
     pub fn save(&self, dir: &Path, cfg: &PpoConfig, info: &TrainingInfo) -> Result<()> {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating checkpoint folder {}", dir.display()))?;
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating checkpoint folder {}", dir.display()))?;
         let policy = self.gaussian_policy()?;
         io::save_policy(&policy, info, &dir.join(POLICY_FILE))?;
         let seed: String = self.rng.get_seed().iter().map(|b| format!("{b:02x}")).collect();
@@ -117,10 +118,14 @@ impl TrainerState {
         let policy_path = dir.join(POLICY_FILE);
         let state_path = dir.join(STATE_FILE);
         if !state_path.exists() || !policy_path.exists() {
-            bail!("no checkpoint to resume from in {} (expected {POLICY_FILE} and {STATE_FILE})", dir.display());
+            bail!(
+                "no checkpoint to resume from in {} (expected {POLICY_FILE} and {STATE_FILE})",
+                dir.display()
+            );
         }
         let (policy, _) = io::load_policy(&policy_path)?;
-        let bytes = std::fs::read(&state_path).with_context(|| format!("reading {}", state_path.display()))?;
+        let bytes =
+            std::fs::read(&state_path).with_context(|| format!("reading {}", state_path.display()))?;
         let r = TensorReader::parse(&bytes, &state_path)?;
         let rec: StateRecord = r.metadata_json(STATE_KEY)?;
         if rec.format != STATE_FORMAT {
@@ -152,7 +157,10 @@ impl TrainerState {
         }
         let want_value = layer_sizes(obs_dim, &cfg.value_hidden, 1);
         if rec.value_sizes != want_value {
-            bail!("checkpoint value net has layer sizes {:?}, this run needs {want_value:?}", rec.value_sizes);
+            bail!(
+                "checkpoint value net has layer sizes {:?}, this run needs {want_value:?}",
+                rec.value_sizes
+            );
         }
         let value = read_mlp(&r, "value", &rec.value_sizes)?;
         let (np, nv) = (policy.mlp().num_params(), value.num_params());

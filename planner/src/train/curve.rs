@@ -84,7 +84,8 @@ impl CurveRow {
 
 /// Reads a curve CSV written by [`write_csv`] / [`append_csv`].
 pub fn read_csv(path: &Path) -> Result<Vec<CurveRow>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading learning curve {}", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading learning curve {}", path.display()))?;
     let mut lines = text.lines();
     match lines.next() {
         Some(h) if h.trim() == CSV_HEADER => {}
@@ -126,7 +127,8 @@ pub fn plot_png(rows: &[CurveRow], path: &Path) -> Result<()> {
     let returns = pts(|r| r.mean_return);
     let success = pts(|r| 100.0 * r.success_rate);
     let x_max = rows.iter().map(|r| r.env_steps as f64).fold(1.0, f64::max);
-    let (lo, hi) = returns.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    let (lo, hi) =
+        returns.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
     let (lo, hi) = if lo.is_finite() { (lo, hi) } else { (0.0, 1.0) };
     let pad = ((hi - lo) * 0.05).max(1e-6);
 
@@ -141,7 +143,11 @@ pub fn plot_png(rows: &[CurveRow], path: &Path) -> Result<()> {
             .x_label_area_size(35)
             .y_label_area_size(60)
             .build_cartesian_2d(0.0..x_max, (lo - pad)..(hi + pad))?;
-        c.configure_mesh().x_desc("env steps").y_desc("mean return").x_label_formatter(&steps_label).draw()?;
+        c.configure_mesh()
+            .x_desc("env steps")
+            .y_desc("mean return")
+            .x_label_formatter(&steps_label)
+            .draw()?;
         c.draw_series(LineSeries::new(returns.iter().copied(), &BLUE))?;
         let mut c = ChartBuilder::on(&bottom)
             .caption("success rate", ("sans-serif", 20))
@@ -186,7 +192,8 @@ mod tests {
             episodes: 4,
             ..Default::default()
         };
-        let b = CurveRow { iteration: 2, env_steps: 1280, mean_return: f64::NAN, success_rate: f64::NAN, ..a };
+        let b =
+            CurveRow { iteration: 2, env_steps: 1280, mean_return: f64::NAN, success_rate: f64::NAN, ..a };
         write_csv(&p, &[a]).unwrap();
         append_csv(&p, &b).unwrap();
         let rows = read_csv(&p).unwrap();

@@ -100,7 +100,10 @@ impl<E: VecEnv> VecEnv for FeatureEnv<'_, E> {
     }
     fn step(&mut self, actions: &[f32], out: StepOut<'_>) {
         let StepOut { obs, final_obs, rewards, done, success } = out;
-        self.inner.step(actions, StepOut { obs: &mut self.obs, final_obs: &mut self.final_obs, rewards, done, success });
+        self.inner.step(
+            actions,
+            StepOut { obs: &mut self.obs, final_obs: &mut self.final_obs, rewards, done, success },
+        );
         let d = self.inner.obs_dim();
         self.features.expand(&self.obs, d, obs);
         self.features.expand(&self.final_obs, d, final_obs);

@@ -85,7 +85,8 @@ pub struct LossStats {
 impl LossStats {
     /// The loss being minimised.
     pub fn total(&self, c: &LossCoefs) -> f32 {
-        self.policy_loss + c.value_coef * self.value_loss - c.entropy_coef * self.entropy + c.anchor_coef * self.anchor_loss
+        self.policy_loss + c.value_coef * self.value_loss - c.entropy_coef * self.entropy
+            + c.anchor_coef * self.anchor_loss
     }
     /// Adds `o` term by term.
     pub fn add(&mut self, o: &LossStats) {
@@ -247,7 +248,8 @@ pub fn minibatch_grad(
         s.policy_grad.fill(0.0);
         s.value_grad.fill(0.0);
         for (k, &r) in rows.iter().enumerate() {
-            s.obs[k * obs_dim..(k + 1) * obs_dim].copy_from_slice(&samples.obs[r * obs_dim..(r + 1) * obs_dim]);
+            s.obs[k * obs_dim..(k + 1) * obs_dim]
+                .copy_from_slice(&samples.obs[r * obs_dim..(r + 1) * obs_dim]);
         }
         let mut stats = LossStats::default();
         let out = nets.policy.forward(&s.obs, b, &mut s.policy_ws);
@@ -361,7 +363,11 @@ mod tests {
             let z: Vec<f64> = (0..no)
                 .map(|j| p[br.start + j] + (0..ni).map(|k| a[k] * p[kr.start + k * no + j]).sum::<f64>())
                 .collect();
-            a = if l + 1 == mlp.num_layers() { z } else { z.iter().map(|v| v / (1.0 + (-v).exp())).collect() };
+            a = if l + 1 == mlp.num_layers() {
+                z
+            } else {
+                z.iter().map(|v| v / (1.0 + (-v).exp())).collect()
+            };
         }
         a
     }
@@ -401,7 +407,9 @@ mod tests {
             let v = mlp_f64(&c.value, vp, &x)[0];
             let vl = 0.5 * (v - c.ret[r] as f64).powi(2);
             let al: f64 = (0..a).map(|i| 0.5 * (out[i] - c.anchor[r * a + i] as f64).powi(2)).sum();
-            total += -s - coefs.entropy_coef as f64 * ent + coefs.value_coef as f64 * vl + coefs.anchor_coef as f64 * al;
+            total += -s - coefs.entropy_coef as f64 * ent
+                + coefs.value_coef as f64 * vl
+                + coefs.anchor_coef as f64 * al;
         }
         total / c.n as f64
     }
@@ -445,18 +453,26 @@ mod tests {
         let coefs = LossCoefs { clip_eps: 0.2, entropy_coef: 0.05, value_coef: 0.5, anchor_coef: 0.7 };
         let rows: Vec<usize> = (0..c.n).rev().collect();
         let norm = AdvNorm::of(&c.adv, &rows);
-        let samples = Samples { obs: &c.obs, u: &c.u, logp: &c.logp, adv: &c.adv, ret: &c.ret, anchor: &c.anchor };
+        let samples =
+            Samples { obs: &c.obs, u: &c.u, logp: &c.logp, adv: &c.adv, ret: &c.ret, anchor: &c.anchor };
         let nets = Nets { policy: &c.policy, value: &c.value, head: &c.head };
         let (mut gp, mut gv) = (vec![0.0; c.policy.num_params()], vec![0.0; c.value.num_params()]);
         let mut scratch = Vec::new();
         // Chunks of 4 rows: the chunked sum must equal the whole-batch gradient.
         let stats = minibatch_grad(nets, samples, &rows, norm, &coefs, 4, &mut scratch, &mut gp, &mut gv);
-        assert!(stats.clip_frac > 0.0 && stats.clip_frac < 1.0, "test data should mix clipped and unclipped rows");
+        assert!(
+            stats.clip_frac > 0.0 && stats.clip_frac < 1.0,
+            "test data should mix clipped and unclipped rows"
+        );
 
         let pp: Vec<f64> = c.policy.params().iter().map(|&v| v as f64).collect();
         let vp: Vec<f64> = c.value.params().iter().map(|&v| v as f64).collect();
         let l0 = loss_f64(&c, &pp, &vp, &coefs, norm);
-        assert!((stats.total(&coefs) as f64 - l0).abs() < 1e-4 * l0.abs().max(1.0), "{} vs {l0}", stats.total(&coefs));
+        assert!(
+            (stats.total(&coefs) as f64 - l0).abs() < 1e-4 * l0.abs().max(1.0),
+            "{} vs {l0}",
+            stats.total(&coefs)
+        );
 
         let h = 1e-6;
         let rel = |fd: f64, g: f32| (fd - g as f64).abs() / (fd.abs() + (g as f64).abs()).max(1e-3);
@@ -465,7 +481,8 @@ mod tests {
             let (mut p1, mut p2) = (pp.clone(), pp.clone());
             p1[i] += h;
             p2[i] -= h;
-            let fd = (loss_f64(&c, &p1, &vp, &coefs, norm) - loss_f64(&c, &p2, &vp, &coefs, norm)) / (2.0 * h);
+            let fd =
+                (loss_f64(&c, &p1, &vp, &coefs, norm) - loss_f64(&c, &p2, &vp, &coefs, norm)) / (2.0 * h);
             worst = worst.max(rel(fd, gp[i]));
         }
         assert!(worst < 2e-3, "policy gradient: worst relative error {worst}");
@@ -474,7 +491,8 @@ mod tests {
             let (mut v1, mut v2) = (vp.clone(), vp.clone());
             v1[i] += h;
             v2[i] -= h;
-            let fd = (loss_f64(&c, &pp, &v1, &coefs, norm) - loss_f64(&c, &pp, &v2, &coefs, norm)) / (2.0 * h);
+            let fd =
+                (loss_f64(&c, &pp, &v1, &coefs, norm) - loss_f64(&c, &pp, &v2, &coefs, norm)) / (2.0 * h);
             worst = worst.max(rel(fd, gv[i]));
         }
         assert!(worst < 2e-3, "value gradient: worst relative error {worst}");
@@ -482,7 +500,9 @@ mod tests {
         // With a fixed chunk size the gradient is bit-identical whatever the thread count.
         let (mut gp2, mut gv2) = (vec![0.0; gp.len()], vec![0.0; gv.len()]);
         let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-        pool.install(|| minibatch_grad(nets, samples, &rows, norm, &coefs, 4, &mut Vec::new(), &mut gp2, &mut gv2));
+        pool.install(|| {
+            minibatch_grad(nets, samples, &rows, norm, &coefs, 4, &mut Vec::new(), &mut gp2, &mut gv2)
+        });
         assert_eq!(gp, gp2);
         assert_eq!(gv, gv2);
     }

@@ -112,7 +112,10 @@ mod tests {
         let n = env.num_envs();
         let (mut obs, mut fin, mut r, mut d, mut s) =
             (vec![0.0; n * 6], vec![0.0; n * 6], vec![0.0; n], vec![Done::Running; n], vec![false; n]);
-        env.step(a, StepOut { obs: &mut obs, final_obs: &mut fin, rewards: &mut r, done: &mut d, success: &mut s });
+        env.step(
+            a,
+            StepOut { obs: &mut obs, final_obs: &mut fin, rewards: &mut r, done: &mut d, success: &mut s },
+        );
         (obs, fin, r[0], d[0], s[0])
     }
 

@@ -27,7 +27,9 @@ use super::checkpoint::{layer_sizes, Progress, TrainerState, STATE_FILE};
 use super::curve::{self, CurveRow};
 use super::env::{Done, FeatureEnv, StepOut, VecEnv};
 use super::gae::gae;
-use super::loss::{clip_global_norm, minibatch_grad, AdvNorm, ChunkScratch, LossCoefs, LossStats, Nets, Samples};
+use super::loss::{
+    clip_global_norm, minibatch_grad, AdvNorm, ChunkScratch, LossCoefs, LossStats, Nets, Samples,
+};
 use super::stats::RunningStats;
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -212,7 +214,12 @@ impl PpoConfig {
     }
 
     fn head(&self, act_dim: usize) -> HeadConfig {
-        HeadConfig { act_dim, log_std_min: self.log_std_min, log_std_max: self.log_std_max, var_floor: self.var_floor }
+        HeadConfig {
+            act_dim,
+            log_std_min: self.log_std_min,
+            log_std_max: self.log_std_max,
+            var_floor: self.var_floor,
+        }
     }
 
     fn coefs(&self) -> LossCoefs {
@@ -545,19 +552,29 @@ pub fn train<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resume: bo
 /// [`train`] that also ends, after the iteration in progress, once `stop` is set
 /// (the CLI sets it on Ctrl-C / SIGTERM): the checkpoint, curve and policy are
 /// written as at a normal end, so `--resume` loses nothing.
-pub fn train_until<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resume: bool, stop: &AtomicBool) -> Result<TrainReport> {
+pub fn train_until<E: VecEnv>(
+    env: &mut E,
+    cfg: &PpoConfig,
+    out_dir: &Path,
+    resume: bool,
+    stop: &AtomicBool,
+) -> Result<TrainReport> {
     // From here on observations carry the policy's input features (none: a copy).
     let mut with_features = FeatureEnv::new(env, cfg.features)?;
     let env = &mut with_features;
     let (n, d, a) = (env.num_envs(), env.obs_dim(), env.act_dim());
     cfg.validate(n)?;
-    std::fs::create_dir_all(out_dir).with_context(|| format!("creating output folder {}", out_dir.display()))?;
+    std::fs::create_dir_all(out_dir)
+        .with_context(|| format!("creating output folder {}", out_dir.display()))?;
     let paths = RunPaths::new(out_dir);
 
     let mut st = if resume {
         TrainerState::load(&paths.checkpoint, cfg, d, a)?
     } else if paths.checkpoint.join(STATE_FILE).exists() {
-        bail!("{} already holds a training checkpoint: resume it, or train into another folder", out_dir.display());
+        bail!(
+            "{} already holds a training checkpoint: resume it, or train into another folder",
+            out_dir.display()
+        );
     } else {
         fresh_state(cfg, d, a)?
     };
@@ -589,9 +606,11 @@ pub fn train_until<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resu
         ProgressBar::hidden()
     };
     bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {human_pos}/{human_len} steps ({per_sec}) {msg}")
-            .expect("static template")
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {human_pos}/{human_len} steps ({per_sec}) {msg}",
+        )
+        .expect("static template")
+        .progress_chars("=> "),
     );
     bar.set_position(st.progress.env_steps.min(cfg.total_env_steps));
 
@@ -629,7 +648,8 @@ pub fn train_until<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resu
             break;
         }
         // 1. Rollout.
-        let (phys, infer) = ro.collect(env, &st.policy, &st.head, &normaliser, cfg.reward_scaling, &mut st.rng);
+        let (phys, infer) =
+            ro.collect(env, &st.policy, &st.head, &normaliser, cfg.reward_scaling, &mut st.rng);
 
         // 2.-4. Update, with the normaliser the rollout used (so the probability
         // ratio compares the same function of the raw observation); the statistics
@@ -649,10 +669,25 @@ pub fn train_until<E: VecEnv>(env: &mut E, cfg: &PpoConfig, out_dir: &Path, resu
             for mb in order.chunks_exact(mb_size) {
                 let norm = if cfg.normalize_advantage { AdvNorm::of(&ro.adv, mb) } else { AdvNorm::IDENTITY };
                 let nets = Nets { policy: &st.policy, value: &st.value, head: &st.head };
-                let samples =
-                    Samples { obs: &ro.obs, u: &ro.u, logp: &ro.logp, adv: &ro.adv, ret: &ro.ret, anchor: &anchor_m };
-                let s =
-                    minibatch_grad(nets, samples, mb, norm, &coefs, cfg.update_chunk, &mut chunks, &mut gp, &mut gv);
+                let samples = Samples {
+                    obs: &ro.obs,
+                    u: &ro.u,
+                    logp: &ro.logp,
+                    adv: &ro.adv,
+                    ret: &ro.ret,
+                    anchor: &anchor_m,
+                };
+                let s = minibatch_grad(
+                    nets,
+                    samples,
+                    mb,
+                    norm,
+                    &coefs,
+                    cfg.update_chunk,
+                    &mut chunks,
+                    &mut gp,
+                    &mut gv,
+                );
                 let gn = clip_global_norm(&mut [&mut gp, &mut gv], cfg.max_grad_norm);
                 if st.progress.iteration >= cfg.value_warmup_iterations {
                     st.policy_adam.step(st.policy.params_mut(), &gp);

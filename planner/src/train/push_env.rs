@@ -66,7 +66,12 @@ pub fn terminated(p: &PoseState) -> bool {
 }
 
 /// The shaped reward of reaching `p` with action `a`.
-pub fn shaped_reward(p: &PoseState, a: &[f64; ACTION_DIM], approach_offset: f64, c: &PushRewardConfig) -> f32 {
+pub fn shaped_reward(
+    p: &PoseState,
+    a: &[f64; ACTION_DIM],
+    approach_offset: f64,
+    c: &PushRewardConfig,
+) -> f32 {
     let app = approach_point(p, approach_offset);
     let dg = ((0..3).map(|k| (p.grip_pos[k] - app[k]).powi(2)).sum::<f64>()).sqrt() as f32;
     let dp = position_error(p) as f32;
@@ -93,9 +98,18 @@ pub struct PushVecEnv {
 }
 
 impl PushVecEnv {
-    pub fn new(pm: Arc<PushModel>, num_envs: usize, cfg: PushRewardConfig, approach_offset: f64) -> PushVecEnv {
+    pub fn new(
+        pm: Arc<PushModel>,
+        num_envs: usize,
+        cfg: PushRewardConfig,
+        approach_offset: f64,
+    ) -> PushVecEnv {
         let slots = (0..num_envs)
-            .map(|i| Slot { sim: PushSim::new(pm.clone()), rng: ChaCha8Rng::seed_from_u64(i as u64), steps: 0 })
+            .map(|i| Slot {
+                sim: PushSim::new(pm.clone()),
+                rng: ChaCha8Rng::seed_from_u64(i as u64),
+                steps: 0,
+            })
             .collect();
         PushVecEnv { slots, cfg, approach_offset }
     }

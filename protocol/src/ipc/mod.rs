@@ -157,14 +157,9 @@ type ResultService = publish_subscribe::PortFactory<ipc::Service, [f64], ResultH
 type EventService = event::PortFactory<ipc::Service>;
 
 /// Creates the node of one endpoint of a run.
-fn create_node(
-    run: &RunId,
-    name: &str,
-    signals: SignalHandlingMode,
-) -> Result<Node<ipc::Service>, IpcError> {
+fn create_node(run: &RunId, name: &str, signals: SignalHandlingMode) -> Result<Node<ipc::Service>, IpcError> {
     let config = run.config()?;
-    let node_name =
-        NodeName::new(name).map_err(|e| IpcError::iceoryx(format!("node name {name}"), e))?;
+    let node_name = NodeName::new(name).map_err(|e| IpcError::iceoryx(format!("node name {name}"), e))?;
     NodeBuilder::new()
         .name(&node_name)
         .config(&config)
@@ -241,11 +236,7 @@ const PLAN_BUFFER: usize = 4;
 /// Result of every worker, plus stragglers.
 const RESULT_BUFFER: usize = 4 * MAX_DOMAINS;
 
-fn open_event_service(
-    node: &Node<ipc::Service>,
-    run: &RunId,
-    leaf: &str,
-) -> Result<EventService, IpcError> {
+fn open_event_service(node: &Node<ipc::Service>, run: &RunId, leaf: &str) -> Result<EventService, IpcError> {
     let name = run.service_name(leaf)?;
     open_with_retry(name.as_str(), || {
         node.service_builder(&name)

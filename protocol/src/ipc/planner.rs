@@ -87,14 +87,10 @@ impl IceoryxPlanner {
     fn drain(&self, on_result: &mut dyn FnMut(&ResultHeader, &[f64])) -> Result<usize, IpcError> {
         // Consume the wake-ups first: a result sent after this point either shows
         // up in the loop below or leaves its wake-up pending for the next wait.
-        self.result_listener
-            .try_wait(|_| {})
-            .map_err(|e| IpcError::iceoryx("reading result wake-ups", e))?;
+        self.result_listener.try_wait(|_| {}).map_err(|e| IpcError::iceoryx("reading result wake-ups", e))?;
         let mut delivered = 0;
-        while let Some(sample) = self
-            .result_subscriber
-            .receive()
-            .map_err(|e| IpcError::iceoryx("receiving a result", e))?
+        while let Some(sample) =
+            self.result_subscriber.receive().map_err(|e| IpcError::iceoryx("receiving a result", e))?
         {
             on_result(sample.user_header(), sample.payload());
             delivered += 1;

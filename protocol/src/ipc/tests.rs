@@ -13,9 +13,7 @@ fn wait_for_result(planner: &mut IceoryxPlanner, deadline: Duration) -> Vec<(Res
     let start = Instant::now();
     let mut got = Vec::new();
     while got.is_empty() && start.elapsed() < deadline {
-        planner
-            .wait_and_drain(Duration::from_millis(50), &mut |h, p| got.push((*h, p.to_vec())))
-            .unwrap();
+        planner.wait_and_drain(Duration::from_millis(50), &mut |h, p| got.push((*h, p.to_vec()))).unwrap();
     }
     got
 }
@@ -43,7 +41,10 @@ fn hello_ready_and_result_round_trip_and_files_vanish() {
         assert!(!run_files(&run).is_empty());
         assert_eq!(worker.planner_presence().unwrap(), Presence::Alive { pid: std::process::id() });
         let presence = planner.presence(3).unwrap();
-        assert_eq!(presence, vec![Presence::Absent, Presence::Alive { pid: std::process::id() }, Presence::Absent]);
+        assert_eq!(
+            presence,
+            vec![Presence::Absent, Presence::Alive { pid: std::process::id() }, Presence::Absent]
+        );
 
         planner.publish(&PlanHeader::control(PlanKind::Hello, run.as_str()), &[]).unwrap();
         assert_eq!(worker.wait(Duration::from_secs(2)).unwrap(), Wake::Notified);
@@ -59,7 +60,13 @@ fn hello_ready_and_result_round_trip_and_files_vanish() {
         assert_eq!((got[0].0.domain, got[0].0.worker_pid), (1, 7));
 
         // a batch larger than the initial pool (64 floats) must still go through
-        let plan = PlanHeader { kind: PlanKind::Batch as u32, batch_id: 5, n_samples: 10, horizon: 2, ..PlanHeader::default() };
+        let plan = PlanHeader {
+            kind: PlanKind::Batch as u32,
+            batch_id: 5,
+            n_samples: 10,
+            horizon: 2,
+            ..PlanHeader::default()
+        };
         let samples: Vec<f32> = (0..140).map(|i| i as f32 * 0.5).collect();
         planner.publish(&plan, &samples).unwrap();
         assert_eq!(worker.wait(Duration::from_secs(2)).unwrap(), Wake::Notified);

@@ -125,9 +125,7 @@ impl IceoryxWorker {
             )
             .map_err(|e| IpcError::iceoryx("waiting for plans", e))?;
         drop(guard);
-        self.plan_listener
-            .try_wait(|_| {})
-            .map_err(|e| IpcError::iceoryx("reading plan wake-ups", e))?;
+        self.plan_listener.try_wait(|_| {}).map_err(|e| IpcError::iceoryx("reading plan wake-ups", e))?;
         Ok(match outcome {
             WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => Wake::Terminate,
             _ if notified => Wake::Notified,
@@ -141,20 +139,14 @@ impl IceoryxWorker {
     }
 
     /// Publishes a result message with payload `costs ++ violations` and wakes the planner.
-    pub fn publish(
-        &self,
-        header: &ResultHeader,
-        costs: &[f64],
-        violations: &[f64],
-    ) -> Result<(), IpcError> {
+    pub fn publish(&self, header: &ResultHeader, costs: &[f64], violations: &[f64]) -> Result<(), IpcError> {
         let n_costs = costs.len();
         let mut sample = self
             .result_publisher
             .loan_slice_uninit(n_costs + violations.len())
             .map_err(|e| IpcError::iceoryx("loaning a result", e))?;
         *sample.user_header_mut() = *header;
-        let sample =
-            sample.write_from_fn(|i| if i < n_costs { costs[i] } else { violations[i - n_costs] });
+        let sample = sample.write_from_fn(|i| if i < n_costs { costs[i] } else { violations[i - n_costs] });
         sample.send().map_err(|e| IpcError::iceoryx("sending a result", e))?;
         self.result_notifier.notify().map_err(|e| IpcError::iceoryx("waking the planner", e))?;
         Ok(())

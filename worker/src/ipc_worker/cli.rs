@@ -99,8 +99,9 @@ impl WorkerArgs {
 }
 
 fn seconds(name: &str, value: f64) -> Result<Duration, Failure> {
-    Duration::try_from_secs_f64(value)
-        .map_err(|_| Failure::Usage(format!("--{name} must be a non-negative number of seconds, got {value}")))
+    Duration::try_from_secs_f64(value).map_err(|_| {
+        Failure::Usage(format!("--{name} must be a non-negative number of seconds, got {value}"))
+    })
 }
 
 /// Logs how the worker ended and maps it to the process exit code: 0 for a normal
@@ -167,7 +168,10 @@ mod tests {
     fn bad_options_are_usage_errors_that_name_the_option() {
         assert!(usage_error(&["--run-id", "a b", "--domain", "0"]).contains("invalid run id"));
         assert!(usage_error(&["--run-id", "r", "--domain", "16"]).contains("--domain 16 is out of range"));
-        assert!(usage_error(&["--run-id", "r", "--domain", "0", "--heartbeat", "0.001"]).contains("--heartbeat"));
-        assert!(usage_error(&["--run-id", "r", "--domain", "0", "--planner-timeout=-1"]).contains("--planner-timeout"));
+        assert!(
+            usage_error(&["--run-id", "r", "--domain", "0", "--heartbeat", "0.001"]).contains("--heartbeat")
+        );
+        assert!(usage_error(&["--run-id", "r", "--domain", "0", "--planner-timeout=-1"])
+            .contains("--planner-timeout"));
     }
 }

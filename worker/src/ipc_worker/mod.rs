@@ -195,9 +195,8 @@ where
     F: FnMut(&BatchView<'_>, &mut DomainOutput) -> Result<(), ComputeError>,
 {
     let header: &PlanHeader = sample.user_header();
-    let refuse = |code: FailureCode, message: String| {
-        ResultHeader::failure(who, Some(header), code, &message)
-    };
+    let refuse =
+        |code: FailureCode, message: String| ResultHeader::failure(who, Some(header), code, &message);
     header.check_batch(sample.payload().len()).map_err(|e| refuse(FailureCode::Protocol, e.to_string()))?;
     check_fit(header, options).map_err(|m| refuse(FailureCode::Protocol, m))?;
     let view = BatchView {

@@ -4,12 +4,12 @@
 use std::path::Path;
 use std::sync::Arc;
 
+use super::{BatchView, ComputeError, DomainOutput};
 use crate::assets::ObjectSpec;
 use crate::domain::DomainCache;
 use crate::policy::{load_prior, Prior};
 use crate::rollout::{RolloutEngine, RolloutError, SampleOutcome};
 use crate::task::PushModel;
-use super::{BatchView, ComputeError, DomainOutput};
 
 /// Errors while setting a worker up.
 #[derive(Debug, thiserror::Error)]
@@ -39,14 +39,18 @@ impl DomainRollouts {
     /// Loads the scene of `object`, the prior from `policy` (if given) and starts
     /// an engine on `threads` threads (0: all cores).
     pub fn new(object: &ObjectSpec, policy: Option<&Path>, threads: usize) -> Result<Self, SetupError> {
-        let nominal = PushModel::load(object)
-            .map_err(|source| SetupError::Scene { object: object.label(), source })?;
+        let nominal =
+            PushModel::load(object).map_err(|source| SetupError::Scene { object: object.label(), source })?;
         let policy = policy.map(load_prior).transpose()?.map(|p| Arc::new(p) as Arc<dyn Prior>);
         Ok(Self::from_parts(Arc::new(nominal), policy, RolloutEngine::new(threads)?))
     }
 
     /// From already loaded parts (tests, benchmarks).
-    pub fn from_parts(nominal: Arc<PushModel>, policy: Option<Arc<dyn Prior>>, engine: RolloutEngine) -> Self {
+    pub fn from_parts(
+        nominal: Arc<PushModel>,
+        policy: Option<Arc<dyn Prior>>,
+        engine: RolloutEngine,
+    ) -> Self {
         Self { models: DomainCache::new(nominal, CACHED_DOMAIN_MODELS), policy, engine, outcomes: Vec::new() }
     }
 
@@ -61,14 +65,14 @@ impl DomainRollouts {
 
     /// Evaluates `batch` in its domain into `out`.
     pub fn compute(&mut self, batch: &BatchView<'_>, out: &mut DomainOutput) -> Result<(), ComputeError> {
-        let model = self
-            .models
-            .get(&batch.domain)
-            .map_err(|e| ComputeError::Protocol(format!("invalid domain parameters {:?}: {e}", batch.domain)))?;
+        let model = self.models.get(&batch.domain).map_err(|e| {
+            ComputeError::Protocol(format!("invalid domain parameters {:?}: {e}", batch.domain))
+        })?;
         let prior: Option<&dyn Prior> = if batch.residual {
-            let policy = self.policy.as_ref().ok_or_else(|| {
-                ComputeError::Protocol("residual batch, but no policy is loaded".into())
-            })?;
+            let policy = self
+                .policy
+                .as_ref()
+                .ok_or_else(|| ComputeError::Protocol("residual batch, but no policy is loaded".into()))?;
             Some(policy.as_ref())
         } else {
             None

@@ -8,6 +8,7 @@
 //! * [`init`] checks the library version and installs error and warning
 //!   handlers so MuJoCo never exits the process silently.
 
+#[rustfmt::skip]
 pub mod ffi;
 
 use std::ffi::{CStr, CString};
@@ -134,7 +135,9 @@ impl Model {
         // mj_loadXML is not thread-safe: serialise loads.
         static LOAD_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
         let _guard = LOAD_LOCK.lock().unwrap_or_else(|e| e.into_inner());
-        let ptr = unsafe { ffi::mj_loadXML(cpath.as_ptr(), std::ptr::null(), err.as_mut_ptr(), err.len() as c_int) };
+        let ptr = unsafe {
+            ffi::mj_loadXML(cpath.as_ptr(), std::ptr::null(), err.as_mut_ptr(), err.len() as c_int)
+        };
         if ptr.is_null() {
             let message = unsafe { CStr::from_ptr(err.as_ptr()) }.to_string_lossy().trim().to_string();
             return Err(MjError::Load { path: path.to_path_buf(), message });
@@ -351,7 +354,9 @@ impl Data {
     /// body poses must be current.
     pub fn jac_site(&mut self, model: &Model, site: usize, jacp: &mut [f64]) {
         assert_eq!(jacp.len(), 3 * self.nv, "jacobian buffer must be 3 x nv");
-        unsafe { ffi::mj_jacSite(model.as_ptr(), self.ptr, jacp.as_mut_ptr(), std::ptr::null_mut(), site as c_int) }
+        unsafe {
+            ffi::mj_jacSite(model.as_ptr(), self.ptr, jacp.as_mut_ptr(), std::ptr::null_mut(), site as c_int)
+        }
     }
 
     /// Total count of divergence warnings (bad qpos/qvel/qacc) so far.

@@ -165,7 +165,8 @@ mod tests {
     fn obs(obj: [f64; 3], yaw_o: f64, target: [f64; 3], yaw_t: f64, grip: [f64; 3]) -> Vec<f32> {
         let quat = |y: f64| [(y / 2.0).cos(), 0.0, 0.0, (y / 2.0).sin()];
         let mut v = vec![0.37f32; OBS_DIM];
-        let mut put = |at: usize, vals: &[f64]| vals.iter().enumerate().for_each(|(k, &x)| v[at + k] = x as f32);
+        let mut put =
+            |at: usize, vals: &[f64]| vals.iter().enumerate().for_each(|(k, &x)| v[at + k] = x as f32);
         put(0, &target);
         put(3, &quat_to_mat(&quat(yaw_t))[3..]);
         put(30, &grip);
@@ -178,7 +179,8 @@ mod tests {
     fn push_relative_matches_a_hand_computed_case() {
         // Object at (0.5, 0.1) turned by +90 deg, target 0.2 m further along world +x
         // turned by +120 deg, gripper 0.1 m behind the object along world -x, 5 cm up.
-        let x = obs([0.5, 0.1, 0.05], 90f64.to_radians(), [0.7, 0.1, 0.05], 120f64.to_radians(), [0.4, 0.1, 0.1]);
+        let x =
+            obs([0.5, 0.1, 0.05], 90f64.to_radians(), [0.7, 0.1, 0.05], 120f64.to_radians(), [0.4, 0.1, 0.1]);
         let mut f = [0f32; PUSH_RELATIVE_DIM];
         push_relative(&x, &mut f);
         let e = 30f64.to_radians();
@@ -192,7 +194,13 @@ mod tests {
     #[test]
     fn yaw_error_wraps_and_steering_term_is_bounded() {
         // object at +170 deg, target at -170 deg: the error is +20 deg, not -340
-        let x = obs([0.5, 0.0, 0.05], 170f64.to_radians(), [0.5, 0.0, 0.05], (-170f64).to_radians(), [0.3, 0.0, 0.2]);
+        let x = obs(
+            [0.5, 0.0, 0.05],
+            170f64.to_radians(),
+            [0.5, 0.0, 0.05],
+            (-170f64).to_radians(),
+            [0.3, 0.0, 0.2],
+        );
         let mut f = [0f32; PUSH_RELATIVE_DIM];
         push_relative(&x, &mut f);
         assert!((f[0] as f64 - 20f64.to_radians()).abs() < 1e-5, "{}", f[0]);
@@ -226,7 +234,10 @@ mod tests {
         }
         let c: Cfg = serde_json::from_str(r#"{"features": "push-relative-14"}"#).unwrap();
         assert_eq!(c.features, Features::PushRelative);
-        assert_eq!(serde_json::to_string(&Cfg { features: Features::None }).unwrap(), r#"{"features":"none"}"#);
+        assert_eq!(
+            serde_json::to_string(&Cfg { features: Features::None }).unwrap(),
+            r#"{"features":"none"}"#
+        );
         let e = serde_json::from_str::<Cfg>(r#"{"features": "push-relative-7"}"#).unwrap_err().to_string();
         assert!(e.contains("unknown policy features 'push-relative-7'"), "{e}");
     }

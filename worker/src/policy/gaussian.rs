@@ -51,7 +51,8 @@ impl HeadConfig {
     }
 
     pub fn validate(&self) -> Result<(), PolicyError> {
-        let finite = self.log_std_min.is_finite() && self.log_std_max.is_finite() && self.var_floor.is_finite();
+        let finite =
+            self.log_std_min.is_finite() && self.log_std_max.is_finite() && self.var_floor.is_finite();
         if self.act_dim == 0 {
             return Err(PolicyError::Head("act_dim must be positive".into()));
         }
@@ -128,21 +129,31 @@ pub const OBS_CLIP: f32 = 10.0;
 impl ObsNormaliser {
     /// The identity normaliser (mean 0, variance 1) of a `dim`-D observation.
     pub fn identity(dim: usize) -> Self {
-        Self::new(vec![0.0; dim], vec![1.0; dim], OBS_STD_MIN, OBS_CLIP).expect("identity normaliser is valid")
+        Self::new(vec![0.0; dim], vec![1.0; dim], OBS_STD_MIN, OBS_CLIP)
+            .expect("identity normaliser is valid")
     }
 
     pub fn new(mean: Vec<f32>, var: Vec<f32>, std_min: f32, clip: f32) -> Result<Self, PolicyError> {
         if mean.len() != var.len() {
-            return Err(PolicyError::Normaliser(format!("mean has {} entries but var has {}", mean.len(), var.len())));
+            return Err(PolicyError::Normaliser(format!(
+                "mean has {} entries but var has {}",
+                mean.len(),
+                var.len()
+            )));
         }
         if let Some(i) = mean.iter().position(|v| !v.is_finite()) {
             return Err(PolicyError::Normaliser(format!("mean[{i}] is not finite")));
         }
         if let Some(i) = var.iter().position(|v| !v.is_finite() || *v < 0.0) {
-            return Err(PolicyError::Normaliser(format!("var[{i}] = {} is not a finite non-negative number", var[i])));
+            return Err(PolicyError::Normaliser(format!(
+                "var[{i}] = {} is not a finite non-negative number",
+                var[i]
+            )));
         }
         if !(std_min > 0.0 && std_min.is_finite() && clip > 0.0 && clip.is_finite()) {
-            return Err(PolicyError::Normaliser(format!("std_min {std_min} and clip {clip} must be positive")));
+            return Err(PolicyError::Normaliser(format!(
+                "std_min {std_min} and clip {clip} must be positive"
+            )));
         }
         let inv_std = var.iter().map(|&v| 1.0 / v.sqrt().max(std_min)).collect();
         Ok(Self { mean, var, inv_std, std_min, clip })
@@ -545,7 +556,8 @@ mod tests {
         assert_eq!((m1, v1), (m2, v2));
         // a network whose input leaves no 48-D observation is refused
         let small = Mlp::init(&[40 + PUSH_RELATIVE_DIM, 8, 14], 1.0, &mut rng).unwrap();
-        let e = GaussianPolicy::with_features(small, ObsNormaliser::identity(54), HeadConfig::new(7), f).unwrap_err();
+        let e = GaussianPolicy::with_features(small, ObsNormaliser::identity(54), HeadConfig::new(7), f)
+            .unwrap_err();
         assert_eq!(e, PolicyError::FeatureMismatch { features: f, needs: 48, net_in: 54, obs_dim: 40 });
     }
 

@@ -161,7 +161,9 @@ impl TensorWriter {
         let views = self
             .items
             .iter()
-            .map(|(n, d, s, b)| safetensors::tensor::TensorView::new(*d, s.clone(), b).map(|v| (n.as_str(), v)))
+            .map(|(n, d, s, b)| {
+                safetensors::tensor::TensorView::new(*d, s.clone(), b).map(|v| (n.as_str(), v))
+            })
             .collect::<Result<Vec<_>, _>>()
             .map_err(|e| e.to_string())?;
         safetensors::serialize(views, Some(metadata)).map_err(|e| e.to_string())
@@ -169,8 +171,9 @@ impl TensorWriter {
 
     /// Writes the file atomically (temporary file in the same folder, then rename).
     pub fn write(&self, path: &Path, metadata: HashMap<String, String>) -> Result<(), PolicyIoError> {
-        let bytes =
-            self.to_bytes(metadata).map_err(|reason| PolicyIoError::Format { path: path.to_path_buf(), reason })?;
+        let bytes = self
+            .to_bytes(metadata)
+            .map_err(|reason| PolicyIoError::Format { path: path.to_path_buf(), reason })?;
         write_atomic(path, &bytes)
     }
 }
@@ -243,7 +246,9 @@ impl<'a> TensorReader<'a> {
             return Err(self.invalid(format!("tensor '{name}' has dtype {}, expected {dtype}", view.dtype())));
         }
         if view.shape() != shape {
-            return Err(self.invalid(format!("tensor '{name}' has shape {:?}, expected {shape:?}", view.shape())));
+            return Err(
+                self.invalid(format!("tensor '{name}' has shape {:?}, expected {shape:?}", view.shape()))
+            );
         }
         Ok(view.data())
     }
@@ -304,9 +309,11 @@ pub fn read_mlp(r: &TensorReader<'_>, prefix: &str, sizes: &[usize]) -> Result<M
         params.extend(r.f32(&kernel_name(prefix, l), &[sizes[l], sizes[l + 1]])?);
         params.extend(r.f32(&bias_name(prefix, l), &[sizes[l + 1]])?);
     }
-    let expected: Vec<String> = (0..layers).flat_map(|l| [kernel_name(prefix, l), bias_name(prefix, l)]).collect();
+    let expected: Vec<String> =
+        (0..layers).flat_map(|l| [kernel_name(prefix, l), bias_name(prefix, l)]).collect();
     let layer_prefix = format!("{prefix}.layer");
-    if let Some(extra) = r.names().into_iter().find(|n| n.starts_with(&layer_prefix) && !expected.contains(n)) {
+    if let Some(extra) = r.names().into_iter().find(|n| n.starts_with(&layer_prefix) && !expected.contains(n))
+    {
         return Err(r.invalid(format!(
             "unexpected tensor '{extra}': the metadata's layer sizes {sizes:?} have {layers} layers"
         )));
@@ -328,14 +335,17 @@ pub fn policy_to_bytes(policy: &GaussianPolicy, info: &TrainingInfo) -> Result<V
 
 /// Saves `policy` to `path` (atomically).
 pub fn save_policy(policy: &GaussianPolicy, info: &TrainingInfo, path: &Path) -> Result<(), PolicyIoError> {
-    let bytes =
-        policy_to_bytes(policy, info).map_err(|reason| PolicyIoError::Format { path: path.to_path_buf(), reason })?;
+    let bytes = policy_to_bytes(policy, info)
+        .map_err(|reason| PolicyIoError::Format { path: path.to_path_buf(), reason })?;
     write_atomic(path, &bytes)
 }
 
 /// Parses a policy file's bytes (`path` names it in errors), validating the
 /// metadata against the tensors.
-pub fn policy_from_bytes(bytes: &[u8], path: &Path) -> Result<(GaussianPolicy, PolicyMetadata), PolicyIoError> {
+pub fn policy_from_bytes(
+    bytes: &[u8],
+    path: &Path,
+) -> Result<(GaussianPolicy, PolicyMetadata), PolicyIoError> {
     let r = TensorReader::parse(bytes, path)?;
     let meta: PolicyMetadata = r.metadata_json(METADATA_KEY)?;
     if meta.format != FORMAT_NAME || meta.format_version != FORMAT_VERSION {
@@ -345,7 +355,9 @@ pub fn policy_from_bytes(bytes: &[u8], path: &Path) -> Result<(GaussianPolicy, P
         )));
     }
     if meta.activation != ACTIVATION {
-        return Err(r.invalid(format!("activation '{}' is not supported (only '{ACTIVATION}')", meta.activation)));
+        return Err(
+            r.invalid(format!("activation '{}' is not supported (only '{ACTIVATION}')", meta.activation))
+        );
     }
     let features = meta.features;
     let sizes = &meta.layer_sizes;
@@ -354,8 +366,15 @@ pub fn policy_from_bytes(bytes: &[u8], path: &Path) -> Result<(GaussianPolicy, P
     }
     let n_in = meta.obs_dim + features.extra_dim();
     if sizes[0] != n_in {
-        let with = if features.is_none() { String::new() } else { format!(" plus {} features", features.extra_dim()) };
-        return Err(r.invalid(format!("first layer size {} does not match obs_dim {}{with}", sizes[0], meta.obs_dim)));
+        let with = if features.is_none() {
+            String::new()
+        } else {
+            format!(" plus {} features", features.extra_dim())
+        };
+        return Err(r.invalid(format!(
+            "first layer size {} does not match obs_dim {}{with}",
+            sizes[0], meta.obs_dim
+        )));
     }
     if sizes[sizes.len() - 1] != 2 * meta.act_dim {
         return Err(r.invalid(format!(
@@ -367,29 +386,39 @@ pub fn policy_from_bytes(bytes: &[u8], path: &Path) -> Result<(GaussianPolicy, P
     let mlp = read_mlp(&r, "policy", sizes)?;
     let mean = r.f32("obs_norm.mean", &[n_in])?;
     let var = r.f32("obs_norm.var", &[n_in])?;
-    let norm = ObsNormaliser::new(mean, var, meta.obs_std_min, meta.obs_clip).map_err(|e| r.invalid(e.to_string()))?;
+    let norm = ObsNormaliser::new(mean, var, meta.obs_std_min, meta.obs_clip)
+        .map_err(|e| r.invalid(e.to_string()))?;
     let head = HeadConfig {
         act_dim: meta.act_dim,
         log_std_min: meta.log_std_min,
         log_std_max: meta.log_std_max,
         var_floor: meta.var_floor,
     };
-    let policy = GaussianPolicy::with_features(mlp, norm, head, features).map_err(|e| r.invalid(e.to_string()))?;
+    let policy =
+        GaussianPolicy::with_features(mlp, norm, head, features).map_err(|e| r.invalid(e.to_string()))?;
     Ok((policy, meta))
 }
 
 /// Loads any policy file written by [`save_policy`].
 pub fn load_policy(path: &Path) -> Result<(GaussianPolicy, PolicyMetadata), PolicyIoError> {
-    let bytes = std::fs::read(path).map_err(|source| PolicyIoError::Read { path: path.to_path_buf(), source })?;
+    let bytes =
+        std::fs::read(path).map_err(|source| PolicyIoError::Read { path: path.to_path_buf(), source })?;
     policy_from_bytes(&bytes, path)
 }
 
 /// Checks that a loaded policy is usable as the Franka push prior: observation layout
 /// [`PLAYGROUND_PUSH_48`], `obs_dim == expected_obs_dim` and `act_dim == ACTION_DIM` (7).
-pub fn check_prior_shape(meta: &PolicyMetadata, path: &Path, expected_obs_dim: usize) -> Result<(), PolicyIoError> {
+pub fn check_prior_shape(
+    meta: &PolicyMetadata,
+    path: &Path,
+    expected_obs_dim: usize,
+) -> Result<(), PolicyIoError> {
     let invalid = |reason: String| PolicyIoError::Invalid { path: path.to_path_buf(), reason };
     if meta.observation_layout != PLAYGROUND_PUSH_48 {
-        return Err(invalid(format!("observation layout '{}' is not '{PLAYGROUND_PUSH_48}'", meta.observation_layout)));
+        return Err(invalid(format!(
+            "observation layout '{}' is not '{PLAYGROUND_PUSH_48}'",
+            meta.observation_layout
+        )));
     }
     if meta.obs_dim != expected_obs_dim {
         return Err(invalid(format!("obs_dim is {}, expected {expected_obs_dim}", meta.obs_dim)));
@@ -486,7 +515,8 @@ mod tests {
         let n_in = 48 + f.extra_dim();
         let mut rng = ChaCha8Rng::seed_from_u64(23);
         let mlp = Mlp::init(&[n_in, 16, 14], 1.0, &mut rng).unwrap();
-        let p = GaussianPolicy::with_features(mlp, ObsNormaliser::identity(n_in), HeadConfig::new(7), f).unwrap();
+        let p =
+            GaussianPolicy::with_features(mlp, ObsNormaliser::identity(n_in), HeadConfig::new(7), f).unwrap();
         assert_eq!(p.obs_dim(), 48);
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("feat.safetensors");
@@ -510,9 +540,14 @@ mod tests {
         let mut meta = PolicyMetadata::describe(&policy(48, 7), &info());
         meta.features = f;
         let bad = rewrite(&plain_bytes, |_, s, v| Some((s, v)), Some(serde_json::to_string(&meta).unwrap()));
-        assert_eq!(err_text(&bad), "bad.safetensors: first layer size 48 does not match obs_dim 48 plus 14 features");
+        assert_eq!(
+            err_text(&bad),
+            "bad.safetensors: first layer size 48 does not match obs_dim 48 plus 14 features"
+        );
         // files without features keep their metadata unchanged (no `features` key)
-        assert!(!serde_json::to_string(&PolicyMetadata::describe(&policy(48, 7), &info())).unwrap().contains("features"));
+        assert!(!serde_json::to_string(&PolicyMetadata::describe(&policy(48, 7), &info()))
+            .unwrap()
+            .contains("features"));
     }
 
     #[test]
@@ -539,8 +574,11 @@ mod tests {
     #[test]
     fn wrong_shape_is_refused() {
         let bytes = policy_to_bytes(&policy(48, 7), &info()).unwrap();
-        let bad =
-            rewrite(&bytes, |n, s, v| Some(if n == "policy.layer0.kernel" { (vec![16, 48], v) } else { (s, v) }), None);
+        let bad = rewrite(
+            &bytes,
+            |n, s, v| Some(if n == "policy.layer0.kernel" { (vec![16, 48], v) } else { (s, v) }),
+            None,
+        );
         assert_eq!(
             err_text(&bad),
             "bad.safetensors: tensor 'policy.layer0.kernel' has shape [16, 48], expected [48, 16]"
@@ -575,7 +613,10 @@ mod tests {
         assert_eq!(err_text(&bad), "bad.safetensors: first layer size 48 does not match obs_dim 47");
         // Wrong action dimension for the prior.
         save_policy(&policy(48, 2), &info(), &path).unwrap();
-        assert_eq!(load_prior(&path).unwrap_err().to_string(), format!("{}: act_dim is 2, expected 7", path.display()));
+        assert_eq!(
+            load_prior(&path).unwrap_err().to_string(),
+            format!("{}: act_dim is 2, expected 7", path.display())
+        );
     }
 
     #[test]
@@ -603,8 +644,11 @@ mod tests {
         meta.observation_layout = "something-else".into();
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("other.safetensors");
-        std::fs::write(&path, rewrite(&bytes, |_, s, v| Some((s, v)), Some(serde_json::to_string(&meta).unwrap())))
-            .unwrap();
+        std::fs::write(
+            &path,
+            rewrite(&bytes, |_, s, v| Some((s, v)), Some(serde_json::to_string(&meta).unwrap())),
+        )
+        .unwrap();
         assert!(load_prior(&path)
             .unwrap_err()
             .to_string()

@@ -284,20 +284,49 @@ fn accumulate_kernel_grad(gk: &mut [f32], x: &[f32], dz: &[f32], batch: usize, n
 /// 8 (then 4, then 1) so that enough independent accumulators are in flight; blocking
 /// only groups independent sums, it never changes the order inside one, so every
 /// output is bit-identical whatever the batch size or the row's position in it.
-fn dense_rows(kernel: &[f32], bias: &[f32], x: &[f32], z: &mut [f32], batch: usize, n_in: usize, n_out: usize) {
+fn dense_rows(
+    kernel: &[f32],
+    bias: &[f32],
+    x: &[f32],
+    z: &mut [f32],
+    batch: usize,
+    n_in: usize,
+    n_out: usize,
+) {
     let mut r = 0;
     while r + 4 <= batch {
-        dense_cols::<4>(kernel, bias, &x[r * n_in..(r + 4) * n_in], &mut z[r * n_out..(r + 4) * n_out], n_in, n_out);
+        dense_cols::<4>(
+            kernel,
+            bias,
+            &x[r * n_in..(r + 4) * n_in],
+            &mut z[r * n_out..(r + 4) * n_out],
+            n_in,
+            n_out,
+        );
         r += 4;
     }
     while r < batch {
-        dense_cols::<1>(kernel, bias, &x[r * n_in..(r + 1) * n_in], &mut z[r * n_out..(r + 1) * n_out], n_in, n_out);
+        dense_cols::<1>(
+            kernel,
+            bias,
+            &x[r * n_in..(r + 1) * n_in],
+            &mut z[r * n_out..(r + 1) * n_out],
+            n_in,
+            n_out,
+        );
         r += 1;
     }
 }
 
 #[inline(always)]
-fn dense_cols<const R: usize>(kernel: &[f32], bias: &[f32], x: &[f32], z: &mut [f32], n_in: usize, n_out: usize) {
+fn dense_cols<const R: usize>(
+    kernel: &[f32],
+    bias: &[f32],
+    x: &[f32],
+    z: &mut [f32],
+    n_in: usize,
+    n_out: usize,
+) {
     let mut j = 0;
     while j + 8 <= n_out {
         dense_block::<R, 8>(kernel, bias, x, z, n_in, n_out, j);

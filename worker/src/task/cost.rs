@@ -128,5 +128,6 @@ pub fn constraint(p: &PoseState, w: &Workspace) -> f64 {
 
 /// The paper's success test: position error < 0.05 m and orientation error < 15 deg.
 pub fn is_success(p: &PoseState) -> bool {
-    position_error(p) < SUCCESS_POS_M && orientation_error(&p.obj_quat, &p.target_quat).to_degrees() < SUCCESS_ORI_DEG
+    position_error(p) < SUCCESS_POS_M
+        && orientation_error(&p.obj_quat, &p.target_quat).to_degrees() < SUCCESS_ORI_DEG
 }

@@ -123,7 +123,9 @@ impl ExpertConfig {
             ObjectSpec::Prism | ObjectSpec::Path(_) => ExpertConfig::new([0.07553, 0.11482], 0.10146),
             ObjectSpec::Cube => ExpertConfig::new([0.05, 0.05], 0.1),
             // bar y in [0.015, 0.075], stem y in [-0.135, 0.015]
-            ObjectSpec::TBlock => ExpertConfig { box_centre: [0.0, -0.03], ..ExpertConfig::new([0.12, 0.105], 0.08) },
+            ObjectSpec::TBlock => {
+                ExpertConfig { box_centre: [0.0, -0.03], ..ExpertConfig::new([0.12, 0.105], 0.08) }
+            }
         }
     }
 }
@@ -284,7 +286,10 @@ impl PushExpert {
         let low = g[2] < c.z_safe - 0.03;
         let pushing_on = |e: &PushExpert, push: Push| low && e.pushing_on(p, push, e_pos, e_yaw);
         let wants_rotation = e_pos < c.rotate_radius && e_yaw.abs() >= c.yaw_tol;
-        let ongoing_rotation = rotating_pushes(&c, p, e_yaw).into_iter().map(|(_, push)| push).find(|&push| pushing_on(self, push));
+        let ongoing_rotation = rotating_pushes(&c, p, e_yaw)
+            .into_iter()
+            .map(|(_, push)| push)
+            .find(|&push| pushing_on(self, push));
         self.push = match ongoing_rotation {
             Some(push) => push,
             None if wants_rotation => rotating_push(&c, p, e_yaw),
@@ -311,7 +316,9 @@ impl PushExpert {
         let mut e = PushExpert { push, ..self.clone() };
         let (d, s) = e.push_line(p, e_yaw);
         e.planned_dir = d;
-        p.grip_pos[2] < self.cfg.z_push + 0.04 && !e.push_finished(e_pos, e_yaw) && !e.lost_contact(p, d, contact_point(&self.cfg, p, d, s))
+        p.grip_pos[2] < self.cfg.z_push + 0.04
+            && !e.push_finished(e_pos, e_yaw)
+            && !e.lost_contact(p, d, contact_point(&self.cfg, p, d, s))
     }
 
     /// Chooses the next push (or holding) from the errors.
@@ -336,7 +343,11 @@ impl PushExpert {
             Push::Translate => (e_pos, self.cfg.slow_down_pos),
             Push::Rotate { .. } => (e_yaw.abs(), self.cfg.slow_down_yaw),
         };
-        if scale > 0.0 { (e / scale).min(1.0) } else { 1.0 }
+        if scale > 0.0 {
+            (e / scale).min(1.0)
+        } else {
+            1.0
+        }
     }
 
     /// A push ends when its goal is reached (the next plan takes over).
@@ -387,7 +398,10 @@ impl PushExpert {
 /// the target or, when it is on the target, away from the robot; the offset sign
 /// turns the object toward the target yaw (torque = -offset for a unit push).
 fn rotating_push(c: &ExpertConfig, p: &PoseState, e_yaw: f64) -> Push {
-    rotating_pushes(c, p, e_yaw).into_iter().max_by(|a, b| a.0.total_cmp(&b.0)).map_or(Push::Translate, |(_, push)| push)
+    rotating_pushes(c, p, e_yaw)
+        .into_iter()
+        .max_by(|a, b| a.0.total_cmp(&b.0))
+        .map_or(Push::Translate, |(_, push)| push)
 }
 
 /// Every candidate of [`rotating_push`] with its score.
@@ -396,7 +410,13 @@ fn rotating_pushes(c: &ExpertConfig, p: &PoseState, e_yaw: f64) -> Vec<(f64, Pus
     let to_target = planar_unit(p.target_pos, p.obj_pos);
     let away = planar_unit(p.obj_pos, [0.0; 3]);
     let [hx, hy] = c.half_extents;
-    let axes: &[[f64; 2]] = if hx < hy - 1e-6 { &[[1.0, 0.0]] } else if hy < hx - 1e-6 { &[[0.0, 1.0]] } else { &[[1.0, 0.0], [0.0, 1.0]] };
+    let axes: &[[f64; 2]] = if hx < hy - 1e-6 {
+        &[[1.0, 0.0]]
+    } else if hy < hx - 1e-6 {
+        &[[0.0, 1.0]]
+    } else {
+        &[[1.0, 0.0], [0.0, 1.0]]
+    };
     let mut out = Vec::with_capacity(4);
     for &a in axes {
         for sign in [1.0, -1.0] {

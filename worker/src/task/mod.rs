@@ -30,7 +30,8 @@ pub const SUBSTEPS: usize = 4;
 /// Control period (s).
 pub const CONTROL_DT: f64 = 0.02;
 /// The Panda's home joint configuration (MuJoCo Playground).
-pub const HOME_QPOS: [f64; ACTION_DIM] = [-0.182772, 0.146282, 0.172246, -2.24238, -0.0788546, 2.45127, 0.0160022];
+pub const HOME_QPOS: [f64; ACTION_DIM] =
+    [-0.182772, 0.146282, 0.172246, -2.24238, -0.0788546, 2.45127, 0.0160022];
 
 /// A compiled push scene and the indices of everything the task reads or writes.
 pub struct PushModel {
@@ -79,7 +80,10 @@ impl PushModel {
             arm_dof[i] = model.jnt_dofadr()[j] as usize;
         }
         if model.nu() != ACTION_DIM {
-            return Err(MjError::Model(format!("push scene must have {ACTION_DIM} actuators, found {}", model.nu())));
+            return Err(MjError::Model(format!(
+                "push scene must have {ACTION_DIM} actuators, found {}",
+                model.nu()
+            )));
         }
         let free: Vec<usize> =
             (0..model.njnt()).filter(|&j| model.jnt_type()[j] as u32 == ffi::mjtJoint__mjJNT_FREE).collect();
@@ -160,7 +164,8 @@ fn load_user_object(path: &Path) -> Result<Model, MjError> {
     let dir = tempdir_for_scene()?;
     let base = crate::assets::assets_dir().join("push_base.xml");
     let copy = |from: &Path, to: &str| {
-        std::fs::copy(from, dir.join(to)).map_err(|e| MjError::Model(format!("cannot copy {}: {e}", from.display())))
+        std::fs::copy(from, dir.join(to))
+            .map_err(|e| MjError::Model(format!("cannot copy {}: {e}", from.display())))
     };
     copy(&base, "push_base.xml")?;
     copy(path, "object.xml")?;
@@ -186,6 +191,7 @@ fn tempdir_for_scene() -> Result<PathBuf, MjError> {
         std::process::id(),
         COUNTER.fetch_add(1, Ordering::Relaxed)
     ));
-    std::fs::create_dir_all(&dir).map_err(|e| MjError::Model(format!("cannot create {}: {e}", dir.display())))?;
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| MjError::Model(format!("cannot create {}: {e}", dir.display())))?;
     Ok(dir)
 }

@@ -41,7 +41,11 @@ impl PushSim {
         qpos[o + 2] = pm.object_rest_z;
         qpos[o + 3..o + 7].copy_from_slice(&q);
         let t = pm.target_mocap;
-        d.mocap_pos_mut()[3 * t..3 * t + 3].copy_from_slice(&[init.target[0], init.target[1], pm.object_rest_z]);
+        d.mocap_pos_mut()[3 * t..3 * t + 3].copy_from_slice(&[
+            init.target[0],
+            init.target[1],
+            pm.object_rest_z,
+        ]);
         d.mocap_quat_mut()[4 * t..4 * t + 4].copy_from_slice(&yaw_quat(init.target[2]));
         d.forward(&pm.model);
         self.last_action = [0.0; ACTION_DIM];

@@ -4,7 +4,7 @@
 use std::time::Instant;
 
 use super::IpcBackend;
-use crate::backend::{Batch, BackendError, RolloutBackend};
+use crate::backend::{BackendError, Batch, RolloutBackend};
 
 /// Result of [`compare_backends`]; all times in seconds.
 #[derive(Clone, Debug, PartialEq)]

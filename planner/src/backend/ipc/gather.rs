@@ -6,13 +6,13 @@ use std::time::{Duration, Instant};
 
 use pgcem_protocol::transport::{PlannerTransport, Presence, TransportError};
 use pgcem_protocol::wire::{
-    check_version, split_result_payload, BatchMeta, FailureCode, PlanHeader, PlanKind,
-    ResultHeader, ResultKind,
+    check_version, split_result_payload, BatchMeta, FailureCode, PlanHeader, PlanKind, ResultHeader,
+    ResultKind,
 };
 
 use super::timing::IpcTiming;
 use super::OnWorkerLoss;
-use crate::backend::{Batch, BatchResult, BackendError, DomainResult, RolloutBackend};
+use crate::backend::{BackendError, Batch, BatchResult, DomainResult, RolloutBackend};
 
 /// How often the handshake repeats its `Hello` (workers may still be starting).
 const HELLO_PERIOD: Duration = Duration::from_millis(100);
@@ -186,7 +186,8 @@ impl<T: PlannerTransport> DistributedBackend<T> {
             cost: batch.cost,
             policy_checksum: self.options.policy_checksum,
         };
-        let header = PlanHeader::batch(&self.run_id, &meta).map_err(|e| BackendError::Protocol(e.to_string()))?;
+        let header =
+            PlanHeader::batch(&self.run_id, &meta).map_err(|e| BackendError::Protocol(e.to_string()))?;
         let mut gathering = Gathering::new(&header, &self.workers);
         let start = Instant::now();
         self.transport.publish(&header, batch.samples).map_err(transport_error)?;
@@ -230,7 +231,12 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         self.finish(batch, gathering, wall_s)
     }
 
-    fn finish(&mut self, batch: &Batch<'_>, gathering: Gathering, wall_s: f64) -> Result<BatchResult, BackendError> {
+    fn finish(
+        &mut self,
+        batch: &Batch<'_>,
+        gathering: Gathering,
+        wall_s: f64,
+    ) -> Result<BatchResult, BackendError> {
         let Gathering { results, lost_now, .. } = gathering;
         let lost: Vec<usize> = (0..self.workers.len()).filter(|&d| results[d].is_none()).collect();
         if let (OnWorkerLoss::Stop, Some(&domain)) = (self.options.on_worker_loss, lost.first()) {
@@ -261,7 +267,11 @@ impl<T: PlannerTransport> DistributedBackend<T> {
 }
 
 /// Records one `Ready` of the handshake.
-fn accept_ready(h: &ResultHeader, pids: &mut [Option<u32>], policy_checksum: u64) -> Result<(), BackendError> {
+fn accept_ready(
+    h: &ResultHeader,
+    pids: &mut [Option<u32>],
+    policy_checksum: u64,
+) -> Result<(), BackendError> {
     let peer = format!("worker of domain {} (pid {})", h.domain, h.worker_pid);
     check_version(h.version, "planner", &peer).map_err(|e| BackendError::Protocol(e.to_string()))?;
     match h.result_kind() {
@@ -279,7 +289,9 @@ fn accept_ready(h: &ResultHeader, pids: &mut [Option<u32>], policy_checksum: u64
             *slot = Some(h.worker_pid);
             Ok(())
         }
-        Ok(ResultKind::Failure) => Err(BackendError::Protocol(format!("{peer} refused the run: {}", h.message()))),
+        Ok(ResultKind::Failure) => {
+            Err(BackendError::Protocol(format!("{peer} refused the run: {}", h.message())))
+        }
         Ok(ResultKind::Result) => Ok(()),
         Err(e) => Err(BackendError::Protocol(format!("{peer}: {e}"))),
     }
@@ -329,12 +341,17 @@ impl Gathering {
             Ok(_) if !current => {
                 tracing::debug!(
                     "dropping a stale message of {peer} for step {}/{} (batch {}); now at {}/{}",
-                    h.step, h.iteration, h.batch_id, self.step, self.iteration
+                    h.step,
+                    h.iteration,
+                    h.batch_id,
+                    self.step,
+                    self.iteration
                 );
                 Ok(())
             }
             Ok(ResultKind::Failure) => {
-                let text = format!("{peer} could not evaluate step {}/{}: {}", h.step, h.iteration, h.message());
+                let text =
+                    format!("{peer} could not evaluate step {}/{}: {}", h.step, h.iteration, h.message());
                 Err(match h.failure_kind() {
                     Some(FailureCode::Compute) => BackendError::Other(text),
                     _ => BackendError::Protocol(text),
@@ -461,7 +478,11 @@ mod tests {
         }
     }
 
-    fn connect(reply: Reply, domains: usize, opts: GatherOptions) -> Result<DistributedBackend<Scripted>, BackendError> {
+    fn connect(
+        reply: Reply,
+        domains: usize,
+        opts: GatherOptions,
+    ) -> Result<DistributedBackend<Scripted>, BackendError> {
         let presence = (0..domains).map(|d| Presence::Alive { pid: 100 + d as u32 }).collect();
         let transport = Scripted { reply, queue: VecDeque::new(), presence };
         DistributedBackend::connect(transport, "t", domains, opts, Duration::from_secs(1), || Ok(()))
@@ -480,7 +501,17 @@ mod tests {
             approach_offset: 0.1,
             workspace: Workspace { x_min: 0.0, x_max: 1.0, y_min: 0.0, y_max: 1.0 },
         };
-        let batch = Batch { step: 3, iteration: 1, x0: &x0, samples: &samples, n_samples: n, horizon: 1, residual: false, domains: &domains, cost };
+        let batch = Batch {
+            step: 3,
+            iteration: 1,
+            x0: &x0,
+            samples: &samples,
+            n_samples: n,
+            horizon: 1,
+            residual: false,
+            domains: &domains,
+            cost,
+        };
         backend.evaluate(&batch)
     }
 
@@ -492,7 +523,10 @@ mod tests {
             if h.plan_kind() == Ok(PlanKind::Batch) {
                 // a stale answer (previous batch id) with absurd values arrives first
                 let stale = PlanHeader { batch_id: h.batch_id - 1, ..*h };
-                out.insert(0, (ResultHeader::result(&who(1), &stale, 0, 0.0), vec![-1.0; 2 * h.n_samples as usize]));
+                out.insert(
+                    0,
+                    (ResultHeader::result(&who(1), &stale, 0, 0.0), vec![-1.0; 2 * h.n_samples as usize]),
+                );
             }
             out
         });
@@ -513,7 +547,11 @@ mod tests {
             // domain 1 answers the Hello, then never again
             let reply: Reply = Box::new(move |h: &PlanHeader| {
                 let out = inner(h);
-                if h.plan_kind() == Ok(PlanKind::Hello) { out } else { out.into_iter().take(1).collect() }
+                if h.plan_kind() == Ok(PlanKind::Hello) {
+                    out
+                } else {
+                    out.into_iter().take(1).collect()
+                }
             });
             let mut backend = connect(reply, 2, options(policy, 0)).unwrap();
             backend.transport.presence[1] = Presence::Dead { pid: 101 };
@@ -535,29 +573,54 @@ mod tests {
         // wrong sample count
         let mut inner = honest(1);
         let reply: Reply = Box::new(move |h: &PlanHeader| {
-            inner(h).into_iter().map(|(mut r, p)| { if r.kind == ResultKind::Result as u32 { r.n_samples += 1; } (r, p) }).collect()
+            inner(h)
+                .into_iter()
+                .map(|(mut r, p)| {
+                    if r.kind == ResultKind::Result as u32 {
+                        r.n_samples += 1;
+                    }
+                    (r, p)
+                })
+                .collect()
         });
         let mut backend = connect(reply, 1, options(OnWorkerLoss::Continue, 0)).unwrap();
-        assert!(matches!(evaluate(&mut backend, 2), Err(BackendError::Protocol(m)) if m.contains("answered 3 samples")));
+        assert!(
+            matches!(evaluate(&mut backend, 2), Err(BackendError::Protocol(m)) if m.contains("answered 3 samples"))
+        );
 
         // a computation failure is not a protocol error
         let mut inner = honest(1);
         let reply: Reply = Box::new(move |h: &PlanHeader| match h.plan_kind() {
-            Ok(PlanKind::Batch) => vec![(ResultHeader::failure(&who(0), Some(h), FailureCode::Compute, "mj_step exploded"), vec![])],
+            Ok(PlanKind::Batch) => vec![(
+                ResultHeader::failure(&who(0), Some(h), FailureCode::Compute, "mj_step exploded"),
+                vec![],
+            )],
             _ => inner(h),
         });
         let mut backend = connect(reply, 1, options(OnWorkerLoss::Continue, 0)).unwrap();
-        assert!(matches!(evaluate(&mut backend, 2), Err(BackendError::Other(m)) if m.contains("mj_step exploded")));
+        assert!(
+            matches!(evaluate(&mut backend, 2), Err(BackendError::Other(m)) if m.contains("mj_step exploded"))
+        );
     }
 
     #[test]
     fn the_handshake_checks_version_and_policy() {
         let wrong_version: Reply = Box::new(|_h: &PlanHeader| {
-            vec![(ResultHeader { version: pgcem_protocol::PROTOCOL_VERSION + 1, ..ResultHeader::ready(&who(0)) }, vec![])]
+            vec![(
+                ResultHeader {
+                    version: pgcem_protocol::PROTOCOL_VERSION + 1,
+                    ..ResultHeader::ready(&who(0))
+                },
+                vec![],
+            )]
         });
-        assert!(matches!(connect(wrong_version, 1, options(OnWorkerLoss::Stop, 0)), Err(BackendError::Protocol(m)) if m.contains("version")));
+        assert!(
+            matches!(connect(wrong_version, 1, options(OnWorkerLoss::Stop, 0)), Err(BackendError::Protocol(m)) if m.contains("version"))
+        );
         // the workers' policy checksum is 9
-        assert!(matches!(connect(honest(1), 1, options(OnWorkerLoss::Stop, 8)), Err(BackendError::Protocol(m)) if m.contains("another policy")));
+        assert!(
+            matches!(connect(honest(1), 1, options(OnWorkerLoss::Stop, 8)), Err(BackendError::Protocol(m)) if m.contains("another policy"))
+        );
         assert!(connect(honest(1), 1, options(OnWorkerLoss::Stop, 9)).is_ok());
     }
 }
