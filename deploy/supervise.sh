@@ -18,7 +18,7 @@
 #    pgcem_<ID>_*), and exits with the planner's exit code (1 if it never started).
 #
 # Binaries come from ${PGCEM_BIN_DIR:-target/release} (build them with
-# `cargo build --release -p pgcem-worker -p pgcem-planner`).
+# `cargo build --release -p pgcem-worker -p pgcem-cli`).
 set -u
 
 usage() {

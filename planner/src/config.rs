@@ -8,11 +8,12 @@
 
 use std::fmt;
 use std::path::{Path, PathBuf};
-use std::str::FromStr;
 
 use pgcem_protocol::{CostParams, Workspace, MAX_DOMAINS};
 use serde::{Deserialize, Serialize};
 
+use crate::names::named_enum;
+pub use crate::names::UnknownName;
 use crate::risk::RiskAggregator;
 
 /// Why a configuration could not be used.
@@ -24,72 +25,6 @@ pub enum ConfigError {
     Parse { path: PathBuf, source: toml::de::Error },
     #[error("invalid config: {field} = {value}: {reason}")]
     Invalid { field: &'static str, value: String, reason: String },
-}
-
-/// A name that is not one of an enum's CLI spellings.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("unknown {what} `{given}` (expected one of: {expected})")]
-pub struct UnknownName {
-    pub what: &'static str,
-    pub given: String,
-    pub expected: String,
-}
-
-/// Declares an enum whose CLI / TOML spellings are listed once and shared by
-/// `FromStr`, `Display` and serde.
-macro_rules! named_enum {
-    ($(#[$meta:meta])* $name:ident, $what:literal {
-        $($(#[$vmeta:meta])* $variant:ident => $spelling:literal),+ $(,)?
-    }) => {
-        $(#[$meta])*
-        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
-        #[serde(try_from = "String", into = "String")]
-        pub enum $name {
-            $($(#[$vmeta])* $variant),+
-        }
-
-        impl $name {
-            /// Every variant, in declaration order.
-            pub const ALL: &'static [$name] = &[$($name::$variant),+];
-
-            /// The CLI / TOML spelling.
-            pub fn as_str(self) -> &'static str {
-                match self {
-                    $($name::$variant => $spelling),+
-                }
-            }
-        }
-
-        impl fmt::Display for $name {
-            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-                f.write_str(self.as_str())
-            }
-        }
-
-        impl FromStr for $name {
-            type Err = UnknownName;
-            fn from_str(s: &str) -> Result<Self, Self::Err> {
-                Self::ALL.iter().copied().find(|v| v.as_str() == s).ok_or_else(|| UnknownName {
-                    what: $what,
-                    given: s.to_owned(),
-                    expected: Self::ALL.iter().map(|v| v.as_str()).collect::<Vec<_>>().join(", "),
-                })
-            }
-        }
-
-        impl TryFrom<String> for $name {
-            type Error = UnknownName;
-            fn try_from(s: String) -> Result<Self, Self::Error> {
-                s.parse()
-            }
-        }
-
-        impl From<$name> for String {
-            fn from(v: $name) -> String {
-                v.as_str().to_owned()
-            }
-        }
-    };
 }
 
 named_enum! {

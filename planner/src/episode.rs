@@ -10,7 +10,6 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
 
 use pgcem_protocol::{CostParams, DomainParams, ACTION_DIM};
 use pgcem_worker::assets::ObjectSpec;
@@ -25,30 +24,22 @@ use crate::backend::RolloutBackend;
 use crate::config::PlannerConfig;
 use crate::controller::{build_controller, PlanContext};
 use crate::mcap_log::{McapLogger, StepRecord};
+use crate::names::named_enum;
 use crate::summary::EpisodeSummary;
 
-/// Plant perturbations of Table V (the planner keeps its own model).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Condition {
-    Nominal,
-    Light,
-    Heavy,
-    Slippery,
-    Sticky,
-    LightSlippery,
+named_enum! {
+    /// Plant perturbations of Table V (the planner keeps its own model).
+    Condition, "condition" {
+        Nominal => "nominal",
+        Light => "light",
+        Heavy => "heavy",
+        Slippery => "slippery",
+        Sticky => "sticky",
+        LightSlippery => "light-slippery",
+    }
 }
 
 impl Condition {
-    pub const ALL: [Condition; 6] = [
-        Condition::Nominal,
-        Condition::Light,
-        Condition::Heavy,
-        Condition::Slippery,
-        Condition::Sticky,
-        Condition::LightSlippery,
-    ];
-
     /// Table V: mass and friction scales of the plant.
     pub fn params(self) -> DomainParams {
         let (m, f) = match self {
@@ -60,28 +51,6 @@ impl Condition {
             Condition::LightSlippery => (0.5, 0.5),
         };
         DomainParams { mass_scale: m, friction_scale: f }
-    }
-
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Condition::Nominal => "nominal",
-            Condition::Light => "light",
-            Condition::Heavy => "heavy",
-            Condition::Slippery => "slippery",
-            Condition::Sticky => "sticky",
-            Condition::LightSlippery => "light-slippery",
-        }
-    }
-}
-
-impl std::str::FromStr for Condition {
-    type Err = anyhow::Error;
-    fn from_str(s: &str) -> Result<Self> {
-        Condition::ALL.into_iter().find(|c| c.as_str() == s).with_context(|| {
-            format!(
-                "unknown condition '{s}' (expected nominal, light, heavy, slippery, sticky, light-slippery)"
-            )
-        })
     }
 }
 
@@ -246,11 +215,11 @@ pub fn run_episode(
     let mut sorted = plan_ms.clone();
     sorted.sort_by(|a, b| a.total_cmp(b));
     let summary = EpisodeSummary {
-        controller: cfg.planner.controller.to_string(),
-        object: setup.object.label(),
-        condition: setup.condition.as_str().into(),
+        controller: cfg.planner.controller,
+        object: setup.object.clone(),
+        condition: setup.condition,
         domains: cfg.randomization.domains,
-        risk: cfg.randomization.risk.to_string(),
+        risk: cfg.randomization.risk,
         backend: backend.name().into(),
         seed: setup.seed,
         success: is_success(&p),
@@ -258,7 +227,7 @@ pub fn run_episode(
         final_ori_err_deg: orientation_error(&p.obj_quat, &p.target_quat).to_degrees(),
         total_cost,
         time_to_success_s: first_success,
-        violation_pct: crate::eval::metrics::violation_pct(violations, steps),
+        violation_pct: crate::summary::violation_pct(violations, steps),
         plan_steps: steps,
         plan_ms_median: percentile(&sorted, 0.5),
         plan_ms_p99: percentile(&sorted, 0.99),

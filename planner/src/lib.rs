@@ -1,20 +1,19 @@
-//! pgcem's planner: the sampling controllers (CEM, Policy-guided CEM), feasibility
-//! scoring, risk aggregators and online domain randomization, plus the
-//! closed-loop episode runner and the `pgcem` command line.
+//! pgcem's MPC library: the sampling controllers (CEM, Policy-guided CEM), feasibility
+//! scoring, risk aggregators and online domain randomization, the rollout backends,
+//! the closed-loop episode runner and its MCAP log. Training (`pgcem-train`),
+//! evaluation (`pgcem-eval`) and the command line (`pgcem-cli`) are crates of their own.
 //!
 //! The algorithm modules (`controller`, `scoring`, `risk`, `randomization`,
 //! `config`) see physics only through [`backend::RolloutBackend`].
 
 pub mod backend;
-pub mod cli;
 pub mod config;
 pub mod controller;
 pub mod episode;
-pub mod eval;
 pub mod mcap_log;
+pub mod names;
+pub mod provenance;
 pub mod randomization;
 pub mod risk;
-pub mod scaling;
 pub mod scoring;
 pub mod summary;
-pub mod train;

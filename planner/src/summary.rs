@@ -1,21 +1,25 @@
 //! The per-episode record: `summary.json` of `pgcem episode`, and one line of an
 //! evaluation suite's `episodes.jsonl`. Scripts depend on these key names.
 
+use pgcem_worker::assets::ObjectSpec;
 use serde::{Deserialize, Serialize};
+
+use crate::config::{ControllerKind, RiskKind};
+use crate::episode::Condition;
 
 /// Outcome and metrics of one closed-loop episode.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeSummary {
     /// `policy`, `cem`, `pg-cem` or `pg-ccem`.
-    pub controller: String,
+    pub controller: ControllerKind,
     /// `prism`, `cube`, `tblock` or the path of a user object.
-    pub object: String,
+    pub object: ObjectSpec,
     /// Plant condition: `nominal`, `light`, `heavy`, `slippery`, `sticky`, `light-slippery`.
-    pub condition: String,
+    pub condition: Condition,
     /// Number of planner domains D.
     pub domains: usize,
     /// Risk aggregator: `nominal`, `average`, `cvar`, `worst-case`, `exp-weight`.
-    pub risk: String,
+    pub risk: RiskKind,
     /// Backend that ran the rollouts (`in-process`, `iceoryx2`).
     pub backend: String,
     pub seed: u64,
@@ -53,4 +57,15 @@ pub struct EpisodeSummary {
     pub target_pose: [f64; 3],
     /// Wall time of the episode (s).
     pub wall_s: f64,
+}
+
+/// Table VI's constraint violation of one episode: the percentage of its control steps
+/// at which c(x) > 0 (Eq. (20)), 0 for an episode without steps. The tables report its
+/// median (IQR) over a cell's episodes.
+pub fn violation_pct(violating_steps: u64, steps: u64) -> f64 {
+    if steps == 0 {
+        0.0
+    } else {
+        100.0 * violating_steps as f64 / steps as f64
+    }
 }

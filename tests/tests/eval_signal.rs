@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use pgcem_planner::eval::runner::{read_records, EPISODES_FILE, RUN_FILE, SUITE_FILE};
+use pgcem_eval::runner::{read_records, EPISODES_FILE, RUN_FILE, SUITE_FILE};
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")

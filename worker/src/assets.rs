@@ -5,8 +5,9 @@ use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
 /// The object a scene contains: one of the three shipped ones or a user MJCF file
-/// with exactly one free body.
-#[derive(Clone, Debug, PartialEq, Eq)]
+/// with exactly one free body. Serialized as its [`ObjectSpec::label`].
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(from = "String", into = "String")]
 pub enum ObjectSpec {
     /// The rectangular prism: the nominal (training) object.
     Prism,
@@ -40,6 +41,26 @@ impl FromStr for ObjectSpec {
             "tblock" | "t-block" => ObjectSpec::TBlock,
             other => ObjectSpec::Path(PathBuf::from(other)),
         })
+    }
+}
+
+impl ObjectSpec {
+    /// The shipped objects, in the paper's order (Fig. 3).
+    pub const SHIPPED: [ObjectSpec; 3] = [ObjectSpec::Prism, ObjectSpec::Cube, ObjectSpec::TBlock];
+}
+
+impl From<String> for ObjectSpec {
+    fn from(s: String) -> Self {
+        match s.parse() {
+            Ok(spec) => spec,
+            Err(never) => match never {},
+        }
+    }
+}
+
+impl From<ObjectSpec> for String {
+    fn from(o: ObjectSpec) -> String {
+        o.label()
     }
 }
 

@@ -5,11 +5,14 @@ use std::collections::BTreeSet;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
+use pgcem_planner::config::{ControllerKind, RiskKind};
+use pgcem_planner::episode::Condition;
 use pgcem_planner::mcap_log::{
     read_topic, step_record_schema, LogOptions, McapLogger, SamplesRecord, StepRecord, TOPIC_POSES,
     TOPIC_SAMPLES, TOPIC_STEP, TOPIC_SUMMARY,
 };
 use pgcem_planner::summary::EpisodeSummary;
+use pgcem_worker::assets::ObjectSpec;
 
 fn step(i: u64) -> StepRecord {
     let f = i as f64;
@@ -44,11 +47,11 @@ fn step(i: u64) -> StepRecord {
 
 fn summary() -> EpisodeSummary {
     EpisodeSummary {
-        controller: "pg-cem".into(),
-        object: "prism".into(),
-        condition: "nominal".into(),
+        controller: ControllerKind::PgCem,
+        object: ObjectSpec::Prism,
+        condition: Condition::Nominal,
         domains: 2,
-        risk: "average".into(),
+        risk: RiskKind::Average,
         backend: "in-process".into(),
         seed: 7,
         success: true,

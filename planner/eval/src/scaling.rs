@@ -2,7 +2,6 @@
 //! against the in-process backend, and plan-step latency / rollout throughput
 //! against the domain count D and the sample count N.
 
-use std::io::Write;
 use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
@@ -14,11 +13,11 @@ use serde::Serialize;
 use pgcem_protocol::{DomainParams, ACTION_DIM};
 use pgcem_worker::task::{PushModel, SUBSTEPS};
 
-use crate::backend::in_process::InProcessBackend;
-use crate::backend::ipc::bench::{compare_backends, fixed_plan_step, BenchReport};
-use crate::backend::ipc::{sibling_worker_exe, IpcBackend, IpcOptions};
-use crate::backend::{Batch, RolloutBackend};
-use crate::config::PlannerConfig;
+use pgcem_planner::backend::in_process::InProcessBackend;
+use pgcem_planner::backend::ipc::bench::{compare_backends, fixed_plan_step, BenchReport};
+use pgcem_planner::backend::ipc::{sibling_worker_exe, IpcBackend, IpcOptions};
+use pgcem_planner::backend::{Batch, RolloutBackend};
+use pgcem_planner::config::PlannerConfig;
 
 /// A fixed, realistic batch: N raw-control samples of T steps from a pushing state.
 pub struct BenchBatch {
@@ -162,27 +161,11 @@ pub fn scaling_study(
 }
 
 fn write_csv(rows: &[ScalingRow], path: &Path) -> Result<()> {
-    let mut f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    writeln!(
-        f,
-        "backend,domains,n_samples,horizon,repeats,plan_ms_median,plan_ms_p90,steps_per_s,rollouts_per_s"
-    )?;
+    let mut w = csv::Writer::from_path(path).with_context(|| format!("creating {}", path.display()))?;
     for r in rows {
-        writeln!(
-            f,
-            "{},{},{},{},{},{:.3},{:.3},{:.0},{:.1}",
-            r.backend,
-            r.domains,
-            r.n_samples,
-            r.horizon,
-            r.repeats,
-            r.plan_ms_median,
-            r.plan_ms_p90,
-            r.steps_per_s,
-            r.rollouts_per_s
-        )?;
+        w.serialize(r)?;
     }
-    Ok(())
+    w.flush().with_context(|| format!("writing {}", path.display()))
 }
 
 fn plot(rows: &[ScalingRow], path: &Path) -> Result<()> {

@@ -20,7 +20,7 @@
 //!
 //! Sharding: shard `i/n` (0-based, i < n) runs the episodes with
 //! `episode_index % n == i`, for every cell. Shards may run on different
-//! machines with separate output folders; [`crate::eval::report`] merges them.
+//! machines with separate output folders; [`crate::report`] merges them.
 
 use std::collections::HashSet;
 use std::fs::{File, OpenOptions};
@@ -35,7 +35,7 @@ use anyhow::{anyhow, bail, Context};
 use serde::{Deserialize, Serialize};
 
 use super::suite::{episode_seed, EpisodeSpec, Suite};
-use crate::summary::EpisodeSummary;
+use pgcem_planner::summary::EpisodeSummary;
 
 /// File names inside a run folder.
 pub const SUITE_FILE: &str = "suite.json";
@@ -182,8 +182,8 @@ pub fn run_suite(
     let started_unix_s = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0);
     // Read before any episode is appended: a run into a tracked folder would
     // otherwise always record its own output as a dirty tree.
-    let git_revision = git(&["rev-parse", "HEAD"]);
-    let git_dirty = git(&["status", "--porcelain"]).map(|s| !s.is_empty());
+    let git_revision = pgcem_planner::provenance::git(&["rev-parse", "HEAD"]);
+    let git_dirty = pgcem_planner::provenance::git(&["status", "--porcelain"]).map(|s| !s.is_empty());
     if let Some(d) = opts.duration_s {
         super::suite::check_duration(d).map_err(|e| anyhow!(e))?;
     }
@@ -314,7 +314,7 @@ pub fn run_suite(
         git_revision,
         git_dirty,
         machine: Machine {
-            hostname: hostname(),
+            hostname: pgcem_planner::provenance::hostname(),
             nproc: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
         },
         started_unix_s,
@@ -492,19 +492,4 @@ fn progress_bar(len: u64, visible: bool) -> indicatif::ProgressBar {
     )
     .expect("the progress template is valid");
     indicatif::ProgressBar::new(len).with_style(style)
-}
-
-/// Trimmed stdout of `git ARGS` in the working directory, if git runs and succeeds.
-pub(crate) fn git(args: &[&str]) -> Option<String> {
-    let out = std::process::Command::new("git").args(args).output().ok()?;
-    out.status.success().then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
-}
-
-fn hostname() -> String {
-    std::fs::read_to_string("/proc/sys/kernel/hostname")
-        .map(|s| s.trim().to_string())
-        .ok()
-        .filter(|s| !s.is_empty())
-        .or_else(|| std::env::var("HOSTNAME").ok())
-        .unwrap_or_else(|| "unknown".into())
 }

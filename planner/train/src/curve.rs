@@ -1,14 +1,14 @@
 //! The learning curve: one CSV row per PPO iteration, and a PNG plot of it.
 
 use anyhow::{bail, Context, Result};
-use std::io::Write;
+use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 /// One iteration of training. Times are cumulative seconds since the run began
 /// (across resumes); mean return (unscaled rewards) and success rate are over the
 /// last `stats_window` finished episodes (NaN before the first); `episodes` counts
 /// the episodes that ended in this iteration.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct CurveRow {
     pub iteration: u64,
     pub env_steps: u64,
@@ -30,92 +30,42 @@ pub struct CurveRow {
     pub grad_norm: f64,
 }
 
-/// The CSV header, in [`CurveRow`] field order.
+/// The CSV header: [`CurveRow`]'s field names, in order.
 pub const CSV_HEADER: &str = "iteration,env_steps,wall_s,mean_return,success_rate,episodes,physics_s,inference_s,update_s,policy_loss,value_loss,entropy,approx_kl,clip_frac,grad_norm";
-
-impl CurveRow {
-    pub fn to_csv(&self) -> String {
-        format!(
-            "{},{},{:.6},{},{},{},{:.6},{:.6},{:.6},{},{},{},{},{},{}",
-            self.iteration,
-            self.env_steps,
-            self.wall_s,
-            self.mean_return,
-            self.success_rate,
-            self.episodes,
-            self.physics_s,
-            self.inference_s,
-            self.update_s,
-            self.policy_loss,
-            self.value_loss,
-            self.entropy,
-            self.approx_kl,
-            self.clip_frac,
-            self.grad_norm
-        )
-    }
-
-    pub fn from_csv(line: &str) -> Result<Self> {
-        let f: Vec<&str> = line.trim().split(',').collect();
-        if f.len() != 15 {
-            bail!("expected 15 fields, got {}", f.len());
-        }
-        let u = |i: usize| f[i].parse::<u64>().with_context(|| format!("field {} '{}'", i + 1, f[i]));
-        let x = |i: usize| f[i].parse::<f64>().with_context(|| format!("field {} '{}'", i + 1, f[i]));
-        Ok(Self {
-            iteration: u(0)?,
-            env_steps: u(1)?,
-            wall_s: x(2)?,
-            mean_return: x(3)?,
-            success_rate: x(4)?,
-            episodes: u(5)?,
-            physics_s: x(6)?,
-            inference_s: x(7)?,
-            update_s: x(8)?,
-            policy_loss: x(9)?,
-            value_loss: x(10)?,
-            entropy: x(11)?,
-            approx_kl: x(12)?,
-            clip_frac: x(13)?,
-            grad_norm: x(14)?,
-        })
-    }
-}
 
 /// Reads a curve CSV written by [`write_csv`] / [`append_csv`].
 pub fn read_csv(path: &Path) -> Result<Vec<CurveRow>> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("reading learning curve {}", path.display()))?;
-    let mut lines = text.lines();
-    match lines.next() {
-        Some(h) if h.trim() == CSV_HEADER => {}
-        _ => bail!("{}: missing or unexpected CSV header", path.display()),
+    let mut r =
+        csv::Reader::from_path(path).with_context(|| format!("reading learning curve {}", path.display()))?;
+    let header = r.headers().with_context(|| format!("reading {}", path.display()))?;
+    if header.iter().collect::<Vec<_>>().join(",") != CSV_HEADER {
+        bail!("{}: missing or unexpected CSV header", path.display());
     }
-    lines
+    r.deserialize()
         .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
-        .map(|(i, l)| CurveRow::from_csv(l).with_context(|| format!("{} line {}", path.display(), i + 2)))
+        .map(|(i, row)| row.with_context(|| format!("{} line {}", path.display(), i + 2)))
         .collect()
 }
 
 /// Writes the header and `rows`, replacing the file.
 pub fn write_csv(path: &Path, rows: &[CurveRow]) -> Result<()> {
-    let mut text = String::from(CSV_HEADER);
-    text.push('\n');
+    let mut w =
+        csv::Writer::from_path(path).with_context(|| format!("writing learning curve {}", path.display()))?;
     for r in rows {
-        text.push_str(&r.to_csv());
-        text.push('\n');
+        w.serialize(r)?;
     }
-    std::fs::write(path, text).with_context(|| format!("writing learning curve {}", path.display()))
+    w.flush().with_context(|| format!("writing learning curve {}", path.display()))
 }
 
 /// Appends one row.
 pub fn append_csv(path: &Path, row: &CurveRow) -> Result<()> {
-    let mut f = std::fs::OpenOptions::new()
+    let f = std::fs::OpenOptions::new()
         .append(true)
         .open(path)
         .with_context(|| format!("opening learning curve {}", path.display()))?;
-    writeln!(f, "{}", row.to_csv()).with_context(|| format!("appending to {}", path.display()))
+    let mut w = csv::WriterBuilder::new().has_headers(false).from_writer(f);
+    w.serialize(row)?;
+    w.flush().with_context(|| format!("appending to {}", path.display()))
 }
 
 /// Plots mean return and success rate against env steps into a PNG.

@@ -11,6 +11,7 @@ pub mod metrics;
 pub mod plots;
 pub mod report;
 pub mod runner;
+pub mod scaling;
 pub mod suite;
 
 pub use report::report;

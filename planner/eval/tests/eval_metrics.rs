@@ -1,6 +1,6 @@
 //! Evaluation statistics against hand-computed values.
 
-use pgcem_planner::eval::metrics::{
+use pgcem_eval::metrics::{
     mean_std_band, median_iqr, quantile_sorted, success_rate, time_to_success, violation_pct,
     wilson_interval, Z_95,
 };

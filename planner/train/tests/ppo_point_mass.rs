@@ -1,7 +1,7 @@
 //! PPO end to end on the 2-D point mass: learning, checkpoints / resume, determinism.
 
-use pgcem_planner::train::curve::read_csv;
-use pgcem_planner::train::{train, train_until, Done, PointMass, PpoConfig, StepOut, VecEnv};
+use pgcem_train::curve::read_csv;
+use pgcem_train::{train, train_until, Done, PointMass, PpoConfig, StepOut, VecEnv};
 use pgcem_worker::policy::{load_policy, Prior};
 use rand::{Rng, SeedableRng};
 use std::sync::atomic::{AtomicBool, Ordering};

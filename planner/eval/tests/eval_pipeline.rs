@@ -4,10 +4,12 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
 
-use pgcem_planner::eval::metrics::CellMetrics;
-use pgcem_planner::eval::runner::{read_records, PolicyRecord, EPISODES_FILE, RUN_FILE};
-use pgcem_planner::eval::suite::{apply_overrides, episode_seed, TargetSampling};
-use pgcem_planner::eval::{report, run_suite, EpisodeSpec, RunOptions, Shard, Suite};
+use pgcem_eval::metrics::CellMetrics;
+use pgcem_eval::runner::{read_records, PolicyRecord, EPISODES_FILE, RUN_FILE};
+use pgcem_eval::suite::{apply_overrides, episode_seed, TargetSampling};
+use pgcem_eval::{report, run_suite, EpisodeSpec, RunOptions, Shard, Suite};
+use pgcem_planner::config::{ControllerKind, RiskKind};
+use pgcem_planner::episode::Condition;
 use pgcem_planner::summary::EpisodeSummary;
 
 fn suites_dir() -> PathBuf {
@@ -19,11 +21,11 @@ fn suites_dir() -> PathBuf {
 fn fake_episode(spec: &EpisodeSpec) -> EpisodeSummary {
     let i = spec.episode_index as f64;
     EpisodeSummary {
-        controller: spec.controller.clone(),
+        controller: spec.controller,
         object: spec.object.clone(),
-        condition: spec.condition.clone(),
+        condition: spec.condition,
         domains: spec.domains,
-        risk: spec.risk.clone(),
+        risk: spec.risk,
         backend: "fake".into(),
         seed: spec.seed,
         success: spec.episode_index < 3,
@@ -31,7 +33,7 @@ fn fake_episode(spec: &EpisodeSpec) -> EpisodeSummary {
         final_ori_err_deg: 2.0 * (i + 1.0),
         total_cost: 100.0 * (i + 1.0),
         time_to_success_s: (spec.episode_index < 3).then_some(1.0 + i),
-        violation_pct: if spec.controller == "pg-cem" { 50.0 } else { 0.0 },
+        violation_pct: if spec.controller == ControllerKind::PgCem { 50.0 } else { 0.0 },
         plan_steps: 10,
         plan_ms_median: 5.0,
         plan_ms_p99: 9.0,
@@ -115,12 +117,12 @@ fn eval_suite_files_load() {
             "PG-CEM DR + EXP-WEIGHT"
         ]
     );
-    assert!(dr.cells.iter().all(|c| (c.domains == 1) == (c.risk == "nominal")));
+    assert!(dr.cells.iter().all(|c| (c.domains == 1) == (c.risk == RiskKind::Nominal)));
     let constraints = Suite::load(suites_dir().join("constraints.toml")).unwrap();
     assert_eq!(constraints.target_sampling, TargetSampling::NearBoundary);
     assert!(constraints.workspace.is_some() && constraints.report.violation_row);
     let robustness = Suite::load(suites_dir().join("robustness.toml")).unwrap();
-    assert!(robustness.cells.iter().all(|c| c.domains == 1 && c.condition != "nominal"));
+    assert!(robustness.cells.iter().all(|c| c.domains == 1 && c.condition != Condition::Nominal));
 }
 
 #[test]
@@ -255,7 +257,7 @@ fn eval_failed_episode_is_retried_on_resume() {
     let dir = tempfile::tempdir().unwrap();
     let suite = small_suite();
     let failing = |spec: &EpisodeSpec| {
-        if spec.episode_index == 1 && spec.controller == "pg-cem" {
+        if spec.episode_index == 1 && spec.controller == ControllerKind::PgCem {
             anyhow::bail!("worker died")
         }
         Ok(fake_episode(spec))
@@ -452,9 +454,9 @@ fn eval_every_suite_cell_resolves_to_a_valid_planner_config() {
             let text = spec.planner_config_toml().unwrap_or_else(|e| panic!("{}: {e}", cell.id));
             let cfg = PlannerConfig::from_toml_str(&text)
                 .unwrap_or_else(|e| panic!("{} / {}: {e}\n{text}", suite.name, cell.id));
-            assert_eq!(cfg.planner.controller.to_string(), cell.controller);
+            assert_eq!(cfg.planner.controller, cell.controller);
             assert_eq!(cfg.randomization.domains, cell.domains);
-            assert_eq!(cfg.randomization.risk.to_string(), cell.risk);
+            assert_eq!(cfg.randomization.risk, cell.risk);
             assert_eq!(cfg.episode.duration_s, 3.0);
             if let Some(w) = suite.workspace {
                 assert_eq!(

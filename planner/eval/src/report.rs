@@ -21,6 +21,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context};
 use serde::Serialize;
 
+use pgcem_planner::config::{ControllerKind, RiskKind};
+use pgcem_planner::episode::Condition;
+
 use super::metrics::{mean_std_band, CellMetrics, MedianIqr};
 use super::plots::{self, BarSeries, TraceSeries};
 use super::runner::{read_records, write_json_file, EpisodeRecord, EPISODES_FILE, SUITE_FILE};
@@ -48,7 +51,7 @@ pub struct SuiteReport {
 struct CellEntry<'a> {
     id: &'a str,
     label: &'a str,
-    group: &'a str,
+    group: String,
     metrics: CellMetrics,
 }
 
@@ -127,7 +130,7 @@ fn suite_report(suite: &Suite, records: Vec<EpisodeRecord>, dir: &Path) -> anyho
     files.push(md);
 
     let csv = dir.join("episodes.csv");
-    std::fs::write(&csv, episodes_csv(suite, &kept))
+    std::fs::write(&csv, episodes_csv(suite, &kept)?)
         .with_context(|| format!("cannot write {}", csv.display()))?;
     files.push(csv);
 
@@ -272,7 +275,7 @@ fn group_title(suite: &Suite, group: &str) -> String {
     }
     let first = &suite.cells[0].object;
     if suite.cells.iter().all(|c| &c.object == first) {
-        first.clone()
+        first.label()
     } else {
         group.to_string()
     }
@@ -313,7 +316,7 @@ fn markdown(suite: &Suite, groups: &[String], metrics: &[CellMetrics]) -> String
     }
     for group in groups {
         let cells: Vec<usize> = (0..suite.cells.len())
-            .filter(|&i| suite.cells[i].group(suite.report.group_by) == group)
+            .filter(|&i| suite.cells[i].group(suite.report.group_by) == *group)
             .collect();
         let _ = writeln!(out, "\n## {}\n", group_title(suite, group));
         let mut row = |name: &str, cell: &dyn Fn(usize) -> String| {
@@ -345,62 +348,83 @@ fn markdown(suite: &Suite, groups: &[String], metrics: &[CellMetrics]) -> String
     out
 }
 
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
+/// One row of `episodes.csv`; the column names are the field names.
+#[derive(Serialize)]
+struct EpisodeRow<'a> {
+    suite: &'a str,
+    cell: &'a str,
+    label: &'a str,
+    group: String,
+    controller: ControllerKind,
+    object: String,
+    condition: Condition,
+    domains: usize,
+    risk: RiskKind,
+    backend: &'a str,
+    episode_index: u64,
+    seed: u64,
+    success: bool,
+    final_pos_err_m: f64,
+    final_ori_err_deg: f64,
+    total_cost: f64,
+    /// Empty for never reached.
+    time_to_success_s: Option<f64>,
+    violation_pct: f64,
+    plan_steps: u64,
+    plan_ms_median: f64,
+    plan_ms_p99: f64,
+    ipc_overhead_pct: f64,
+    duration_s: f64,
+    wall_s: f64,
+    /// `;`-separated domain indices.
+    lost_domains: String,
+    initial_x: f64,
+    initial_y: f64,
+    initial_yaw: f64,
+    target_x: f64,
+    target_y: f64,
+    target_yaw: f64,
 }
 
-const CSV_HEADER: &str = "suite,cell,label,group,controller,object,condition,domains,risk,backend,episode_index,seed,\
-success,final_pos_err_m,final_ori_err_deg,total_cost,time_to_success_s,violation_pct,plan_steps,plan_ms_median,\
-plan_ms_p99,ipc_overhead_pct,duration_s,wall_s,lost_domains,initial_x,initial_y,initial_yaw,target_x,target_y,target_yaw";
-
-/// One row per episode; floats in Rust's shortest round-trip form, an empty
-/// `time_to_success_s` for never reached, `lost_domains` as `;`-separated indices.
-fn episodes_csv(suite: &Suite, records: &[EpisodeRecord]) -> String {
-    let mut out = String::from(CSV_HEADER);
-    out.push('\n');
+/// One row per episode; floats in Rust's shortest round-trip form.
+fn episodes_csv(suite: &Suite, records: &[EpisodeRecord]) -> anyhow::Result<Vec<u8>> {
+    let mut w = csv::Writer::from_writer(Vec::new());
     for r in records {
         let Some(cell) = suite.cell(&r.cell) else { continue };
         let s = &r.summary;
-        let lost = s.lost_domains.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(";");
-        let fields: Vec<String> = vec![
-            csv_field(&r.suite),
-            csv_field(&r.cell),
-            csv_field(&cell.label),
-            csv_field(cell.group(suite.report.group_by)),
-            csv_field(&s.controller),
-            csv_field(&s.object),
-            csv_field(&s.condition),
-            s.domains.to_string(),
-            csv_field(&s.risk),
-            csv_field(&s.backend),
-            r.episode_index.to_string(),
-            s.seed.to_string(),
-            s.success.to_string(),
-            s.final_pos_err_m.to_string(),
-            s.final_ori_err_deg.to_string(),
-            s.total_cost.to_string(),
-            s.time_to_success_s.map(|t| t.to_string()).unwrap_or_default(),
-            s.violation_pct.to_string(),
-            s.plan_steps.to_string(),
-            s.plan_ms_median.to_string(),
-            s.plan_ms_p99.to_string(),
-            s.ipc_overhead_pct.to_string(),
-            s.duration_s.to_string(),
-            s.wall_s.to_string(),
-            lost,
-            s.initial_pose[0].to_string(),
-            s.initial_pose[1].to_string(),
-            s.initial_pose[2].to_string(),
-            s.target_pose[0].to_string(),
-            s.target_pose[1].to_string(),
-            s.target_pose[2].to_string(),
-        ];
-        out.push_str(&fields.join(","));
-        out.push('\n');
+        w.serialize(EpisodeRow {
+            suite: &r.suite,
+            cell: &r.cell,
+            label: &cell.label,
+            group: cell.group(suite.report.group_by),
+            controller: s.controller,
+            object: s.object.label(),
+            condition: s.condition,
+            domains: s.domains,
+            risk: s.risk,
+            backend: &s.backend,
+            episode_index: r.episode_index,
+            seed: s.seed,
+            success: s.success,
+            final_pos_err_m: s.final_pos_err_m,
+            final_ori_err_deg: s.final_ori_err_deg,
+            total_cost: s.total_cost,
+            time_to_success_s: s.time_to_success_s,
+            violation_pct: s.violation_pct,
+            plan_steps: s.plan_steps,
+            plan_ms_median: s.plan_ms_median,
+            plan_ms_p99: s.plan_ms_p99,
+            ipc_overhead_pct: s.ipc_overhead_pct,
+            duration_s: s.duration_s,
+            wall_s: s.wall_s,
+            lost_domains: s.lost_domains.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(";"),
+            initial_x: s.initial_pose[0],
+            initial_y: s.initial_pose[1],
+            initial_yaw: s.initial_pose[2],
+            target_x: s.target_pose[0],
+            target_y: s.target_pose[1],
+            target_yaw: s.target_pose[2],
+        })?;
     }
-    out
+    Ok(w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?)
 }

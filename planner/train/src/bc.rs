@@ -354,7 +354,7 @@ fn training_info(cfg: &BcConfig, episodes: usize) -> TrainingInfo {
         training_revision: format!(
             "pgcem-planner {} behaviour cloning of the scripted expert, git {}",
             env!("CARGO_PKG_VERSION"),
-            crate::eval::runner::git(&["rev-parse", "HEAD"]).unwrap_or_else(|| "unknown".into())
+            pgcem_planner::provenance::git(&["rev-parse", "HEAD"]).unwrap_or_else(|| "unknown".into())
         ),
         seed: cfg.seed,
         env_steps: (episodes * cfg.episode_steps) as u64,

@@ -18,7 +18,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::summary::EpisodeSummary;
+use pgcem_planner::summary::EpisodeSummary;
 
 /// z of a two-sided 95% normal interval (the 0.975 quantile of N(0, 1)).
 pub const Z_95: f64 = 1.959_963_984_540_054;
@@ -125,16 +125,7 @@ pub fn time_to_success(times: &[Option<f64>]) -> TimeToSuccess {
     }
 }
 
-/// Table VI's constraint violation of one episode: the percentage of its control steps
-/// at which c(x) > 0 (Eq. (20)), 0 for an episode without steps. The tables report its
-/// median (IQR) over a cell's episodes.
-pub fn violation_pct(violating_steps: u64, steps: u64) -> f64 {
-    if steps == 0 {
-        0.0
-    } else {
-        100.0 * violating_steps as f64 / steps as f64
-    }
-}
+pub use pgcem_planner::summary::violation_pct;
 
 /// Per-time-index mean and one-standard-deviation band of several traces.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]

@@ -35,17 +35,11 @@
 
 use std::path::{Path, PathBuf};
 
+use pgcem_planner::config::{ControllerKind, RiskKind};
+use pgcem_planner::episode::Condition;
 use pgcem_protocol::Workspace;
+use pgcem_worker::assets::ObjectSpec;
 use serde::{Deserialize, Serialize};
-
-/// Controllers a cell may name.
-pub const CONTROLLERS: [&str; 4] = ["policy", "cem", "pg-cem", "pg-ccem"];
-/// Built-in objects; a path ending in `.xml` names a user object.
-pub const OBJECTS: [&str; 3] = ["prism", "cube", "tblock"];
-/// Plant conditions (Table V, plus nominal).
-pub const CONDITIONS: [&str; 6] = ["nominal", "light", "heavy", "slippery", "sticky", "light-slippery"];
-/// Risk aggregators (Eq. (14)-(18)); `nominal` is D = 1.
-pub const RISKS: [&str; 5] = ["nominal", "average", "cvar", "worst-case", "exp-weight"];
 
 /// Episodes per cell when the suite does not say (the paper's 100).
 pub const DEFAULT_EPISODES: u64 = 100;
@@ -124,23 +118,23 @@ pub struct Cell {
     pub id: String,
     /// Series label in tables and plots.
     pub label: String,
-    pub controller: String,
-    pub object: String,
+    pub controller: ControllerKind,
+    pub object: ObjectSpec,
     /// Plant condition; the planner's model stays nominal unless D > 1.
-    pub condition: String,
+    pub condition: Condition,
     pub domains: usize,
-    pub risk: String,
+    pub risk: RiskKind,
     /// Deep-merged into the base planner config ([`apply_overrides`]).
     pub overrides: toml::Table,
 }
 
 impl Cell {
     /// Value of the report's grouping attribute.
-    pub fn group(&self, by: GroupBy) -> &str {
+    pub fn group(&self, by: GroupBy) -> String {
         match by {
-            GroupBy::None => "all",
-            GroupBy::Object => &self.object,
-            GroupBy::Condition => &self.condition,
+            GroupBy::None => "all".into(),
+            GroupBy::Object => self.object.label(),
+            GroupBy::Condition => self.condition.to_string(),
         }
     }
 }
@@ -172,11 +166,11 @@ pub struct EpisodeSpec {
     pub suite: String,
     /// [`Cell::id`].
     pub cell: String,
-    pub controller: String,
-    pub object: String,
-    pub condition: String,
+    pub controller: ControllerKind,
+    pub object: ObjectSpec,
+    pub condition: Condition,
     pub domains: usize,
-    pub risk: String,
+    pub risk: RiskKind,
     pub overrides: toml::Table,
     pub planner_config: PathBuf,
     pub target_sampling: TargetSampling,
@@ -220,9 +214,9 @@ impl EpisodeSpec {
                 t.insert(key.to_string(), value);
             }
         };
-        set("planner", "controller", self.controller.clone().into());
+        set("planner", "controller", self.controller.as_str().into());
         set("randomization", "domains", toml::Value::Integer(self.domains as i64));
-        set("randomization", "risk", self.risk.clone().into());
+        set("randomization", "risk", self.risk.as_str().into());
         if let Some(d) = self.duration_s {
             set("episode", "duration_s", d.into());
         }
@@ -254,11 +248,11 @@ impl<T: Clone> OneOrMany<T> {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct CellTemplate {
-    controller: OneOrMany<String>,
-    object: Option<OneOrMany<String>>,
-    condition: Option<OneOrMany<String>>,
+    controller: OneOrMany<ControllerKind>,
+    object: Option<OneOrMany<ObjectSpec>>,
+    condition: Option<OneOrMany<Condition>>,
     domains: Option<OneOrMany<usize>>,
-    risk: Option<OneOrMany<String>>,
+    risk: Option<OneOrMany<RiskKind>>,
     label: Option<String>,
     variant: Option<String>,
     #[serde(default)]
@@ -380,11 +374,11 @@ impl Suite {
         EpisodeSpec {
             suite: self.name.clone(),
             cell: cell.id.clone(),
-            controller: cell.controller.clone(),
+            controller: cell.controller,
             object: cell.object.clone(),
-            condition: cell.condition.clone(),
+            condition: cell.condition,
             domains: cell.domains,
-            risk: cell.risk.clone(),
+            risk: cell.risk,
             overrides: cell.overrides.clone(),
             planner_config: self.planner_config.clone(),
             target_sampling: self.target_sampling,
@@ -400,8 +394,8 @@ impl Suite {
         let mut groups: Vec<String> = Vec::new();
         for cell in &self.cells {
             let g = cell.group(self.report.group_by);
-            if !groups.iter().any(|x| x == g) {
-                groups.push(g.to_string());
+            if !groups.contains(&g) {
+                groups.push(g);
             }
         }
         groups
@@ -429,47 +423,54 @@ pub fn check_duration(duration_s: f64) -> Result<(), String> {
 }
 
 fn expand(t: &CellTemplate, out: &mut Vec<Cell>) -> Result<(), String> {
-    let strings = |v: &Option<OneOrMany<String>>, default: &str| {
-        v.as_ref().map(OneOrMany::values).unwrap_or_else(|| vec![default.to_string()])
-    };
+    fn values<T: Clone>(v: &Option<OneOrMany<T>>, default: T) -> Vec<T> {
+        v.as_ref().map(OneOrMany::values).unwrap_or_else(|| vec![default])
+    }
     let controllers = t.controller.values();
-    let objects = strings(&t.object, "prism");
-    let conditions = strings(&t.condition, "nominal");
-    let domains = t.domains.as_ref().map(OneOrMany::values).unwrap_or_else(|| vec![1]);
-    let risks = strings(&t.risk, "nominal");
-    for (what, list) in
-        [("controller", &controllers), ("object", &objects), ("condition", &conditions), ("risk", &risks)]
-    {
-        if list.is_empty() {
+    let objects = values(&t.object, ObjectSpec::Prism);
+    let conditions = values(&t.condition, Condition::Nominal);
+    let domains = values(&t.domains, 1);
+    let risks = values(&t.risk, RiskKind::Nominal);
+    for (what, empty) in [
+        ("controller", controllers.is_empty()),
+        ("object", objects.is_empty()),
+        ("condition", conditions.is_empty()),
+        ("domains", domains.is_empty()),
+        ("risk", risks.is_empty()),
+    ] {
+        if empty {
             return Err(format!("empty {what} list"));
         }
-    }
-    if domains.is_empty() {
-        return Err("empty domains list".into());
     }
     if let Some(v) = &t.variant {
         if v.is_empty() || v.contains(':') {
             return Err(format!("variant {v:?} must be non-empty and free of ':'"));
         }
     }
-    for controller in &controllers {
-        check_one_of("controller", controller, &CONTROLLERS)?;
-        for object in &objects {
-            if !object.ends_with(".xml") {
-                check_one_of("object", object, &OBJECTS)?;
+    for object in &objects {
+        if let ObjectSpec::Path(p) = object {
+            if p.extension().is_none_or(|e| e != "xml") {
+                let shipped: Vec<String> = ObjectSpec::SHIPPED.iter().map(ObjectSpec::label).collect();
+                return Err(format!(
+                    "unknown object {:?} (expected one of {} or an MJCF file ending in .xml)",
+                    p.display().to_string(),
+                    shipped.join(", ")
+                ));
             }
-            for condition in &conditions {
-                check_one_of("condition", condition, &CONDITIONS)?;
+        }
+    }
+    for &controller in &controllers {
+        for object in &objects {
+            for &condition in &conditions {
                 for &d in &domains {
                     if d == 0 || d > pgcem_protocol::MAX_DOMAINS {
                         return Err(format!("domains = {d} is outside 1..={}", pgcem_protocol::MAX_DOMAINS));
                     }
-                    for risk in &risks {
-                        check_one_of("risk", risk, &RISKS)?;
-                        if d > 1 && risk == "nominal" {
+                    for &risk in &risks {
+                        if d > 1 && risk == RiskKind::Nominal {
                             return Err(format!("domains = {d} needs a risk aggregator other than nominal"));
                         }
-                        if d > 1 && controller == "policy" {
+                        if d > 1 && controller == ControllerKind::Policy {
                             return Err("the policy plans nothing: domains must be 1".into());
                         }
                         let mut id = format!("{controller}:{object}:{condition}:d{d}:{risk}");
@@ -479,11 +480,11 @@ fn expand(t: &CellTemplate, out: &mut Vec<Cell>) -> Result<(), String> {
                         out.push(Cell {
                             id,
                             label: t.label.clone().unwrap_or_else(|| default_label(controller, d, risk)),
-                            controller: controller.clone(),
+                            controller,
                             object: object.clone(),
-                            condition: condition.clone(),
+                            condition,
                             domains: d,
-                            risk: risk.clone(),
+                            risk,
                             overrides: t.overrides.clone(),
                         });
                     }
@@ -494,22 +495,14 @@ fn expand(t: &CellTemplate, out: &mut Vec<Cell>) -> Result<(), String> {
     Ok(())
 }
 
-fn check_one_of(what: &str, value: &str, allowed: &[&str]) -> Result<(), String> {
-    if allowed.contains(&value) {
-        Ok(())
-    } else {
-        Err(format!("unknown {what} {value:?} (expected one of {})", allowed.join(", ")))
-    }
-}
-
 /// Paper-style series label: "Policy", "CEM", "PG-CEM", "PG-CCEM", plus " DR + <risk>" for D > 1.
-pub fn default_label(controller: &str, domains: usize, risk: &str) -> String {
+pub fn default_label(controller: ControllerKind, domains: usize, risk: RiskKind) -> String {
     let base = match controller {
-        "policy" => "Policy".to_string(),
-        other => other.to_uppercase(),
+        ControllerKind::Policy => "Policy".to_string(),
+        other => other.as_str().to_uppercase(),
     };
     if domains > 1 {
-        format!("{base} DR + {}", risk.to_uppercase())
+        format!("{base} DR + {}", risk.as_str().to_uppercase())
     } else {
         base
     }

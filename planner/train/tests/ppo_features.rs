@@ -5,8 +5,8 @@
 use std::sync::Arc;
 
 use pgcem_planner::config::PlannerConfig;
-use pgcem_planner::train::push_env::{PushRewardConfig, PushVecEnv};
-use pgcem_planner::train::{train, PointMass, PpoConfig};
+use pgcem_train::push_env::{PushRewardConfig, PushVecEnv};
+use pgcem_train::{train, PointMass, PpoConfig};
 use pgcem_worker::assets::{default_policy_path, ObjectSpec};
 use pgcem_worker::policy::features::Features;
 use pgcem_worker::policy::gaussian::PolicyScratch;
@@ -93,7 +93,7 @@ fn a_warm_start_with_features_trains_and_stays_a_prior_with_those_features() {
 }
 
 /// The error of a fresh run of `cfg` on `env`.
-fn refusal<E: pgcem_planner::train::VecEnv>(mut env: E, cfg: &PpoConfig) -> String {
+fn refusal<E: pgcem_train::VecEnv>(mut env: E, cfg: &PpoConfig) -> String {
     let dir = tempfile::tempdir().unwrap();
     format!("{:#}", train(&mut env, cfg, dir.path(), false).expect_err("the run was expected to be refused"))
 }

@@ -1,0 +1,182 @@
+//! The benchmarks of one host: `pgcem bench-rollout`, `pgcem bench-policy`, `pgcem bench-ipc`.
+//! Each prints its ratio to a baseline measured in the same run.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::Result;
+use clap::Args;
+use rand::SeedableRng;
+
+use pgcem_planner::config::PlannerConfig;
+use pgcem_worker::policy::Prior;
+
+use crate::common::{load_policy_opt, scene};
+
+#[derive(Args, Debug)]
+pub struct BenchRolloutArgs {
+    #[arg(long, default_value_t = 96)]
+    pub n: usize,
+    /// Control steps per rollout (25 = 0.5 s).
+    #[arg(long, default_value_t = 25)]
+    pub horizon: usize,
+    /// Threads (0: all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    #[arg(long, default_value_t = 7)]
+    pub repeats: usize,
+    /// Policy for the with-policy figure (default: the shipped one if present).
+    #[arg(long)]
+    pub policy: Option<PathBuf>,
+    #[arg(long, default_value = "prism")]
+    pub object: String,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct BenchPolicyArgs {
+    #[arg(long, default_value_t = 96)]
+    pub n: usize,
+    #[arg(long, default_value_t = 51)]
+    pub repeats: usize,
+    #[arg(long)]
+    pub policy: Option<PathBuf>,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct BenchIpcArgs {
+    #[arg(long, default_value_t = 96)]
+    pub n: usize,
+    #[arg(long, default_value_t = 25)]
+    pub horizon: usize,
+    /// Domain counts to measure (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    pub domains: Vec<usize>,
+    #[arg(long, default_value_t = 15)]
+    pub repeats: usize,
+    #[arg(long, default_value = "prism")]
+    pub object: String,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// A policy for benchmarks: the given or shipped one, else a freshly initialised
+/// network of the shipped architecture (inference cost does not depend on the weights).
+fn bench_prior(path: Option<&Path>) -> Result<(Arc<dyn Prior>, String)> {
+    if let Some(p) = load_policy_opt(path, false)? {
+        return Ok((p, "trained".into()));
+    }
+    use pgcem_worker::policy::gaussian::{HeadConfig, ObsNormaliser};
+    use pgcem_worker::policy::mlp::Mlp;
+    use pgcem_worker::task::observation::OBS_DIM;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let act = pgcem_protocol::ACTION_DIM;
+    let mlp =
+        Mlp::init(&[OBS_DIM, 64, 64, 64, 64, 2 * act], 0.01, &mut rng).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let p = pgcem_worker::policy::GaussianPolicy::new(
+        mlp,
+        ObsNormaliser::identity(OBS_DIM),
+        HeadConfig::new(act),
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok((Arc::new(p), "untrained 4x64 (same architecture)".into()))
+}
+
+/// `pgcem bench-rollout`.
+pub fn rollout(a: &BenchRolloutArgs) -> Result<()> {
+    let pm = scene(&a.object)?;
+    let x0 = pgcem_worker::task::scripted::pushing_state(pm.clone());
+    let cost = PlannerConfig::default().cost_params();
+    let (prior, kind) = bench_prior(a.policy.as_deref())?;
+    let r = pgcem_worker::bench::bench_rollout(
+        pm,
+        &x0,
+        a.n,
+        a.horizon,
+        a.threads,
+        a.repeats,
+        Some(prior.as_ref()),
+        &cost,
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    if a.json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        println!(
+            "rollout benchmark: N={} T={} ({} physics steps each), {} threads, median of {} repeats",
+            r.n_samples,
+            r.horizon,
+            r.horizon * 4,
+            r.threads,
+            r.repeats
+        );
+        println!("  raw mj_step, 1 thread      {:>12.0} steps/s", r.raw_steps_per_s_1thread);
+        println!("  raw mj_step, all threads   {:>12.0} steps/s", r.raw_steps_per_s_all_cores);
+        println!(
+            "  engine, no policy          {:>12.0} steps/s   ratio {:.3}",
+            r.engine_steps_per_s, r.ratio
+        );
+        if let (Some(w), Some(rw)) = (r.engine_with_policy_steps_per_s, r.ratio_with_policy) {
+            println!("  engine, with policy ({kind}) {:>8.0} steps/s   ratio {:.3}", w, rw);
+        }
+    }
+    Ok(())
+}
+
+/// `pgcem bench-policy`: one batched inference of N observations against the
+/// physics of one control step for N samples, both on one thread.
+pub fn policy(a: &BenchPolicyArgs) -> Result<()> {
+    let pm = scene("prism")?;
+    let x0 = pgcem_worker::task::scripted::pushing_state(pm.clone());
+    let cost = PlannerConfig::default().cost_params();
+    let (prior, kind) = bench_prior(a.policy.as_deref())?;
+    let engine = pgcem_worker::rollout::RolloutEngine::new(1).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let controls = vec![0.1f32; a.n * pgcem_protocol::ACTION_DIM];
+    let mut out = Vec::new();
+    let mut phys = Vec::new();
+    for _ in 0..a.repeats.max(1) {
+        let t0 = std::time::Instant::now();
+        engine
+            .rollout(&pm, &x0, &controls, a.n, 1, None, &cost, &mut out)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        phys.push(t0.elapsed().as_secs_f64());
+    }
+    phys.sort_by(|x, y| x.total_cmp(y));
+    let physics_s = phys[phys.len() / 2];
+    let inference_s = pgcem_worker::policy::time_inference(prior.as_ref(), a.n, a.repeats.max(1));
+    let ratio = inference_s / physics_s;
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({"n": a.n, "policy": kind, "inference_s": inference_s, "physics_s": physics_s, "ratio": ratio})
+        );
+    } else {
+        println!("policy inference ({kind}) for {} observations: {:.1} us", a.n, inference_s * 1e6);
+        println!("physics of one control step for {} samples:   {:.1} us", a.n, physics_s * 1e6);
+        println!("ratio inference / physics: {:.3} (target <= 0.15)", ratio);
+    }
+    Ok(())
+}
+
+/// `pgcem bench-ipc`.
+pub fn ipc(a: &BenchIpcArgs) -> Result<()> {
+    let pm = scene(&a.object)?;
+    for &d in &a.domains {
+        let r = pgcem_eval::scaling::bench_ipc(pm.clone(), &a.object, a.n, a.horizon, d, a.repeats)?;
+        if a.json {
+            println!(
+                "{}",
+                serde_json::json!({"domains": d, "n": a.n, "horizon": a.horizon, "repeats": r.repeats,
+                    "in_process_median_s": r.in_process_median_s, "ipc_median_s": r.ipc_median_s,
+                    "step_time_overhead_pct": r.step_time_overhead_pct, "ipc_overhead_pct": r.ipc_overhead_pct})
+            );
+        } else {
+            println!("D={d} N={} T={}: {r}", a.n, a.horizon);
+        }
+    }
+    Ok(())
+}

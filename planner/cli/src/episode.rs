@@ -1,0 +1,193 @@
+//! `pgcem episode`: one closed-loop push episode.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use clap::Args;
+
+use pgcem_planner::backend::in_process::InProcessBackend;
+use pgcem_planner::backend::RolloutBackend;
+use pgcem_planner::config::{BackendKind, ControllerKind, PlannerConfig, RiskKind};
+use pgcem_planner::episode::{run_episode, Condition, EpisodeSetup};
+use pgcem_worker::assets::{default_policy_path, ObjectSpec};
+use pgcem_worker::policy::Prior;
+use pgcem_worker::task::sampling::TargetSampling;
+use pgcem_worker::task::PushModel;
+
+use crate::common::{load_config, load_policy_opt, stop_on_signal};
+
+/// Arguments of `pgcem episode` (a contract: scripts depend on these names).
+#[derive(Args, Debug, Clone)]
+pub struct EpisodeArgs {
+    /// Planner configuration (TOML); default: the shipped configs/default.toml values.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// policy | cem | pg-cem | pg-ccem (overrides the config).
+    #[arg(long)]
+    pub controller: Option<ControllerKind>,
+    /// prism | cube | tblock | PATH to an MJCF file with one free body.
+    #[arg(long, default_value = "prism")]
+    pub object: ObjectSpec,
+    /// Plant perturbation (Table V): nominal | light | heavy | slippery | sticky | light-slippery.
+    #[arg(long, default_value = "nominal")]
+    pub condition: Condition,
+    /// Number of planner domains D (overrides the config).
+    #[arg(long)]
+    pub domains: Option<usize>,
+    /// nominal | average | cvar | worst-case | exp-weight (overrides the config).
+    #[arg(long)]
+    pub risk: Option<RiskKind>,
+    /// in-process | iceoryx2 (overrides the config).
+    #[arg(long)]
+    pub backend: Option<BackendKind>,
+    /// Episode seed: fixes the initial and target poses and the planner's samples.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Episode length in seconds (overrides the config).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Output folder (default: runs/<controller>-<object>-<condition>-s<seed>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Policy weights (safetensors); default: assets/policy/push_prism.safetensors.
+    #[arg(long)]
+    pub policy: Option<PathBuf>,
+    /// Also log the raw sample batches to the MCAP file.
+    #[arg(long)]
+    pub log_samples: bool,
+    /// Rollout threads for the in-process backend (0: all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Run id shared with the workers (iceoryx2 backend).
+    #[arg(long)]
+    pub run_id: Option<String>,
+    /// Draw targets near the workspace boundary (the constraint experiment).
+    #[arg(long)]
+    pub near_boundary: bool,
+}
+
+/// Applies the command-line overrides of `pgcem episode` to a config and validates it.
+pub fn apply_episode_overrides(cfg: &mut PlannerConfig, a: &EpisodeArgs) -> Result<()> {
+    if let Some(c) = a.controller {
+        cfg.planner.controller = c;
+    }
+    if let Some(d) = a.domains {
+        cfg.randomization.domains = d;
+    }
+    if let Some(r) = a.risk {
+        cfg.randomization.risk = r;
+    }
+    if let Some(b) = a.backend {
+        cfg.runtime.backend = b;
+    }
+    if let Some(s) = a.seed {
+        cfg.episode.seed = s;
+    }
+    if let Some(d) = a.duration {
+        cfg.episode.duration_s = d;
+    }
+    cfg.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
+}
+
+/// `pgcem episode`.
+pub fn run(a: &EpisodeArgs) -> Result<()> {
+    let mut cfg = load_config(a.config.as_deref())?;
+    apply_episode_overrides(&mut cfg, a)?;
+    let object = a.object.clone();
+    let condition = a.condition;
+    let nominal = Arc::new(PushModel::load(&object).with_context(|| format!("loading the {object} scene"))?);
+    let needs_prior = cfg.planner.controller != pgcem_planner::config::ControllerKind::Cem;
+    let prior = load_policy_opt(a.policy.as_deref(), needs_prior)?;
+    let seed = cfg.episode.seed;
+    let out = a.out.clone().unwrap_or_else(|| {
+        PathBuf::from("runs").join(format!(
+            "{}-{}-{}-s{seed}",
+            cfg.planner.controller,
+            object,
+            condition.as_str()
+        ))
+    });
+    let target_sampling = if a.near_boundary {
+        TargetSampling::NearBoundary { workspace: cfg.cost_params().workspace, inside: 0.05, outside: 0.02 }
+    } else {
+        TargetSampling::Standard
+    };
+    let setup = EpisodeSetup {
+        config: cfg.clone(),
+        object,
+        condition,
+        seed,
+        target_sampling,
+        out_dir: Some(out.clone()),
+        log_samples: a.log_samples,
+        cancel: Some(stop_on_signal(
+            "interrupt: ending the episode at the next control step and finishing plan.mcap (again to exit at once)",
+            "second interrupt: exiting; plan.mcap is readable up to its last flushed step",
+        )?),
+    };
+    let mut backend = make_backend(&cfg, a, &nominal, prior.clone())?;
+    let s = run_episode(&setup, &nominal, prior, backend.as_mut())?;
+    println!(
+        "{} on {} ({}, D={}, {}): success={} final pos err {:.3} m, ori err {:.1} deg, total cost {:.1}, plan step median {:.1} ms (p99 {:.1}), overhead {:.2}%",
+        s.controller,
+        s.object,
+        s.condition,
+        s.domains,
+        s.backend,
+        s.success,
+        s.final_pos_err_m,
+        s.final_ori_err_deg,
+        s.total_cost,
+        s.plan_ms_median,
+        s.plan_ms_p99,
+        s.ipc_overhead_pct
+    );
+    println!("summary: {}", out.join("summary.json").display());
+    println!("mcap:    {}", out.join("plan.mcap").display());
+    Ok(())
+}
+
+/// The rollout backend named by the config.
+pub fn make_backend(
+    cfg: &PlannerConfig,
+    a: &EpisodeArgs,
+    nominal: &Arc<PushModel>,
+    prior: Option<Arc<dyn Prior>>,
+) -> Result<Box<dyn RolloutBackend>> {
+    match cfg.runtime.backend {
+        pgcem_planner::config::BackendKind::InProcess => Ok(Box::new(
+            InProcessBackend::new(nominal.clone(), prior, a.threads).map_err(|e| anyhow::anyhow!("{e}"))?,
+        )),
+        pgcem_planner::config::BackendKind::Iceoryx2 => {
+            use pgcem_planner::backend::ipc::{sibling_worker_exe, IpcBackend, IpcOptions};
+            let options = IpcOptions {
+                deadline_s: cfg.runtime.worker_deadline_ms as f64 / 1000.0,
+                on_worker_loss: cfg.runtime.on_worker_loss,
+                policy_checksum: prior.as_ref().map(|p| p.checksum()),
+                ..IpcOptions::default()
+            };
+            let d = cfg.randomization.domains;
+            let backend = match &a.run_id {
+                // Workers started by deploy/supervise.sh under this run id.
+                Some(id) => {
+                    let run = pgcem_protocol::ipc::RunId::parse(id)
+                        .map_err(|e| anyhow::anyhow!("--run-id {id}: {e}"))?;
+                    IpcBackend::connect(&run, d, &options)
+                }
+                // No run id: start the D workers as child processes.
+                None => {
+                    let mut args = vec!["--object".to_string(), a.object.label()];
+                    if prior.is_some() {
+                        let p = a.policy.clone().unwrap_or_else(default_policy_path);
+                        args.extend(["--policy".to_string(), p.display().to_string()]);
+                    }
+                    IpcBackend::spawn_workers(&sibling_worker_exe()?, &args, d, &options)
+                }
+            }
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+            Ok(Box::new(backend))
+        }
+    }
+}

@@ -1,0 +1,68 @@
+//! `pgcem`: the command line of Policy-guided CEM. See `pgcem --help`; each command
+//! lives in a module of its own.
+
+mod bc;
+mod bench;
+mod common;
+mod episode;
+mod eval;
+mod report;
+mod scaling;
+mod train;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Policy-guided CEM: sampling-based MPC guided by an RL policy, for the Franka push task.
+#[derive(Parser, Debug)]
+#[command(name = "pgcem", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Run one closed-loop push episode; writes DIR/summary.json and DIR/plan.mcap.
+    Episode(episode::EpisodeArgs),
+    /// Rollout-engine throughput against raw mj_step on the same cores.
+    BenchRollout(bench::BenchRolloutArgs),
+    /// Batched policy inference time against the physics time of one control step.
+    BenchPolicy(bench::BenchPolicyArgs),
+    /// Train the RL prior with PPO on the push task (checkpoints; resumable).
+    Train(train::TrainArgs),
+    /// Behaviour-clone the scripted push expert into a policy file (PPO warm start).
+    Bc(bc::BcArgs),
+    /// Run (or resume) an evaluation suite: seeded episodes for every cell.
+    Eval(eval::EvalArgs),
+    /// Merge suite run folders (shards) and write tables, CSV/JSON and plots.
+    Report(report::ReportArgs),
+    /// Plan-step time with the iceoryx2 backend against the in-process backend, same work.
+    BenchIpc(bench::BenchIpcArgs),
+    /// Plan-step latency and rollout throughput against D (and N): CSV + PNG.
+    Scaling(scaling::ScalingArgs),
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt().with_writer(std::io::stderr).with_target(false).init();
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Episode(a) => episode::run(a),
+        Command::BenchRollout(a) => bench::rollout(a),
+        Command::BenchPolicy(a) => bench::policy(a),
+        Command::Train(a) => train::run(a),
+        Command::Bc(a) => bc::run(a),
+        Command::Eval(a) => eval::run(a),
+        Command::Report(a) => report::run(a),
+        Command::BenchIpc(a) => bench::ipc(a),
+        Command::Scaling(a) => scaling::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}", common::error_line(&e));
+            ExitCode::FAILURE
+        }
+    }
+}
