@@ -213,7 +213,9 @@ pub struct EpisodeSection {
 
 impl Default for EpisodeSection {
     fn default() -> Self {
-        Self { duration_s: 10.0, seed: 0 }
+        // Seed 4: the object starts 17 cm and 34 deg from its target (the policy alone
+        // ends 7 cm off), so the default episode shows a push and a turn.
+        Self { duration_s: 10.0, seed: 4 }
     }
 }
 

@@ -23,7 +23,8 @@ use pgcem_worker::task::{PushModel, CONTROL_DT};
 use crate::backend::RolloutBackend;
 use crate::config::PlannerConfig;
 use crate::controller::{build_controller, PlanContext};
-use crate::mcap_log::{McapLogger, StepRecord};
+use crate::foxglove::SceneDrawer;
+use crate::mcap_log::{McapLogger, SamplesRecord, StepRecord};
 use crate::names::named_enum;
 use crate::summary::EpisodeSummary;
 
@@ -118,6 +119,7 @@ pub fn run_episode(
         }
         None => None,
     };
+    let mut drawer = logger.as_ref().map(|_| SceneDrawer::new(nominal.clone()));
 
     let steps = (cfg.episode.duration_s / CONTROL_DT).round() as u64;
     let trace_every = (TRACE_DT / CONTROL_DT).round() as u64;
@@ -148,6 +150,28 @@ pub fn run_episode(
             .plan(&PlanContext { step, x0: &x0, prior_action }, backend)
             .with_context(|| format!("plan step {step}"))?;
         let dt = t0.elapsed().as_secs_f64();
+        let t_start = plant.time();
+        let planned_path = match (drawer.as_mut(), controller.last_batch()) {
+            (Some(d), Some(b)) => d.planned_object_path(&x0, b.mean, b.residual, prior.as_deref()),
+            _ => Vec::new(),
+        };
+        if let (Some(log), Some(b)) = (logger.as_mut(), controller.last_batch()) {
+            if log.logs_samples() {
+                log.log_samples(&SamplesRecord {
+                    t_s: t_start,
+                    step,
+                    iteration: b.iteration,
+                    n_samples: b.n_samples,
+                    horizon: b.horizon,
+                    action_dim: ACTION_DIM,
+                    residual: b.residual,
+                    samples: b.samples,
+                    costs: b.costs,
+                    violations: b.violations,
+                })
+                .context("writing plan.mcap")?;
+            }
+        }
         plan_ms.push(dt * 1e3);
         plan_s_sum += dt;
         let st = &out.stats;
@@ -208,6 +232,9 @@ pub fn run_episode(
                 ori_err_deg: orientation_error(&p.obj_quat, &p.target_quat).to_degrees(),
                 violation: viol,
             };
+            if let Some(d) = drawer.as_ref() {
+                log.log_scene(rec.t_s, &d.scene(&plant, &planned_path)).context("writing plan.mcap")?;
+            }
             log.log_step(&rec).context("writing plan.mcap")?;
         }
     }

@@ -10,6 +10,7 @@ pub mod backend;
 pub mod config;
 pub mod controller;
 pub mod episode;
+pub mod foxglove;
 pub mod mcap_log;
 pub mod names;
 pub mod provenance;

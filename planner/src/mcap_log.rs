@@ -10,6 +10,7 @@
 //! |---|---|---|
 //! | `/plan/step` | `pgcem.StepRecord` | [`McapLogger::log_step`], every control step |
 //! | `/scene/poses` | `foxglove.FrameTransforms` (frames `object`, `target`, `gripper` in `world`) | [`McapLogger::log_step`] |
+//! | `/scene/entities` | `foxglove.SceneUpdate` (one entity per geom, plus `planned_object_path`) | [`McapLogger::log_scene`], every control step |
 //! | `/episode/summary` | `pgcem.EpisodeSummary` | [`McapLogger::log_summary`], once at the end |
 //! | `/plan/samples` | `pgcem.SamplesRecord` | [`McapLogger::log_samples`], only with `--log-samples` |
 //!
@@ -35,6 +36,7 @@ use pgcem_protocol::ACTION_DIM;
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 
+use crate::foxglove::{FrameTransform, FrameTransforms, Quaternion, SceneUpdate, Time};
 use crate::summary::EpisodeSummary;
 
 /// Per-plan-step record.
@@ -43,6 +45,8 @@ pub const TOPIC_STEP: &str = "/plan/step";
 pub const TOPIC_POSES: &str = "/scene/poses";
 /// The [`EpisodeSummary`], written once at the end of the episode.
 pub const TOPIC_SUMMARY: &str = "/episode/summary";
+/// Every geom of the scene and the planned object path (`foxglove.SceneUpdate`).
+pub const TOPIC_ENTITIES: &str = "/scene/entities";
 /// Raw sample batches (only with `--log-samples`).
 pub const TOPIC_SAMPLES: &str = "/plan/samples";
 
@@ -167,6 +171,7 @@ pub struct LogOptions {
 struct Channels {
     step: u16,
     poses: u16,
+    entities: u16,
     summary: u16,
     samples: Option<u16>,
 }
@@ -211,6 +216,8 @@ impl McapLogger {
             add(&mut writer, "pgcem.StepRecord", step_record_schema(), TOPIC_STEP).map_err(write_err)?;
         let poses = add(&mut writer, "foxglove.FrameTransforms", frame_transforms_schema(), TOPIC_POSES)
             .map_err(write_err)?;
+        let entities = add(&mut writer, "foxglove.SceneUpdate", scene_update_schema(), TOPIC_ENTITIES)
+            .map_err(write_err)?;
         let summary = add(&mut writer, "pgcem.EpisodeSummary", episode_summary_schema(), TOPIC_SUMMARY)
             .map_err(write_err)?;
         let samples = if options.log_samples {
@@ -225,7 +232,7 @@ impl McapLogger {
         Ok(Self {
             writer: Some(writer),
             path,
-            channels: Channels { step, poses, summary, samples },
+            channels: Channels { step, poses, entities, summary, samples },
             sequence: 0,
             last_log_time: 0,
             buf: Vec::with_capacity(4096),
@@ -250,6 +257,12 @@ impl McapLogger {
         let poses = scene_frames(record, log_time);
         self.write_json(self.channels.poses, TOPIC_POSES, log_time, &poses)?;
         self.flush()
+    }
+
+    /// Writes the scene (`/scene/entities`) at simulated time `t_s`; [`McapLogger::log_step`]
+    /// of the same step flushes it.
+    pub fn log_scene(&mut self, t_s: f64, scene: &SceneUpdate) -> Result<(), McapLogError> {
+        self.write_json(self.channels.entities, TOPIC_ENTITIES, sim_time_ns(t_s), scene)
     }
 
     /// Writes one raw sample batch (requires [`LogOptions::log_samples`]).
@@ -362,49 +375,13 @@ fn sim_time_ns(t_s: f64) -> u64 {
     }
 }
 
-#[derive(Serialize)]
-struct FoxgloveTime {
-    sec: u64,
-    nsec: u32,
-}
-
-#[derive(Serialize)]
-struct FoxgloveVector3 {
-    x: f64,
-    y: f64,
-    z: f64,
-}
-
-#[derive(Serialize)]
-struct FoxgloveQuaternion {
-    x: f64,
-    y: f64,
-    z: f64,
-    w: f64,
-}
-
-#[derive(Serialize)]
-struct FrameTransform {
-    timestamp: FoxgloveTime,
-    parent_frame_id: &'static str,
-    child_frame_id: &'static str,
-    translation: FoxgloveVector3,
-    rotation: FoxgloveQuaternion,
-}
-
-/// `foxglove.FrameTransforms` message body.
-#[derive(Serialize)]
-struct FrameTransforms {
-    transforms: [FrameTransform; 3],
-}
-
 fn scene_frames(record: &StepRecord, log_time: u64) -> FrameTransforms {
     let frame = |child: &'static str, p: [f64; 3], q_wxyz: [f64; 4]| FrameTransform {
-        timestamp: FoxgloveTime { sec: log_time / 1_000_000_000, nsec: (log_time % 1_000_000_000) as u32 },
+        timestamp: Time::from_ns(log_time),
         parent_frame_id: WORLD_FRAME,
         child_frame_id: child,
-        translation: FoxgloveVector3 { x: p[0], y: p[1], z: p[2] },
-        rotation: FoxgloveQuaternion { x: q_wxyz[1], y: q_wxyz[2], z: q_wxyz[3], w: q_wxyz[0] },
+        translation: p.into(),
+        rotation: Quaternion::from_wxyz(q_wxyz),
     };
     FrameTransforms {
         transforms: [
@@ -469,6 +446,11 @@ pub fn step_record_schema() -> Value {
             "pos_err_m": number(), "ori_err_deg": number(), "violation": {"type": "boolean"},
         }),
     )
+}
+
+/// JSON schema of the `foxglove.SceneUpdate` messages on `/scene/entities`.
+pub fn scene_update_schema() -> Value {
+    serde_json::to_value(schemars::schema_for!(SceneUpdate)).expect("a JSON schema always serializes")
 }
 
 /// JSON schema of the `foxglove.FrameTransforms` messages on `/scene/poses`.

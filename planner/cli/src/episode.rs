@@ -1,15 +1,18 @@
 //! `pgcem episode`: one closed-loop push episode.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use clap::Args;
 
+use pgcem_eval::metrics::Band;
+use pgcem_eval::plots::TraceSeries;
 use pgcem_planner::backend::in_process::InProcessBackend;
 use pgcem_planner::backend::RolloutBackend;
 use pgcem_planner::config::{BackendKind, ControllerKind, PlannerConfig, RiskKind};
 use pgcem_planner::episode::{run_episode, Condition, EpisodeSetup};
+use pgcem_planner::summary::EpisodeSummary;
 use pgcem_worker::assets::{default_policy_path, ObjectSpec};
 use pgcem_worker::policy::Prior;
 use pgcem_worker::task::sampling::TargetSampling;
@@ -145,7 +148,15 @@ pub fn run(a: &EpisodeArgs) -> Result<()> {
         s.ipc_overhead_pct
     );
     println!("summary: {}", out.join("summary.json").display());
-    println!("mcap:    {}", out.join("plan.mcap").display());
+    println!(
+        "mcap:    {} (open it in Foxglove: 3D panel on /scene/entities, Plot panel on /plan/step)",
+        out.join("plan.mcap").display()
+    );
+    let plot = out.join("errors.png");
+    match plot_errors(&s, &plot) {
+        Ok(()) => println!("plot:    {}", plot.display()),
+        Err(e) => tracing::warn!("no error plot: {e}"),
+    }
     Ok(())
 }
 
@@ -190,4 +201,20 @@ pub fn make_backend(
             Ok(Box::new(backend))
         }
     }
+}
+
+/// The episode's position and orientation error against time (the single-episode
+/// version of Fig. 2).
+fn plot_errors(s: &EpisodeSummary, path: &Path) -> Result<()> {
+    let trace = |v: &[f64]| Band { mean: v.to_vec(), std: vec![0.0; v.len()] };
+    let series = TraceSeries {
+        label: format!("{} (seed {})", s.controller, s.seed),
+        dt_s: s.trace_dt_s,
+        pos: trace(&s.pos_err_trace),
+        ori: trace(&s.ori_err_trace),
+    };
+    let title =
+        format!("{} pushing the {} ({}), success = {}", s.controller, s.object, s.condition, s.success);
+    pgcem_eval::plots::error_traces(path, &title, &[series])?;
+    Ok(())
 }

@@ -248,11 +248,11 @@ impl<T: Clone> OneOrMany<T> {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct CellTemplate {
-    controller: OneOrMany<ControllerKind>,
-    object: Option<OneOrMany<ObjectSpec>>,
-    condition: Option<OneOrMany<Condition>>,
+    controller: OneOrMany<String>,
+    object: Option<OneOrMany<String>>,
+    condition: Option<OneOrMany<String>>,
     domains: Option<OneOrMany<usize>>,
-    risk: Option<OneOrMany<RiskKind>>,
+    risk: Option<OneOrMany<String>>,
     label: Option<String>,
     variant: Option<String>,
     #[serde(default)]
@@ -423,14 +423,23 @@ pub fn check_duration(duration_s: f64) -> Result<(), String> {
 }
 
 fn expand(t: &CellTemplate, out: &mut Vec<Cell>) -> Result<(), String> {
-    fn values<T: Clone>(v: &Option<OneOrMany<T>>, default: T) -> Vec<T> {
-        v.as_ref().map(OneOrMany::values).unwrap_or_else(|| vec![default])
+    /// The names in `v` (or `default` without any), each parsed by its type's spelling.
+    fn parsed<T: std::str::FromStr>(v: Option<&OneOrMany<String>>, default: T) -> Result<Vec<T>, String>
+    where
+        T::Err: std::fmt::Display,
+    {
+        match v {
+            None => Ok(vec![default]),
+            Some(names) => {
+                names.values().iter().map(|n| n.parse().map_err(|e: T::Err| e.to_string())).collect()
+            }
+        }
     }
-    let controllers = t.controller.values();
-    let objects = values(&t.object, ObjectSpec::Prism);
-    let conditions = values(&t.condition, Condition::Nominal);
-    let domains = values(&t.domains, 1);
-    let risks = values(&t.risk, RiskKind::Nominal);
+    let controllers: Vec<ControllerKind> = parsed(Some(&t.controller), ControllerKind::Policy)?;
+    let objects = parsed(t.object.as_ref(), ObjectSpec::Prism)?;
+    let conditions = parsed(t.condition.as_ref(), Condition::Nominal)?;
+    let domains = t.domains.as_ref().map(OneOrMany::values).unwrap_or_else(|| vec![1]);
+    let risks = parsed(t.risk.as_ref(), RiskKind::Nominal)?;
     for (what, empty) in [
         ("controller", controllers.is_empty()),
         ("object", objects.is_empty()),

@@ -13,7 +13,7 @@ use pgcem_planner::episode::Condition;
 use pgcem_planner::summary::EpisodeSummary;
 
 fn suites_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/suites")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/suites")
 }
 
 /// A deterministic fake episode: errors grow with the episode index; the

@@ -119,6 +119,31 @@ pub trait Controller: Send {
     /// Forgets everything learnt (mean, sigma, warm start) and reseeds: call it
     /// at the start of each episode.
     fn reset(&mut self, seed: u64);
+
+    /// The last iteration's batch of the last [`Controller::plan`], for logging;
+    /// `None` for a controller that samples nothing.
+    fn last_batch(&self) -> Option<EvaluatedBatch<'_>> {
+        None
+    }
+}
+
+/// What a sampling controller evaluated in its last iteration: its samples and
+/// their aggregated costs, violations and the mean it fit to them.
+#[derive(Clone, Copy, Debug)]
+pub struct EvaluatedBatch<'a> {
+    pub iteration: u32,
+    pub n_samples: usize,
+    pub horizon: usize,
+    /// `true`: residuals du around the prior (PG-CEM); `false`: raw controls (CEM).
+    pub residual: bool,
+    /// `n_samples x horizon x ACTION_DIM`, sample-major.
+    pub samples: &'a [f32],
+    /// Risk-aggregated J of each sample (Eqs. (15)-(18)).
+    pub costs: &'a [f64],
+    /// Aggregated constraint violation C of each sample (Eq. (13)).
+    pub violations: &'a [f64],
+    /// The sampling mean after the update (`horizon x ACTION_DIM`): step 0 gave the action.
+    pub mean: &'a [f64],
 }
 
 /// The controller named by `cfg.planner.controller`, seeded with `seed`.

@@ -24,7 +24,7 @@ use std::time::Instant;
 use pgcem_protocol::{CostParams, DomainParams, ACTION_DIM, MAX_DOMAINS};
 
 use super::gaussian::{DiagonalGaussian, TailFill};
-use super::{missing_prior, Controller, DomainStats, PlanContext, PlanOutput, PlanStats};
+use super::{missing_prior, Controller, DomainStats, EvaluatedBatch, PlanContext, PlanOutput, PlanStats};
 use crate::backend::{BackendError, Batch, BatchResult, RolloutBackend};
 use crate::config::{ControllerKind, PlannerConfig, RandomizationSection, WorkerLossPolicy};
 use crate::randomization::{stream_rng, DomainSampler, RngStream};
@@ -316,6 +316,20 @@ impl Controller for SamplingController {
         self.domain_sampler = DomainSampler::new(&self.randomization, seed);
         self.dist.reset(self.sigma_start);
         self.last_step = None;
+    }
+
+    fn last_batch(&self) -> Option<EvaluatedBatch<'_>> {
+        self.last_step?;
+        Some(EvaluatedBatch {
+            iteration: self.iterations.saturating_sub(1),
+            n_samples: self.n_samples,
+            horizon: self.horizon(),
+            residual: self.space.is_residual(),
+            samples: &self.samples,
+            costs: &self.j,
+            violations: &self.c,
+            mean: self.dist.mean(),
+        })
     }
 }
 

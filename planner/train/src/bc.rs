@@ -642,7 +642,7 @@ mod tests {
     fn config_files_name_the_features_and_unknown_names_are_refused() {
         let text = std::fs::read_to_string(concat!(
             env!("CARGO_MANIFEST_DIR"),
-            "/../results/policy/bc-v3/config.toml"
+            "/../../results/policy/bc-v3/config.toml"
         ))
         .unwrap();
         let cfg: BcConfig = toml::from_str(&text).unwrap();
@@ -718,11 +718,11 @@ mod tests {
         assert!(report.round_losses.iter().all(|l| l.is_finite()));
     }
 
-    /// The default warm start: `PGCEM_BC_OUT=path cargo test --release -p pgcem-planner bc_default -- --ignored --nocapture`.
+    /// The default warm start: `PGCEM_BC_OUT=path cargo test --release -p pgcem-train bc_default -- --ignored --nocapture`.
     #[test]
     #[ignore]
     fn bc_default_warm_start() {
-        let default = concat!(env!("CARGO_MANIFEST_DIR"), "/../results/bc_prior_prism.safetensors");
+        let default = concat!(env!("CARGO_MANIFEST_DIR"), "/../../results/bc_prior_prism.safetensors");
         let out = std::env::var("PGCEM_BC_OUT").unwrap_or_else(|_| default.into());
         let out = PathBuf::from(out);
         if let Some(dir) = out.parent() {

@@ -47,10 +47,14 @@ pub fn read_csv(path: &Path) -> Result<Vec<CurveRow>> {
         .collect()
 }
 
-/// Writes the header and `rows`, replacing the file.
+/// Writes the header and `rows`, replacing the file (the header also without rows,
+/// so that [`append_csv`] can add to it).
 pub fn write_csv(path: &Path, rows: &[CurveRow]) -> Result<()> {
-    let mut w =
-        csv::Writer::from_path(path).with_context(|| format!("writing learning curve {}", path.display()))?;
+    let mut w = csv::WriterBuilder::new()
+        .has_headers(false)
+        .from_path(path)
+        .with_context(|| format!("writing learning curve {}", path.display()))?;
+    w.write_record(CSV_HEADER.split(','))?;
     for r in rows {
         w.serialize(r)?;
     }
@@ -144,6 +148,9 @@ mod tests {
         };
         let b =
             CurveRow { iteration: 2, env_steps: 1280, mean_return: f64::NAN, success_rate: f64::NAN, ..a };
+        write_csv(&p, &[]).unwrap();
+        append_csv(&p, &a).unwrap();
+        assert_eq!(read_csv(&p).unwrap(), [a]);
         write_csv(&p, &[a]).unwrap();
         append_csv(&p, &b).unwrap();
         let rows = read_csv(&p).unwrap();

@@ -14,6 +14,7 @@ pub mod cost;
 pub mod expert;
 pub mod observation;
 pub mod sampling;
+pub mod scene;
 pub mod scripted;
 pub mod sim;
 pub mod state;
