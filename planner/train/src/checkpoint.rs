@@ -6,7 +6,7 @@
 //!   timings, Adam step counts, RNG seed/stream/word position, the config).
 
 use super::adam::Adam;
-use super::ppo::PpoConfig;
+use super::ppo_config::PpoConfig;
 use super::stats::RunningStats;
 use anyhow::{bail, Context, Result};
 use pgcem_worker::policy::features::Features;

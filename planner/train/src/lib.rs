@@ -20,6 +20,7 @@ pub mod gae;
 pub mod loss;
 pub mod point_mass;
 pub mod ppo;
+pub mod ppo_config;
 pub mod push_env;
 pub mod stats;
 
