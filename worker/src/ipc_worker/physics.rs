@@ -6,9 +6,9 @@ use std::sync::Arc;
 
 use super::{BatchView, ComputeError, DomainOutput};
 use crate::assets::ObjectSpec;
-use crate::domain::DomainCache;
 use crate::policy::{load_prior, Prior};
 use crate::rollout::{RolloutEngine, RolloutError, SampleOutcome};
+use crate::task::domain_cache::DomainCache;
 use crate::task::PushModel;
 
 /// Errors while setting a worker up.

@@ -11,6 +11,7 @@
 
 pub mod control;
 pub mod cost;
+pub mod domain_cache;
 pub mod expert;
 pub mod observation;
 pub mod sampling;
