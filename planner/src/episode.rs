@@ -17,6 +17,7 @@ use pgcem_worker::policy::Prior;
 use pgcem_worker::task::cost::{constraint, is_success, orientation_error, position_error, stage_cost};
 use pgcem_worker::task::observation::OBS_DIM;
 use pgcem_worker::task::sampling::{sample_episode, EpisodeInit, TargetSampling};
+use pgcem_worker::stats::quantile_sorted;
 use pgcem_worker::task::sim::PushSim;
 use pgcem_worker::task::{PushModel, CONTROL_DT};
 
@@ -79,15 +80,6 @@ pub const TRACE_DT: f64 = 0.1;
 pub fn episode_init(seed: u64, sampling: &TargetSampling) -> EpisodeInit {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     sample_episode(&mut rng, sampling)
-}
-
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return 0.0;
-    }
-    let pos = q * (sorted.len() - 1) as f64;
-    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
-    sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
 }
 
 /// Runs one episode on `backend`. `nominal` is the planner's scene; the plant is
@@ -256,8 +248,8 @@ pub fn run_episode(
         time_to_success_s: first_success,
         violation_pct: crate::summary::violation_pct(violations, steps),
         plan_steps: steps,
-        plan_ms_median: percentile(&sorted, 0.5),
-        plan_ms_p99: percentile(&sorted, 0.99),
+        plan_ms_median: quantile_sorted(&sorted, 0.5).unwrap_or(0.0),
+        plan_ms_p99: quantile_sorted(&sorted, 0.99).unwrap_or(0.0),
         ipc_overhead_pct: if plan_s_sum > 0.0 { 100.0 * overhead_s / plan_s_sum } else { 0.0 },
         duration_s: plant.time(),
         lost_domains: lost,

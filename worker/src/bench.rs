@@ -33,16 +33,6 @@ pub struct RolloutBench {
     pub ratio_with_policy: Option<f64>,
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
 /// Raw `mj_step` throughput: `n` rollouts of `steps` physics steps from `x0`, each
 /// restored first, with the state's controls and the arm's gravity load of x0
 /// applied as a constant force (so the arm stays up and the contact load is the
@@ -112,15 +102,15 @@ pub fn bench_rollout(
             engp.push((n * steps) as f64 / t0.elapsed().as_secs_f64());
         }
     }
-    let raw_all = median(rawn);
-    let engine_sps = median(eng);
-    let with_policy = prior.map(|_| median(engp));
+    let raw_all = crate::stats::median(&rawn);
+    let engine_sps = crate::stats::median(&eng);
+    let with_policy = prior.map(|_| crate::stats::median(&engp));
     Ok(RolloutBench {
         n_samples: n,
         horizon,
         threads,
         repeats: repeats.max(1),
-        raw_steps_per_s_1thread: median(raw1),
+        raw_steps_per_s_1thread: crate::stats::median(&raw1),
         raw_steps_per_s_all_cores: raw_all,
         engine_steps_per_s: engine_sps,
         engine_with_policy_steps_per_s: with_policy,

@@ -9,6 +9,7 @@ pub mod ipc_worker;
 pub mod mujoco;
 pub mod policy;
 pub mod rollout;
+pub mod stats;
 pub mod task;
 
 pub use pgcem_protocol::{CostParams, DomainParams, Workspace, ACTION_DIM};

@@ -23,22 +23,7 @@ use pgcem_planner::summary::EpisodeSummary;
 /// z of a two-sided 95% normal interval (the 0.975 quantile of N(0, 1)).
 pub const Z_95: f64 = 1.959_963_984_540_054;
 
-/// Quantile `p` in [0, 1] of ascending `sorted`, type 7 (see the module docs).
-/// `None` for an empty slice or `p` outside [0, 1].
-pub fn quantile_sorted(sorted: &[f64], p: f64) -> Option<f64> {
-    if sorted.is_empty() || !(0.0..=1.0).contains(&p) {
-        return None;
-    }
-    let h = (sorted.len() - 1) as f64 * p;
-    let lo = h.floor() as usize;
-    let hi = (lo + 1).min(sorted.len() - 1);
-    let frac = h - lo as f64;
-    if frac == 0.0 {
-        // Avoids inf - inf when the neighbour is infinite.
-        return Some(sorted[lo]);
-    }
-    Some(sorted[lo] + frac * (sorted[hi] - sorted[lo]))
-}
+pub use pgcem_worker::stats::quantile_sorted;
 
 /// Median and quartiles of a sample.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

@@ -41,17 +41,6 @@ impl std::fmt::Display for BenchReport {
 }
 
 /// Median of a non-empty sample (mean of the two middle values for even sizes).
-fn median(values: &[f64]) -> f64 {
-    let mut v = values.to_vec();
-    v.sort_by(f64::total_cmp);
-    let mid = v.len() / 2;
-    if v.len().is_multiple_of(2) {
-        0.5 * (v[mid - 1] + v[mid])
-    } else {
-        v[mid]
-    }
-}
-
 /// Runs `plan_step` on both backends `repeats` times, alternating them so drift
 /// (other load, CPU clocks) hits both alike, after one warm-up step each (which
 /// also lets workers build their domain models).
@@ -80,8 +69,8 @@ where
         plan_step(ipc)?;
         ipc_s.push(t.elapsed().as_secs_f64());
     }
-    let in_process_median_s = median(&in_process_s);
-    let ipc_median_s = median(&ipc_s);
+    let in_process_median_s = pgcem_worker::stats::median(&in_process_s);
+    let ipc_median_s = pgcem_worker::stats::median(&ipc_s);
     let ipc_total: f64 = ipc_s.iter().sum();
     Ok(BenchReport {
         repeats,
@@ -107,17 +96,5 @@ pub fn fixed_plan_step<'a>(
         }
         step += 1;
         Ok(())
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn median_of_odd_and_even_samples() {
-        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
-        assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), 2.5);
-        assert_eq!(median(&[5.0]), 5.0);
     }
 }
