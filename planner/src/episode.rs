@@ -14,10 +14,10 @@ use rand_chacha::ChaCha8Rng;
 use pgcem_protocol::{CostParams, DomainParams, ACTION_DIM};
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::policy::Prior;
+use pgcem_worker::stats::quantile_sorted;
 use pgcem_worker::task::cost::{constraint, is_success, orientation_error, position_error, stage_cost};
 use pgcem_worker::task::observation::OBS_DIM;
 use pgcem_worker::task::sampling::{sample_episode, EpisodeInit, TargetSampling};
-use pgcem_worker::stats::quantile_sorted;
 use pgcem_worker::task::sim::PushSim;
 use pgcem_worker::task::{PushModel, CONTROL_DT};
 

@@ -3,6 +3,7 @@
 //! and (in `src/bin`) the worker process.
 
 pub mod assets;
+pub mod atomic_write;
 pub mod bench;
 pub mod domain;
 pub mod ipc_worker;

@@ -475,12 +475,11 @@ fn write_run_info(out_dir: &Path, info: &RunInfo<'_>) -> anyhow::Result<()> {
         .with_context(|| format!("cannot append to {}", history.display()))
 }
 
-/// Writes pretty JSON to `path` through a temporary file and a rename.
+/// Writes pretty JSON to `path` atomically.
 pub(crate) fn write_json_file<T: Serialize + ?Sized>(path: &Path, value: &T) -> anyhow::Result<()> {
-    let tmp = PathBuf::from(format!("{}.tmp", path.display()));
-    let text = serde_json::to_string_pretty(value).context("cannot encode JSON")?;
-    std::fs::write(&tmp, text + "\n").with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
+    let text = serde_json::to_string_pretty(value).context("cannot encode JSON")? + "\n";
+    pgcem_worker::atomic_write::write_atomic(path, text.as_bytes())
+        .with_context(|| format!("cannot write {}", path.display()))
 }
 
 fn progress_bar(len: u64, visible: bool) -> indicatif::ProgressBar {

@@ -265,8 +265,6 @@ fn write_ready_file(path: &PathBuf, options: &WorkerOptions, pid: u32) -> Result
         "{{\"run_id\":\"{}\",\"domain\":{},\"pid\":{pid},\"state_len\":{}}}\n",
         options.run, options.domain, options.state_len
     );
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, text)
-        .and_then(|()| std::fs::rename(&tmp, path))
+    crate::atomic_write::write_atomic(path, text.as_bytes())
         .map_err(|source| WorkerError::ReadyFile { path: path.clone(), source })
 }
