@@ -20,7 +20,7 @@ use crate::episode::{run_episode, Condition, EpisodeSetup};
 
 /// Policy-guided CEM: sampling-based MPC guided by an RL policy, for the Franka push task.
 #[derive(Parser, Debug)]
-#[command(name = "pgcem", version, about, long_about = None)]
+#[command(name = "pgcem", version = pgcem_worker::version_line(), about, long_about = None)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -447,7 +447,8 @@ pub fn cmd_bench_rollout(a: &BenchRolloutArgs) -> Result<()> {
         println!("{}", serde_json::to_string(&r)?);
     } else {
         println!(
-            "rollout benchmark: N={} T={} ({} physics steps each), {} threads, median of {} repeats",
+            "rollout benchmark ({}): N={} T={} ({} physics steps each), {} threads, median of {} repeats",
+            r.engine,
             r.n_samples,
             r.horizon,
             r.horizon * 4,

@@ -252,6 +252,7 @@ pub fn run_episode(
         domains: cfg.randomization.domains,
         risk: cfg.randomization.risk.to_string(),
         backend: backend.name().into(),
+        engine: pgcem_worker::engine_of(plant.pm.physics),
         seed: setup.seed,
         success: is_success(&p),
         final_pos_err_m: position_error(&p),

@@ -199,6 +199,8 @@ impl McapLogger {
             // 0: compress on this thread; the default starts one thread per core.
             .compression_threads(0)
             .profile("")
+            // The Header record names the writer and the physics engine of the episode.
+            .library(format!("pgcem {}, {}", env!("CARGO_PKG_VERSION"), pgcem_worker::engine()))
             .create(BufWriter::new(file))
             .map_err(write_err)?;
         let no_metadata = BTreeMap::new();
@@ -504,7 +506,7 @@ pub fn episode_summary_schema() -> Value {
         "pgcem.EpisodeSummary",
         json!({
             "controller": string(), "object": string(), "condition": string(), "domains": integer(),
-            "risk": string(), "backend": string(), "seed": integer(), "success": {"type": "boolean"},
+            "risk": string(), "backend": string(), "engine": string(), "seed": integer(), "success": {"type": "boolean"},
             "final_pos_err_m": number(), "final_ori_err_deg": number(), "total_cost": number_or_null(),
             "time_to_success_s": number_or_null(), "violation_pct": number(), "plan_steps": integer(),
             "plan_ms_median": number(), "plan_ms_p99": number(), "ipc_overhead_pct": number(),

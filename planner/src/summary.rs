@@ -18,6 +18,10 @@ pub struct EpisodeSummary {
     pub risk: String,
     /// Backend that ran the rollouts (`in-process`, `iceoryx2`).
     pub backend: String,
+    /// Physics engine of the plant and the rollouts, e.g. `MuJoCo 2.2.2 (euler-bias)`
+    /// (`pgcem_worker::engine`); empty in records written before it was recorded.
+    #[serde(default)]
+    pub engine: String,
     pub seed: u64,
     /// Final position error < 0.05 m and orientation error < 15 deg.
     pub success: bool,

@@ -50,6 +50,7 @@ fn summary() -> EpisodeSummary {
         domains: 2,
         risk: "average".into(),
         backend: "in-process".into(),
+        engine: "MuJoCo 2.2.2 (euler-bias)".into(),
         seed: 7,
         success: true,
         final_pos_err_m: 0.02,

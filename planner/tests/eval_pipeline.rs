@@ -25,6 +25,7 @@ fn fake_episode(spec: &EpisodeSpec) -> EpisodeSummary {
         domains: spec.domains,
         risk: spec.risk.clone(),
         backend: "fake".into(),
+        engine: "MuJoCo 2.2.2 (euler-bias)".into(),
         seed: spec.seed,
         success: spec.episode_index < 3,
         final_pos_err_m: 0.01 * (i + 1.0),

@@ -15,7 +15,10 @@
 //!   `Ready` and `Failure` carry an empty payload.
 //!
 //! Every header starts with the sender's [`PROTOCOL_VERSION`]; a receiver checks it
-//! with [`check_version`] before it reads anything else.
+//! with [`check_version`] before it reads anything else. The handshake (`Hello`,
+//! `Ready`) also carries each side's physics engine (MuJoCo version and physics
+//! mode, see `pgcem_worker::engine`): costs of different engines must not mix, so
+//! both sides refuse a peer whose engine differs ([`check_engine`]).
 
 use iceoryx2::prelude::ZeroCopySend;
 
@@ -27,6 +30,8 @@ pub const MAX_STATE_LEN: usize = 256;
 pub const RUN_ID_BYTES: usize = 40;
 /// Bytes reserved for a worker's error text in a [`ResultHeader`] (NUL padded UTF-8).
 pub const MESSAGE_BYTES: usize = 192;
+/// Bytes reserved for the engine of the handshake (NUL padded UTF-8).
+pub const ENGINE_BYTES: usize = 64;
 
 /// What a plan message asks the workers to do.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -82,6 +87,11 @@ pub enum WireError {
          the {peer} speaks v{theirs}; rebuild both from the same sources"
     )]
     VersionMismatch { ours: u32, theirs: u32, ours_role: &'static str, peer: String },
+    #[error(
+        "engine mismatch: this {ours_role} simulates with {ours}, the {peer} with {theirs:?}; \
+         their costs must not mix: build and run both with the same engine"
+    )]
+    EngineMismatch { ours: String, theirs: String, ours_role: &'static str, peer: String },
     #[error("state length {0} exceeds the protocol limit MAX_STATE_LEN = {MAX_STATE_LEN}")]
     StateTooLong(usize),
     #[error("{0} domains given; the protocol supports 1..={MAX_DOMAINS}")]
@@ -122,6 +132,8 @@ pub struct PlanHeader {
     pub policy_checksum: u64,
     /// The run id (NUL padded UTF-8).
     pub run_id: [u8; RUN_ID_BYTES],
+    /// The planner's engine, in a `Hello` (NUL padded UTF-8).
+    pub engine: [u8; ENGINE_BYTES],
     /// Cost weights, KL weight and workspace for every domain.
     pub cost: CostParams,
     /// theta_d of domain d at index d.
@@ -145,6 +157,7 @@ impl Default for PlanHeader {
             domain_count: 0,
             policy_checksum: 0,
             run_id: [0; RUN_ID_BYTES],
+            engine: [0; ENGINE_BYTES],
             cost: CostParams {
                 w_pos: 0.0,
                 w_grip: 0.0,
@@ -234,6 +247,16 @@ impl PlanHeader {
         decode_text(&self.run_id)
     }
 
+    /// The same header stating the sender's engine (for a `Hello`).
+    pub fn with_engine(self, engine: &str) -> Self {
+        Self { engine: encode_text(engine), ..self }
+    }
+
+    /// The engine the header states (empty if none).
+    pub fn engine(&self) -> &str {
+        decode_text(&self.engine)
+    }
+
     /// Checks a received batch: declared sizes within limits and the payload
     /// length matching N x T x ACTION_DIM. (The version is checked separately.)
     pub fn check_batch(&self, payload_len: usize) -> Result<(), WireError> {
@@ -283,6 +306,8 @@ pub struct ResultHeader {
     pub state_len: u32,
     /// Keeps the layout free of implicit padding.
     pub reserved: u32,
+    /// The worker's engine, in a `Ready` (NUL padded UTF-8).
+    pub engine: [u8; ENGINE_BYTES],
     /// Error text of a `Failure` (NUL padded UTF-8).
     pub message: [u8; MESSAGE_BYTES],
 }
@@ -304,6 +329,7 @@ impl Default for ResultHeader {
             policy_checksum: 0,
             state_len: 0,
             reserved: 0,
+            engine: [0; ENGINE_BYTES],
             message: [0; MESSAGE_BYTES],
         }
     }
@@ -382,6 +408,16 @@ impl ResultHeader {
     pub fn message(&self) -> &str {
         decode_text(&self.message)
     }
+
+    /// The same header stating the worker's engine (for a `Ready`).
+    pub fn with_engine(self, engine: &str) -> Self {
+        Self { engine: encode_text(engine), ..self }
+    }
+
+    /// The engine the header states (empty if none).
+    pub fn engine(&self) -> &str {
+        decode_text(&self.engine)
+    }
 }
 
 /// Checks the version field of a received header. `ours_role` names this side
@@ -391,6 +427,22 @@ pub fn check_version(theirs: u32, ours_role: &'static str, peer: &str) -> Result
         Ok(())
     } else {
         Err(WireError::VersionMismatch { ours: PROTOCOL_VERSION, theirs, ours_role, peer: peer.to_owned() })
+    }
+}
+
+/// Checks the engine a peer stated in the handshake against ours (see [`check_version`]).
+pub fn check_engine(ours: &str, theirs: &str, ours_role: &'static str, peer: &str) -> Result<(), WireError> {
+    // Compare what fits the header: an engine text longer than ENGINE_BYTES is cut.
+    let ours_sent: [u8; ENGINE_BYTES] = encode_text(ours);
+    if theirs == decode_text(&ours_sent) {
+        Ok(())
+    } else {
+        Err(WireError::EngineMismatch {
+            ours: ours.to_owned(),
+            theirs: theirs.to_owned(),
+            ours_role,
+            peer: peer.to_owned(),
+        })
     }
 }
 
@@ -509,6 +561,27 @@ mod tests {
         let text = err.to_string();
         assert!(text.contains(&format!("v{}", PROTOCOL_VERSION)), "{text}");
         assert!(text.contains(&format!("v{}", PROTOCOL_VERSION + 1)), "{text}");
+    }
+
+    #[test]
+    fn the_handshake_carries_the_engine_and_mismatches_are_refused() {
+        let ours = "MuJoCo 2.2.2 (euler-bias)";
+        let hello = PlanHeader::control(PlanKind::Hello, "r").with_engine(ours);
+        assert_eq!(hello.engine(), ours);
+        let who = WorkerIdentity { domain: 0, pid: 1, state_len: 3, policy_checksum: 0 };
+        let ready = ResultHeader::ready(&who).with_engine("MuJoCo 4.1.0 (implicitfast-gravcomp)");
+        assert!(check_engine(ours, hello.engine(), "worker", "planner").is_ok());
+        let err = check_engine(ours, ready.engine(), "planner", "worker 0").unwrap_err();
+        let text = err.to_string();
+        assert!(
+            text.contains("engine mismatch") && text.contains("4.1.0") && text.contains("2.2.2"),
+            "{text}"
+        );
+        // a peer that states no engine is refused too
+        assert!(check_engine(ours, ResultHeader::ready(&who).engine(), "planner", "worker 0").is_err());
+        // an engine text longer than the field compares by what fits
+        let long = "x".repeat(ENGINE_BYTES + 10);
+        assert!(check_engine(&long, PlanHeader::default().with_engine(&long).engine(), "w", "p").is_ok());
     }
 
     #[test]

@@ -256,8 +256,9 @@ fn the_planner_refuses_a_worker_of_another_protocol_version() {
     let _ = pgcem_protocol::ipc::remove_run_files(&run);
 }
 
-#[test]
-fn a_worker_refuses_a_planner_of_another_protocol_version_and_exits_non_zero() {
+/// Sends `forged(run)` as the Hello of a planner to a fake worker until it answers;
+/// returns the worker's refusal, its exit code and its stderr.
+fn refusal_of(forged: impl Fn(&RunId) -> PlanHeader) -> (ResultHeader, Option<i32>, String) {
     let run = RunId::unique();
     let mut planner = IceoryxPlanner::open(&run, 16).unwrap();
     let child = Command::new(FAKE_WORKER)
@@ -265,8 +266,7 @@ fn a_worker_refuses_a_planner_of_another_protocol_version_and_exits_non_zero() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let forged =
-        PlanHeader { version: PROTOCOL_VERSION + 7, ..PlanHeader::control(PlanKind::Hello, run.as_str()) };
+    let forged = forged(&run);
     // Repeat until the worker has subscribed and answered with its refusal.
     let start = Instant::now();
     let mut refusal = None;
@@ -280,14 +280,33 @@ fn a_worker_refuses_a_planner_of_another_protocol_version_and_exits_non_zero() {
         let out = child.wait_with_output().unwrap();
         panic!("the worker did not answer; its stderr: {}", String::from_utf8_lossy(&out.stderr));
     };
-    assert_eq!(refusal.version, PROTOCOL_VERSION, "the refusal carries the worker's own version");
-    assert!(refusal.message().contains(&format!("v{}", PROTOCOL_VERSION + 7)), "{}", refusal.message());
     let output = child.wait_with_output().unwrap();
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(2), "stderr: {stderr}");
-    assert!(stderr.contains("protocol version mismatch"), "{stderr}");
     drop(planner);
     let _ = pgcem_protocol::ipc::remove_run_files(&run);
+    (refusal, output.status.code(), String::from_utf8_lossy(&output.stderr).into_owned())
+}
+
+#[test]
+fn a_worker_refuses_a_planner_of_another_protocol_version_and_exits_non_zero() {
+    let (refusal, code, stderr) = refusal_of(|run| PlanHeader {
+        version: PROTOCOL_VERSION + 7,
+        ..PlanHeader::control(PlanKind::Hello, run.as_str()).with_engine(&pgcem_worker::engine())
+    });
+    assert_eq!(refusal.version, PROTOCOL_VERSION, "the refusal carries the worker's own version");
+    assert!(refusal.message().contains(&format!("v{}", PROTOCOL_VERSION + 7)), "{}", refusal.message());
+    assert_eq!(code, Some(2), "stderr: {stderr}");
+    assert!(stderr.contains("protocol version mismatch"), "{stderr}");
+}
+
+#[test]
+fn a_worker_refuses_a_planner_of_another_engine_and_exits_non_zero() {
+    let (refusal, code, stderr) = refusal_of(|run| {
+        PlanHeader::control(PlanKind::Hello, run.as_str()).with_engine("MuJoCo 0.0.1 (euler-bias)")
+    });
+    assert!(refusal.message().contains("engine mismatch"), "{}", refusal.message());
+    assert!(refusal.message().contains("MuJoCo 0.0.1"), "{}", refusal.message());
+    assert_eq!(code, Some(2), "stderr: {stderr}");
+    assert!(stderr.contains(&pgcem_worker::engine()), "{stderr}");
 }
 
 #[test]

@@ -15,6 +15,8 @@ use pgcem_protocol::{CostParams, ACTION_DIM};
 /// Figures printed by `pgcem bench-rollout --json`.
 #[derive(Clone, Debug, Serialize)]
 pub struct RolloutBench {
+    /// The engine measured (see [`crate::engine`]).
+    pub engine: String,
     pub n_samples: usize,
     pub horizon: usize,
     pub threads: usize,
@@ -44,9 +46,9 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// Raw `mj_step` throughput: `n` rollouts of `steps` physics steps from `x0`, each
-/// restored first, with the state's controls and the arm's gravity load of x0
-/// applied as a constant force (so the arm stays up and the contact load is the
-/// engine's), on `threads` threads.
+/// restored first, with the state's controls and (with manual compensation) the
+/// arm's gravity load of x0 applied as a constant force (so the arm stays up and
+/// the contact load is the engine's), on `threads` threads.
 fn raw_steps_per_s(
     pm: &PushModel,
     x0: &[f64],
@@ -66,9 +68,11 @@ fn raw_steps_per_s(
             |d, _| {
                 state::restore(&pm.model, d, x0);
                 d.forward(&pm.model);
-                for &dof in &pm.arm_dof {
-                    let bias = d.qfrc_bias()[dof];
-                    d.qfrc_applied_mut()[dof] = bias;
+                if pm.physics.manual_compensation() {
+                    for &dof in &pm.arm_dof {
+                        let bias = d.qfrc_bias()[dof];
+                        d.qfrc_applied_mut()[dof] = bias;
+                    }
                 }
                 for _ in 0..steps {
                     d.step(&pm.model);
@@ -116,6 +120,7 @@ pub fn bench_rollout(
     let engine_sps = median(eng);
     let with_policy = prior.map(|_| median(engp));
     Ok(RolloutBench {
+        engine: crate::engine_of(pm.physics),
         n_samples: n,
         horizon,
         threads,

@@ -13,11 +13,21 @@ use pgcem_worker::task::cost::{
 use pgcem_worker::task::sampling::{yaw_quat, EpisodeInit};
 use pgcem_worker::task::scripted::{action_toward, PusherGains};
 use pgcem_worker::task::sim::PushSim;
-use pgcem_worker::task::PushModel;
+use pgcem_worker::task::{Physics, PushModel};
 use pgcem_worker::{CostParams, DomainParams, Workspace};
 
 fn model(object: ObjectSpec) -> Arc<PushModel> {
     Arc::new(PushModel::load(&object).expect("scene loads"))
+}
+
+fn model_with(object: ObjectSpec, physics: Physics) -> Arc<PushModel> {
+    Arc::new(PushModel::load_with(&object, physics).expect("scene loads"))
+}
+
+/// Every physics this build's engine runs: Euler + qfrc_bias on MuJoCo 2.2.2; on
+/// MuJoCo 4 also implicitfast + gravcomp.
+fn physics_modes() -> Vec<Physics> {
+    Physics::available_modes()
 }
 
 fn cost_params() -> CostParams {
@@ -70,24 +80,55 @@ fn scripted_push(sim: &mut PushSim, init: &EpisodeInit, back_offset: f64) -> f64
 
 #[test]
 fn gravity_compensation_holds_the_arm_still() {
-    let pm = model(ObjectSpec::Prism);
-    let mut sim = PushSim::new(pm);
-    // object far away so nothing touches the arm
-    sim.reset(&EpisodeInit { object: [0.6, 0.4, 0.0], target: [0.6, 0.4, 0.0] });
-    let start = grip_pos(&sim);
-    for _ in 0..100 {
-        assert!(sim.step(&[0.0; 7]));
+    for physics in physics_modes() {
+        let pm = model_with(ObjectSpec::Prism, physics);
+        let mut sim = PushSim::new(pm.clone());
+        // object far away so nothing touches the arm
+        sim.reset(&EpisodeInit { object: [0.6, 0.4, 0.0], target: [0.6, 0.4, 0.0] });
+        let start = grip_pos(&sim);
+        let q0: Vec<f64> = pm.arm_qpos.iter().map(|&a| sim.data.qpos()[a]).collect();
+        for _ in 0..100 {
+            assert!(sim.step(&[0.0; 7]));
+        }
+        let end = grip_pos(&sim);
+        let drift = ((0..3).map(|k| (end[k] - start[k]).powi(2)).sum::<f64>()).sqrt();
+        let joint_drift =
+            pm.arm_qpos.iter().zip(&q0).map(|(&a, q)| (sim.data.qpos()[a] - q).abs()).fold(0.0, f64::max);
+        eprintln!("{physics}: gripper drift {drift:.2e} m, largest joint drift {joint_drift:.2e} rad");
+        assert!(drift < 1e-3, "{physics}: gripper drifted {drift} m in 2 s with zero action");
+        assert!(joint_drift < 1e-3, "{physics}: a joint drifted {joint_drift} rad in 2 s");
     }
-    let end = grip_pos(&sim);
-    let drift = ((0..3).map(|k| (end[k] - start[k]).powi(2)).sum::<f64>()).sqrt();
-    assert!(drift < 1e-3, "gripper drifted {drift} m in 2 s with zero action");
+}
+
+#[test]
+fn the_physics_is_compiled_into_the_scene() {
+    for physics in Physics::ALL {
+        let loaded = PushModel::load_with(&ObjectSpec::Prism, physics);
+        if !physics.available() {
+            let err = loaded.err().expect("MuJoCo 2.2.2 has no implicitfast or gravcomp");
+            assert!(err.to_string().contains("needs MuJoCo 4"), "{err}");
+            continue;
+        }
+        let pm = loaded.unwrap();
+        assert_eq!(pm.physics, physics);
+        let gravcomp = if physics == Physics::ImplicitGravcomp { 1.0 } else { 0.0 };
+        for name in pgcem_worker::task::physics::COMPENSATED_BODIES {
+            let b = pm.model.id(pgcem_worker::mujoco::ObjType::Body, name).unwrap();
+            assert_eq!(pm.model.body_gravcomp(b), gravcomp, "{physics}: {name}");
+        }
+        assert_eq!(pm.model.body_gravcomp(pm.object_body), 0.0, "the object is never compensated");
+        assert_eq!(pm.model.is_implicitfast(), physics == Physics::ImplicitGravcomp);
+        // The flat state holds everything MuJoCo integrates (checked at load too).
+        assert_eq!(pm.model.uncaptured_state_len(), 0);
+    }
+    assert!(Physics::engine_default().available());
 }
 
 #[test]
 fn without_compensation_the_arm_would_fall() {
     // Sanity check that the hold test above is meaningful: the same arm without the
-    // environment's compensation moves by centimetres.
-    let pm = model(ObjectSpec::Prism);
+    // environment's compensation (and without gravcomp) moves by centimetres.
+    let pm = model_with(ObjectSpec::Prism, Physics::EulerBias);
     let mut sim = PushSim::new(pm.clone());
     sim.reset(&EpisodeInit { object: [0.6, 0.4, 0.0], target: [0.6, 0.4, 0.0] });
     let start = grip_pos(&sim);
@@ -102,11 +143,14 @@ fn without_compensation_the_arm_would_fall() {
 
 #[test]
 fn a_scripted_push_moves_each_object() {
-    for (object, back) in [(ObjectSpec::Prism, 0.0755), (ObjectSpec::Cube, 0.05), (ObjectSpec::TBlock, 0.12)]
-    {
-        let mut sim = PushSim::new(model(object.clone()));
-        let dx = scripted_push(&mut sim, &push_init(), back);
-        assert!(dx > 0.03, "{object}: pushed only {dx} m");
+    for physics in physics_modes() {
+        for (object, back) in
+            [(ObjectSpec::Prism, 0.0755), (ObjectSpec::Cube, 0.05), (ObjectSpec::TBlock, 0.12)]
+        {
+            let mut sim = PushSim::new(model_with(object.clone(), physics));
+            let dx = scripted_push(&mut sim, &push_init(), back);
+            assert!(dx > 0.03, "{physics}, {object}: pushed only {dx} m");
+        }
     }
 }
 
@@ -224,7 +268,12 @@ fn mass_and_friction_scaling_change_the_response() {
 
 #[test]
 fn rollout_from_restored_state_reproduces_direct_simulation() {
-    let pm = model(ObjectSpec::Prism);
+    for physics in physics_modes() {
+        restored_rollout_reproduces_direct_simulation(model_with(ObjectSpec::Prism, physics));
+    }
+}
+
+fn restored_rollout_reproduces_direct_simulation(pm: Arc<PushModel>) {
     let mut sim = PushSim::new(pm.clone());
     let init = push_init();
     sim.reset(&init);
@@ -269,7 +318,12 @@ fn rollout_from_restored_state_reproduces_direct_simulation() {
 
 #[test]
 fn results_are_identical_for_one_and_two_threads() {
-    let pm = model(ObjectSpec::Prism);
+    for physics in physics_modes() {
+        results_are_identical_for_one_and_two_threads_with(model_with(ObjectSpec::Prism, physics));
+    }
+}
+
+fn results_are_identical_for_one_and_two_threads_with(pm: Arc<PushModel>) {
     let mut sim = PushSim::new(pm.clone());
     sim.reset(&push_init());
     let x0 = sim.state();

@@ -4,7 +4,7 @@
 //! announces readiness, then evaluates every batch the planner publishes in its
 //! own randomized domain and publishes per-sample J and C. Exits 0 on the
 //! planner's shutdown, when the planner is gone, or on SIGINT/SIGTERM; non-zero on
-//! errors (2 for a planner of another protocol version, 64 for bad options).
+//! errors (2 for a planner of another protocol version or engine, 64 for bad options).
 
 use std::process::ExitCode;
 
@@ -17,7 +17,7 @@ use pgcem_worker::ipc_worker::{serve, WorkerExit};
 
 /// Rollout worker for one physics domain of a pgcem run (iceoryx2 shared memory).
 #[derive(Parser, Debug)]
-#[command(name = "pgcem-worker", version)]
+#[command(name = "pgcem-worker", version = pgcem_worker::version_line())]
 struct Args {
     #[command(flatten)]
     worker: WorkerArgs,

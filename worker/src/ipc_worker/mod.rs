@@ -7,8 +7,10 @@
 //! (older ones are stale: the planner has moved on); publish per-sample J and C
 //! and wake the planner; exit on `Shutdown`, on SIGINT/SIGTERM, or when the
 //! planner is gone (its node vanished or died). A planner that speaks another
-//! protocol version is refused: the worker answers with a `Failure` carrying its
-//! own version (so the planner can report it too) and returns an error.
+//! protocol version, or whose `Hello` states another engine ([`crate::engine`]),
+//! is refused: the worker answers with a `Failure` carrying its own version and
+//! the reason (so the planner can report it too) and returns an error. The
+//! `Ready` states this worker's engine, so the planner checks it as well.
 
 pub mod cli;
 pub mod physics;
@@ -20,7 +22,7 @@ use iceoryx2::prelude::SignalHandlingMode;
 use pgcem_protocol::ipc::{IceoryxWorker, IpcError, PlanSample, RunId, Wake};
 use pgcem_protocol::transport::Presence;
 use pgcem_protocol::wire::{
-    check_version, FailureCode, PlanHeader, PlanKind, ResultHeader, WireError, WorkerIdentity,
+    check_engine, check_version, FailureCode, PlanHeader, PlanKind, ResultHeader, WireError, WorkerIdentity,
 };
 use pgcem_protocol::{CostParams, DomainParams};
 
@@ -124,6 +126,7 @@ where
     if let Some(path) = &options.ready_file {
         write_ready_file(path, options, who.pid)?;
     }
+    let engine = crate::engine();
     let started = Instant::now();
     let mut planner_seen = false;
     let mut out = DomainOutput::default();
@@ -150,7 +153,15 @@ where
         while let Some(sample) = endpoint.receive_plan()? {
             planner_seen = true;
             let header = sample.user_header();
-            if let Err(e) = check_version(header.version, "worker", "planner") {
+            let hello = header.plan_kind() == Ok(PlanKind::Hello);
+            let compatible = check_version(header.version, "worker", "planner").and_then(|()| {
+                if hello {
+                    check_engine(&engine, header.engine(), "worker", "planner")
+                } else {
+                    Ok(())
+                }
+            });
+            if let Err(e) = compatible {
                 let refusal = ResultHeader::failure(&who, None, FailureCode::Protocol, &e.to_string());
                 // Best effort: the planner may not be able to read it either.
                 let _ = endpoint.publish(&refusal, &[], &[]);
@@ -160,7 +171,9 @@ where
                 return Err(WorkerError::Protocol(e));
             }
             match header.plan_kind() {
-                Ok(PlanKind::Hello) => endpoint.publish(&ResultHeader::ready(&who), &[], &[])?,
+                Ok(PlanKind::Hello) => {
+                    endpoint.publish(&ResultHeader::ready(&who).with_engine(&engine), &[], &[])?
+                }
                 Ok(PlanKind::Shutdown) => return Ok(WorkerExit::Shutdown),
                 Ok(PlanKind::Batch) => newest = Some(sample),
                 Err(e) => {

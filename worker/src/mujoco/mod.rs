@@ -1,4 +1,6 @@
-//! A small safe layer over Debian's MuJoCo 2.2.2 (`libmujoco-dev`).
+//! A small safe layer over MuJoCo: Debian's 2.2.2 (`libmujoco-dev`) by default,
+//! MuJoCo 4.1 (PyPI `mujoco-core`) with the `mujoco4` feature. What differs between
+//! the two lives in [`engine`]; this module is written once for both.
 //!
 //! * [`Model`] owns an `mjModel` and frees it on drop. After loading it is only
 //!   read by the simulation, so it is `Send + Sync` and one model is shared by
@@ -8,6 +10,9 @@
 //! * [`init`] checks the library version and installs error and warning
 //!   handlers so MuJoCo never exits the process silently.
 
+pub mod engine;
+#[cfg_attr(not(feature = "mujoco4"), path = "ffi.rs")]
+#[cfg_attr(feature = "mujoco4", path = "ffi4.rs")]
 #[rustfmt::skip]
 pub mod ffi;
 
@@ -16,10 +21,12 @@ use std::os::raw::{c_char, c_int};
 use std::path::{Path, PathBuf};
 use std::sync::Once;
 
+pub use engine::SceneEdits;
+
 /// Errors raised by the MuJoCo layer.
 #[derive(Debug, thiserror::Error)]
 pub enum MjError {
-    #[error("MuJoCo version mismatch: pgcem needs MuJoCo 2.2.2 (mj_version() == 222), the loaded library reports {found}; install Debian's libmujoco-dev 2.2.2")]
+    #[error("MuJoCo version mismatch: this pgcem build needs mj_version() == {}, the loaded library reports {found}; {}", engine::REQUIRED_VERSION, engine::INSTALL_HINT)]
     Version { found: i32 },
     #[error("model file {path} does not exist")]
     MissingFile { path: PathBuf },
@@ -29,10 +36,11 @@ pub enum MjError {
     MissingName { kind: &'static str, name: String },
     #[error("{0}")]
     Model(String),
+    #[error("{what} needs MuJoCo 4 (this build runs {}): build with --features pgcem-worker/mujoco4, see docs/mujoco4.md", engine_version())]
+    Unsupported { what: String },
 }
 
-/// The MuJoCo version pgcem is written against (2.2.2).
-pub const REQUIRED_VERSION: i32 = 222;
+pub use engine::REQUIRED_VERSION;
 
 static INIT: Once = Once::new();
 
@@ -54,7 +62,7 @@ unsafe extern "C" fn on_mujoco_warning(_msg: *const c_char) {
     // flood the terminal and MuJoCo's default writes MUJOCO_LOG.TXT into the cwd.
 }
 
-/// Checks `mj_version() == 222` and installs the error and warning handlers.
+/// Checks `mj_version()` against the bindings' headers and installs the error and warning handlers.
 /// Idempotent; every entry point that loads a model calls it.
 pub fn init() -> Result<(), MjError> {
     let found = unsafe { ffi::mj_version() };
@@ -79,12 +87,12 @@ pub enum ObjType {
 
 impl ObjType {
     fn raw(self) -> c_int {
-        (match self {
-            ObjType::Body => ffi::mjtObj__mjOBJ_BODY,
-            ObjType::Joint => ffi::mjtObj__mjOBJ_JOINT,
-            ObjType::Geom => ffi::mjtObj__mjOBJ_GEOM,
-            ObjType::Site => ffi::mjtObj__mjOBJ_SITE,
-        }) as c_int
+        match self {
+            ObjType::Body => engine::OBJ_BODY,
+            ObjType::Joint => engine::OBJ_JOINT,
+            ObjType::Geom => engine::OBJ_GEOM,
+            ObjType::Site => engine::OBJ_SITE,
+        }
     }
     fn label(self) -> &'static str {
         match self {
@@ -124,24 +132,29 @@ macro_rules! slice_field {
 impl Model {
     /// Loads and compiles an MJCF (or MJB-less XML) file. Errors carry MuJoCo's own message.
     pub fn from_xml(path: impl AsRef<Path>) -> Result<Model, MjError> {
+        Self::from_xml_with(path, &SceneEdits::NONE)
+    }
+
+    /// Loads and compiles an MJCF file with compile-time `edits` (MuJoCo 4 only,
+    /// unless there is none).
+    pub fn from_xml_with(path: impl AsRef<Path>, edits: &SceneEdits) -> Result<Model, MjError> {
         init()?;
         let path = path.as_ref();
+        if !edits.is_none() && !engine::SCENE_EDITS {
+            return Err(MjError::Unsupported {
+                what: "the implicitfast integrator and body gravcomp".into(),
+            });
+        }
         if !path.is_file() {
             return Err(MjError::MissingFile { path: path.to_path_buf() });
         }
         let cpath = CString::new(path.to_string_lossy().as_bytes())
             .map_err(|_| MjError::Model(format!("path {} contains a NUL byte", path.display())))?;
-        let mut err = vec![0 as c_char; 1000];
         // mj_loadXML is not thread-safe: serialise loads.
         static LOAD_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
         let _guard = LOAD_LOCK.lock().unwrap_or_else(|e| e.into_inner());
-        let ptr = unsafe {
-            ffi::mj_loadXML(cpath.as_ptr(), std::ptr::null(), err.as_mut_ptr(), err.len() as c_int)
-        };
-        if ptr.is_null() {
-            let message = unsafe { CStr::from_ptr(err.as_ptr()) }.to_string_lossy().trim().to_string();
-            return Err(MjError::Load { path: path.to_path_buf(), message });
-        }
+        let ptr = unsafe { engine::load_xml(&cpath, edits) }
+            .map_err(|message| MjError::Load { path: path.to_path_buf(), message })?;
         Ok(Model { ptr })
     }
 
@@ -232,6 +245,24 @@ impl Model {
     slice_field!(geom_bodyid, geom_bodyid_mut, geom_bodyid, c_int, |m: &ffi::mjModel| m.ngeom);
     slice_field!(geom_friction, geom_friction_mut, geom_friction, f64, |m: &ffi::mjModel| 3 * m.ngeom);
     slice_field!(dof_damping, dof_damping_mut, dof_damping, f64, |m: &ffi::mjModel| m.nv);
+
+    /// Whether joint `j` is a free joint.
+    pub fn is_free_joint(&self, j: usize) -> bool {
+        self.jnt_type()[j] == engine::JNT_FREE
+    }
+    /// `mjModel::body_gravcomp` (0 on MuJoCo 2.2.2, which has no gravcomp).
+    pub fn body_gravcomp(&self, body: usize) -> f64 {
+        engine::body_gravcomp(self.raw(), body)
+    }
+    /// Whether the model integrates with `implicitfast` (MuJoCo 4 only).
+    pub fn is_implicitfast(&self) -> bool {
+        engine::is_implicitfast(self.raw())
+    }
+    /// State MuJoCo keeps that the task's flat state does not capture (history,
+    /// plugins, equality activation, user data); must be 0 for exact restores.
+    pub fn uncaptured_state_len(&self) -> usize {
+        engine::uncaptured_state_len(self.raw())
+    }
 }
 
 impl Drop for Model {
@@ -268,11 +299,6 @@ macro_rules! data_slice {
         }
     };
 }
-
-/// Warnings that mean the simulation diverged; MuJoCo 2.2.2 then silently
-/// calls `mj_resetData`, so they must be checked after every step.
-const DIVERGENCE_WARNINGS: [u32; 3] =
-    [ffi::mjtWarning__mjWARN_BADQPOS, ffi::mjtWarning__mjWARN_BADQVEL, ffi::mjtWarning__mjWARN_BADQACC];
 
 impl Data {
     /// Allocates data for `model` (`mj_makeData`), at the model's default pose.
@@ -362,7 +388,8 @@ impl Data {
     /// Total count of divergence warnings (bad qpos/qvel/qacc) so far.
     pub fn divergence_count(&self) -> i64 {
         let w = &self.raw().warning;
-        DIVERGENCE_WARNINGS.iter().map(|&i| w[i as usize].number as i64).sum()
+        // MuJoCo then silently calls `mj_resetData`: check after every step.
+        engine::DIVERGENCE_WARNINGS.iter().map(|&i| w[i].number as i64).sum()
     }
 
     /// Clears MuJoCo's warning counters.
@@ -387,7 +414,13 @@ impl Drop for Data {
     }
 }
 
-/// The MuJoCo version string reported by the loaded library.
+/// The MuJoCo version string reported by the loaded library (e.g. `2.2.2`, `4.1.0`).
 pub fn version_string() -> String {
     unsafe { CStr::from_ptr(ffi::mj_versionString()) }.to_string_lossy().into_owned()
+}
+
+/// The engine this build runs, e.g. `MuJoCo 4.1.0`: what `pgcem --version`,
+/// `summary.json`, the MCAP header and the planner-worker handshake report.
+pub fn engine_version() -> String {
+    format!("MuJoCo {}", version_string())
 }

@@ -3,10 +3,11 @@
 //! torque = clip(0.1 * a * gear, -8, 8) N m with gear 150 for joints 1-4 and 20
 //! for joints 5-7. The gripper is rigid and closed.
 //!
-//! MuJoCo 2.2.2 has no `gravcomp`, so the environment compensates gravity (and the
-//! Coriolis/centrifugal terms) of the arm itself: each physics step is split into
-//! `mj_step1`, which computes `qfrc_bias` for the current state, then
-//! `qfrc_applied = qfrc_bias` on the arm dofs, then `mj_step2`.
+//! With [`Physics::EulerBias`](super::Physics) (MuJoCo 2.2.2 has no `gravcomp`) the
+//! environment compensates gravity (and the Coriolis/centrifugal terms) of the arm
+//! itself: each physics step is split into `mj_step1`, which computes `qfrc_bias`
+//! for the current state, then `qfrc_applied = qfrc_bias` on the arm dofs, then
+//! `mj_step2`. With `ImplicitGravcomp` MuJoCo compensates gravity (body `gravcomp`).
 
 use super::{PushModel, SUBSTEPS};
 use crate::mujoco::Data;
@@ -37,17 +38,20 @@ pub fn clip_action(action: &mut [f64; ACTION_DIM]) {
 }
 
 /// One control step: `SUBSTEPS` physics steps with the torques of `action` and
-/// gravity compensation. Returns `false` if the simulation diverged (MuJoCo
+/// the gravity compensation of the scene's physics. Returns `false` if the simulation diverged (MuJoCo
 /// flagged a bad qpos/qvel/qacc and reset itself, or the state went non-finite).
 pub fn control_step(pm: &PushModel, d: &mut Data, action: &[f64; ACTION_DIM]) -> bool {
     let m = &pm.model;
     let tau = action_to_torque(action);
     d.ctrl_mut().copy_from_slice(&tau);
+    let manual = pm.physics.manual_compensation();
     for _ in 0..SUBSTEPS {
         d.step1(m);
-        for &dof in &pm.arm_dof {
-            let bias = d.qfrc_bias()[dof];
-            d.qfrc_applied_mut()[dof] = bias;
+        if manual {
+            for &dof in &pm.arm_dof {
+                let bias = d.qfrc_bias()[dof];
+                d.qfrc_applied_mut()[dof] = bias;
+            }
         }
         d.step2(m);
         if d.diverged() {

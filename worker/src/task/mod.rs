@@ -6,6 +6,8 @@
 //! * [`control`]: normalised action -> joint torque, gravity compensation, one control step;
 //! * [`observation`]: the policy's 48-D observation;
 //! * [`cost`]: Eq. (19) stage cost, Eq. (12) KL term, terminal cost, Eq. (20) constraint, success test;
+//! * [`physics`]: integrator and gravity compensation (Euler + `qfrc_bias`, or MuJoCo 4's
+//!   `implicitfast` + `gravcomp`);
 //! * [`sampling`]: seeded initial and target poses;
 //! * [`sim`]: a single simulated push (the plant).
 
@@ -13,6 +15,7 @@ pub mod control;
 pub mod cost;
 pub mod expert;
 pub mod observation;
+pub mod physics;
 pub mod sampling;
 pub mod scripted;
 pub mod sim;
@@ -22,8 +25,9 @@ use std::path::{Path, PathBuf};
 
 use crate::assets::{builtin_scene, ObjectSpec};
 use crate::domain;
-use crate::mujoco::{ffi, MjError, Model, ObjType};
+use crate::mujoco::{MjError, Model, ObjType, SceneEdits};
 use pgcem_protocol::{DomainParams, ACTION_DIM};
+pub use physics::Physics;
 
 /// Physics steps per control step: the policy and the planner act at 50 Hz on a 200 Hz simulation.
 pub const SUBSTEPS: usize = 4;
@@ -40,6 +44,8 @@ pub struct PushModel {
     pub object: ObjectSpec,
     /// The domain parameters this model was built with (nominal for a loaded scene).
     pub params: DomainParams,
+    /// Integrator and gravity compensation the scene was compiled for.
+    pub physics: Physics,
     /// qpos / dof addresses of the seven arm joints.
     pub arm_qpos: [usize; ACTION_DIM],
     pub arm_dof: [usize; ACTION_DIM],
@@ -57,21 +63,35 @@ pub struct PushModel {
 }
 
 impl PushModel {
-    /// Loads the scene for `object`: the shipped scene for the three built-in objects,
-    /// or the base scene plus a user MJCF file with exactly one free body.
+    /// Loads the scene for `object` with the selected physics ([`Physics::selected`]).
     pub fn load(object: &ObjectSpec) -> Result<PushModel, MjError> {
-        let model = match builtin_scene(object) {
-            Some(path) => Model::from_xml(path)?,
-            None => {
-                let ObjectSpec::Path(p) = object else { unreachable!() };
-                load_user_object(p)?
-            }
-        };
-        Self::from_model(model, object.clone())
+        Self::load_with(object, Physics::selected()?)
     }
 
-    /// Indexes a compiled push scene.
-    pub fn from_model(model: Model, object: ObjectSpec) -> Result<PushModel, MjError> {
+    /// Loads the scene for `object`: the shipped scene for the three built-in objects,
+    /// or the base scene plus a user MJCF file with exactly one free body.
+    pub fn load_with(object: &ObjectSpec, physics: Physics) -> Result<PushModel, MjError> {
+        let edits = physics.scene_edits();
+        let model = match builtin_scene(object) {
+            Some(path) => Model::from_xml_with(path, &edits)?,
+            None => {
+                let ObjectSpec::Path(p) = object else { unreachable!() };
+                load_user_object(p, &edits)?
+            }
+        };
+        Self::from_model(model, object.clone(), physics)
+    }
+
+    /// Indexes a compiled push scene built for `physics`.
+    pub fn from_model(model: Model, object: ObjectSpec, physics: Physics) -> Result<PushModel, MjError> {
+        physics.check(&model)?;
+        if model.uncaptured_state_len() != 0 {
+            return Err(MjError::Model(format!(
+                "the scene has {} state values (history, plugins, equality activation or user data) \
+                 that the task's flat state does not capture",
+                model.uncaptured_state_len()
+            )));
+        }
         let mut arm_qpos = [0; ACTION_DIM];
         let mut arm_dof = [0; ACTION_DIM];
         for i in 0..ACTION_DIM {
@@ -85,8 +105,7 @@ impl PushModel {
                 model.nu()
             )));
         }
-        let free: Vec<usize> =
-            (0..model.njnt()).filter(|&j| model.jnt_type()[j] as u32 == ffi::mjtJoint__mjJNT_FREE).collect();
+        let free: Vec<usize> = (0..model.njnt()).filter(|&j| model.is_free_joint(j)).collect();
         if free.len() != 1 {
             return Err(MjError::Model(format!(
                 "the object file must contain exactly one body with a free joint; the scene has {}",
@@ -116,6 +135,7 @@ impl PushModel {
             model,
             object,
             params: DomainParams::NOMINAL,
+            physics,
             arm_qpos,
             arm_dof,
             object_body,
@@ -136,6 +156,7 @@ impl PushModel {
             model,
             object: self.object.clone(),
             params: *params,
+            physics: self.physics,
             arm_qpos: self.arm_qpos,
             arm_dof: self.arm_dof,
             object_body: self.object_body,
@@ -157,7 +178,7 @@ impl PushModel {
 /// Builds a scene around a user object file: MuJoCo 2.2.2 resolves `<include>`
 /// only relative to the main file, so the base scene and a copy of the object are
 /// placed in a private temporary folder and loaded from there.
-fn load_user_object(path: &Path) -> Result<Model, MjError> {
+fn load_user_object(path: &Path, edits: &SceneEdits) -> Result<Model, MjError> {
     if !path.is_file() {
         return Err(MjError::MissingFile { path: path.to_path_buf() });
     }
@@ -175,7 +196,7 @@ fn load_user_object(path: &Path) -> Result<Model, MjError> {
         "<mujoco model=\"franka_push_user\">\n  <include file=\"push_base.xml\"/>\n  <include file=\"object.xml\"/>\n</mujoco>\n",
     )
     .map_err(|e| MjError::Model(format!("cannot write {}: {e}", scene.display())))?;
-    let loaded = Model::from_xml(&scene);
+    let loaded = Model::from_xml_with(&scene, edits);
     let _ = std::fs::remove_dir_all(&dir);
     loaded.map_err(|e| match e {
         MjError::Load { message, .. } => MjError::Load { path: path.to_path_buf(), message },

@@ -6,8 +6,8 @@ use std::time::{Duration, Instant};
 
 use pgcem_protocol::transport::{PlannerTransport, Presence, TransportError};
 use pgcem_protocol::wire::{
-    check_version, split_result_payload, BatchMeta, FailureCode, PlanHeader, PlanKind, ResultHeader,
-    ResultKind,
+    check_engine, check_version, split_result_payload, BatchMeta, FailureCode, PlanHeader, PlanKind,
+    ResultHeader, ResultKind,
 };
 
 use super::timing::IpcTiming;
@@ -73,7 +73,9 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         }
         let start = Instant::now();
         let mut pids: Vec<Option<u32>> = vec![None; domains];
-        let hello = PlanHeader::control(PlanKind::Hello, run_id);
+        // Workers refuse a planner of another engine, and the planner refuses them.
+        let engine = pgcem_worker::engine();
+        let hello = PlanHeader::control(PlanKind::Hello, run_id).with_engine(&engine);
         while pids.iter().any(Option::is_none) {
             if start.elapsed() > ready_timeout {
                 let missing: Vec<usize> = (0..domains).filter(|&d| pids[d].is_none()).collect();
@@ -91,7 +93,7 @@ impl<T: PlannerTransport> DistributedBackend<T> {
                 transport
                     .wait_and_drain(left, &mut |h, _| {
                         if failure.is_none() {
-                            failure = accept_ready(h, &mut pids, options.policy_checksum).err();
+                            failure = accept_ready(h, &mut pids, options.policy_checksum, &engine).err();
                         }
                     })
                     .map_err(transport_error)?;
@@ -271,11 +273,14 @@ fn accept_ready(
     h: &ResultHeader,
     pids: &mut [Option<u32>],
     policy_checksum: u64,
+    engine: &str,
 ) -> Result<(), BackendError> {
     let peer = format!("worker of domain {} (pid {})", h.domain, h.worker_pid);
     check_version(h.version, "planner", &peer).map_err(|e| BackendError::Protocol(e.to_string()))?;
     match h.result_kind() {
         Ok(ResultKind::Ready) => {
+            check_engine(engine, h.engine(), "planner", &peer)
+                .map_err(|e| BackendError::Protocol(e.to_string()))?;
             let Some(slot) = pids.get_mut(h.domain as usize) else {
                 tracing::warn!("ignoring {peer}: the run has only {} domains", pids.len());
                 return Ok(());
@@ -452,12 +457,16 @@ mod tests {
         WorkerIdentity { domain, pid: 100 + domain, state_len: 2, policy_checksum: 9 }
     }
 
+    fn ready(domain: u32) -> ResultHeader {
+        ResultHeader::ready(&who(domain)).with_engine(&pgcem_worker::engine())
+    }
+
     /// Ready to Hello; to a batch, the worker of domain d answers J_i = d + i, C_i = 0.
     fn honest(domains: u32) -> Reply {
         Box::new(move |h: &PlanHeader| {
             (0..domains)
                 .map(|d| match h.plan_kind() {
-                    Ok(PlanKind::Hello) => (ResultHeader::ready(&who(d)), vec![]),
+                    Ok(PlanKind::Hello) => (ready(d), vec![]),
                     _ => {
                         let n = h.n_samples as usize;
                         let mut payload: Vec<f64> = (0..n).map(|i| f64::from(d) + i as f64).collect();
@@ -606,13 +615,7 @@ mod tests {
     #[test]
     fn the_handshake_checks_version_and_policy() {
         let wrong_version: Reply = Box::new(|_h: &PlanHeader| {
-            vec![(
-                ResultHeader {
-                    version: pgcem_protocol::PROTOCOL_VERSION + 1,
-                    ..ResultHeader::ready(&who(0))
-                },
-                vec![],
-            )]
+            vec![(ResultHeader { version: pgcem_protocol::PROTOCOL_VERSION + 1, ..ready(0) }, vec![])]
         });
         assert!(
             matches!(connect(wrong_version, 1, options(OnWorkerLoss::Stop, 0)), Err(BackendError::Protocol(m)) if m.contains("version"))
@@ -622,5 +625,14 @@ mod tests {
             matches!(connect(honest(1), 1, options(OnWorkerLoss::Stop, 8)), Err(BackendError::Protocol(m)) if m.contains("another policy"))
         );
         assert!(connect(honest(1), 1, options(OnWorkerLoss::Stop, 9)).is_ok());
+        // a worker simulating with another engine (or stating none) is refused
+        for engine in ["MuJoCo 9.9.9 (euler-bias)", ""] {
+            let other_engine: Reply =
+                Box::new(move |_h: &PlanHeader| vec![(ready(0).with_engine(engine), vec![])]);
+            assert!(
+                matches!(connect(other_engine, 1, options(OnWorkerLoss::Stop, 0)), Err(BackendError::Protocol(m)) if m.contains("engine mismatch")),
+                "engine {engine:?} accepted"
+            );
+        }
     }
 }

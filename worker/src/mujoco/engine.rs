@@ -1,0 +1,173 @@
+//! Everything that differs between the two MuJoCo engines pgcem builds against,
+//! in one place: Debian's 2.2.2 (the default) and, with the `mujoco4` feature,
+//! MuJoCo 4.1 from the PyPI `mujoco-core` wheel (see docs/mujoco4.md).
+//!
+//! The rest of the safe layer is written once against the items below; the raw
+//! bindings of each engine come from its own headers (`ffi.rs`, `ffi4.rs`).
+
+use std::ffi::CStr;
+use std::os::raw::{c_char, c_int};
+
+use super::ffi;
+
+/// Compile-time edits of a scene that its MJCF file does not carry.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SceneEdits<'a> {
+    /// Replace the scene's integrator by `implicitfast`.
+    pub implicitfast: bool,
+    /// Bodies to compensate gravity of in the engine (MJCF `gravcomp="1"`).
+    pub gravcomp_bodies: &'a [&'a str],
+}
+
+impl SceneEdits<'_> {
+    /// No edit: the scene as its file says.
+    pub const NONE: SceneEdits<'static> = SceneEdits { implicitfast: false, gravcomp_bodies: &[] };
+
+    pub fn is_none(&self) -> bool {
+        *self == SceneEdits::NONE
+    }
+}
+
+/// `mj_version()` of the headers the bindings were generated from; the loaded library must match.
+pub const REQUIRED_VERSION: i32 = ffi::mjVERSION_HEADER as i32;
+
+pub use imp::*;
+
+#[cfg(not(feature = "mujoco4"))]
+mod imp {
+    use super::*;
+
+    /// How to get the library this build expects.
+    pub const INSTALL_HINT: &str = "install Debian's libmujoco-dev 2.2.2 (bash deploy/setup.sh)";
+    /// Whether [`SceneEdits`] (implicitfast, body gravcomp) are available: MuJoCo 2.2.2 has neither.
+    pub const SCENE_EDITS: bool = false;
+
+    pub const OBJ_BODY: c_int = ffi::mjtObj__mjOBJ_BODY as c_int;
+    pub const OBJ_JOINT: c_int = ffi::mjtObj__mjOBJ_JOINT as c_int;
+    pub const OBJ_GEOM: c_int = ffi::mjtObj__mjOBJ_GEOM as c_int;
+    pub const OBJ_SITE: c_int = ffi::mjtObj__mjOBJ_SITE as c_int;
+    pub const JNT_FREE: c_int = ffi::mjtJoint__mjJNT_FREE as c_int;
+    /// Warnings that mean the simulation diverged (MuJoCo then resets the data itself).
+    pub const DIVERGENCE_WARNINGS: [usize; 3] = [
+        ffi::mjtWarning__mjWARN_BADQPOS as usize,
+        ffi::mjtWarning__mjWARN_BADQVEL as usize,
+        ffi::mjtWarning__mjWARN_BADQACC as usize,
+    ];
+
+    /// Loads and compiles an MJCF file; `Err` carries MuJoCo's message.
+    /// The caller checked [`SCENE_EDITS`] before asking for edits.
+    ///
+    /// # Safety
+    /// Not thread-safe (MuJoCo's parser): the caller serialises loads.
+    pub unsafe fn load_xml(path: &CStr, _edits: &SceneEdits) -> Result<*mut ffi::mjModel, String> {
+        let mut err = [0 as c_char; 1000];
+        let m = ffi::mj_loadXML(path.as_ptr(), std::ptr::null(), err.as_mut_ptr(), err.len() as c_int);
+        if m.is_null() {
+            Err(CStr::from_ptr(err.as_ptr()).to_string_lossy().trim().to_string())
+        } else {
+            Ok(m)
+        }
+    }
+
+    /// `body_gravcomp` (MuJoCo 2.2.2 has none: 0).
+    pub fn body_gravcomp(_m: &ffi::mjModel, _body: usize) -> f64 {
+        0.0
+    }
+
+    /// Whether the model integrates with `implicitfast` (not in 2.2.2).
+    pub fn is_implicitfast(_m: &ffi::mjModel) -> bool {
+        false
+    }
+
+    /// Number of state values MuJoCo keeps beyond those the flat state x captures
+    /// (see `task::state`): 2.2.2 has none for any model.
+    pub fn uncaptured_state_len(_m: &ffi::mjModel) -> usize {
+        0
+    }
+}
+
+#[cfg(feature = "mujoco4")]
+mod imp {
+    use super::*;
+    use std::ffi::CString;
+
+    pub const INSTALL_HINT: &str =
+        "this build links MuJoCo 4.1.0 from PyPI's mujoco-core wheel (bash deploy/setup.sh --mujoco4)";
+    pub const SCENE_EDITS: bool = true;
+
+    pub const OBJ_BODY: c_int = ffi::mjtObj_mjOBJ_BODY as c_int;
+    pub const OBJ_JOINT: c_int = ffi::mjtObj_mjOBJ_JOINT as c_int;
+    pub const OBJ_GEOM: c_int = ffi::mjtObj_mjOBJ_GEOM as c_int;
+    pub const OBJ_SITE: c_int = ffi::mjtObj_mjOBJ_SITE as c_int;
+    pub const JNT_FREE: c_int = ffi::mjtJoint_mjJNT_FREE as c_int;
+    pub const DIVERGENCE_WARNINGS: [usize; 3] = [
+        ffi::mjtWarning_mjWARN_BADQPOS as usize,
+        ffi::mjtWarning_mjWARN_BADQVEL as usize,
+        ffi::mjtWarning_mjWARN_BADQACC as usize,
+    ];
+
+    /// State components of `mj_getState` that the flat state x does not hold:
+    /// history buffers, plugin and plastic state, equality activation, user data.
+    const UNCAPTURED: c_int = (ffi::mjtState_mjSTATE_HISTORY
+        | ffi::mjtState_mjSTATE_PLUGIN
+        | ffi::mjtState_mjSTATE_PLASTIC
+        | ffi::mjtState_mjSTATE_EQ_ACTIVE
+        | ffi::mjtState_mjSTATE_USERDATA) as c_int;
+
+    /// Loads an MJCF file: `mj_loadXML` as it is, or parsed into an `mjSpec`,
+    /// edited and compiled when `edits` asks for something.
+    ///
+    /// # Safety
+    /// Not thread-safe (MuJoCo's parser): the caller serialises loads.
+    pub unsafe fn load_xml(path: &CStr, edits: &SceneEdits) -> Result<*mut ffi::mjModel, String> {
+        let mut err = [0 as c_char; 1000];
+        let message = |err: &[c_char]| CStr::from_ptr(err.as_ptr()).to_string_lossy().trim().to_string();
+        if edits.is_none() {
+            let m = ffi::mj_loadXML(path.as_ptr(), std::ptr::null(), err.as_mut_ptr(), err.len() as c_int);
+            return if m.is_null() { Err(message(&err)) } else { Ok(m) };
+        }
+        let spec = ffi::mj_parseXML(path.as_ptr(), std::ptr::null(), err.as_mut_ptr(), err.len() as c_int);
+        if spec.is_null() {
+            return Err(message(&err));
+        }
+        let result = edit_and_compile(spec, edits);
+        ffi::mj_deleteSpec(spec);
+        result
+    }
+
+    unsafe fn edit_and_compile(
+        spec: *mut ffi::mjSpec,
+        edits: &SceneEdits,
+    ) -> Result<*mut ffi::mjModel, String> {
+        if edits.implicitfast {
+            (*spec).option.integrator = ffi::mjtIntegrator_mjINT_IMPLICITFAST as c_int;
+        }
+        for &name in edits.gravcomp_bodies {
+            let cname = CString::new(name).map_err(|_| format!("body name {name:?} contains NUL"))?;
+            let body = ffi::mjs_findBody(spec, cname.as_ptr());
+            if body.is_null() {
+                return Err(format!("gravcomp: the scene has no body named '{name}'"));
+            }
+            (*body).gravcomp = 1.0;
+        }
+        let m = ffi::mj_compile(spec, std::ptr::null());
+        if m.is_null() {
+            Err(CStr::from_ptr(ffi::mjs_getError(spec)).to_string_lossy().trim().to_string())
+        } else {
+            Ok(m)
+        }
+    }
+
+    pub fn body_gravcomp(m: &ffi::mjModel, body: usize) -> f64 {
+        assert!(body < m.nbody as usize, "body {body} out of range");
+        unsafe { *m.body_gravcomp.add(body) }
+    }
+
+    pub fn is_implicitfast(m: &ffi::mjModel) -> bool {
+        m.opt.integrator == ffi::mjtIntegrator_mjINT_IMPLICITFAST as c_int
+    }
+
+    pub fn uncaptured_state_len(m: &ffi::mjModel) -> usize {
+        unsafe { ffi::mj_stateSize(m, UNCAPTURED) as usize }
+    }
+}
