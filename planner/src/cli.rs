@@ -235,6 +235,12 @@ pub struct BenchRolloutArgs {
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Start from the flat state of this state.json (written by --export) instead of the scripted push.
+    #[arg(long)]
+    pub state: Option<PathBuf>,
+    /// Also write DIR/model.mjb and DIR/state.json for a peer engine (results/bench/engines.sh).
+    #[arg(long)]
+    pub export: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -429,7 +435,13 @@ fn bench_prior(path: Option<&Path>) -> Result<(Arc<dyn Prior>, String)> {
 /// `pgcem bench-rollout`.
 pub fn cmd_bench_rollout(a: &BenchRolloutArgs) -> Result<()> {
     let pm = scene(&a.object)?;
-    let x0 = pgcem_worker::task::scripted::pushing_state(pm.clone());
+    let x0 = match &a.state {
+        Some(path) => pgcem_worker::bench::read_state(path, &pm.model).map_err(anyhow::Error::msg)?,
+        None => pgcem_worker::task::scripted::pushing_state(pm.clone()),
+    };
+    if let Some(dir) = &a.export {
+        pgcem_worker::bench::export_peer_input(&pm, &x0, dir).map_err(anyhow::Error::msg)?;
+    }
     let cost = PlannerConfig::default().cost_params();
     let (prior, kind) = bench_prior(a.policy.as_deref())?;
     let r = pgcem_worker::bench::bench_rollout(

@@ -77,6 +77,12 @@ fn an_episode_through_the_supervisor_writes_a_summary_and_a_readable_mcap() {
     assert_eq!(steps[0].json["domain_cost_mean"].as_array().unwrap().len(), 2);
     let summaries = read_topic(out.path().join("plan.mcap"), Some("/episode/summary")).unwrap();
     assert_eq!(summaries.len(), 1);
+    // The binaries run this build's engine and record it (summary, /episode/summary, MCAP header).
+    let engine = pgcem_worker::engine();
+    assert_eq!(s.engine, engine, "the binaries in target/release run another engine than this test");
+    assert_eq!(summaries[0].json["engine"], engine.as_str());
+    let mcap = std::fs::read(out.path().join("plan.mcap")).unwrap();
+    assert!(mcap.windows(engine.len()).any(|w| w == engine.as_bytes()), "MCAP header lacks {engine}");
     assert!(run_files(&run).is_empty(), "shared-memory files left: {:?}", run_files(&run));
 }
 

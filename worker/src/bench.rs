@@ -1,12 +1,15 @@
 //! `pgcem bench-rollout`: rollout-engine throughput against raw `mj_step` on the
-//! same model, state and cores, measured in one run.
+//! same model, state and cores, measured in one run; and the files that let another
+//! engine or MuJoCo's Python `rollout` run the raw benchmark on the same model and
+//! state ([`export_peer_input`], [`read_state`]; see results/bench/engines.sh).
 
+use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::mujoco::Data;
+use crate::mujoco::{Data, Model};
 use crate::policy::Prior;
 use crate::rollout::{RolloutEngine, RolloutError};
 use crate::task::{state, PushModel, SUBSTEPS};
@@ -49,6 +52,19 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// restored first, with the state's controls and (with manual compensation) the
 /// arm's gravity load of x0 applied as a constant force (so the arm stays up and
 /// the contact load is the engine's), on `threads` threads.
+/// The start of one raw rollout: `x0` restored, derived quantities computed and,
+/// with manual compensation, the arm's gravity load of x0 as a constant applied force.
+fn raw_start(pm: &PushModel, d: &mut Data, x0: &[f64]) {
+    state::restore(&pm.model, d, x0);
+    d.forward(&pm.model);
+    if pm.physics.manual_compensation() {
+        for &dof in &pm.arm_dof {
+            let bias = d.qfrc_bias()[dof];
+            d.qfrc_applied_mut()[dof] = bias;
+        }
+    }
+}
+
 fn raw_steps_per_s(
     pm: &PushModel,
     x0: &[f64],
@@ -66,14 +82,7 @@ fn raw_steps_per_s(
         (0..n).into_par_iter().for_each_init(
             || Data::new(&pm.model),
             |d, _| {
-                state::restore(&pm.model, d, x0);
-                d.forward(&pm.model);
-                if pm.physics.manual_compensation() {
-                    for &dof in &pm.arm_dof {
-                        let bias = d.qfrc_bias()[dof];
-                        d.qfrc_applied_mut()[dof] = bias;
-                    }
-                }
+                raw_start(pm, d, x0);
                 for _ in 0..steps {
                     d.step(&pm.model);
                 }
@@ -132,4 +141,65 @@ pub fn bench_rollout(
         ratio: engine_sps / raw_all,
         ratio_with_policy: with_policy.map(|w| w / raw_all),
     })
+}
+
+/// What [`export_peer_input`] writes to `state.json`: the flat state x and the raw
+/// benchmark's start data by field, as MuJoCo's `mj_setState` takes them.
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
+pub struct PeerState {
+    /// The engine that wrote it (see [`crate::engine`]).
+    pub engine: String,
+    /// The task's flat state (see [`state`]); `--state` reads this field.
+    pub x: Vec<f64>,
+    pub time: f64,
+    pub qpos: Vec<f64>,
+    pub qvel: Vec<f64>,
+    pub act: Vec<f64>,
+    pub ctrl: Vec<f64>,
+    pub qacc_warmstart: Vec<f64>,
+    pub mocap_pos: Vec<f64>,
+    pub mocap_quat: Vec<f64>,
+    /// The constant applied force of the raw benchmark (zero without manual compensation).
+    pub qfrc_applied: Vec<f64>,
+}
+
+/// Writes `dir/model.mjb` (the compiled model, `mj_saveModel`: readable by the same
+/// MuJoCo version only) and `dir/state.json` ([`PeerState`] of `x0`).
+pub fn export_peer_input(pm: &PushModel, x0: &[f64], dir: &Path) -> Result<(), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    pm.model.save_mjb(dir.join("model.mjb")).map_err(|e| e.to_string())?;
+    let mut d = Data::new(&pm.model);
+    raw_start(pm, &mut d, x0);
+    let peer = PeerState {
+        engine: crate::engine_of(pm.physics),
+        x: x0.to_vec(),
+        time: d.time(),
+        qpos: d.qpos().to_vec(),
+        qvel: d.qvel().to_vec(),
+        act: d.act().to_vec(),
+        ctrl: d.ctrl().to_vec(),
+        qacc_warmstart: d.qacc_warmstart().to_vec(),
+        mocap_pos: d.mocap_pos().to_vec(),
+        mocap_quat: d.mocap_quat().to_vec(),
+        qfrc_applied: d.qfrc_applied().to_vec(),
+    };
+    let path = dir.join("state.json");
+    let text = serde_json::to_string_pretty(&peer).map_err(|e| e.to_string())?;
+    std::fs::write(&path, text + "\n").map_err(|e| format!("cannot write {}: {e}", path.display()))
+}
+
+/// The flat state `x` of a `state.json` written by [`export_peer_input`], checked against `model`.
+pub fn read_state(path: &Path, model: &Model) -> Result<Vec<f64>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+    let peer: PeerState = serde_json::from_str(&text)
+        .map_err(|e| format!("{}: not a bench state file: {e}", path.display()))?;
+    if peer.x.len() != state::state_len(model) {
+        return Err(format!(
+            "{}: the state has {} values, this scene's has {}",
+            path.display(),
+            peer.x.len(),
+            state::state_len(model)
+        ));
+    }
+    Ok(peer.x)
 }

@@ -41,6 +41,9 @@ fn fixed_observations() -> Vec<Vec<f32>> {
     out
 }
 
+/// The engine the golden files were recorded on: their observations come from its physics.
+const REFERENCE_ENGINE: &str = "MuJoCo 2.2.2 (euler-bias)";
+
 /// Every policy file shipped in `assets/policy/`: the default prior, the first prior
 /// that the committed experiments pin (see `configs/suites/*.toml`) and the second,
 /// which `results/policy/eval-v2*` and `pgcem-v2` used.
@@ -57,25 +60,39 @@ fn the_shipped_policy_is_the_default_prior() {
 #[test]
 fn the_shipped_policies_reproduce_their_recorded_outputs() {
     let obs = fixed_observations();
+    // On another engine (MuJoCo 4, see docs/mujoco4.md) the simulated observations differ
+    // in the last bits: the policy is then checked on the recorded observations.
+    let reference_engine = pgcem_worker::engine() == REFERENCE_ENGINE;
+    let record = std::env::var_os("PGCEM_RECORD_POLICY").is_some();
+    assert!(!record || reference_engine, "record the references on {REFERENCE_ENGINE}");
     for name in SHIPPED {
         let path = assets_dir().join("policy").join(format!("{name}.safetensors"));
         let policy = load_prior(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
-        let n = obs.len();
-        let flat: Vec<f32> = obs.concat();
+        let reference = assets_dir().join("policy").join(format!("{name}.reference.json"));
+        let recorded: Option<Reference> =
+            (!record).then(|| serde_json::from_str(&std::fs::read_to_string(&reference).unwrap()).unwrap());
+        let inputs = match &recorded {
+            Some(want) if !reference_engine => want.obs.clone(),
+            _ => obs.clone(),
+        };
+        let n = inputs.len();
+        let flat: Vec<f32> = inputs.concat();
         let mut mean = vec![0f32; n * 7];
         let mut inv_var = vec![0f32; n * 7];
         policy.eval_batch(&flat, n, &mut mean, &mut inv_var);
         let got = Reference {
             checksum: policy.checksum(),
-            obs: obs.clone(),
+            obs: inputs,
             mean: mean.chunks(7).map(|c| c.to_vec()).collect(),
             inv_var: inv_var.chunks(7).map(|c| c.to_vec()).collect(),
         };
-        let reference = assets_dir().join("policy").join(format!("{name}.reference.json"));
-        if std::env::var_os("PGCEM_RECORD_POLICY").is_some() {
+        if record {
             std::fs::write(&reference, serde_json::to_string_pretty(&got).unwrap()).unwrap();
         }
-        let want: Reference = serde_json::from_str(&std::fs::read_to_string(&reference).unwrap()).unwrap();
+        let want = recorded
+            .unwrap_or_else(|| serde_json::from_str(&std::fs::read_to_string(&reference).unwrap()).unwrap());
+        assert_eq!(obs.len(), want.obs.len(), "the fixed observations changed");
+        assert!(obs.iter().all(|o| o.len() == OBS_DIM), "the observation layout changed");
         assert_eq!(
             got.checksum, want.checksum,
             "{name}: the shipped weights changed: re-record the reference"

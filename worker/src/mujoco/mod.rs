@@ -167,6 +167,20 @@ impl Model {
         Ok(Model { ptr })
     }
 
+    /// Writes the compiled model as an MJB file (`mj_saveModel`; only the same MuJoCo
+    /// version reads it back).
+    pub fn save_mjb(&self, path: impl AsRef<Path>) -> Result<(), MjError> {
+        let path = path.as_ref();
+        let cpath = CString::new(path.to_string_lossy().as_bytes())
+            .map_err(|_| MjError::Model(format!("path {} contains a NUL byte", path.display())))?;
+        unsafe { ffi::mj_saveModel(self.ptr, cpath.as_ptr(), std::ptr::null_mut(), 0) };
+        if path.is_file() {
+            Ok(())
+        } else {
+            Err(MjError::Model(format!("mj_saveModel could not write {}", path.display())))
+        }
+    }
+
     /// Recomputes the model's derived constants (`mj_setConst`) after a
     /// parameter edit, using a scratch data at the model's default pose.
     pub fn set_const(&mut self) {
