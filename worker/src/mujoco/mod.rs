@@ -173,6 +173,8 @@ impl Model {
         let path = path.as_ref();
         let cpath = CString::new(path.to_string_lossy().as_bytes())
             .map_err(|_| MjError::Model(format!("path {} contains a NUL byte", path.display())))?;
+        // mj_saveModel reports no error: judge by the file, so an old one must go first.
+        let _ = std::fs::remove_file(path);
         unsafe { ffi::mj_saveModel(self.ptr, cpath.as_ptr(), std::ptr::null_mut(), 0) };
         if path.is_file() {
             Ok(())
