@@ -32,6 +32,8 @@ cargo build --release --workspace --bins -q --features pgcem-worker/mujoco4
 cp target/release/pgcem "$tmp/pgcem-4"
 "$tmp/pgcem-2" --version >&2
 "$tmp/pgcem-4" --version >&2
+# Leave the default engine's binaries in target/release (only relinked).
+cargo build --release --workspace --bins -q
 
 # The shared start state: the scripted pushing state, simulated once on MuJoCo 2.2.2.
 "$tmp/pgcem-2" bench-rollout --json --n 1 --horizon 1 --repeats 1 --export "$tmp/x0" >/dev/null
