@@ -88,8 +88,8 @@ pub enum WireError {
     )]
     VersionMismatch { ours: u32, theirs: u32, ours_role: &'static str, peer: String },
     #[error(
-        "engine mismatch: this {ours_role} simulates with {ours}, the {peer} with {theirs:?}; \
-         their costs must not mix: build and run both with the same engine"
+        "engine mismatch: this {ours_role} runs {ours}, the {peer} {theirs:?}; \
+         costs of different engines must not mix"
     )]
     EngineMismatch { ours: String, theirs: String, ours_role: &'static str, peer: String },
     #[error("state length {0} exceeds the protocol limit MAX_STATE_LEN = {MAX_STATE_LEN}")]
