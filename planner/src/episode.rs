@@ -240,6 +240,7 @@ pub fn run_episode(
         domains: cfg.randomization.domains,
         risk: cfg.randomization.risk,
         backend: backend.name().into(),
+        engine: pgcem_worker::engine_of(plant.pm.physics),
         seed: setup.seed,
         success: is_success(&p),
         final_pos_err_m: position_error(&p),

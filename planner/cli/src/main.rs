@@ -16,7 +16,7 @@ use clap::{Parser, Subcommand};
 
 /// Policy-guided CEM: sampling-based MPC guided by an RL policy, for the Franka push task.
 #[derive(Parser, Debug)]
-#[command(name = "pgcem", version, about, long_about = None)]
+#[command(name = "pgcem", version = pgcem_worker::version_line(), about, long_about = None)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
