@@ -108,6 +108,12 @@ pub fn aggregate_domains(
 ///   none): all samples are then ranked by their violation C alone, i.e. the
 ///   search first returns to feasibility;
 /// - a sample with J = +inf (diverged) scores +inf.
+///
+/// Deviation from the printed formula: Eq. (14) gives every infeasible sample
+/// with the same C the same score, whatever its J, so the printed ranking would
+/// break such ties by sample index. [`select_elites`] breaks equal scores by J
+/// (then index): infeasible samples are ranked by (C, then J). For feasible
+/// samples S = J, so this changes nothing there.
 pub fn feasibility_scores(j: &[f64], c: &[f64], rho: f64, out: &mut [f64]) -> usize {
     let pairs = || j.iter().copied().zip(c.iter().copied());
     let mut feasible = 0usize;
@@ -157,15 +163,18 @@ fn strictly_above(candidate: f64, floor: f64) -> f64 {
     }
 }
 
-/// Ascending score, ties broken by the lower sample index.
-fn by_score(scores: &[f64]) -> impl Fn(&usize, &usize) -> Ordering + '_ {
-    move |&a, &b| scores[a].total_cmp(&scores[b]).then(a.cmp(&b))
+/// Ascending score, equal scores by ascending cost, then by the lower sample index.
+fn by_score<'a>(scores: &'a [f64], costs: &'a [f64]) -> impl Fn(&usize, &usize) -> Ordering + 'a {
+    move |&a, &b| scores[a].total_cmp(&scores[b]).then(costs[a].total_cmp(&costs[b])).then(a.cmp(&b))
 }
 
 /// Algorithm 1 line 10 / Algorithm 2 line 12: the indices of the `n_elites`
-/// (= floor(zeta N)) lowest scores, best first; equal scores go to the lower index.
+/// (= floor(zeta N)) lowest scores, best first. Equal scores go to the lower cost
+/// J (`costs`, one per sample: this ranks Eq. (14)'s infeasible samples of equal
+/// C by J, see [`feasibility_scores`]), then to the lower index.
 /// `out` is reused (no allocation once it has grown to N).
-pub fn select_elites(scores: &[f64], n_elites: usize, out: &mut Vec<usize>) {
+pub fn select_elites(scores: &[f64], costs: &[f64], n_elites: usize, out: &mut Vec<usize>) {
+    assert_eq!(scores.len(), costs.len(), "one cost per score");
     out.clear();
     out.extend(0..scores.len());
     let k = n_elites.min(scores.len());
@@ -173,7 +182,7 @@ pub fn select_elites(scores: &[f64], n_elites: usize, out: &mut Vec<usize>) {
         out.clear();
         return;
     }
-    let cmp = by_score(scores);
+    let cmp = by_score(scores, costs);
     if k < out.len() {
         out.select_nth_unstable_by(k - 1, &cmp);
         out.truncate(k);
@@ -201,13 +210,35 @@ mod tests {
 
     #[test]
     fn eq14_hand_computed() {
-        let j = [3.0, 1.0, 5.0, 2.0, INF];
+        // The infeasible sample 3 has the largest finite J (20): an Eq. (14) taking
+        // J_max over all finite samples instead of the feasible ones gives
+        // C + 20 + 0.25 (checked once by hand: that fault makes this test fail).
+        let j = [3.0, 1.0, 5.0, 20.0, INF];
         let c = [0.0, 0.5, 0.0, 2.0, INF];
         let mut s = [0.0; 5];
         let feasible = feasibility_scores(&j, &c, 0.25, &mut s);
         assert_eq!(feasible, 2);
         // J_max over feasible = 5; infeasible: C + 5 + 0.25.
         assert_eq!(s, [3.0, 5.75, 5.0, 7.25, INF]);
+    }
+
+    #[test]
+    fn eq14_ties_in_violation_are_ranked_by_cost() {
+        // No feasible sample; samples 0, 1 and 3 share C = 1, so Eq. (14) gives
+        // them one score. They are ranked by J (4 < 7 < 9), not by index.
+        let j = [9.0, 7.0, 1.0, 4.0];
+        let c = [1.0, 1.0, 2.0, 1.0];
+        let mut s = [0.0; 4];
+        assert_eq!(feasibility_scores(&j, &c, 0.5, &mut s), 0);
+        assert_eq!(s, [10.5, 10.5, 11.5, 10.5]);
+        let mut elites = Vec::new();
+        select_elites(&s, &j, 2, &mut elites);
+        assert_eq!(elites, [3, 1]);
+        select_elites(&s, &j, 4, &mut elites);
+        assert_eq!(elites, [3, 1, 0, 2]);
+        // Equal score and equal cost: the lower index first.
+        select_elites(&[1.0, 1.0], &[2.0, 2.0], 2, &mut elites);
+        assert_eq!(elites, [0, 1]);
     }
 
     #[test]
@@ -219,7 +250,7 @@ mod tests {
         // J_max = largest finite cost (9).
         assert_eq!(s, [12.5, 10.5, 11.5]);
         let mut elites = Vec::new();
-        select_elites(&s, 3, &mut elites);
+        select_elites(&s, &j, 3, &mut elites);
         assert_eq!(elites, [1, 2, 0]);
         // Nothing finite at all: scores stay +inf, never NaN.
         feasibility_scores(&[INF, INF], &[INF, INF], 0.5, &mut s[..2]);
@@ -253,11 +284,11 @@ mod tests {
     fn elites_hand_computed_with_ties() {
         let scores = [5.0, 1.0, 3.0, 1.0, INF, 0.5, 3.0];
         let mut e = Vec::new();
-        select_elites(&scores, 4, &mut e);
+        select_elites(&scores, &scores, 4, &mut e);
         assert_eq!(e, [5, 1, 3, 2]);
-        select_elites(&scores, 0, &mut e);
+        select_elites(&scores, &scores, 0, &mut e);
         assert!(e.is_empty());
-        select_elites(&scores, 99, &mut e);
+        select_elites(&scores, &scores, 99, &mut e);
         assert_eq!(e, [5, 1, 3, 2, 6, 0, 4]);
     }
 
@@ -313,7 +344,7 @@ mod tests {
             let n = scores.len();
             let k = (zeta * n as f64).floor() as usize;
             let mut e = Vec::new();
-            select_elites(&scores, k, &mut e);
+            select_elites(&scores, &scores, k, &mut e);
             prop_assert_eq!(e.len(), k);
             // Reference: count, for each index, how many come strictly before it.
             for &i in &e {
