@@ -16,8 +16,9 @@
 //!   the mean, whatever the current sigma.
 //! - Noise comes from an RNG keyed by (seed, step, iteration), the domains from
 //!   another (see [`crate::randomization`]): a seed fixes the whole run.
-//! - If every sample of an iteration diverged (no finite score) the
-//!   distribution is kept as it was.
+//! - Diverged samples (J = +inf) never enter the fit: with fewer than n_elites
+//!   finite samples the mean and sigma are fitted on the finite elites only, and
+//!   if every sample of an iteration diverged the distribution is kept as it was.
 
 use std::time::Instant;
 
@@ -288,11 +289,10 @@ impl Controller for SamplingController {
             // Algorithm 2 lines 9-12: aggregate over domains, score, pick elites.
             aggregate_domains(&result.domains, self.n_samples, self.risk, &mut self.j, &mut self.c)?;
             let feasible = self.scoring.score(&self.j, &self.c, &mut self.scores);
-            select_elites(&self.scores, self.n_elites, &mut self.elites);
-            // Lines 13-14, unless nothing usable came back.
-            if self.elites.first().is_some_and(|&b| self.scores[b].is_finite()) {
-                self.dist.fit_elites(&self.samples, &self.elites, self.sigma_min, self.sigma_max);
-            }
+            select_elites(&self.scores, &self.j, self.n_elites, &mut self.elites);
+            // Lines 13-14 on the elites with a finite score only.
+            let usable = finite_elites(&self.scores, &self.elites);
+            self.dist.fit_elites(&self.samples, usable, self.sigma_min, self.sigma_max);
             stats.iterations = iteration + 1;
             if iteration + 1 == self.iterations {
                 self.record(&result, feasible, &mut stats);
@@ -317,6 +317,15 @@ impl Controller for SamplingController {
         self.dist.reset(self.sigma_start);
         self.last_step = None;
     }
+}
+
+/// The leading elites whose score is finite (`elites` is sorted by score, so they
+/// form a prefix). A score of +inf marks a diverged rollout: with fewer than
+/// `n_elites` finite samples such samples still fill the elite set, but their
+/// controls must not enter the mean and sigma. None finite: an empty slice, and
+/// the distribution is kept as it was.
+fn finite_elites<'a>(scores: &[f64], elites: &'a [usize]) -> &'a [usize] {
+    &elites[..elites.partition_point(|&e| scores[e].is_finite())]
 }
 
 /// Arithmetic mean; +inf if any value is +inf; 0 for no values.
@@ -367,6 +376,14 @@ mod tests {
         assert_eq!(median(&[f64::INFINITY, 1.0, f64::INFINITY, 2.0], &mut s), f64::INFINITY);
         assert_eq!(median(&[f64::INFINITY, f64::INFINITY], &mut s), f64::INFINITY);
         assert_eq!(median(&[], &mut s), 0.0);
+    }
+
+    #[test]
+    fn only_finite_elites_are_fitted() {
+        let scores = [2.0, f64::INFINITY, 1.0, f64::INFINITY];
+        assert_eq!(finite_elites(&scores, &[2, 0, 1, 3]), &[2, 0]);
+        assert!(finite_elites(&scores, &[1, 3]).is_empty());
+        assert!(finite_elites(&scores, &[]).is_empty());
     }
 
     #[test]
