@@ -52,11 +52,13 @@ struct ToyBackend {
     seen_domains: Vec<Vec<DomainParams>>,
     /// (step, domain) pairs to report as lost.
     lose: Vec<(u64, usize)>,
+    /// J of every sample in every domain that answered the last batch.
+    last_costs: Vec<Vec<f64>>,
 }
 
 impl ToyBackend {
     fn new(toy: Toy, prior: Prior) -> Self {
-        Self { toy, prior, calls: 0, seen_domains: Vec::new(), lose: Vec::new() }
+        Self { toy, prior, calls: 0, seen_domains: Vec::new(), lose: Vec::new(), last_costs: Vec::new() }
     }
 
     /// J and C of one sample in one domain.
@@ -97,6 +99,7 @@ impl RolloutBackend for ToyBackend {
         let len = batch.horizon * ACTION_DIM;
         assert_eq!(batch.samples.len(), batch.n_samples * len);
         let mut result = BatchResult::default();
+        self.last_costs.clear();
         for (k, &d) in batch.domains.iter().enumerate() {
             if self.lose.contains(&(batch.step, k)) {
                 result.lost.push(k);
@@ -104,6 +107,7 @@ impl RolloutBackend for ToyBackend {
             }
             let (costs, violations): (Vec<f64>, Vec<f64>) =
                 batch.samples.chunks_exact(len).map(|seq| self.rollout(batch, seq, d)).unzip();
+            self.last_costs.push(costs.clone());
             result.domains.push(DomainResult {
                 domain: k,
                 diverged: costs.iter().filter(|c| c.is_infinite()).count() as u32,
@@ -334,6 +338,25 @@ fn reset_replays_the_episode() {
     assert_eq!(first, second);
 }
 
+/// A(Y) of Section III-D for D = 4 equally likely domains, written out for the
+/// default beta = 0.5 and alpha = 1 (independent of `pgcem_planner::risk`).
+fn aggregate_by_hand(risk: RiskKind, y: &[f64]) -> f64 {
+    assert_eq!(y.len(), 4);
+    let mut sorted = y.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    match risk {
+        RiskKind::Average => y.iter().sum::<f64>() / 4.0,
+        RiskKind::WorstCase => sorted[3],
+        // CVaR_0.5 of 4 values: the mean of the worst two.
+        RiskKind::Cvar => 0.5 * (sorted[2] + sorted[3]),
+        RiskKind::ExpWeight => {
+            let w: Vec<f64> = y.iter().map(|v| v.exp()).collect();
+            y.iter().zip(&w).map(|(v, w)| v * w).sum::<f64>() / w.iter().sum::<f64>()
+        }
+        RiskKind::Nominal => unreachable!("one domain"),
+    }
+}
+
 #[test]
 fn randomized_domains_reach_the_backend() {
     let mut cfg = randomized(ControllerKind::PgCem, RiskKind::WorstCase);
@@ -356,17 +379,54 @@ fn randomized_domains_reach_the_backend() {
         assert_eq!(d.params, backend.seen_domains[9][k], "stats carry the last iteration's theta");
         assert!((d.compute_s - 0.002).abs() < 1e-12, "compute_s sums the 2 iterations");
         assert_eq!(d.worker_pid, 4242);
-        assert!(d.cost_min <= d.cost_mean);
+        let costs = &backend.last_costs[k];
+        assert_eq!(d.cost_min, costs.iter().copied().fold(f64::INFINITY, f64::min));
+        assert_eq!(d.cost_mean, costs.iter().sum::<f64>() / costs.len() as f64);
     }
-    // Worst case over domains is at least each domain's cost for the same sample;
-    // so the best aggregated J is at least the best of any single domain.
-    assert!(s.domains.iter().all(|d| d.cost_min <= s.best_cost + 1e-9));
+
+    // Each aggregator: the best sample is the one of lowest A(J_1..J_4) (plain CEM
+    // scoring, S = J), and best_cost is that aggregated value. Taking, say, the
+    // first domain's J or the mean under worst-case fails here (checked once by
+    // hand: returning `y[0]` from `RiskAggregator::WorstCase` fails this test).
+    for risk in [RiskKind::WorstCase, RiskKind::Average, RiskKind::Cvar, RiskKind::ExpWeight] {
+        let cfg = randomized(ControllerKind::PgCem, risk);
+        let mut backend = ToyBackend::new(Toy::new(), prior_pd);
+        let t = run(&cfg, 6, &mut backend, 3).unwrap();
+        let n = backend.last_costs[0].len();
+        let expected = (0..n)
+            .map(|i| {
+                let y: Vec<f64> = backend.last_costs.iter().map(|c| c[i]).collect();
+                aggregate_by_hand(risk, &y)
+            })
+            .fold(f64::INFINITY, f64::min);
+        let best = t.stats[2].best_cost;
+        assert!(
+            (best - expected).abs() <= 1e-9 * expected.abs(),
+            "{risk:?}: best_cost {best}, by hand {expected}"
+        );
+    }
 
     // Nominal planning sends exactly the nominal domain.
     let cfg = config(ControllerKind::PgCem);
     let mut backend = ToyBackend::new(Toy::new(), prior_pd);
     run(&cfg, 6, &mut backend, 3).unwrap();
     assert!(backend.seen_domains.iter().all(|d| d == &[DomainParams::NOMINAL]));
+}
+
+#[test]
+fn diverged_samples_stay_out_of_the_elite_fit() {
+    // Samples whose first force exceeds -0.2 diverge: at sigma_start = 0.1 around a
+    // zero mean only a few of the 96 stay finite, fewer than the 8 elites. Before
+    // the fix the diverged ones filled the elite set and pulled the fitted mean
+    // towards 0; fitted on the finite ones only, the step-0 mean of the force
+    // coordinate is the mean of values that are all <= -0.2.
+    let cfg = config(ControllerKind::Cem);
+    let toy = Toy { diverge_above: -0.2, ..Toy::new() };
+    let mut backend = ToyBackend::new(toy, prior_zero);
+    let t = run(&cfg, 11, &mut backend, 1).unwrap();
+    let s = &t.stats[0];
+    assert!(s.feasible > 0 && s.feasible < s.n_elites, "want 0 < finite < n_elites, got {}", s.feasible);
+    assert!(s.mean_u0[0] <= -0.2, "diverged controls entered the fit: mean u0 {}", s.mean_u0[0]);
 }
 
 #[test]
@@ -456,18 +516,40 @@ fn stats_serialize_to_json() {
     let cfg = randomized(ControllerKind::PgCcem, RiskKind::Cvar);
     let mut backend = ToyBackend::new(Toy { wall: 0.3, ..Toy::new() }, prior_pd);
     let t = run(&cfg, 1, &mut backend, 2).unwrap();
-    let json = serde_json::to_string(&t.stats[1]).unwrap();
-    for key in [
-        "mean_u0",
-        "mean_sigma",
-        "best_cost",
-        "feasible",
-        "domains",
-        "compute_s",
-        "worker_pid",
-        "lost_domains",
-        "backend_s",
+    let s = &t.stats[1];
+    let v: serde_json::Value = serde_json::from_str(&serde_json::to_string(s).unwrap()).unwrap();
+    let f = |key: &str| v[key].as_f64().unwrap_or_else(|| panic!("{key} missing or not a number in {v}"));
+    let u = |key: &str| v[key].as_u64().unwrap_or_else(|| panic!("{key} missing or not an integer in {v}"));
+    let mean_u0: Vec<f32> = serde_json::from_value(v["mean_u0"].clone()).unwrap();
+    assert_eq!(mean_u0, s.mean_u0);
+    for (key, value) in [
+        ("mean_sigma", s.mean_sigma),
+        ("best_cost", s.best_cost),
+        ("elite_mean_cost", s.elite_mean_cost),
+        ("median_cost", s.median_cost),
+        ("best_score", s.best_score),
+        ("backend_s", s.backend_s),
     ] {
-        assert!(json.contains(key), "{key} missing in {json}");
+        assert!(value.is_finite(), "{key} = {value}: pick a run where it is finite");
+        assert_eq!(f(key), value, "{key}");
+    }
+    assert_eq!(u("feasible"), s.feasible as u64);
+    assert_eq!(u("elite_feasible"), s.elite_feasible as u64);
+    assert_eq!(u("n_samples"), 96);
+    assert_eq!(u("n_elites"), 8);
+    assert_eq!(u("iterations"), 1);
+    let lost: Vec<usize> = serde_json::from_value(v["lost_domains"].clone()).unwrap();
+    assert_eq!(lost, s.lost_domains);
+    let domains = v["domains"].as_array().unwrap();
+    assert_eq!(domains.len(), 4);
+    for (j, d) in domains.iter().zip(&s.domains) {
+        assert_eq!(j["domain"].as_u64(), Some(d.domain as u64));
+        let params: DomainParams = serde_json::from_value(j["params"].clone()).unwrap();
+        assert_eq!(params, d.params);
+        assert_eq!(j["cost_mean"].as_f64(), Some(d.cost_mean));
+        assert_eq!(j["cost_min"].as_f64(), Some(d.cost_min));
+        assert_eq!(j["diverged"].as_u64(), Some(u64::from(d.diverged)));
+        assert_eq!(j["compute_s"].as_f64(), Some(d.compute_s));
+        assert_eq!(j["worker_pid"].as_u64(), Some(u64::from(d.worker_pid)));
     }
 }
