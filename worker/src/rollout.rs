@@ -220,7 +220,7 @@ impl ChunkRollout {
                     let base = if prior.is_some() { self.mean[i * ACTION_DIM + k] as f64 } else { 0.0 };
                     u[k] = (base + du[k]).clamp(-1.0, 1.0);
                 }
-                if prior.is_some() && cost.eta != 0.0 {
+                if prior.is_some() {
                     outs[i].cost +=
                         kl_penalty(cost.eta, &du, &self.inv_var[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
                 }
@@ -239,12 +239,12 @@ impl ChunkRollout {
                 } else {
                     outs[i].cost += terminal_cost(&p, cost);
                 }
-                if prior.is_some() && t + 1 < horizon {
+                // (After the last step both are unused; they are kept unconditional so the
+                // loop has no branch that only saves time.)
+                if prior.is_some() {
                     observe(pm, d, &self.last[i], &mut self.obs[i * OBS_DIM..(i + 1) * OBS_DIM]);
                 }
-                if len > 1 {
-                    state::capture(m, d, &self.last[i], &mut self.states[i * sl..(i + 1) * sl]);
-                }
+                state::capture(m, d, &self.last[i], &mut self.states[i * sl..(i + 1) * sl]);
             }
         }
         for o in outs.iter_mut() {

@@ -5,11 +5,13 @@ use std::sync::Arc;
 
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::mujoco::{MjError, Model};
-use pgcem_worker::rollout::RolloutEngine;
+use pgcem_worker::policy::Prior;
+use pgcem_worker::rollout::{RolloutEngine, SampleOutcome};
 use pgcem_worker::task::cost::{
     approach_point, constraint, is_success, kl_penalty, orientation_error, position_error, stage_cost,
     PoseState,
 };
+use pgcem_worker::task::observation::OBS_DIM;
 use pgcem_worker::task::sampling::{yaw_quat, EpisodeInit};
 use pgcem_worker::task::scripted::{action_toward, PusherGains};
 use pgcem_worker::task::sim::PushSim;
@@ -112,17 +114,18 @@ fn a_scripted_push_moves_each_object() {
 
 #[test]
 fn stage_cost_matches_a_hand_computed_state() {
-    // object at (0.5, 0.1, 0.05), yaw 30 deg; target at (0.6, 0.1), yaw 0;
-    // gripper at (0.35, 0.12, 0.08).
+    // object at (0.5, 0.1, 0.05), yaw 30 deg; target at (0.6, 0.1, 0.02), yaw 0;
+    // gripper at (0.35, 0.12, 0.08). Object and target at different heights: the
+    // position error is planar (a 3-D error would add 0.03^2).
     let p = PoseState {
         obj_pos: [0.5, 0.1, 0.05],
         obj_quat: yaw_quat(30f64.to_radians()),
         grip_pos: [0.35, 0.12, 0.08],
-        target_pos: [0.6, 0.1, 0.05],
+        target_pos: [0.6, 0.1, 0.02],
         target_quat: [1.0, 0.0, 0.0, 0.0],
     };
-    // position error 0.1 -> 10 * 0.01 = 0.1
-    // p_app = obj + 0.1 * unit(obj - tar) = (0.4, 0.1, 0.05); |grip - app|^2 = 0.0025 + 0.0004 + 0.0009 = 0.0038 -> 5 * 0.0038 = 0.019
+    // planar position error 0.1 -> 10 * 0.01 = 0.1
+    // p_app = obj + 0.1 * unit_xy(obj - tar), at the object's height = (0.4, 0.1, 0.05); |grip - app|^2 = 0.0025 + 0.0004 + 0.0009 = 0.0038 -> 5 * 0.0038 = 0.019
     // e_theta = 30 deg = pi/6 -> 1 * (pi/6)^2 = 0.274155677...
     let expected = 0.1 + 0.019 + (std::f64::consts::PI / 6.0).powi(2);
     let c = cost_params();
@@ -214,75 +217,292 @@ fn mass_and_friction_scaling_change_the_response() {
         (slippery.model.geom_friction()[3 * g] - 0.3 * nominal.model.geom_friction()[3 * g]).abs() < 1e-12
     );
 
-    // Same scripted push: a slippery object slides further after the push than a nominal
-    // one; a heavy one responds differently from the nominal.
+    // Same scripted push (torque-limited arm): the heavy object lags further behind
+    // the gripper's path and moves less than the nominal one.
     let run = |pm: &Arc<PushModel>| scripted_push(&mut PushSim::new(pm.clone()), &push_init(), 0.0755);
-    let (dn, dh, ds) = (run(&nominal), run(&heavy), run(&slippery));
-    assert!((dn - dh).abs() > 1e-4, "heavy object moved like the nominal one: {dn} vs {dh}");
-    assert!((dn - ds).abs() > 1e-4, "slippery object moved like the nominal one: {dn} vs {ds}");
+    let (dn, dh) = (run(&nominal), run(&heavy));
+    assert!(dh < dn - 1e-3, "the heavy object moved as far as the nominal one: {dh} vs {dn}");
+    // Launched at 0.5 m/s along +x away from the arm, the slippery object slides
+    // further before friction stops it (d = v^2 / (2 mu g): about 1/0.3 as far).
+    let (cn, cs, ch) = (coast(&nominal), coast(&slippery), coast(&heavy));
+    eprintln!("slid: nominal {cn:.4} m, slippery {cs:.4} m, heavy {ch:.4} m");
+    assert!(cs > 2.0 * cn, "slippery object slid {cs} m, nominal {cn} m");
+    assert!(cn > 0.005, "the nominal object barely slid: {cn} m");
+    assert!((ch - cn).abs() < 0.25 * cn, "sliding distance should hardly depend on mass: {ch} vs {cn}");
 }
 
-#[test]
-fn rollout_from_restored_state_reproduces_direct_simulation() {
-    let pm = model(ObjectSpec::Prism);
+/// x distance the object slides in 1 s with zero action after being launched at
+/// 0.5 m/s along +x from (0.5, 0.4), clear of the arm.
+fn coast(pm: &Arc<PushModel>) -> f64 {
     let mut sim = PushSim::new(pm.clone());
-    let init = push_init();
-    sim.reset(&init);
+    sim.reset(&EpisodeInit { object: [0.5, 0.4, 0.0], target: [0.5, 0.4, 0.0] });
+    let mut x = sim.state();
+    x[1 + pm.model.nq() + pm.object_dof] = 0.5;
+    sim.restore(&x);
+    let x_start = sim.poses().obj_pos[0];
+    for _ in 0..50 {
+        assert!(sim.step(&[0.0; 7]));
+    }
+    let v = sim.data.qvel()[pm.object_dof];
+    assert!(v.abs() < 1e-3, "the object still moves at {v} m/s");
+    sim.poses().obj_pos[0] - x_start
+}
+
+/// A prior with the same mean and Sigma^-1 for every observation.
+struct ConstPrior {
+    mean: [f32; 7],
+    inv_var: [f32; 7],
+}
+
+impl Prior for ConstPrior {
+    fn obs_dim(&self) -> usize {
+        OBS_DIM
+    }
+    fn eval_batch(&self, _obs: &[f32], batch: usize, mean: &mut [f32], inv_var: &mut [f32]) {
+        for r in 0..batch {
+            mean[r * 7..(r + 1) * 7].copy_from_slice(&self.mean);
+            inv_var[r * 7..(r + 1) * 7].copy_from_slice(&self.inv_var);
+        }
+    }
+    fn checksum(&self) -> u64 {
+        1
+    }
+}
+
+/// A prior whose outputs depend on the observation row (its last action, arm
+/// qpos/qvel and object position), so a rollout that mixes up the rows of a batch,
+/// or feeds a stale or unclipped last action, gets other controls and costs.
+struct ObsPrior;
+
+impl Prior for ObsPrior {
+    fn obs_dim(&self) -> usize {
+        OBS_DIM
+    }
+    fn eval_batch(&self, obs: &[f32], batch: usize, mean: &mut [f32], inv_var: &mut [f32]) {
+        for r in 0..batch {
+            let o = &obs[r * OBS_DIM..(r + 1) * OBS_DIM];
+            for k in 0..7 {
+                mean[r * 7 + k] = (1.5 * o[9 + k] + 3.0 * (o[45] - 0.55) + 0.2 * o[23 + k]).tanh();
+                inv_var[r * 7 + k] = 1.0 + 4.0 * o[16 + k] * o[16 + k];
+            }
+        }
+    }
+    fn checksum(&self) -> u64 {
+        2
+    }
+}
+
+/// One control (or residual) sequence simulated step by step with `PushSim`, with
+/// the terms of J written out: the stage costs l(x_0..x_{T-1}), the terminal cost
+/// w_T l(x_T), the KL terms eta du^T Sigma^-1 du (with u = clip(mu_pi + du)), and C.
+struct Direct {
+    /// sum_{t<T} l(x_t) + terminal_weight * l(x_T)
+    state_cost: f64,
+    kl: f64,
+    violation: f64,
+    final_state: Vec<f64>,
+}
+
+fn simulate_directly(
+    pm: &Arc<PushModel>,
+    x0: &[f64],
+    du: &[f32],
+    prior: Option<&dyn Prior>,
+    c: &CostParams,
+) -> Direct {
+    let mut sim = PushSim::new(pm.clone());
+    sim.restore(x0);
+    let horizon = du.len() / 7;
+    let mut d =
+        Direct { state_cost: stage_cost(&sim.poses(), c), kl: 0.0, violation: 0.0, final_state: vec![] };
+    for t in 0..horizon {
+        let r = &du[t * 7..(t + 1) * 7];
+        let (mut mean, mut inv_var) = ([0f32; 7], [0f32; 7]);
+        if let Some(p) = prior {
+            let mut o = [0f32; OBS_DIM];
+            sim.observe(&mut o);
+            p.eval_batch(&o, 1, &mut mean, &mut inv_var);
+        }
+        let u: [f64; 7] = std::array::from_fn(|k| (f64::from(mean[k]) + f64::from(r[k])).clamp(-1.0, 1.0));
+        d.kl += c.eta * (0..7).map(|k| f64::from(r[k]).powi(2) * f64::from(inv_var[k])).sum::<f64>();
+        assert!(sim.step(&u), "the direct simulation diverged at step {t}");
+        let p = sim.poses();
+        d.violation += constraint(&p, &c.workspace);
+        let weight = if t + 1 < horizon { 1.0 } else { c.terminal_weight };
+        d.state_cost += weight * stage_cost(&p, c);
+    }
+    d.final_state = sim.state();
+    d
+}
+
+/// A realistic pushing state: the gripper driven behind the prism and into contact.
+fn pushing_state(pm: &Arc<PushModel>) -> Vec<f64> {
+    let mut sim = PushSim::new(pm.clone());
+    sim.reset(&push_init());
     let g = PusherGains::default();
-    // get into contact: a realistic pushing state
     for i in 0..150 {
         let p_des = if i < 60 { [0.45, 0.0, 0.2] } else { [0.45 + 0.003 * (i - 60) as f64, 0.0, 0.04] };
         let a = action_toward(&mut sim, p_des, &g);
         sim.step(&a);
     }
-    let x0 = sim.state();
-    // direct: continue the plant with a fixed control sequence
-    let horizon = 10;
-    let controls: Vec<f32> = (0..horizon * 7).map(|k| ((k as f32) * 0.37).sin() * 0.3).collect();
-    let c = cost_params();
-    let mut direct_cost = stage_cost(&sim.poses(), &c);
-    let mut direct_viol = 0.0;
-    for t in 0..horizon {
-        let u: [f64; 7] = std::array::from_fn(|k| controls[t * 7 + k] as f64);
-        sim.step(&u);
-        direct_viol += constraint(&sim.poses(), &c.workspace);
-        direct_cost += if t + 1 < horizon {
-            stage_cost(&sim.poses(), &c)
-        } else {
-            pgcem_worker::task::cost::terminal_cost(&sim.poses(), &c)
-        };
-    }
-    let engine = RolloutEngine::new(1).unwrap();
-    let mut out = Vec::new();
-    engine.rollout(&pm, &x0, &controls, 1, horizon, None, &c, &mut out).unwrap();
-    assert_eq!(out[0].cost, direct_cost, "rollout cost differs from the direct simulation");
-    assert_eq!(out[0].violation, direct_viol);
-    // and the final state matches bit for bit
-    let mut sim2 = PushSim::new(pm.clone());
-    sim2.restore(&x0);
-    for t in 0..horizon {
-        let u: [f64; 7] = std::array::from_fn(|k| controls[t * 7 + k] as f64);
-        sim2.step(&u);
-    }
-    assert_eq!(sim2.state(), sim.state());
+    sim.state()
+}
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-12 * (1.0 + a.abs().max(b.abs()))
 }
 
 #[test]
-fn results_are_identical_for_one_and_two_threads() {
+fn rollout_from_restored_state_reproduces_direct_simulation() {
     let pm = model(ObjectSpec::Prism);
-    let mut sim = PushSim::new(pm.clone());
-    sim.reset(&push_init());
-    let x0 = sim.state();
-    let (n, horizon) = (12, 8);
+    let x0 = pushing_state(&pm);
+    let horizon = 10;
+    let controls: Vec<f32> = (0..horizon * 7).map(|k| ((k as f32) * 0.37).sin() * 0.3).collect();
+    // A terminal weight other than 1 (an ignored or misplaced terminal weight shows),
+    // and a workspace the object (x = 0.58..) is outside of from x_1 on: C = T.
+    // (Checked once by hand: dropping `terminal_weight` from `terminal_cost`, or
+    // applying u = du without mu_pi in the rollout, makes this test fail.)
+    let c = CostParams {
+        terminal_weight: 2.5,
+        workspace: Workspace { x_min: 0.0, x_max: 0.2, y_min: -0.5, y_max: 0.5 },
+        ..cost_params()
+    };
+    let engine = RolloutEngine::new(1).unwrap();
+    let mut out = Vec::new();
+
+    // Without a prior: the controls are applied as they are, no KL term.
+    let direct = simulate_directly(&pm, &x0, &controls, None, &c);
+    engine.rollout(&pm, &x0, &controls, 1, horizon, None, &c, &mut out).unwrap();
+    assert_eq!(out[0].cost, direct.state_cost, "rollout cost differs from the direct simulation");
+    assert_eq!(out[0].violation, horizon as f64, "the object is outside the workspace at x_1..x_T");
+    assert_eq!(direct.violation, horizon as f64);
+    assert!(!out[0].diverged);
+    // and the direct simulation from the restored state ends where the plant does
+    let mut plant = PushSim::new(pm.clone());
+    plant.restore(&x0);
+    for t in 0..horizon {
+        let u: [f64; 7] = std::array::from_fn(|k| controls[t * 7 + k] as f64);
+        plant.step(&u);
+    }
+    assert_eq!(plant.state(), direct.final_state);
+
+    // With a constant prior: u = clip(mu_pi + du) (Eq. (10); mu_pi,1 = 0.9 makes the
+    // clip bite), and J gains eta * sum_t du_t^T Sigma^-1 du_t, here by hand:
+    // Sigma^-1 = diag(1, 2, ..., 7).
+    let prior =
+        ConstPrior { mean: [0.2, 0.9, -0.3, 0.0, 0.5, -0.6, 0.1], inv_var: [1., 2., 3., 4., 5., 6., 7.] };
+    let kl_by_hand: f64 = controls
+        .chunks(7)
+        .map(|du| {
+            c.eta * du.iter().enumerate().map(|(k, &v)| (k + 1) as f64 * f64::from(v).powi(2)).sum::<f64>()
+        })
+        .sum();
+    let direct = simulate_directly(&pm, &x0, &controls, Some(&prior), &c);
+    assert!(close(direct.kl, kl_by_hand), "{} vs {kl_by_hand}", direct.kl);
+    engine.rollout(&pm, &x0, &controls, 1, horizon, Some(&prior), &c, &mut out).unwrap();
+    let want = direct.state_cost + kl_by_hand;
+    assert!(close(out[0].cost, want), "J = {} but direct cost + KL = {want}", out[0].cost);
+    assert_eq!(out[0].violation, horizon as f64);
+    // The prior changed the controls: the state cost is not the prior-free one.
+    assert!((direct.state_cost - simulate_directly(&pm, &x0, &controls, None, &c).state_cost).abs() > 1e-6);
+}
+
+/// (cost bits, violation bits, diverged) of each sample.
+fn bits(out: &[SampleOutcome]) -> Vec<(u64, u64, bool)> {
+    out.iter().map(|o| (o.cost.to_bits(), o.violation.to_bits(), o.diverged)).collect()
+}
+
+#[test]
+fn results_are_identical_for_one_two_and_three_threads() {
+    // With a prior, a task steps a chunk of ceil(N / threads) samples in lockstep:
+    // an odd N splits 13 / 7+6 / 5+5+3.
+    let pm = model(ObjectSpec::Prism);
+    let x0 = pushing_state(&pm);
+    let (n, horizon) = (13, 8);
     let controls: Vec<f32> = (0..n * horizon * 7).map(|k| ((k as f32) * 0.731).sin()).collect();
     let c = cost_params();
-    let mut a = Vec::new();
-    let mut b = Vec::new();
-    RolloutEngine::new(1).unwrap().rollout(&pm, &x0, &controls, n, horizon, None, &c, &mut a).unwrap();
-    RolloutEngine::new(2).unwrap().rollout(&pm, &x0, &controls, n, horizon, None, &c, &mut b).unwrap();
-    assert_eq!(a, b);
-    // samples differ from each other (the test is not vacuous)
-    assert!(a.iter().any(|o| o.cost != a[0].cost));
+    for prior in [None, Some(&ObsPrior as &dyn Prior)] {
+        let run = |threads| {
+            let mut out = Vec::new();
+            RolloutEngine::new(threads)
+                .unwrap()
+                .rollout(&pm, &x0, &controls, n, horizon, prior, &c, &mut out)
+                .unwrap();
+            out
+        };
+        let one = run(1);
+        assert_eq!(bits(&one), bits(&run(2)), "prior: {}", prior.is_some());
+        assert_eq!(bits(&one), bits(&run(3)), "prior: {}", prior.is_some());
+        // samples differ from each other (the test is not vacuous)
+        assert!(one.iter().any(|o| o.cost != one[0].cost));
+    }
+}
+
+#[test]
+fn every_sample_of_a_prior_batch_matches_its_own_direct_simulation() {
+    // The prior-batched path (one chunk of 5 samples on one thread, 3 + 2 on two)
+    // against each sample simulated alone: catches a mixed-up row of the
+    // observation, mean, Sigma^-1, state or control buffers.
+    let pm = model(ObjectSpec::Prism);
+    let x0 = pushing_state(&pm);
+    let (n, horizon) = (5, 6);
+    // Residuals up to +-1.2 around an ObsPrior mean: u is often clipped.
+    let controls: Vec<f32> = (0..n * horizon * 7).map(|k| 1.2 * ((k as f32) * 1.913).sin()).collect();
+    let c = CostParams {
+        terminal_weight: 3.0,
+        workspace: Workspace { x_min: 0.3, x_max: 0.6, y_min: -0.5, y_max: 0.7 },
+        ..cost_params()
+    };
+    let seq = |i: usize| &controls[i * horizon * 7..(i + 1) * horizon * 7];
+    let direct: Vec<Direct> =
+        (0..n).map(|i| simulate_directly(&pm, &x0, seq(i), Some(&ObsPrior), &c)).collect();
+    for threads in [1, 2] {
+        let mut out = Vec::new();
+        RolloutEngine::new(threads)
+            .unwrap()
+            .rollout(&pm, &x0, &controls, n, horizon, Some(&ObsPrior), &c, &mut out)
+            .unwrap();
+        assert_eq!(out.len(), n);
+        for (i, (o, d)) in out.iter().zip(&direct).enumerate() {
+            let want = d.state_cost + d.kl;
+            assert!(close(o.cost, want), "{threads} threads, sample {i}: J {} vs direct {want}", o.cost);
+            assert_eq!(o.violation, d.violation, "{threads} threads, sample {i}");
+            assert!(!o.diverged);
+        }
+    }
+    // The samples are really different, and some leave the workspace (C > 0).
+    assert!(direct.iter().any(|d| (d.state_cost - direct[0].state_cost).abs() > 1e-6));
+    assert!(direct.iter().any(|d| d.violation > 0.0), "no sample left the workspace");
+    assert!(direct.iter().any(|d| d.kl > 0.0));
+}
+
+#[test]
+fn a_diverged_rollout_scores_infinity_and_the_engine_recovers() {
+    // Every velocity at 1e5: the first control step trips the divergence test
+    // (|qvel| >= 1e4), so every sample gets J = C = +inf, with and without a prior.
+    // (A NaN control does not diverge: MuJoCo zeroes a bad ctrl and warns.)
+    let pm = model(ObjectSpec::Prism);
+    let x0 = pushing_state(&pm);
+    let mut wild = x0.clone();
+    let nq = pm.model.nq();
+    wild[1 + nq..1 + nq + pm.model.nv()].fill(1e5);
+    let (n, horizon) = (3, 4);
+    let controls: Vec<f32> = (0..n * horizon * 7).map(|k| 0.5 * ((k as f32) * 0.59).sin()).collect();
+    let c = cost_params();
+    let engine = RolloutEngine::new(1).unwrap();
+    let diverged = SampleOutcome { cost: f64::INFINITY, violation: f64::INFINITY, diverged: true };
+    for prior in [None, Some(&ObsPrior as &dyn Prior)] {
+        let mut out = Vec::new();
+        engine.rollout(&pm, &wild, &controls, n, horizon, prior, &c, &mut out).unwrap();
+        assert_eq!(out, vec![diverged; n], "prior: {}", prior.is_some());
+        // The same engine (and its reused mjData) then rolls out normally.
+        engine.rollout(&pm, &x0, &controls, n, horizon, prior, &c, &mut out).unwrap();
+        for (i, o) in out.iter().enumerate() {
+            let d = simulate_directly(&pm, &x0, &controls[i * horizon * 7..(i + 1) * horizon * 7], prior, &c);
+            assert!(close(o.cost, d.state_cost + d.kl), "sample {i}: {} vs {}", o.cost, d.state_cost + d.kl);
+            assert!(!o.diverged);
+        }
+    }
 }
 
 #[test]

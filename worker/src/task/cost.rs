@@ -101,11 +101,7 @@ pub fn stage_cost(p: &PoseState, c: &CostParams) -> f64 {
 /// Terminal cost phi(x_T) of Eq. (2): the paper leaves it unspecified; pgcem uses
 /// `terminal_weight` times the Eq. (19) stage cost at the last state (0 disables it).
 pub fn terminal_cost(p: &PoseState, c: &CostParams) -> f64 {
-    if c.terminal_weight == 0.0 {
-        0.0
-    } else {
-        c.terminal_weight * stage_cost(p, c)
-    }
+    c.terminal_weight * stage_cost(p, c)
 }
 
 /// Eq. (12) KL term: eta * du^T Sigma_pi^-1(x_t) du for a diagonal Sigma_pi,
