@@ -6,6 +6,9 @@
 //! that drives fake batches) let the supervisor and the transport be tested
 //! end to end in seconds.
 //!
+//! [`release_bin`] locates the real release binaries (`pgcem`, `pgcem-worker`) for
+//! the end-to-end tests, building them first.
+//!
 //! Full-episode tests (to be added): run the real binaries through the supervisor,
 //! e.g. in a test
 //! `Command::new("bash").arg(<repo>/deploy/supervise.sh).args(["--domains", "2",
@@ -18,11 +21,57 @@
 //! `pgcem episode` must accept `--backend iceoryx2 --run-id ID --domains D` and build
 //! its backend with `IpcBackend::connect(&RunId::parse(id)?, d, &options)`.
 
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
 use std::time::Duration;
 
 use pgcem_planner::backend::Batch;
 use pgcem_protocol::{CostParams, DomainParams, Workspace, ACTION_DIM};
 use pgcem_worker::ipc_worker::{BatchView, ComputeError, DomainOutput};
+
+/// The repository root.
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// Where the release binaries are: `$PGCEM_BIN_DIR`, else `<repo>/target/release`.
+pub fn release_dir() -> PathBuf {
+    std::env::var_os("PGCEM_BIN_DIR").map(PathBuf::from).unwrap_or_else(|| repo_root().join("target/release"))
+}
+
+/// The release binary `name` of this workspace (in [`release_dir`]).
+///
+/// Without `$PGCEM_BIN_DIR`, the first call in a test process runs
+/// `cargo build --release --workspace --bins` (a no-op when they are up to date), so
+/// a test never runs a missing or stale binary. If that build fails, or
+/// `$PGCEM_BIN_DIR` lacks the binary, the test fails with one line saying what to run.
+pub fn release_bin(name: &str) -> PathBuf {
+    static BUILT: OnceLock<Result<(), String>> = OnceLock::new();
+    if std::env::var_os("PGCEM_BIN_DIR").is_none() {
+        let built = BUILT.get_or_init(|| {
+            let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+            let status = Command::new(cargo)
+                .current_dir(repo_root())
+                .args(["build", "--release", "--workspace", "--bins"])
+                .status()
+                .map_err(|e| e.to_string())?;
+            if status.success() {
+                Ok(())
+            } else {
+                Err(format!("exit status {status}"))
+            }
+        });
+        if let Err(e) = built {
+            panic!(
+                "building the release binaries failed ({e}): run `cargo build --release --workspace --bins`"
+            );
+        }
+    }
+    let p = release_dir().join(name);
+    assert!(p.is_file(), "{} missing: run `cargo build --release --workspace --bins`", p.display());
+    p
+}
 
 /// State length the fake worker and planner agree on.
 pub const FAKE_STATE_LEN: usize = 3;

@@ -1,32 +1,29 @@
 //! Full closed-loop episodes with the real binaries: `pgcem episode` and D
 //! `pgcem-worker` processes under `deploy/supervise.sh`.
 //!
-//! Needs `target/release/{pgcem,pgcem-worker}` (`deploy/test.sh` builds them before
-//! the tests). The controller is `cem` so that no trained policy is needed.
+//! The binaries come from [`pgcem_e2e::release_bin`] (built on first use). The
+//! controller is `cem` unless a test names another (`pg-cem` uses the shipped prior).
 
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use pgcem_planner::mcap_log::read_topic;
 use pgcem_planner::summary::EpisodeSummary;
 use pgcem_protocol::ipc::{run_files, RunId};
+use pgcem_worker::assets::default_policy_path;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn bin(name: &str) -> PathBuf {
-    let p = repo().join("target/release").join(name);
-    assert!(p.is_file(), "{} missing: run `cargo build --release --workspace --bins` first", p.display());
-    p
-}
+use pgcem_e2e::{release_bin as bin, release_dir, repo_root as repo};
 
 fn episode_args(out: &Path, duration: &str) -> Vec<String> {
+    controller_episode_args("cem", out, duration)
+}
+
+fn controller_episode_args(controller: &str, out: &Path, duration: &str) -> Vec<String> {
     [
         "--controller",
-        "cem",
+        controller,
         "--risk",
         "average",
         "--object",
@@ -44,13 +41,35 @@ fn episode_args(out: &Path, duration: &str) -> Vec<String> {
 }
 
 fn supervise(run: &RunId, domains: &str, planner_args: &[String]) -> Command {
+    supervise_with(run, domains, "1", None, planner_args)
+}
+
+/// `deploy/supervise.sh` with `threads` rollout threads per worker and the workers'
+/// prior `policy` (needed for `pg-cem`).
+fn supervise_with(
+    run: &RunId,
+    domains: &str,
+    threads: &str,
+    policy: Option<&Path>,
+    planner_args: &[String],
+) -> Command {
     bin("pgcem");
     bin("pgcem-worker");
     let mut c = Command::new("bash");
-    c.arg(repo().join("deploy/supervise.sh"))
-        .args(["--domains", domains, "--run-id", run.as_str(), "--object", "prism", "--threads", "1", "--"])
-        .args(planner_args)
-        .env("PGCEM_BIN_DIR", repo().join("target/release"));
+    c.arg(repo().join("deploy/supervise.sh")).args([
+        "--domains",
+        domains,
+        "--run-id",
+        run.as_str(),
+        "--object",
+        "prism",
+        "--threads",
+        threads,
+    ]);
+    if let Some(p) = policy {
+        c.arg("--policy").arg(p);
+    }
+    c.arg("--").args(planner_args).env("PGCEM_BIN_DIR", release_dir());
     c
 }
 
@@ -80,31 +99,73 @@ fn an_episode_through_the_supervisor_writes_a_summary_and_a_readable_mcap() {
     assert!(run_files(&run).is_empty(), "shared-memory files left: {:?}", run_files(&run));
 }
 
-#[test]
-fn in_process_and_iceoryx2_backends_give_the_same_episode() {
+/// Fields of a `/plan/step` record that measure time or name processes.
+const TIMING_FIELDS: [&str; 4] = ["domain_compute_ms", "domain_worker_pid", "ipc_ms", "plan_ms"];
+
+/// Runs `controller` for 0.2 s on 2 domains twice, through the supervisor with
+/// `ipc_threads` rollout threads per worker and in process with `local_threads`,
+/// and checks the two episodes are the same: every step, every non-timing field.
+fn same_episode_on_both_backends(controller: &str, ipc_threads: &str, local_threads: &str) {
     let a = tempfile::tempdir().unwrap();
     let b = tempfile::tempdir().unwrap();
     let run = RunId::unique();
-    let ipc = supervise(&run, "2", &episode_args(a.path(), "0.2")).output().unwrap();
+    let policy = default_policy_path();
+    // A generous worker deadline: on a loaded machine a first batch may take seconds.
+    let cfg = a.path().join("generous.toml");
+    std::fs::write(&cfg, "[runtime]\nworker_deadline_ms = 60000\n").unwrap();
+    let args = |dir: &Path| {
+        let mut v = controller_episode_args(controller, dir, "0.2");
+        for (flag, path) in [("--policy", &policy), ("--config", &cfg)] {
+            v.extend([flag.to_string(), path.display().to_string()]);
+        }
+        v
+    };
+    let ipc = supervise_with(&run, "2", ipc_threads, Some(&policy), &args(a.path())).output().unwrap();
     assert!(ipc.status.success(), "{}", String::from_utf8_lossy(&ipc.stderr));
     let local = Command::new(bin("pgcem"))
         .arg("episode")
-        .args(episode_args(b.path(), "0.2"))
-        .args(["--domains", "2", "--backend", "in-process", "--threads", "1"])
+        .args(args(b.path()))
+        .args(["--domains", "2", "--backend", "in-process", "--threads", local_threads])
         .output()
         .unwrap();
     assert!(local.status.success(), "{}", String::from_utf8_lossy(&local.stderr));
     let (sa, sb) = (read_summary(a.path()), read_summary(b.path()));
+    assert_eq!((sa.controller.as_str(), sb.controller.as_str()), (controller, controller));
+    assert_eq!((sa.backend.as_str(), sb.backend.as_str()), ("iceoryx2", "in-process"));
     // Same seed, same samples, same per-sample costs: the same trajectory, bit for bit.
+    assert_eq!(sa.plan_steps, 10);
+    assert_eq!(sa.plan_steps, sb.plan_steps);
     assert_eq!(sa.total_cost, sb.total_cost);
     assert_eq!(sa.final_pos_err_m, sb.final_pos_err_m);
     assert_eq!(sa.pos_err_trace, sb.pos_err_trace);
     let steps_a = read_topic(a.path().join("plan.mcap"), Some("/plan/step")).unwrap();
     let steps_b = read_topic(b.path().join("plan.mcap"), Some("/plan/step")).unwrap();
-    for (x, y) in steps_a.iter().zip(&steps_b) {
-        assert_eq!(x.json["domain_cost_mean"], y.json["domain_cost_mean"]);
-        assert_eq!(x.json["control"], y.json["control"]);
+    assert_eq!(steps_a.len(), 10, "one /plan/step message per plan step");
+    assert_eq!(steps_a.len(), steps_b.len());
+    for (k, (x, y)) in steps_a.iter().zip(&steps_b).enumerate() {
+        let (mut x, mut y) = (x.json.clone(), y.json.clone());
+        let (xo, yo) = (x.as_object_mut().unwrap(), y.as_object_mut().unwrap());
+        for f in TIMING_FIELDS {
+            assert!(xo.remove(f).is_some() && yo.remove(f).is_some(), "step {k}: no field {f}");
+        }
+        assert!(xo.len() >= 20, "step {k}: only {} fields left to compare", xo.len());
+        assert_eq!(x, y, "{controller}: step {k} differs between the backends");
     }
+    if controller != "cem" {
+        assert!(steps_a.iter().all(|s| s.json["policy_mean"].is_array()), "{controller} logs the prior");
+    }
+}
+
+#[test]
+fn in_process_and_iceoryx2_backends_give_the_same_episode() {
+    same_episode_on_both_backends("cem", "1", "1");
+}
+
+#[test]
+fn pg_cem_gives_the_same_episode_on_both_backends_and_any_thread_count() {
+    // With a prior the rollouts batch the prior per thread: 2 threads per worker
+    // against 1 in process.
+    same_episode_on_both_backends("pg-cem", "2", "1");
 }
 
 /// Starts a 2-domain episode, SIGKILLs worker 1 once planning is under way, and

@@ -2,7 +2,7 @@
 //! control step, nothing half-done is recorded, and `run.json` says what
 //! happened, so the same command resumes.
 //!
-//! Needs `target/release/pgcem` (`deploy/test.sh` builds it before the tests).
+//! Uses the release `pgcem` ([`pgcem_e2e::release_bin`] builds it on first use).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -24,8 +24,7 @@ fn wait_for(what: &str, limit: Duration, mut ready: impl FnMut() -> bool) {
 
 #[test]
 fn sigterm_stops_eval_and_writes_its_run_record() {
-    let bin = repo().join("target/release/pgcem");
-    assert!(bin.is_file(), "{} missing: run `cargo build --release --workspace --bins` first", bin.display());
+    let bin = pgcem_e2e::release_bin("pgcem");
     let out = tempfile::tempdir().unwrap();
     // A 20 s CEM episode takes far longer than the test waits, so the signal
     // always finds it in flight (or about to start).

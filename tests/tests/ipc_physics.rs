@@ -1,9 +1,8 @@
 //! The real `pgcem-worker` binary against the in-process backend: same batch,
-//! same per-sample J and C, bit for bit. Needs the worker binary:
-//! `cargo build --release -p pgcem-worker` (found in `$PGCEM_BIN_DIR`, default
-//! `target/release`).
+//! same per-sample J and C, bit for bit. The worker binary comes from
+//! [`pgcem_e2e::release_bin`] (built on first use, or found in `$PGCEM_BIN_DIR`).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 
 use pgcem_planner::backend::in_process::InProcessBackend;
@@ -22,12 +21,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 fn worker_exe() -> PathBuf {
-    let dir = std::env::var_os("PGCEM_BIN_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/release"));
-    let exe = dir.join("pgcem-worker");
-    assert!(exe.is_file(), "{} is missing: run `cargo build --release -p pgcem-worker` first", exe.display());
-    exe
+    pgcem_e2e::release_bin("pgcem-worker")
 }
 
 /// A small random prior with the push task's observation layout.
