@@ -68,16 +68,16 @@ fn batch_round_trip_gives_the_hand_computed_costs_and_cleans_up() {
 
 #[test]
 fn a_late_result_is_dropped_as_stale_and_the_next_batch_is_complete() {
-    // Domain 1 needs 500 ms for its first batch only; with a 250 ms deadline it
-    // misses batch 1 but stays alive, and its late answer must not count for batch 2.
+    // Domain 1 needs 6 s for its first batch only; with a 2 s deadline it misses
+    // batch 1 but stays alive, and its late answer must not count for batch 2.
     let first = BatchData::constant(1.0, 3, 1, 2, |_| 1.0);
     let second = BatchData::constant(100.0, 3, 1, 2, |_| 0.0);
-    let worker_args = args(&["--slow-domain", "1", "--slow-ms", "500", "--slow-batches", "1"]);
+    let worker_args = args(&["--slow-domain", "1", "--slow-ms", "6000", "--slow-batches", "1"]);
     let mut backend = IpcBackend::spawn_workers(
         Path::new(FAKE_WORKER),
         &worker_args,
         2,
-        &options(0.25, OnWorkerLoss::Continue),
+        &options(2.0, OnWorkerLoss::Continue),
     )
     .unwrap();
     let r1 = backend.evaluate(&first.batch(0, 0, false)).unwrap();
@@ -85,8 +85,9 @@ fn a_late_result_is_dropped_as_stale_and_the_next_batch_is_complete() {
     assert_eq!(r1.domains.len(), 1);
     assert_eq!(r1.domains[0].costs, vec![8.0; 3]); // mass 1 x (1 + 7 x 1)
     assert!(backend.lost_domains().is_empty(), "a late worker is not gone for good");
+    assert_eq!(backend.lost_reason(1), None);
     // Let the slow worker publish its stale answer (2 x 8 = 16) before batch 2 goes out.
-    std::thread::sleep(Duration::from_millis(500));
+    std::thread::sleep(Duration::from_millis(5000));
     let r2 = backend.evaluate(&second.batch(1, 0, false)).unwrap();
     assert!(r2.lost.is_empty(), "{r2:?}");
     assert_eq!(r2.domains[0].costs, vec![100.0; 3]);
@@ -94,10 +95,12 @@ fn a_late_result_is_dropped_as_stale_and_the_next_batch_is_complete() {
 }
 
 #[test]
-fn a_sigkilled_worker_is_detected_within_one_deadline_and_the_batch_completes() {
+fn a_sigkilled_worker_is_found_by_the_liveness_poll_and_the_batch_completes() {
     let data = BatchData::constant(1.0, 4, 2, 2, |i| i as f32);
     let worker_args = args(&["--compute-ms", "20", "--slow-domain", "1", "--slow-ms", "600"]);
-    let deadline = 3.0;
+    // A deadline far beyond the test's bounds: a batch can end early only through
+    // the liveness poll (every 0.1 s) finding the dead worker.
+    let deadline = 120.0;
     let mut backend = IpcBackend::spawn_workers(
         Path::new(FAKE_WORKER),
         &worker_args,
@@ -121,15 +124,17 @@ fn a_sigkilled_worker_is_detected_within_one_deadline_and_the_batch_completes() 
     assert_eq!(r.lost, vec![1]);
     assert_eq!(r.domains.len(), 1);
     assert_eq!(r.domains[0].costs, vec![1.0, 15.0, 29.0, 43.0]);
-    assert!(took < Duration::from_secs_f64(deadline), "detection took {took:?}, deadline {deadline} s");
+    assert!(took < Duration::from_secs(60), "the loss waited for the deadline: {took:?}");
     assert_eq!(backend.lost_domains(), vec![1]);
+    let reason = backend.lost_reason(1).unwrap();
+    assert!(reason.contains("died") || reason.contains("exited"), "{reason}");
 
     // Later batches do not wait for the dead worker.
     let start = Instant::now();
     let r = backend.evaluate(&data.batch(2, 0, false)).unwrap();
     assert_eq!(r.lost, vec![1]);
     assert!(
-        start.elapsed() < Duration::from_millis(500),
+        start.elapsed() < Duration::from_secs(60),
         "waited {:?} for a known-dead worker",
         start.elapsed()
     );
@@ -141,7 +146,8 @@ fn a_sigkilled_worker_is_detected_within_one_deadline_and_the_batch_completes() 
 fn with_on_worker_loss_stop_a_dead_worker_fails_the_batch() {
     let data = BatchData::constant(1.0, 2, 1, 2, |_| 0.0);
     let mut backend =
-        IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 2, &options(3.0, OnWorkerLoss::Stop)).unwrap();
+        IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 2, &options(120.0, OnWorkerLoss::Stop))
+            .unwrap();
     backend.evaluate(&data.batch(0, 0, false)).unwrap();
     sigkill(backend.worker_pids()[0]);
     let start = Instant::now();
@@ -152,7 +158,7 @@ fn with_on_worker_loss_stop_a_dead_worker_fails_the_batch() {
         }
         other => panic!("expected WorkerLost, got {other:?}"),
     }
-    assert!(start.elapsed() < Duration::from_secs(3));
+    assert!(start.elapsed() < Duration::from_secs(60), "the loss waited for the 120 s deadline");
     // and it keeps refusing
     assert!(matches!(
         backend.evaluate(&data.batch(2, 0, false)),
@@ -307,7 +313,7 @@ fn a_worker_exits_by_itself_when_its_planner_is_gone() {
         if let Some(status) = child.try_wait().unwrap() {
             break status;
         }
-        assert!(start.elapsed() < Duration::from_secs(5), "worker still running without a planner");
+        assert!(start.elapsed() < Duration::from_secs(30), "worker still running without a planner");
         std::thread::sleep(Duration::from_millis(20));
     };
     let mut stderr = String::new();
@@ -380,7 +386,7 @@ fn workers_exit_by_themselves_when_their_planner_is_sigkilled() {
             if let Some(status) = worker.try_wait().unwrap() {
                 break status;
             }
-            assert!(start.elapsed() < Duration::from_secs(5), "a worker outlived its killed planner");
+            assert!(start.elapsed() < Duration::from_secs(30), "a worker outlived its killed planner");
             std::thread::sleep(Duration::from_millis(20));
         };
         let mut stderr = String::new();

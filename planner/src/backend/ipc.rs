@@ -211,6 +211,11 @@ impl IpcBackend {
         self.inner().lost_domains()
     }
 
+    /// Why the worker of `domain` is gone for good (`None` while it is not).
+    pub fn lost_reason(&self, domain: usize) -> Option<&str> {
+        self.inner().lost_reason(domain)
+    }
+
     /// Accumulated backend wall time and slowest-worker compute time.
     pub fn timing(&self) -> &IpcTiming {
         self.inner().timing()

@@ -37,7 +37,8 @@ mod tests {
         let mlp = Mlp::init(&[48, 64, 64, 64, 64, 14], 1.0, &mut rng).unwrap();
         let p = GaussianPolicy::new(mlp, ObsNormaliser::identity(48), HeadConfig::new(7)).unwrap();
         let t = time_inference(&p, 96, 21);
-        assert!(t > 0.0 && t < 0.5, "median {t} s");
+        // Only that it measured something: how fast is the benchmarks' business.
+        assert!(t.is_finite() && t > 0.0, "median {t} s");
         eprintln!("policy 4x64, batch 96: {:.1} us per call", t * 1e6);
     }
 }

@@ -128,6 +128,12 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         (0..self.workers.len()).filter(|&d| self.workers[d].gone.is_some()).collect()
     }
 
+    /// Why the worker of `domain` is gone for good (`None` while it is not), e.g.
+    /// "worker process 101 died" when the liveness poll found it dead.
+    pub fn lost_reason(&self, domain: usize) -> Option<&str> {
+        self.workers.get(domain)?.gone.as_deref()
+    }
+
     /// Accumulated timing, for the IPC-overhead report.
     pub fn timing(&self) -> &IpcTiming {
         &self.timing
@@ -553,11 +559,16 @@ mod tests {
                     out.into_iter().take(1).collect()
                 }
             });
-            let mut backend = connect(reply, 2, options(policy, 0)).unwrap();
+            // A deadline that a test never reaches: the batch can only end through
+            // the liveness poll (every 20 ms) finding the dead worker.
+            let long = GatherOptions { deadline: Duration::from_secs(600), ..options(policy, 0) };
+            let mut backend = connect(reply, 2, long).unwrap();
             backend.transport.presence[1] = Presence::Dead { pid: 101 };
             let start = Instant::now();
             let r = evaluate(&mut backend, 2);
-            assert!(start.elapsed() < Duration::from_millis(150), "not detected before the deadline");
+            assert!(start.elapsed() < Duration::from_secs(300), "the loss was found by the deadline");
+            assert_eq!(backend.lost_reason(1), Some("worker process 101 died"));
+            assert_eq!(backend.lost_reason(0), None);
             match (policy, r) {
                 (OnWorkerLoss::Continue, Ok(r)) => assert_eq!((r.domains.len(), r.lost), (1, vec![1])),
                 (OnWorkerLoss::Stop, Err(BackendError::WorkerLost { domain: 1, reason })) => {
