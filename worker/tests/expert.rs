@@ -8,8 +8,10 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use pgcem_worker::assets::ObjectSpec;
-use pgcem_worker::task::cost::{is_success, orientation_error, position_error};
-use pgcem_worker::task::expert::{yaw_error, yaw_of, ExpertConfig, PushExpert};
+use pgcem_worker::task::cost::position_error;
+use pgcem_worker::task::expert::{
+    run_episode, yaw_error, yaw_of, EpisodeOutcome as Outcome, ExpertConfig, PushExpert,
+};
 use pgcem_worker::task::sampling::{sample_episode, yaw_quat, EpisodeInit, TargetSampling};
 use pgcem_worker::task::sim::PushSim;
 use pgcem_worker::task::PushModel;
@@ -17,32 +19,8 @@ use pgcem_worker::task::PushModel;
 /// Control steps of one episode (10 s at 50 Hz).
 const STEPS: usize = 500;
 
-#[derive(Clone, Copy, Debug)]
-struct Outcome {
-    pos_err: f64,
-    ori_err_deg: f64,
-    success: bool,
-}
-
 fn episode(pm: &Arc<PushModel>, init: &EpisodeInit, expert: Option<ExpertConfig>) -> Outcome {
-    let mut sim = PushSim::new(pm.clone());
-    sim.reset(init);
-    let mut ex = expert.map(PushExpert::new);
-    for _ in 0..STEPS {
-        let a = match ex.as_mut() {
-            Some(e) => e.action(&mut sim),
-            None => [0.0; 7],
-        };
-        if !sim.step(&a) {
-            break;
-        }
-    }
-    let p = sim.poses();
-    Outcome {
-        pos_err: position_error(&p),
-        ori_err_deg: orientation_error(&p.obj_quat, &p.target_quat).to_degrees(),
-        success: is_success(&p) && !sim.has_diverged(),
-    }
+    run_episode(pm, init, expert, STEPS)
 }
 
 fn inits(n: usize, seed: u64) -> Vec<EpisodeInit> {
@@ -157,23 +135,8 @@ fn reactive_expert_is_a_function_of_the_state() {
     assert!(differs, "the phase-based expert never used its memory in this episode");
 }
 
-/// The full report (`EXPERT_REACTIVE=1` for the reactive mode): `cargo test --release -p pgcem-worker --test expert -- --ignored --nocapture`.
-#[test]
-#[ignore]
-fn expert_report_100_episodes() {
-    let objects = std::env::var("EXPERT_OBJECTS").unwrap_or("prism,cube,tblock".into());
-    for object in objects.split(',').map(|s| s.parse::<ObjectSpec>().unwrap()) {
-        summary(&format!("do nothing ({object})"), &evaluate(object.clone(), 100, 2024, Driver::Idle));
-        let driver = if std::env::var("EXPERT_REACTIVE").is_ok() { Driver::Reactive } else { Driver::Expert };
-        let out = evaluate(object.clone(), 100, 2024, driver);
-        if std::env::var("EXPERT_VERBOSE").is_ok() {
-            for (k, o) in out.iter().enumerate().filter(|(_, o)| !o.success) {
-                eprintln!("  failed {k}: {o:?}");
-            }
-        }
-        summary(&format!("expert ({object})"), &out);
-    }
-}
+// The success-rate figures (README: 85 % on 100 prism episodes) come from
+// `cargo run --release -p pgcem-worker --example expert_report`, not from a test.
 
 /// Per-episode trace for tuning: `EXPERT_SEED=k cargo test ... expert_trace -- --ignored --nocapture`.
 #[test]

@@ -26,13 +26,58 @@
 //! the object at the holding point is holding. A clone of a Markov expert sees
 //! consistent labels on the states it reaches itself, which DAgger needs.
 //!
-//! `worker/tests/expert.rs` measures the success rate against doing nothing.
+//! `worker/tests/expert.rs` checks it against doing nothing;
+//! `cargo run --release -p pgcem-worker --example expert_report` prints its success
+//! rate on seeded episodes ([`run_episode`]).
 
-use super::cost::{position_error, PoseState};
+use std::sync::Arc;
+
+use super::cost::{is_success, orientation_error, position_error, PoseState};
+use super::sampling::EpisodeInit;
 use super::scripted::{action_toward, PusherGains};
 use super::sim::PushSim;
+use super::PushModel;
 use crate::assets::ObjectSpec;
 use pgcem_protocol::ACTION_DIM;
+
+/// The final state of one scripted episode, against the paper's success test.
+#[derive(Clone, Copy, Debug)]
+pub struct EpisodeOutcome {
+    /// Planar object-to-target distance (m).
+    pub pos_err: f64,
+    pub ori_err_deg: f64,
+    /// [`is_success`] at the last state, and no step diverged.
+    pub success: bool,
+}
+
+/// Runs `steps` control steps from `init` driven by a fresh [`PushExpert`] with `cfg`
+/// (`None`: zero action, i.e. doing nothing) and scores the final state. A diverged
+/// step ends the episode as a failure.
+pub fn run_episode(
+    pm: &Arc<PushModel>,
+    init: &EpisodeInit,
+    cfg: Option<ExpertConfig>,
+    steps: usize,
+) -> EpisodeOutcome {
+    let mut sim = PushSim::new(pm.clone());
+    sim.reset(init);
+    let mut expert = cfg.map(PushExpert::new);
+    for _ in 0..steps {
+        let a = match expert.as_mut() {
+            Some(e) => e.action(&mut sim),
+            None => [0.0; ACTION_DIM],
+        };
+        if !sim.step(&a) {
+            break;
+        }
+    }
+    let p = sim.poses();
+    EpisodeOutcome {
+        pos_err: position_error(&p),
+        ori_err_deg: orientation_error(&p.obj_quat, &p.target_quat).to_degrees(),
+        success: is_success(&p) && !sim.has_diverged(),
+    }
+}
 
 /// Settings of the [`PushExpert`]. Lengths in metres, angles in radians.
 #[derive(Clone, Copy, Debug)]
