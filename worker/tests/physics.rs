@@ -505,6 +505,38 @@ fn a_diverged_rollout_scores_infinity_and_the_engine_recovers() {
     }
 }
 
+/// A broken prior: Sigma^-1 is NaN for every row.
+struct NanPrior;
+
+impl Prior for NanPrior {
+    fn obs_dim(&self) -> usize {
+        OBS_DIM
+    }
+    fn eval_batch(&self, _obs: &[f32], batch: usize, mean: &mut [f32], inv_var: &mut [f32]) {
+        mean[..batch * 7].fill(0.0);
+        inv_var[..batch * 7].fill(f32::NAN);
+    }
+    fn checksum(&self) -> u64 {
+        3
+    }
+}
+
+#[test]
+fn a_nan_cost_counts_as_divergence() {
+    // The physics stays finite (C is finite) but the KL term makes J NaN: the
+    // sample is reported diverged with J = C = +inf, never with a NaN.
+    let pm = model(ObjectSpec::Prism);
+    let x0 = pushing_state(&pm);
+    let controls = vec![0.1f32; 2 * 3 * 7];
+    let mut out = Vec::new();
+    RolloutEngine::new(1)
+        .unwrap()
+        .rollout(&pm, &x0, &controls, 2, 3, Some(&NanPrior), &cost_params(), &mut out)
+        .unwrap();
+    let diverged = SampleOutcome { cost: f64::INFINITY, violation: f64::INFINITY, diverged: true };
+    assert_eq!(out, vec![diverged; 2]);
+}
+
 #[test]
 fn bad_asset_path_and_malformed_mjcf_name_the_file() {
     let missing = std::path::PathBuf::from("/nonexistent/object.xml");
