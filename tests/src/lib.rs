@@ -18,6 +18,8 @@
 //! `pgcem episode` must accept `--backend iceoryx2 --run-id ID --domains D` and build
 //! its backend with `IpcBackend::connect(&RunId::parse(id)?, d, &options)`.
 
+pub mod harness;
+
 use std::time::Duration;
 
 use pgcem_planner::backend::Batch;
