@@ -17,12 +17,18 @@
 #    the run's shared-memory files (/dev/shm and /tmp/iceoryx2 entries named
 #    pgcem_<ID>_*), and exits with the planner's exit code (1 if it never started).
 #
+# A run id belongs to one run at a time: a second supervisor on a live run id is
+# refused (exit 75) before it starts anything, and leaves the live run alone. The
+# workers and the planner die with this script (SIGTERM through
+# PR_SET_PDEATHSIG, see PGCEM_PARENT_PID), also when it is killed with SIGKILL;
+# the last of them to exit removes the run's shared memory.
+#
 # Binaries come from ${PGCEM_BIN_DIR:-target/release} (build them with
 # `cargo build --release -p pgcem-worker -p pgcem-planner`).
 set -u
 
 usage() {
-    sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'
+    sed -n '2,28p' "$0" | sed 's/^# \{0,1\}//'
     exit "${1:-64}"
 }
 
@@ -67,6 +73,19 @@ worker_exe="$bin_dir/pgcem-worker"
 planner_exe="$bin_dir/pgcem"
 [ -x "$worker_exe" ] || die "$worker_exe not found (build it or set PGCEM_BIN_DIR)"
 [ -x "$planner_exe" ] || die "$planner_exe not found (build it or set PGCEM_BIN_DIR)"
+
+# One run per run id: hold a lock for the whole run (children inherit it, so it is
+# held until the last process of the run is gone).
+lock_file="${TMPDIR:-/tmp}/pgcem-run-$run_id.lock"
+if command -v flock >/dev/null 2>&1; then
+    exec 9>>"$lock_file" || die "cannot open the run lock $lock_file"
+    if ! flock -n 9; then
+        echo "supervise.sh: error: run id $run_id is in use by another run (it holds $lock_file); pick another --run-id" >&2
+        exit 75
+    fi
+fi
+# Children stop themselves when this script dies, even by SIGKILL (pgcem_protocol::lifecycle).
+export PGCEM_PARENT_PID=$$
 
 state_dir=$(mktemp -d "${TMPDIR:-/tmp}/pgcem-supervise.XXXXXX") || die "cannot create a temporary folder"
 worker_pids=()
@@ -121,6 +140,7 @@ cleanup() {
     rm -f /dev/shm/"$prefix"* 2>/dev/null
     [ -d /tmp/iceoryx2 ] && find /tmp/iceoryx2 -maxdepth 3 -name "$prefix*" -exec rm -rf {} + 2>/dev/null
     rm -rf "$state_dir"
+    rm -f "$lock_file"
 }
 
 # 1. workers
@@ -159,6 +179,7 @@ launcher=()
 command -v setsid >/dev/null 2>&1 && launcher=(setsid)
 "${launcher[@]}" "$planner_exe" episode --backend iceoryx2 --run-id "$run_id" --domains "$domains" "$@" &
 planner_pid=$!
+log "started the planner (pid $planner_pid)"
 # `wait` returns early (status > 128) whenever a trapped signal arrives: loop until
 # the planner is really gone, then collect its status.
 while alive "$planner_pid"; do

@@ -6,11 +6,12 @@
 
 /// Version of the planner <-> worker protocol. Bump it whenever a wire type
 /// changes layout or meaning; peers with different versions refuse each other.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 use iceoryx2::prelude::ZeroCopySend;
 
 pub mod ipc;
+pub mod lifecycle;
 pub mod transport;
 pub mod wire;
 

@@ -16,6 +16,12 @@
 //!
 //! Every header starts with the sender's [`PROTOCOL_VERSION`]; a receiver checks it
 //! with [`check_version`] before it reads anything else.
+//!
+//! Every header also carries the planner's **run nonce**, a random number the
+//! planner draws at start-up: a worker binds to the nonce of the first `Hello` it
+//! answers and ignores plans with another one; results echo the nonce of the plan
+//! they answer and the planner drops results with another one. Two runs that share
+//! a run id by mistake therefore never answer each other's batches.
 
 use iceoryx2::prelude::ZeroCopySend;
 
@@ -120,6 +126,8 @@ pub struct PlanHeader {
     /// Checksum of the planner's policy ([`crate`] users compute it with
     /// `Prior::checksum`); 0 when the planner has none.
     pub policy_checksum: u64,
+    /// The planner's random per-run nonce (see the module documentation).
+    pub run_nonce: u64,
     /// The run id (NUL padded UTF-8).
     pub run_id: [u8; RUN_ID_BYTES],
     /// Cost weights, KL weight and workspace for every domain.
@@ -144,6 +152,7 @@ impl Default for PlanHeader {
             state_len: 0,
             domain_count: 0,
             policy_checksum: 0,
+            run_nonce: 0,
             run_id: [0; RUN_ID_BYTES],
             cost: CostParams {
                 w_pos: 0.0,
@@ -173,12 +182,14 @@ pub struct BatchMeta<'a> {
     pub domains: &'a [DomainParams],
     pub cost: CostParams,
     pub policy_checksum: u64,
+    /// The planner's run nonce.
+    pub run_nonce: u64,
 }
 
 impl PlanHeader {
-    /// A payload-less control message (`Hello` or `Shutdown`).
-    pub fn control(kind: PlanKind, run_id: &str) -> Self {
-        Self { kind: kind as u32, run_id: encode_text(run_id), ..Self::default() }
+    /// A payload-less control message (`Hello` or `Shutdown`) of the planner with `run_nonce`.
+    pub fn control(kind: PlanKind, run_id: &str, run_nonce: u64) -> Self {
+        Self { kind: kind as u32, run_id: encode_text(run_id), run_nonce, ..Self::default() }
     }
 
     /// The header of a batch; checks the limits of the fixed-size fields.
@@ -200,6 +211,7 @@ impl PlanHeader {
             state_len: meta.x0.len() as u32,
             domain_count: meta.domains.len() as u32,
             policy_checksum: meta.policy_checksum,
+            run_nonce: meta.run_nonce,
             run_id: encode_text(run_id),
             cost: meta.cost,
             ..Self::default()
@@ -279,6 +291,8 @@ pub struct ResultHeader {
     pub compute_s: f64,
     /// Checksum of the worker's policy (0: none loaded).
     pub policy_checksum: u64,
+    /// Echo of the run nonce of the plan this answers (0 when it answers none).
+    pub run_nonce: u64,
     /// Length of the worker's simulation state.
     pub state_len: u32,
     /// Keeps the layout free of implicit padding.
@@ -302,6 +316,7 @@ impl Default for ResultHeader {
             failure_code: 0,
             compute_s: 0.0,
             policy_checksum: 0,
+            run_nonce: 0,
             state_len: 0,
             reserved: 0,
             message: [0; MESSAGE_BYTES],
@@ -330,9 +345,9 @@ impl ResultHeader {
         }
     }
 
-    /// The answer to a `Hello`.
-    pub fn ready(who: &WorkerIdentity) -> Self {
-        Self::from_worker(ResultKind::Ready, who)
+    /// The answer to the `Hello` `hello`.
+    pub fn ready(who: &WorkerIdentity, hello: &PlanHeader) -> Self {
+        Self { run_nonce: hello.run_nonce, ..Self::from_worker(ResultKind::Ready, who) }
     }
 
     /// The header of a batch result; the payload must hold `2 * plan.n_samples` values.
@@ -342,6 +357,7 @@ impl ResultHeader {
             step: plan.step,
             iteration: plan.iteration,
             n_samples: plan.n_samples,
+            run_nonce: plan.run_nonce,
             diverged,
             compute_s,
             ..Self::from_worker(ResultKind::Result, who)
@@ -364,6 +380,7 @@ impl ResultHeader {
             header.batch_id = plan.batch_id;
             header.step = plan.step;
             header.iteration = plan.iteration;
+            header.run_nonce = plan.run_nonce;
         }
         header
     }
@@ -462,10 +479,14 @@ mod tests {
             domains: &domains,
             cost: cost(),
             policy_checksum: 77,
+            run_nonce: 5,
         };
         let h = PlanHeader::batch("run-1", &meta).unwrap();
         assert_eq!(h.plan_kind(), Ok(PlanKind::Batch));
         assert_eq!(h.run_id(), "run-1");
+        assert_eq!(h.run_nonce, 5);
+        let who = WorkerIdentity { domain: 0, pid: 1, state_len: 5, policy_checksum: 77 };
+        assert_eq!(ResultHeader::result(&who, &h, 0, 0.0).run_nonce, 5, "results echo the nonce");
         assert_eq!(h.x0().len(), 5);
         for (a, b) in h.x0().iter().zip(&x0) {
             assert_eq!(a.to_bits(), b.to_bits());
@@ -492,6 +513,7 @@ mod tests {
             domains: &one,
             cost: cost(),
             policy_checksum: 0,
+            run_nonce: 0,
         };
         assert_eq!(PlanHeader::batch("r", &meta).unwrap_err(), WireError::StateTooLong(257));
         meta.x0 = &x0[..3];
@@ -523,12 +545,13 @@ mod tests {
     #[test]
     fn failure_header_carries_text_and_echoes_the_plan() {
         let who = WorkerIdentity { domain: 2, pid: 42, state_len: 31, policy_checksum: 5 };
-        let plan = PlanHeader { batch_id: 11, step: 4, iteration: 1, ..PlanHeader::default() };
+        let plan = PlanHeader { batch_id: 11, step: 4, iteration: 1, run_nonce: 3, ..PlanHeader::default() };
         let h = ResultHeader::failure(&who, Some(&plan), FailureCode::Protocol, "état too long");
         assert_eq!(h.result_kind(), Ok(ResultKind::Failure));
         assert_eq!(h.failure_kind(), Some(FailureCode::Protocol));
         assert_eq!(h.message(), "état too long");
         assert_eq!((h.batch_id, h.step, h.iteration, h.domain, h.worker_pid), (11, 4, 1, 2, 42));
+        assert_eq!(h.run_nonce, 3);
     }
 
     #[test]

@@ -232,8 +232,11 @@ fn the_planner_refuses_a_worker_of_another_protocol_version() {
         let who = WorkerIdentity { domain: 0, pid: std::process::id(), state_len: 3, policy_checksum: 0 };
         while !stop_forger.load(std::sync::atomic::Ordering::Relaxed) {
             if worker.wait(Duration::from_millis(20)).unwrap() == Wake::Notified {
-                while worker.receive_plan().unwrap().is_some() {
-                    let ready = ResultHeader { version: PROTOCOL_VERSION + 1, ..ResultHeader::ready(&who) };
+                while let Some(plan) = worker.receive_plan().unwrap() {
+                    let ready = ResultHeader {
+                        version: PROTOCOL_VERSION + 1,
+                        ..ResultHeader::ready(&who, plan.user_header())
+                    };
                     worker.publish(&ready, &[], &[]).unwrap();
                 }
             }
@@ -266,7 +269,7 @@ fn a_worker_refuses_a_planner_of_another_protocol_version_and_exits_non_zero() {
         .spawn()
         .unwrap();
     let forged =
-        PlanHeader { version: PROTOCOL_VERSION + 7, ..PlanHeader::control(PlanKind::Hello, run.as_str()) };
+        PlanHeader { version: PROTOCOL_VERSION + 7, ..PlanHeader::control(PlanKind::Hello, run.as_str(), 1) };
     // Repeat until the worker has subscribed and answered with its refusal.
     let start = Instant::now();
     let mut refusal = None;

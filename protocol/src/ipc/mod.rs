@@ -39,6 +39,11 @@ use crate::transport::{Presence, TransportError};
 use crate::wire::{PlanHeader, ResultHeader};
 use crate::MAX_DOMAINS;
 
+/// Environment variable with a prefix for [`RunId::unique`] ids (`[A-Za-z0-9-]`,
+/// at most [`MAX_RUN_TAG_LEN`] characters; anything else is ignored).
+pub const RUN_TAG_ENV: &str = "PGCEM_RUN_TAG";
+/// Longest run tag: leaves room for the unique part within [`MAX_RUN_ID_LEN`].
+pub const MAX_RUN_TAG_LEN: usize = 12;
 /// Longest accepted run id.
 pub const MAX_RUN_ID_LEN: usize = crate::wire::RUN_ID_BYTES;
 /// Node name of the planner.
@@ -67,6 +72,12 @@ pub enum IpcError {
     Incompatible { service: String, detail: String },
     #[error("iceoryx2 {what} failed: {detail}")]
     Iceoryx { what: String, detail: String },
+    /// Another live process already holds this node name in the run: two runs share a run id.
+    #[error(
+        "run id {run} is in use: the {node} of another run (pid {pid}) is alive; \
+         pick another --run-id or stop that run first"
+    )]
+    RunInUse { run: RunId, node: String, pid: u32 },
 }
 
 impl IpcError {
@@ -102,7 +113,9 @@ impl RunId {
     }
 
     /// A fresh id, unique on this machine: pid, wall-clock nanoseconds and a
-    /// process-wide counter (used by tests and when no id is given).
+    /// process-wide counter (used by tests and when no id is given), after the
+    /// tag in [`RUN_TAG_ENV`] if that is set and valid (`deploy/test.sh` sets one to
+    /// find the shared-memory files of its own test run).
     pub fn unique() -> Self {
         static COUNTER: AtomicU64 = AtomicU64::new(0);
         let nanos = std::time::SystemTime::now()
@@ -110,7 +123,13 @@ impl RunId {
             .map(|d| d.as_nanos() as u64)
             .unwrap_or(0);
         let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        Self(format!("r{}-{:x}-{n}", std::process::id(), nanos & 0xffff_ffff_ffff))
+        let tag = std::env::var(RUN_TAG_ENV)
+            .ok()
+            .filter(|t| {
+                t.len() <= MAX_RUN_TAG_LEN && t.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-')
+            })
+            .unwrap_or_default();
+        Self(format!("{tag}r{}-{:x}-{n}", std::process::id(), nanos & 0xffff_ffff_ffff))
     }
 
     pub fn as_str(&self) -> &str {
@@ -156,16 +175,85 @@ type PlanService = publish_subscribe::PortFactory<ipc::Service, [f32], PlanHeade
 type ResultService = publish_subscribe::PortFactory<ipc::Service, [f64], ResultHeader>;
 type EventService = event::PortFactory<ipc::Service>;
 
-/// Creates the node of one endpoint of a run.
+/// Creates the node of one endpoint of a run, refusing with [`IpcError::RunInUse`]
+/// when another live node of the run already has that name (a planner or the worker
+/// of the same domain of another run on the same run id). Checked after the node
+/// exists, so of two processes that start at the same moment both refuse rather
+/// than both join.
 fn create_node(run: &RunId, name: &str, signals: SignalHandlingMode) -> Result<Node<ipc::Service>, IpcError> {
     let config = run.config()?;
     let node_name = NodeName::new(name).map_err(|e| IpcError::iceoryx(format!("node name {name}"), e))?;
-    NodeBuilder::new()
+    let node = NodeBuilder::new()
         .name(&node_name)
         .config(&config)
         .signal_handling_mode(signals)
         .create::<ipc::Service>()
-        .map_err(|e| IpcError::iceoryx(format!("creating node {name} of run {run}"), e))
+        .map_err(|e| IpcError::iceoryx(format!("creating node {name} of run {run}"), e))?;
+    if let Some(pid) = other_live_node(&node, name)? {
+        return Err(IpcError::RunInUse { run: run.clone(), node: describe_node(name), pid });
+    }
+    Ok(node)
+}
+
+/// "planner" or "worker of domain d", for messages.
+fn describe_node(name: &str) -> String {
+    match domain_of_worker_node(name) {
+        Some(d) => format!("worker of domain {d}"),
+        None => name.to_owned(),
+    }
+}
+
+/// The pid of a live node named `name` of the run other than `node` itself.
+fn other_live_node(node: &Node<ipc::Service>, name: &str) -> Result<Option<u32>, IpcError> {
+    let mut found = None;
+    Node::<ipc::Service>::list(node.config(), |state| {
+        if let NodeState::Alive(view) = &state {
+            if view.id() != node.id() {
+                if let Some(details) = view.details() {
+                    if details.name().as_str() == name {
+                        found = Some(details.process_id().value() as u32);
+                        return CallbackProgression::Stop;
+                    }
+                }
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::iceoryx("listing the nodes of the run", e))?;
+    Ok(found)
+}
+
+/// Whether any process of the run is alive (dead nodes do not count).
+fn any_live_node(run: &RunId) -> Result<bool, IpcError> {
+    let config = run.config()?;
+    let mut alive = false;
+    Node::<ipc::Service>::list(&config, |state| {
+        alive |= matches!(state, NodeState::Alive(_));
+        if alive {
+            CallbackProgression::Stop
+        } else {
+            CallbackProgression::Continue
+        }
+    })
+    .map_err(|e| IpcError::iceoryx("listing the nodes of the run", e))?;
+    Ok(alive)
+}
+
+/// The last process of a run to leave removes the run's files: held as the last
+/// field of an endpoint, it runs after the endpoint's node is gone and removes
+/// every file of the run ([`remove_run_files`]) if no live node is left. So no
+/// shared-memory file (not even iceoryx2's `...global_mgmt`) outlives a run,
+/// whoever ends last and however the others ended.
+struct LastOneOut {
+    run: RunId,
+}
+
+impl Drop for LastOneOut {
+    fn drop(&mut self) {
+        if let Ok(false) = any_live_node(&self.run) {
+            let _ = remove_run_files(&self.run);
+        }
+    }
 }
 
 /// Runs `open` until it succeeds, fails for good, or [`OPEN_RETRY_FOR`] passed.

@@ -10,7 +10,7 @@ use iceoryx2::prelude::*;
 
 use super::{
     create_listener, create_node, create_notifier, open_event_service, open_plan_service,
-    open_result_service, run_presence, IpcError, RunId, PLANNER_NODE,
+    open_result_service, run_presence, IpcError, LastOneOut, RunId, PLANNER_NODE,
 };
 use crate::transport::{PlannerTransport, Presence, TransportError};
 use crate::wire::{PlanHeader, ResultHeader};
@@ -26,8 +26,10 @@ pub struct IceoryxPlanner {
     result_subscriber: Subscriber<ipc::Service, [f64], ResultHeader>,
     result_listener: Listener<ipc::Service>,
     waitset: WaitSet<ipc::Service>,
-    // Declared last: ports are dropped before their node.
+    // Declared after the ports: ports are dropped before their node.
     node: Node<ipc::Service>,
+    // Declared last: removes the run's files once the node is gone, if no one is left.
+    _last_one_out: LastOneOut,
 }
 
 impl IceoryxPlanner {
@@ -35,6 +37,8 @@ impl IceoryxPlanner {
     /// `initial_max_samples_len` is the expected N x T x ACTION_DIM of a batch; the
     /// shared-memory pool is sized for it and grows (power of two) if a batch is larger.
     pub fn open(run: &RunId, initial_max_samples_len: usize) -> Result<Self, IpcError> {
+        // Declared first: dropped last, after the node, on every error path too.
+        let last_one_out = LastOneOut { run: run.clone() };
         let node = create_node(run, PLANNER_NODE, SignalHandlingMode::Disabled)?;
         let plan = open_plan_service(&node, run)?;
         let result = open_result_service(&node, run)?;
@@ -65,6 +69,7 @@ impl IceoryxPlanner {
             result_listener,
             waitset,
             node,
+            _last_one_out: last_one_out,
         })
     }
 

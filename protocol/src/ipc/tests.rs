@@ -46,18 +46,19 @@ fn hello_ready_and_result_round_trip_and_files_vanish() {
             vec![Presence::Absent, Presence::Alive { pid: std::process::id() }, Presence::Absent]
         );
 
-        planner.publish(&PlanHeader::control(PlanKind::Hello, run.as_str()), &[]).unwrap();
+        planner.publish(&PlanHeader::control(PlanKind::Hello, run.as_str(), 9), &[]).unwrap();
         assert_eq!(worker.wait(Duration::from_secs(2)).unwrap(), Wake::Notified);
         let hello = worker.receive_plan().unwrap().expect("hello arrives");
         assert_eq!(hello.user_header().plan_kind(), Ok(PlanKind::Hello));
         assert!(hello.payload().is_empty());
-        drop(hello);
         let who = WorkerIdentity { domain: 1, pid: 7, state_len: 3, policy_checksum: 0 };
-        worker.publish(&ResultHeader::ready(&who), &[], &[]).unwrap();
+        let ready = ResultHeader::ready(&who, hello.user_header());
+        drop(hello);
+        worker.publish(&ready, &[], &[]).unwrap();
         let got = wait_for_result(&mut planner, Duration::from_secs(2));
         assert_eq!(got.len(), 1);
         assert_eq!(got[0].0.result_kind(), Ok(ResultKind::Ready));
-        assert_eq!((got[0].0.domain, got[0].0.worker_pid), (1, 7));
+        assert_eq!((got[0].0.domain, got[0].0.worker_pid, got[0].0.run_nonce), (1, 7, 9));
 
         // a batch larger than the initial pool (64 floats) must still go through
         let plan = PlanHeader {
@@ -82,8 +83,30 @@ fn hello_ready_and_result_round_trip_and_files_vanish() {
         // nothing pending: the wait times out
         assert_eq!(worker.wait(Duration::from_millis(20)).unwrap(), Wake::Timeout);
     }
-    // one global management file per prefix survives a clean stop by design
-    remove_run_files(&run).unwrap();
+    // the last endpoint to go removes every file of the run, iceoryx2's global one too
+    assert!(run_files(&run).is_empty(), "left over: {:?}", run_files(&run));
+}
+
+#[test]
+fn a_second_planner_or_worker_of_a_live_run_is_refused() {
+    quiet_iceoryx2_logs();
+    let run = RunId::unique();
+    let planner = IceoryxPlanner::open(&run, 16).unwrap();
+    let worker = IceoryxWorker::open(&run, 0, SignalHandlingMode::Disabled).unwrap();
+    let in_use = |e: IpcError, node: &str| match e {
+        IpcError::RunInUse { node: n, pid, .. } => {
+            assert_eq!((n.as_str(), pid), (node, std::process::id()));
+        }
+        other => panic!("expected RunInUse, got {other}"),
+    };
+    in_use(IceoryxPlanner::open(&run, 16).err().expect("refused"), "planner");
+    in_use(
+        IceoryxWorker::open(&run, 0, SignalHandlingMode::Disabled).err().expect("refused"),
+        "worker of domain 0",
+    );
+    let other_domain = IceoryxWorker::open(&run, 1, SignalHandlingMode::Disabled).unwrap();
+    assert!(!run_files(&run).is_empty(), "the refusals removed nothing of the live run");
+    drop((planner, worker, other_domain));
     assert!(run_files(&run).is_empty(), "left over: {:?}", run_files(&run));
 }
 
@@ -95,10 +118,9 @@ fn two_runs_do_not_see_each_other() {
     let worker_b = IceoryxWorker::open(&run_b, 0, SignalHandlingMode::Disabled).unwrap();
     assert_eq!(planner_a.presence(1).unwrap(), vec![Presence::Absent]);
     assert_eq!(worker_b.planner_presence().unwrap(), Presence::Absent);
-    planner_a.publish(&PlanHeader::control(PlanKind::Hello, run_a.as_str()), &[]).unwrap();
+    planner_a.publish(&PlanHeader::control(PlanKind::Hello, run_a.as_str(), 1), &[]).unwrap();
     assert_eq!(worker_b.wait(Duration::from_millis(50)).unwrap(), Wake::Timeout);
     assert!(worker_b.receive_plan().unwrap().is_none());
     drop((planner_a, worker_b));
-    remove_run_files(&run_a).unwrap();
-    remove_run_files(&run_b).unwrap();
+    assert!(run_files(&run_a).is_empty() && run_files(&run_b).is_empty());
 }

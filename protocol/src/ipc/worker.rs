@@ -12,7 +12,7 @@ use iceoryx2::waitset::WaitSetRunResult;
 
 use super::{
     create_listener, create_node, create_notifier, open_event_service, open_plan_service,
-    open_result_service, run_presence, worker_node_name, IpcError, RunId,
+    open_result_service, run_presence, worker_node_name, IpcError, LastOneOut, RunId,
 };
 use crate::transport::Presence;
 use crate::wire::{PlanHeader, ResultHeader};
@@ -30,7 +30,8 @@ pub enum Wake {
     /// Nothing arrived within the timeout.
     Timeout,
     /// SIGINT or SIGTERM was received (only with
-    /// [`SignalHandlingMode::HandleTerminationRequests`]).
+    /// [`SignalHandlingMode::HandleTerminationRequests`]). Other signals that
+    /// interrupt the wait (SIGCONT after SIGSTOP, ...) read as [`Wake::Timeout`].
     Terminate,
 }
 
@@ -43,8 +44,10 @@ pub struct IceoryxWorker {
     result_publisher: Publisher<ipc::Service, [f64], ResultHeader>,
     result_notifier: Notifier<ipc::Service>,
     waitset: WaitSet<ipc::Service>,
-    // Declared last: ports are dropped before their node.
+    // Declared after the ports: ports are dropped before their node.
     node: Node<ipc::Service>,
+    // Declared last: removes the run's files once the node is gone, if no one is left.
+    _last_one_out: LastOneOut,
 }
 
 /// Initial result slice length (2 N values); grows if a batch is larger.
@@ -61,6 +64,8 @@ impl IceoryxWorker {
         if domain >= MAX_DOMAINS {
             return Err(IpcError::InvalidDomain(domain));
         }
+        // Declared first: dropped last, after the node, on every error path too.
+        let last_one_out = LastOneOut { run: run.clone() };
         let node = create_node(run, &worker_node_name(domain), signals)?;
         let plan = open_plan_service(&node, run)?;
         let result = open_result_service(&node, run)?;
@@ -92,6 +97,7 @@ impl IceoryxWorker {
             result_notifier,
             waitset,
             node,
+            _last_one_out: last_one_out,
         };
         // A zero-length wait installs the signal handlers now rather than at the first real wait.
         worker.wait(Duration::ZERO)?;
@@ -114,7 +120,7 @@ impl IceoryxWorker {
             .attach_notification(&self.plan_listener)
             .map_err(|e| IpcError::iceoryx("attaching the plan listener", e))?;
         let mut notified = false;
-        let outcome = self
+        let mut outcome = self
             .waitset
             .wait_and_process_once_with_timeout(
                 |id| {
@@ -124,10 +130,19 @@ impl IceoryxWorker {
                 timeout,
             )
             .map_err(|e| IpcError::iceoryx("waiting for plans", e))?;
+        if outcome == WaitSetRunResult::Interrupt {
+            // Any signal cuts the wait short, e.g. the SIGCONT that resumes a stopped
+            // worker. Only SIGINT and SIGTERM end the worker: a wait that returns at
+            // once says whether one of them was the cause.
+            outcome = self
+                .waitset
+                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::ZERO)
+                .map_err(|e| IpcError::iceoryx("waiting for plans", e))?;
+        }
         drop(guard);
         self.plan_listener.try_wait(|_| {}).map_err(|e| IpcError::iceoryx("reading plan wake-ups", e))?;
         Ok(match outcome {
-            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => Wake::Terminate,
+            WaitSetRunResult::TerminationRequest => Wake::Terminate,
             _ if notified => Wake::Notified,
             _ => Wake::Timeout,
         })

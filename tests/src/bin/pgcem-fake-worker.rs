@@ -34,6 +34,10 @@ fn main() -> ExitCode {
     let args = Args::parse();
     quiet_iceoryx2_logs();
     let tag = args.worker.tag("pgcem-fake-worker");
+    if let Err(e) = pgcem_protocol::lifecycle::die_with_parent() {
+        eprintln!("{tag}: error: {e}");
+        return ExitCode::FAILURE;
+    }
     let options = match args.worker.options(FAKE_STATE_LEN, args.policy_checksum) {
         Ok(o) => o,
         Err(e) => return exit_code(&tag, Err(e)),

@@ -10,6 +10,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use pgcem_protocol::ipc::quiet_iceoryx2_logs;
+use pgcem_protocol::lifecycle::die_with_parent;
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::ipc_worker::cli::{exit_code, Failure, WorkerArgs};
 use pgcem_worker::ipc_worker::physics::DomainRollouts;
@@ -25,7 +26,12 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse().worker;
-    exit_code(&args.tag("pgcem-worker"), run(&args))
+    let tag = args.tag("pgcem-worker");
+    if let Err(e) = die_with_parent() {
+        eprintln!("{tag}: error: {e}");
+        return ExitCode::FAILURE;
+    }
+    exit_code(&tag, run(&args))
 }
 
 fn run(args: &WorkerArgs) -> Result<WorkerExit, Failure> {

@@ -126,6 +126,9 @@ where
     }
     let started = Instant::now();
     let mut planner_seen = false;
+    // The run nonce of the planner this worker serves: bound at its first Hello.
+    let mut bound: Option<u64> = None;
+    let mut foreign_warned = false;
     let mut out = DomainOutput::default();
     loop {
         match endpoint.wait(options.heartbeat)? {
@@ -159,8 +162,27 @@ where
                 std::thread::sleep(REFUSAL_LINGER);
                 return Err(WorkerError::Protocol(e));
             }
+            let ours = match bound {
+                Some(nonce) => header.run_nonce == nonce,
+                None if header.plan_kind() == Ok(PlanKind::Hello) => {
+                    bound = Some(header.run_nonce);
+                    true
+                }
+                None => false,
+            };
+            if !ours {
+                if !foreign_warned {
+                    eprintln!(
+                        "pgcem-worker[domain {} pid {}]: ignoring plans of another planner on run id {} \
+                         (two runs share this run id)",
+                        options.domain, who.pid, options.run
+                    );
+                    foreign_warned = true;
+                }
+                continue;
+            }
             match header.plan_kind() {
-                Ok(PlanKind::Hello) => endpoint.publish(&ResultHeader::ready(&who), &[], &[])?,
+                Ok(PlanKind::Hello) => endpoint.publish(&ResultHeader::ready(&who, header), &[], &[])?,
                 Ok(PlanKind::Shutdown) => return Ok(WorkerExit::Shutdown),
                 Ok(PlanKind::Batch) => newest = Some(sample),
                 Err(e) => {

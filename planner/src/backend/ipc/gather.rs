@@ -40,6 +40,10 @@ struct WorkerSlot {
 pub struct DistributedBackend<T: PlannerTransport> {
     transport: T,
     run_id: String,
+    /// This planner's random run nonce: sent with every plan, required on every result.
+    run_nonce: u64,
+    /// Results of another planner's workers dropped so far (a shared run id).
+    strays: u64,
     options: GatherOptions,
     workers: Vec<WorkerSlot>,
     next_batch_id: u64,
@@ -73,7 +77,10 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         }
         let start = Instant::now();
         let mut pids: Vec<Option<u32>> = vec![None; domains];
-        let hello = PlanHeader::control(PlanKind::Hello, run_id);
+        // Never 0: a worker's answers to no plan carry 0.
+        let run_nonce = rand::random::<u64>() | 1;
+        let hello = PlanHeader::control(PlanKind::Hello, run_id, run_nonce);
+        let (mut strays, mut new_strays) = (0u64, 0u64);
         while pids.iter().any(Option::is_none) {
             if start.elapsed() > ready_timeout {
                 let missing: Vec<usize> = (0..domains).filter(|&d| pids[d].is_none()).collect();
@@ -91,10 +98,18 @@ impl<T: PlannerTransport> DistributedBackend<T> {
                 transport
                     .wait_and_drain(left, &mut |h, _| {
                         if failure.is_none() {
-                            failure = accept_ready(h, &mut pids, options.policy_checksum).err();
+                            failure = accept_ready(
+                                h,
+                                &mut pids,
+                                options.policy_checksum,
+                                run_nonce,
+                                &mut new_strays,
+                            )
+                            .err();
                         }
                     })
                     .map_err(transport_error)?;
+                warn_strays(run_id, &mut strays, std::mem::take(&mut new_strays));
             }
             if let Some(e) = failure {
                 return Err(e);
@@ -106,6 +121,8 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         Ok(Self {
             transport,
             run_id: run_id.to_owned(),
+            run_nonce,
+            strays,
             options,
             workers,
             next_batch_id: 1,
@@ -139,7 +156,7 @@ impl<T: PlannerTransport> DistributedBackend<T> {
 
     /// Tells every worker to exit (best effort).
     pub fn shutdown(&mut self) {
-        let bye = PlanHeader::control(PlanKind::Shutdown, &self.run_id);
+        let bye = PlanHeader::control(PlanKind::Shutdown, &self.run_id, self.run_nonce);
         if let Err(e) = self.transport.publish(&bye, &[]) {
             tracing::warn!("could not send shutdown to the workers: {e}");
         }
@@ -185,6 +202,7 @@ impl<T: PlannerTransport> DistributedBackend<T> {
             domains: batch.domains,
             cost: batch.cost,
             policy_checksum: self.options.policy_checksum,
+            run_nonce: self.run_nonce,
         };
         let header =
             PlanHeader::batch(&self.run_id, &meta).map_err(|e| BackendError::Protocol(e.to_string()))?;
@@ -208,6 +226,9 @@ impl<T: PlannerTransport> DistributedBackend<T> {
             self.transport
                 .wait_and_drain(timeout, &mut |h, p| gathering.accept(h, p))
                 .map_err(transport_error)?;
+            if gathering.strays > 0 {
+                warn_strays(&self.run_id, &mut self.strays, std::mem::take(&mut gathering.strays));
+            }
             if let Some(e) = gathering.error.take() {
                 return Err(e);
             }
@@ -266,14 +287,31 @@ impl<T: PlannerTransport> DistributedBackend<T> {
     }
 }
 
-/// Records one `Ready` of the handshake.
+/// Counts results dropped for a foreign nonce; warns at the first one.
+fn warn_strays(run_id: &str, total: &mut u64, new: u64) {
+    if *total == 0 && new > 0 {
+        tracing::warn!(
+            "dropping messages of another run's workers on run id {run_id}: two runs share this run id"
+        );
+    }
+    *total += new;
+}
+
+/// Records one `Ready` of the handshake; answers to another planner's `Hello`
+/// (another run nonce) are counted in `strays` and dropped.
 fn accept_ready(
     h: &ResultHeader,
     pids: &mut [Option<u32>],
     policy_checksum: u64,
+    run_nonce: u64,
+    strays: &mut u64,
 ) -> Result<(), BackendError> {
     let peer = format!("worker of domain {} (pid {})", h.domain, h.worker_pid);
     check_version(h.version, "planner", &peer).map_err(|e| BackendError::Protocol(e.to_string()))?;
+    if h.run_nonce != run_nonce {
+        *strays += 1;
+        return Ok(());
+    }
     match h.result_kind() {
         Ok(ResultKind::Ready) => {
             let Some(slot) = pids.get_mut(h.domain as usize) else {
@@ -299,6 +337,9 @@ fn accept_ready(
 
 /// The state of one batch while its results come in.
 struct Gathering {
+    run_nonce: u64,
+    /// Messages dropped because they carry another planner's run nonce.
+    strays: u64,
     batch_id: u64,
     step: u64,
     iteration: u32,
@@ -315,6 +356,8 @@ struct Gathering {
 impl Gathering {
     fn new(header: &PlanHeader, workers: &[WorkerSlot]) -> Self {
         Self {
+            run_nonce: header.run_nonce,
+            strays: 0,
             batch_id: header.batch_id,
             step: header.step,
             iteration: header.iteration,
@@ -335,6 +378,10 @@ impl Gathering {
     fn try_accept(&mut self, h: &ResultHeader, payload: &[f64]) -> Result<(), BackendError> {
         let peer = format!("worker of domain {} (pid {})", h.domain, h.worker_pid);
         check_version(h.version, "planner", &peer).map_err(|e| BackendError::Protocol(e.to_string()))?;
+        if h.run_nonce != self.run_nonce {
+            self.strays += 1;
+            return Ok(());
+        }
         let current = h.batch_id == self.batch_id && h.step == self.step && h.iteration == self.iteration;
         match h.result_kind() {
             Ok(ResultKind::Ready) => Ok(()), // late answer to a handshake Hello
@@ -457,7 +504,7 @@ mod tests {
         Box::new(move |h: &PlanHeader| {
             (0..domains)
                 .map(|d| match h.plan_kind() {
-                    Ok(PlanKind::Hello) => (ResultHeader::ready(&who(d)), vec![]),
+                    Ok(PlanKind::Hello) => (ResultHeader::ready(&who(d), h), vec![]),
                     _ => {
                         let n = h.n_samples as usize;
                         let mut payload: Vec<f64> = (0..n).map(|i| f64::from(d) + i as f64).collect();
@@ -541,6 +588,31 @@ mod tests {
     }
 
     #[test]
+    fn messages_of_another_planner_on_the_same_run_id_are_dropped() {
+        let mut inner = honest(2);
+        // Every plan is answered first by the workers of another run (another nonce)
+        // with absurd values, Ready and Result alike.
+        let reply: Reply = Box::new(move |h: &PlanHeader| {
+            let foreign = PlanHeader { run_nonce: h.run_nonce ^ 0x55, ..*h };
+            let mut out: Vec<_> = inner(&foreign)
+                .into_iter()
+                .map(|(mut r, p)| {
+                    r.worker_pid += 1000;
+                    (r, p.iter().map(|_| -1.0).collect())
+                })
+                .collect();
+            out.extend(inner(h));
+            out
+        });
+        let mut backend = connect(reply, 2, options(OnWorkerLoss::Stop, 0)).unwrap();
+        assert_eq!(backend.worker_pids(), vec![100, 101], "only our own workers are ready");
+        let r = evaluate(&mut backend, 3).unwrap();
+        assert_eq!(r.domains[0].costs, vec![0.0, 1.0, 2.0]);
+        assert_eq!(r.domains[1].costs, vec![1.0, 2.0, 3.0]);
+        assert!(backend.strays >= 4, "{} strays counted", backend.strays);
+    }
+
+    #[test]
     fn a_dead_worker_is_lost_early_or_stops_the_run() {
         for policy in [OnWorkerLoss::Continue, OnWorkerLoss::Stop] {
             let mut inner = honest(2);
@@ -605,11 +677,11 @@ mod tests {
 
     #[test]
     fn the_handshake_checks_version_and_policy() {
-        let wrong_version: Reply = Box::new(|_h: &PlanHeader| {
+        let wrong_version: Reply = Box::new(|h: &PlanHeader| {
             vec![(
                 ResultHeader {
                     version: pgcem_protocol::PROTOCOL_VERSION + 1,
-                    ..ResultHeader::ready(&who(0))
+                    ..ResultHeader::ready(&who(0), h)
                 },
                 vec![],
             )]

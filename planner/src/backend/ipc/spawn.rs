@@ -36,6 +36,8 @@ impl Children {
                 .arg("--domain")
                 .arg(d.to_string())
                 .args(args)
+                // The worker stops itself when this process dies (see pgcem_protocol::lifecycle).
+                .env(pgcem_protocol::lifecycle::PARENT_PID_ENV, std::process::id().to_string())
                 .stdin(Stdio::null())
                 .spawn()
                 .map_err(|e| {
