@@ -16,15 +16,39 @@ use serde::{Deserialize, Serialize};
 use crate::risk::RiskAggregator;
 
 /// Why a configuration could not be used.
+/// Every message is one line and, for a file, names it.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("cannot read config file {path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
-    #[error("cannot parse config file {path}: {source}")]
-    Parse { path: PathBuf, source: toml::de::Error },
-    #[error("invalid config: {field} = {value}: {reason}")]
-    Invalid { field: &'static str, value: String, reason: String },
+    /// `reason` is TOML's message with its position, on one line.
+    #[error("cannot parse config file {path}: {reason}")]
+    Parse { path: PathBuf, reason: String },
+    #[error("invalid config{}: {field} = {value}: {reason}", in_file(path.as_deref()))]
+    Invalid { field: &'static str, value: String, reason: String, path: Option<PathBuf> },
 }
+
+fn in_file(path: Option<&Path>) -> String {
+    path.map(|p| format!(" file {}", p.display())).unwrap_or_default()
+}
+
+/// A TOML error on one line: `line L, column C: message`.
+fn toml_reason(text: &str, e: &toml::de::Error) -> String {
+    let message = e.message().split_whitespace().collect::<Vec<_>>().join(" ");
+    match e.span() {
+        Some(span) => {
+            let before = &text.as_bytes()[..span.start.min(text.len())];
+            let line = before.iter().filter(|&&b| b == b'\n').count() + 1;
+            let column = before.iter().rev().take_while(|&&b| b != b'\n').count() + 1;
+            format!("line {line}, column {column}: {message}")
+        }
+        None => message,
+    }
+}
+
+/// Most bytes the planner may allocate for the buffers of one plan step
+/// ([`PlannerConfig::plan_buffer_bytes`]); larger `n_samples` x horizon are refused.
+pub const PLAN_BUFFER_BUDGET_BYTES: u64 = 1 << 30;
 
 /// A name that is not one of an enum's CLI spellings.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
@@ -324,15 +348,20 @@ impl PlannerConfig {
         let text = std::fs::read_to_string(path)
             .map_err(|source| ConfigError::Io { path: path.to_owned(), source })?;
         Self::from_toml_str(&text).map_err(|e| match e {
-            ConfigError::Parse { source, .. } => ConfigError::Parse { path: path.to_owned(), source },
+            ConfigError::Parse { reason, .. } => ConfigError::Parse { path: path.to_owned(), reason },
+            ConfigError::Invalid { field, value, reason, .. } => {
+                ConfigError::Invalid { field, value, reason, path: Some(path.to_owned()) }
+            }
             other => other,
         })
     }
 
     /// Parses and validates TOML text (errors name the path `<string>`).
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
-        let cfg: Self = toml::from_str(text)
-            .map_err(|source| ConfigError::Parse { path: PathBuf::from("<string>"), source })?;
+        let cfg: Self = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: PathBuf::from("<string>"),
+            reason: toml_reason(text, &e),
+        })?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -446,7 +475,25 @@ impl PlannerConfig {
         scale_range("randomization.mass_range", r.mass_range)?;
         scale_range("randomization.friction_range", r.friction_range)?;
 
+        let bytes = self.plan_buffer_bytes();
+        check(
+            bytes <= PLAN_BUFFER_BUDGET_BYTES,
+            "planner.n_samples",
+            p.n_samples,
+            &format!(
+                "the buffers of one plan step would need {bytes} bytes (N x T x 7 f32 samples, \
+                 and per domain N costs and violations), above the budget of {PLAN_BUFFER_BUDGET_BYTES} bytes; \
+                 lower planner.n_samples or planner.horizon_s"
+            ),
+        )?;
+
         positive("episode.duration_s", self.episode.duration_s)?;
+        check(
+            self.episode.duration_s >= p.control_dt * (1.0 - 1e-9),
+            "episode.duration_s",
+            self.episode.duration_s,
+            &format!("must be at least one control step ({} s)", p.control_dt),
+        )?;
         check(
             self.runtime.worker_deadline_ms >= 1,
             "runtime.worker_deadline_ms",
@@ -454,6 +501,19 @@ impl PlannerConfig {
             "must be at least 1",
         )?;
         Ok(())
+    }
+
+    /// Bytes of the per-step buffers that grow with N, T and D: the N x T x 7 `f32`
+    /// samples (held by the controller and, once more, by the shared-memory pool or
+    /// a worker) and per domain the N costs and violations (`f64`), plus the
+    /// aggregated J, C and scores. Saturates instead of overflowing.
+    pub fn plan_buffer_bytes(&self) -> u64 {
+        let n = self.planner.n_samples as u64;
+        let t = ((self.planner.horizon_s / self.planner.control_dt).round().max(1.0)) as u64;
+        let d = self.randomization.domains.max(1) as u64;
+        let samples = n.saturating_mul(t).saturating_mul(pgcem_protocol::ACTION_DIM as u64 * 4);
+        let per_sample = n.saturating_mul(8 * (2 * d + 3));
+        samples.saturating_mul(2).saturating_add(per_sample)
     }
 
     /// T: control steps per rollout.
@@ -504,7 +564,7 @@ fn check(ok: bool, field: &'static str, value: impl fmt::Display, reason: &str) 
     if ok {
         Ok(())
     } else {
-        Err(ConfigError::Invalid { field, value: value.to_string(), reason: reason.to_owned() })
+        Err(ConfigError::Invalid { field, value: value.to_string(), reason: reason.to_owned(), path: None })
     }
 }
 
@@ -623,8 +683,10 @@ mod tests {
             ("nonsense", "x = 1", "nonsense"),
         ] {
             match with(section, line) {
-                Err(ConfigError::Parse { source, .. }) => {
-                    assert!(source.to_string().contains(needle), "{line}: {source}")
+                Err(ConfigError::Parse { reason, .. }) => {
+                    assert!(reason.contains(needle), "{line}: {reason}");
+                    assert!(!reason.contains('\n'), "one line: {reason}");
+                    assert!(reason.starts_with("line 2, column 1: "), "{reason}");
                 }
                 other => panic!("{line}: expected a parse error, got {other:?}"),
             }
@@ -691,8 +753,22 @@ mod tests {
     }
 
     #[test]
+    fn sizes_beyond_the_buffer_budget_are_refused_with_the_bytes_needed() {
+        let e = with("planner", "n_samples = 10000000").unwrap_err();
+        assert!(matches!(e, ConfigError::Invalid { field: "planner.n_samples", .. }), "{e}");
+        // 1e7 x 25 x 7 x 4 bytes of samples, twice, plus 8 (2 + 3) bytes per sample
+        assert!(e.to_string().contains("14400000000 bytes"), "{e}");
+        assert_eq!(PlannerConfig::default().plan_buffer_bytes(), 2 * 96 * 25 * 7 * 4 + 96 * 8 * 5);
+        assert!(with("planner", "n_samples = 100000").is_ok(), "a large but affordable N is fine");
+        let huge = format!("n_samples = {}", u64::MAX);
+        assert!(with("planner", &huge).is_err(), "no overflow");
+    }
+
+    #[test]
     fn bad_episode_and_runtime_fields_are_named() {
         assert_eq!(invalid_field(with("episode", "duration_s = 0.0")), "episode.duration_s");
+        assert_eq!(invalid_field(with("episode", "duration_s = 0.001")), "episode.duration_s");
+        assert!(with("episode", "duration_s = 0.02").is_ok(), "one control step");
         assert_eq!(invalid_field(with("runtime", "worker_deadline_ms = 0")), "runtime.worker_deadline_ms");
     }
 
@@ -702,5 +778,13 @@ mod tests {
         assert_eq!(e, "invalid config: planner.n_elites = 9: must be in 1..=8 (planner.n_samples)");
         let missing = PlannerConfig::load("/nonexistent/pgcem.toml").unwrap_err().to_string();
         assert!(missing.contains("/nonexistent/pgcem.toml"), "{missing}");
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("bad.toml");
+        std::fs::write(&file, "[planner]\nn_samples = 0\n").unwrap();
+        let e = PlannerConfig::load(&file).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            format!("invalid config file {}: planner.n_samples = 0: must be at least 1", file.display())
+        );
     }
 }
