@@ -25,6 +25,9 @@ pub enum MjError {
     MissingFile { path: PathBuf },
     #[error("MuJoCo could not load {path}: {message}")]
     Load { path: PathBuf, message: String },
+    /// A user object file that cannot be an MJCF file (`problem`: "is empty", ...).
+    #[error("object file {path} {problem}")]
+    BadObjectFile { path: PathBuf, problem: String },
     #[error("model has no {kind} named '{name}'")]
     MissingName { kind: &'static str, name: String },
     #[error("{0}")]

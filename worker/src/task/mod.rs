@@ -158,9 +158,7 @@ impl PushModel {
 /// only relative to the main file, so the base scene and a copy of the object are
 /// placed in a private temporary folder and loaded from there.
 fn load_user_object(path: &Path) -> Result<Model, MjError> {
-    if !path.is_file() {
-        return Err(MjError::MissingFile { path: path.to_path_buf() });
-    }
+    check_object_file(path)?;
     let dir = tempdir_for_scene()?;
     let base = crate::assets::assets_dir().join("push_base.xml");
     let copy = |from: &Path, to: &str| {
@@ -178,9 +176,42 @@ fn load_user_object(path: &Path) -> Result<Model, MjError> {
     let loaded = Model::from_xml(&scene);
     let _ = std::fs::remove_dir_all(&dir);
     loaded.map_err(|e| match e {
-        MjError::Load { message, .. } => MjError::Load { path: path.to_path_buf(), message },
+        MjError::Load { message, .. } => user_object_error(path, &message),
         other => other,
     })
+}
+
+/// Refuses what cannot be an MJCF file before MuJoCo sees it: a missing path, a
+/// folder, an empty file.
+fn check_object_file(path: &Path) -> Result<(), MjError> {
+    let bad = |problem: &str| MjError::BadObjectFile { path: path.to_path_buf(), problem: problem.into() };
+    let meta = std::fs::metadata(path).map_err(|_| MjError::MissingFile { path: path.to_path_buf() })?;
+    if meta.is_dir() {
+        return Err(bad("is a directory, not an MJCF file (or use prism, cube, tblock)"));
+    }
+    let text = std::fs::read(path).map_err(|e| bad(&format!("cannot be read: {e}")))?;
+    if text.iter().all(u8::is_ascii_whitespace) {
+        return Err(bad("is empty"));
+    }
+    Ok(())
+}
+
+/// MuJoCo's error for a user object loaded through the internal scene, on one
+/// line and about the user's file: a parse error of the included file becomes
+/// "is not valid XML (...)"; other messages are joined into one line.
+fn user_object_error(path: &Path, message: &str) -> MjError {
+    let field = |key: &str| message.split_whitespace().find_map(|w| w.strip_prefix(key)).map(str::to_owned);
+    if message.contains("Include error") {
+        let what = field("Error=").unwrap_or_else(|| "parse error".into());
+        let line = message.split("Line number=").nth(1).and_then(|s| s.split_whitespace().next());
+        let at = line.map(|l| format!(" at line {l}")).unwrap_or_default();
+        return MjError::BadObjectFile {
+            path: path.to_path_buf(),
+            problem: format!("is not valid XML (MuJoCo: {what}{at})"),
+        };
+    }
+    let one_line = message.lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join("; ");
+    MjError::Load { path: path.to_path_buf(), message: one_line }
 }
 
 fn tempdir_for_scene() -> Result<PathBuf, MjError> {
