@@ -46,6 +46,8 @@ pub enum Command {
     BenchIpc(BenchIpcArgs),
     /// Plan-step latency and rollout throughput against D (and N): CSV + PNG.
     Scaling(ScalingArgs),
+    /// Re-plan one logged step from DIR/plan.mcap and check the action bit for bit.
+    Replay(crate::replay::ReplayArgs),
 }
 
 #[derive(Args, Debug)]

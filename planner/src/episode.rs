@@ -2,7 +2,7 @@
 //! plant, plan with the chosen controller on a rollout backend, apply u0, step
 //! the plant; record the paper's metrics, log every plan step to MCAP.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
@@ -21,10 +21,11 @@ use pgcem_worker::task::sampling::{sample_episode, EpisodeInit, TargetSampling};
 use pgcem_worker::task::sim::PushSim;
 use pgcem_worker::task::{PushModel, CONTROL_DT};
 
+use crate::atomic_write::write_atomic;
 use crate::backend::RolloutBackend;
 use crate::config::PlannerConfig;
 use crate::controller::{build_controller, PlanContext};
-use crate::mcap_log::{McapLogger, StepRecord};
+use crate::mcap_log::{McapLogger, ReplayRecord, SetupRecord, StepRecord};
 use crate::summary::EpisodeSummary;
 
 /// Plant perturbations of Table V (the planner keeps its own model).
@@ -144,8 +145,13 @@ pub fn run_episode(
     let mut logger = match &setup.out_dir {
         Some(dir) => {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            remove_stale_outputs(dir)?;
             let opts = crate::mcap_log::LogOptions { log_samples: setup.log_samples, ..Default::default() };
-            Some(McapLogger::create_with(dir.join("plan.mcap"), opts).context("creating plan.mcap")?)
+            let mut log =
+                McapLogger::create_with(dir.join("plan.mcap"), opts).context("creating plan.mcap")?;
+            log.log_setup(&setup_record(setup, nominal, prior.as_deref(), backend))
+                .context("writing plan.mcap")?;
+            Some(log)
         }
         None => None,
     };
@@ -156,7 +162,9 @@ pub fn run_episode(
     let (mut total_cost, mut violations, mut first_success) = (0.0, 0u64, None);
     let (mut plan_ms, mut overhead_s, mut plan_s_sum) = (Vec::new(), 0.0, 0.0);
     let (mut pos_trace, mut ori_trace) = (Vec::new(), Vec::new());
-    let mut lost: Vec<usize> = Vec::new();
+    let domain_count = cfg.randomization.domains;
+    let mut missing = MissingDomains::new(domain_count);
+    let domain_seed = cfg.randomization.seed.unwrap_or(setup.seed);
     let mut obs = [0f32; OBS_DIM];
     let (mut mean, mut inv_var) = ([0f32; ACTION_DIM], [0f32; ACTION_DIM]);
     for step in 0..steps {
@@ -174,6 +182,7 @@ pub fn run_episode(
             pr.eval_batch(&obs, 1, &mut mean, &mut inv_var);
             mean
         });
+        let warm_start = controller.warm_start();
         let t0 = Instant::now();
         let out = controller
             .plan(&PlanContext { step, x0: &x0, prior_action }, backend)
@@ -190,12 +199,7 @@ pub fn run_episode(
         };
         let step_overhead = (st.backend_s - busy).max(0.0);
         overhead_s += step_overhead;
-        for &d in &st.lost_domains {
-            if !lost.contains(&d) {
-                tracing::warn!("domain {d} lost at plan step {step}; continuing with the remaining domains");
-                lost.push(d);
-            }
-        }
+        missing.record(step, &st.lost_domains);
         let action: [f64; ACTION_DIM] = std::array::from_fn(|k| out.action[k] as f64);
         if !plant.step(&action) {
             bail!("the plant simulation diverged at t = {:.2} s", plant.time());
@@ -208,6 +212,17 @@ pub fn run_episode(
             first_success = Some(plant.time());
         }
         if let Some(log) = logger.as_mut() {
+            let replay = ReplayRecord {
+                step,
+                x0: x0.clone(),
+                prior_action: prior_action.map(|m| m.map(f64::from)),
+                warm_start,
+                sample_seed: setup.seed,
+                domain_seed,
+                missing_domains: st.lost_domains.clone(),
+                action: out.action.map(f64::from),
+            };
+            log.log_replay(plant.time(), &replay).context("writing plan.mcap")?;
             let rec = StepRecord {
                 t_s: plant.time(),
                 step,
@@ -238,6 +253,7 @@ pub fn run_episode(
                 pos_err_m: position_error(&p),
                 ori_err_deg: orientation_error(&p.obj_quat, &p.target_quat).to_degrees(),
                 violation: viol,
+                missing_domains: st.lost_domains.clone(),
             };
             log.log_step(&rec).context("writing plan.mcap")?;
         }
@@ -264,7 +280,8 @@ pub fn run_episode(
         plan_ms_p99: percentile(&sorted, 0.99),
         ipc_overhead_pct: if plan_s_sum > 0.0 { 100.0 * overhead_s / plan_s_sum } else { 0.0 },
         duration_s: plant.time(),
-        lost_domains: lost,
+        lost_domains: missing.lost(),
+        missed_steps: missing.missed.clone(),
         pos_err_trace: pos_trace,
         ori_err_trace: ori_trace,
         trace_dt_s: TRACE_DT,
@@ -278,8 +295,94 @@ pub fn run_episode(
     }
     if let Some(dir) = &setup.out_dir {
         let path = dir.join("summary.json");
-        std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
+        write_atomic(&path, (serde_json::to_string_pretty(&summary)? + "\n").as_bytes())
             .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(summary)
+}
+
+/// The outputs of an earlier run into the same folder: removed when a run starts,
+/// so an interrupted rerun never leaves an old `summary.json` next to its own log
+/// (`plan.mcap` is truncated when it is created).
+pub const OUTPUT_FILES: [&str; 2] = ["summary.json", "plan.mcap"];
+
+fn remove_stale_outputs(dir: &Path) -> Result<()> {
+    for name in OUTPUT_FILES {
+        let path = dir.join(name);
+        match std::fs::remove_file(&path) {
+            Ok(()) => tracing::info!("removed {} of an earlier run", path.display()),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(e).with_context(|| format!("removing the old {}", path.display())),
+        }
+    }
+    Ok(())
+}
+
+/// What replay needs once, for `/episode/setup`.
+fn setup_record(
+    setup: &EpisodeSetup,
+    nominal: &PushModel,
+    prior: Option<&dyn Prior>,
+    backend: &dyn RolloutBackend,
+) -> SetupRecord {
+    let config_toml = setup.config.to_toml_string();
+    SetupRecord {
+        engine: crate::replay::engine_version(),
+        config_checksum: crate::replay::checksum_hex(config_toml.as_bytes()),
+        config_toml,
+        seed: setup.seed,
+        object: setup.object.label(),
+        condition: setup.condition.as_str().into(),
+        backend: backend.name().into(),
+        domains: setup.config.randomization.domains,
+        state_len: nominal.state_len(),
+        policy_checksum: prior.map(|p| format!("{:016x}", p.checksum())),
+    }
+}
+
+/// Per domain: the plan steps it missed, and since when it is missing. A domain
+/// that answers again is back (its missed steps stay counted); one still missing
+/// at the end is lost.
+struct MissingDomains {
+    missed: Vec<u64>,
+    since: Vec<Option<u64>>,
+}
+
+impl MissingDomains {
+    fn new(domains: usize) -> Self {
+        Self { missed: vec![0; domains], since: vec![None; domains] }
+    }
+
+    /// Step `step` had no result from the domains in `missing`.
+    fn record(&mut self, step: u64, missing: &[usize]) {
+        for d in 0..self.missed.len() {
+            if missing.contains(&d) {
+                self.missed[d] += 1;
+                if self.since[d].is_none() {
+                    tracing::warn!(
+                        "domain {d} gave no result at plan step {step}; planning with the other domains until it answers again"
+                    );
+                    self.since[d] = Some(step);
+                }
+            } else if let Some(since) = self.since[d].take() {
+                tracing::info!(
+                    "domain {d} is back at plan step {step} after missing {} plan steps",
+                    step - since
+                );
+            }
+        }
+    }
+
+    /// Domains still missing at the end, with a warning each.
+    fn lost(&self) -> Vec<usize> {
+        let lost: Vec<usize> = (0..self.since.len()).filter(|&d| self.since[d].is_some()).collect();
+        for &d in &lost {
+            tracing::warn!(
+                "domain {d} lost: no result since plan step {} ({} plan steps missed)",
+                self.since[d].unwrap_or(0),
+                self.missed[d]
+            );
+        }
+        lost
+    }
 }

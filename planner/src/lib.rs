@@ -5,6 +5,7 @@
 //! The algorithm modules (`controller`, `scoring`, `risk`, `randomization`,
 //! `config`) see physics only through [`backend::RolloutBackend`].
 
+pub mod atomic_write;
 pub mod backend;
 pub mod cli;
 pub mod config;
@@ -13,6 +14,7 @@ pub mod episode;
 pub mod eval;
 pub mod mcap_log;
 pub mod randomization;
+pub mod replay;
 pub mod risk;
 pub mod scaling;
 pub mod scoring;

@@ -8,6 +8,10 @@ use pgcem_planner::cli::{self, Cli, Command};
 fn main() -> ExitCode {
     tracing_subscriber::fmt().with_writer(std::io::stderr).with_target(false).init();
     let cli = Cli::parse();
+    if let Err(e) = pgcem_protocol::lifecycle::die_with_parent() {
+        eprintln!("error: {e}");
+        return ExitCode::FAILURE;
+    }
     let result = match &cli.command {
         Command::Episode(a) => cli::cmd_episode(a),
         Command::BenchRollout(a) => cli::cmd_bench_rollout(a),
@@ -18,6 +22,7 @@ fn main() -> ExitCode {
         Command::Report(a) => cli::cmd_report(a),
         Command::BenchIpc(a) => cli::cmd_bench_ipc(a),
         Command::Scaling(a) => cli::cmd_scaling(a),
+        Command::Replay(a) => pgcem_planner::replay::cmd_replay(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -12,6 +12,8 @@
 //! | `/scene/poses` | `foxglove.FrameTransforms` (frames `object`, `target`, `gripper` in `world`) | [`McapLogger::log_step`] |
 //! | `/episode/summary` | `pgcem.EpisodeSummary` | [`McapLogger::log_summary`], once at the end |
 //! | `/plan/samples` | `pgcem.SamplesRecord` | [`McapLogger::log_samples`], only with `--log-samples` |
+//! | `/episode/setup` | `pgcem.SetupRecord` | [`McapLogger::log_setup`], once at the start: what replay needs once |
+//! | `/plan/replay` | `pgcem.ReplayRecord` | [`McapLogger::log_replay`], every control step: what replay needs per step |
 //!
 //! Crash safety: [`McapLogger::log_step`] flushes after every step (the mcap
 //! writer closes its chunk and the file buffer is written out), so a file cut
@@ -19,14 +21,22 @@
 //! without its summary section. [`McapLogger::finish`] writes the summary and
 //! footer; `Drop` calls it too, ignoring errors.
 //!
+//! Write failures (a full disk, a file-size limit): the first failed write stops
+//! the writer for good (later writes, also those of `finish` and `Drop`, are
+//! refused before they reach the file) and the file is cut back to the end of the
+//! last flushed step. What is left is a valid MCAP stream without a summary
+//! section: every step before the failure reads back.
+//!
 //! JSON cannot hold non-finite numbers: serde_json writes NaN and +-inf as
 //! `null`. The cost fields of [`StepRecord`] are declared `number | null` in the
 //! schema and read back as NaN.
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::BufWriter;
+use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 use mcap::records::MessageHeader;
 use mcap::sans_io::LinearReaderOptions;
@@ -45,6 +55,10 @@ pub const TOPIC_POSES: &str = "/scene/poses";
 pub const TOPIC_SUMMARY: &str = "/episode/summary";
 /// Raw sample batches (only with `--log-samples`).
 pub const TOPIC_SAMPLES: &str = "/plan/samples";
+/// The [`SetupRecord`], written once at the start of the episode.
+pub const TOPIC_SETUP: &str = "/episode/setup";
+/// One [`ReplayRecord`] per control step.
+pub const TOPIC_REPLAY: &str = "/plan/replay";
 
 /// Frame the scene poses are expressed in.
 pub const WORLD_FRAME: &str = "world";
@@ -135,6 +149,51 @@ pub struct StepRecord {
     pub ori_err_deg: f64,
     /// c(x_t) > 0 at this step (Eq. (20)).
     pub violation: bool,
+    /// Domains without a result in some iteration of this step (a late or lost worker).
+    #[serde(default)]
+    pub missing_domains: Vec<usize>,
+}
+
+/// What replaying any step of the episode needs once (`/episode/setup`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SetupRecord {
+    /// [`crate::replay::engine_version`] of the binary that wrote the log.
+    pub engine: String,
+    /// The effective planner configuration (file plus command-line overrides), TOML.
+    pub config_toml: String,
+    /// [`crate::replay::checksum_hex`] of `config_toml`.
+    pub config_checksum: String,
+    /// Episode seed: keys the sample and domain RNG streams.
+    pub seed: u64,
+    /// The object (`prism`, `cube`, `tblock` or the path of the user's file).
+    pub object: String,
+    pub condition: String,
+    pub backend: String,
+    pub domains: usize,
+    /// Length of x0.
+    pub state_len: usize,
+    /// `Prior::checksum` of the policy, hex; `None` without one.
+    pub policy_checksum: Option<String>,
+}
+
+/// What replaying one plan step needs besides the setup (`/plan/replay`).
+/// Floats are `f64` so JSON carries them bit for bit.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReplayRecord {
+    pub step: u64,
+    /// The full simulation state x0 the step planned from.
+    pub x0: Vec<f64>,
+    /// mu_pi(x0) as the controller got it (`f32` widened); `None` without a prior.
+    pub prior_action: Option<[f64; ACTION_DIM]>,
+    /// The distribution before the step; `None` for the `policy` controller.
+    pub warm_start: Option<crate::controller::WarmStart>,
+    /// Seeds of the sample and domain streams (each keyed by seed, step, iteration, stream).
+    pub sample_seed: u64,
+    pub domain_seed: u64,
+    /// Domains without a result in some iteration of this step.
+    pub missing_domains: Vec<usize>,
+    /// The applied action (`f32` widened).
+    pub action: [f64; ACTION_DIM],
 }
 
 /// One raw sample batch (`/plan/samples`), borrowed from the controller.
@@ -168,12 +227,52 @@ struct Channels {
     step: u16,
     poses: u16,
     summary: u16,
+    setup: u16,
+    replay: u16,
     samples: Option<u16>,
+}
+
+/// The log file as the mcap writer sees it: once a write fails (or `stopped` is
+/// raised), every later write and seek is refused before it reaches the file, so
+/// nothing is appended after a half-written record.
+struct FailStopFile {
+    file: File,
+    stopped: Arc<AtomicBool>,
+}
+
+impl FailStopFile {
+    fn guard<T>(&mut self, op: impl FnOnce(&mut File) -> std::io::Result<T>) -> std::io::Result<T> {
+        if self.stopped.load(Ordering::Relaxed) {
+            return Err(std::io::Error::other("the log stopped at an earlier write error"));
+        }
+        op(&mut self.file).inspect_err(|_| self.stopped.store(true, Ordering::Relaxed))
+    }
+}
+
+impl Write for FailStopFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.guard(|f| f.write(buf))
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.guard(|f| f.flush())
+    }
+}
+
+impl Seek for FailStopFile {
+    fn seek(&mut self, pos: SeekFrom) -> std::io::Result<u64> {
+        self.guard(|f| f.seek(pos))
+    }
 }
 
 /// Writes one episode's MCAP file.
 pub struct McapLogger {
-    writer: Option<Writer<BufWriter<File>>>,
+    writer: Option<Writer<BufWriter<FailStopFile>>>,
+    /// Raised at the first failed write: the writer refuses everything after it.
+    stopped: Arc<AtomicBool>,
+    /// A second handle on the file, to cut it back to `good_len` after a failure.
+    cut_back: File,
+    /// File length after the last successful flush: everything before it is complete.
+    good_len: u64,
     path: PathBuf,
     channels: Channels,
     sequence: u32,
@@ -191,8 +290,11 @@ impl McapLogger {
     /// Creates `path` (truncating it) with the given options.
     pub fn create_with(path: impl AsRef<Path>, options: LogOptions) -> Result<Self, McapLogError> {
         let path = path.as_ref().to_path_buf();
-        let file =
-            File::create(&path).map_err(|source| McapLogError::Create { path: path.clone(), source })?;
+        let create_err = |source| McapLogError::Create { path: path.clone(), source };
+        let file = File::create(&path).map_err(create_err)?;
+        let cut_back = file.try_clone().map_err(create_err)?;
+        let stopped = Arc::new(AtomicBool::new(false));
+        let file = FailStopFile { file, stopped: stopped.clone() };
         let write_err = |source| McapLogError::Write { path: path.clone(), source };
         let mut writer = WriteOptions::new()
             .compression(Some(Compression::Zstd))
@@ -202,16 +304,21 @@ impl McapLogger {
             .create(BufWriter::new(file))
             .map_err(write_err)?;
         let no_metadata = BTreeMap::new();
-        let add = |writer: &mut Writer<BufWriter<File>>, schema_name: &str, schema: Value, topic: &str| {
-            let schema_bytes = serde_json::to_vec(&schema).expect("a JSON value always serializes");
-            let schema_id = writer.add_schema(schema_name, "jsonschema", &schema_bytes)?;
-            writer.add_channel(schema_id, topic, "json", &no_metadata)
-        };
+        let add =
+            |writer: &mut Writer<BufWriter<FailStopFile>>, schema_name: &str, schema: Value, topic: &str| {
+                let schema_bytes = serde_json::to_vec(&schema).expect("a JSON value always serializes");
+                let schema_id = writer.add_schema(schema_name, "jsonschema", &schema_bytes)?;
+                writer.add_channel(schema_id, topic, "json", &no_metadata)
+            };
         let step =
             add(&mut writer, "pgcem.StepRecord", step_record_schema(), TOPIC_STEP).map_err(write_err)?;
         let poses = add(&mut writer, "foxglove.FrameTransforms", frame_transforms_schema(), TOPIC_POSES)
             .map_err(write_err)?;
         let summary = add(&mut writer, "pgcem.EpisodeSummary", episode_summary_schema(), TOPIC_SUMMARY)
+            .map_err(write_err)?;
+        let setup =
+            add(&mut writer, "pgcem.SetupRecord", setup_record_schema(), TOPIC_SETUP).map_err(write_err)?;
+        let replay = add(&mut writer, "pgcem.ReplayRecord", replay_record_schema(), TOPIC_REPLAY)
             .map_err(write_err)?;
         let samples = if options.log_samples {
             Some(
@@ -222,10 +329,14 @@ impl McapLogger {
             None
         };
         writer.flush().map_err(write_err)?;
+        let good_len = cut_back.metadata().map_err(create_err)?.len();
         Ok(Self {
             writer: Some(writer),
+            stopped,
+            cut_back,
+            good_len,
             path,
-            channels: Channels { step, poses, summary, samples },
+            channels: Channels { step, poses, summary, setup, replay, samples },
             sequence: 0,
             last_log_time: 0,
             buf: Vec::with_capacity(4096),
@@ -266,23 +377,56 @@ impl McapLogger {
         self.flush()
     }
 
+    /// Writes the episode's [`SetupRecord`] (at t = 0) and flushes.
+    pub fn log_setup(&mut self, setup: &SetupRecord) -> Result<(), McapLogError> {
+        self.write_json(self.channels.setup, TOPIC_SETUP, 0, setup)?;
+        self.flush()
+    }
+
+    /// Writes one step's [`ReplayRecord`]; the next [`McapLogger::log_step`] flushes it.
+    pub fn log_replay(&mut self, t_s: f64, record: &ReplayRecord) -> Result<(), McapLogError> {
+        self.write_json(self.channels.replay, TOPIC_REPLAY, sim_time_ns(t_s), record)
+    }
+
     /// Closes the current chunk and writes everything to the file.
     pub fn flush(&mut self) -> Result<(), McapLogError> {
-        let path = &self.path;
-        let writer = self.writer.as_mut().ok_or_else(|| McapLogError::Finished { path: path.clone() })?;
-        writer.flush().map_err(|source| McapLogError::Write { path: path.clone(), source })
+        let writer =
+            self.writer.as_mut().ok_or_else(|| McapLogError::Finished { path: self.path.clone() })?;
+        if let Err(source) = writer.flush() {
+            return Err(self.stop(McapLogError::Write { path: self.path.clone(), source }));
+        }
+        match self.cut_back.metadata() {
+            Ok(m) => self.good_len = m.len(),
+            Err(source) => return Err(self.stop(McapLogError::Close { path: self.path.clone(), source })),
+        }
+        Ok(())
     }
 
     /// Writes the summary section and footer and closes the file. Calling it
-    /// again is a no-op.
+    /// again (or after a write failure) is a no-op.
     pub fn finish(&mut self) -> Result<(), McapLogError> {
         let Some(mut writer) = self.writer.take() else { return Ok(()) };
-        writer.finish().map_err(|source| McapLogError::Write { path: self.path.clone(), source })?;
+        if let Err(source) = writer.finish() {
+            self.writer = Some(writer);
+            return Err(self.stop(McapLogError::Write { path: self.path.clone(), source }));
+        }
         let file = writer
             .into_inner()
             .into_inner()
             .map_err(|e| McapLogError::Close { path: self.path.clone(), source: e.into_error() })?;
-        file.sync_all().map_err(|source| McapLogError::Close { path: self.path.clone(), source })
+        file.file.sync_all().map_err(|source| McapLogError::Close { path: self.path.clone(), source })
+    }
+
+    /// After a failed write: refuses every later write (the writer's own final
+    /// ones included), drops the writer and cuts the file back to its last flushed
+    /// step. Returns `error` for the caller to pass on.
+    fn stop(&mut self, error: McapLogError) -> McapLogError {
+        self.stopped.store(true, Ordering::Relaxed);
+        drop(self.writer.take());
+        if let Err(e) = self.cut_back.set_len(self.good_len) {
+            tracing::warn!("cannot cut {} back to its last complete step: {e}", self.path.display());
+        }
+        error
     }
 
     fn write_json<T: Serialize + ?Sized>(
@@ -292,15 +436,15 @@ impl McapLogger {
         log_time: u64,
         message: &T,
     ) -> Result<(), McapLogError> {
-        let writer =
-            self.writer.as_mut().ok_or_else(|| McapLogError::Finished { path: self.path.clone() })?;
         self.buf.clear();
         serde_json::to_writer(&mut self.buf, message)
             .map_err(|source| McapLogError::Encode { topic, source })?;
         let header = MessageHeader { channel_id, sequence: self.sequence, log_time, publish_time: log_time };
-        writer
-            .write_to_known_channel(&header, &self.buf)
-            .map_err(|source| McapLogError::Write { path: self.path.clone(), source })?;
+        let writer =
+            self.writer.as_mut().ok_or_else(|| McapLogError::Finished { path: self.path.clone() })?;
+        if let Err(source) = writer.write_to_known_channel(&header, &self.buf) {
+            return Err(self.stop(McapLogError::Write { path: self.path.clone(), source }));
+        }
         self.sequence = self.sequence.wrapping_add(1);
         self.last_log_time = self.last_log_time.max(log_time);
         Ok(())
@@ -325,23 +469,44 @@ pub struct LoggedMessage {
 
 /// Reads every message of `topic` (all topics if `None`) in file order with a
 /// streaming reader that needs neither the summary section nor the end magic,
-/// so it also recovers the flushed part of a file cut short by a crash. A
-/// half-written record at the end is dropped silently.
+/// so it also recovers the flushed part of a file cut short by a crash or a full
+/// disk: reading stops at the first record that cannot be read (a cut or
+/// half-written one) and returns every message before it. Use [`read_log`] to
+/// learn whether and where the file was cut.
 pub fn read_topic(path: impl AsRef<Path>, topic: Option<&str>) -> Result<Vec<LoggedMessage>, McapLogError> {
+    read_log(path, topic).map(|log| log.messages)
+}
+
+/// What [`read_log`] found.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LogRead {
+    pub messages: Vec<LoggedMessage>,
+    /// Why reading stopped before the end of the file (`None`: the file is whole).
+    pub cut: Option<String>,
+}
+
+/// [`read_topic`], also saying whether the file ends in a cut or broken record.
+pub fn read_log(path: impl AsRef<Path>, topic: Option<&str>) -> Result<LogRead, McapLogError> {
     let path = path.as_ref();
     let read_err = |reason: String| McapLogError::Read { path: path.to_path_buf(), reason };
-    let file = File::open(path).map_err(|e| read_err(e.to_string()))?;
+    let bytes = std::fs::read(path).map_err(|e| read_err(e.to_string()))?;
+    // Only whole records reach the mcap reader: a record with a cut body or a
+    // placeholder length (a writer that died inside a chunk) would make it fail or panic.
+    let whole = whole_records_len(&bytes);
     let reader = mcap::io::MessageReader::new_with_options(
-        std::io::BufReader::new(file),
+        std::io::Cursor::new(&bytes[..whole]),
         LinearReaderOptions::default().with_skip_end_magic(true),
     );
     let mut out = Vec::new();
+    let mut cut = None;
     for message in reader {
         let message = match message {
             Ok(m) => m,
-            // A truncated tail: everything before it is intact.
-            Err(mcap::McapError::UnexpectedEof) | Err(mcap::McapError::UnexpectedEoc) => break,
-            Err(e) => return Err(read_err(e.to_string())),
+            // A cut or half-written tail: everything before it is intact.
+            Err(e) => {
+                cut = Some(e.to_string());
+                break;
+            }
         };
         if topic.is_some_and(|t| t != message.channel.topic) {
             continue;
@@ -350,7 +515,31 @@ pub fn read_topic(path: impl AsRef<Path>, topic: Option<&str>) -> Result<Vec<Log
             .map_err(|e| read_err(format!("message on {} is not JSON: {e}", message.channel.topic)))?;
         out.push(LoggedMessage { topic: message.channel.topic.clone(), log_time_ns: message.log_time, json });
     }
-    Ok(out)
+    if cut.is_none() && whole < bytes.len() {
+        cut = Some(format!("incomplete record at byte {whole} of {}", bytes.len()));
+    }
+    Ok(LogRead { messages: out, cut })
+}
+
+/// Length of the longest prefix of an MCAP file made of the magic and whole
+/// top-level records (opcode, u64 length, body); the end magic counts as whole.
+fn whole_records_len(bytes: &[u8]) -> usize {
+    const MAGIC: usize = 8;
+    if bytes.len() < MAGIC {
+        return 0;
+    }
+    let mut at = MAGIC;
+    while bytes.len() - at >= 9 {
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().expect("8 bytes"));
+        match usize::try_from(len).ok().and_then(|l| (at + 9).checked_add(l)) {
+            Some(end) if end <= bytes.len() => at = end,
+            _ => break,
+        }
+    }
+    if bytes.len() - at == MAGIC && bytes[at..] == bytes[..MAGIC] {
+        at = bytes.len();
+    }
+    at
 }
 
 /// Simulated seconds to MCAP nanoseconds (negative or NaN times map to 0).
@@ -467,6 +656,7 @@ pub fn step_record_schema() -> Value {
             "domain_compute_ms": array_of(number(), None), "domain_worker_pid": array_of(integer(), None),
             "ipc_ms": number(), "plan_ms": number(),
             "pos_err_m": number(), "ori_err_deg": number(), "violation": {"type": "boolean"},
+            "missing_domains": array_of(integer(), None),
         }),
     )
 }
@@ -509,9 +699,41 @@ pub fn episode_summary_schema() -> Value {
             "time_to_success_s": number_or_null(), "violation_pct": number(), "plan_steps": integer(),
             "plan_ms_median": number(), "plan_ms_p99": number(), "ipc_overhead_pct": number(),
             "duration_s": number(), "lost_domains": array_of(integer(), None),
+            "missed_steps": array_of(integer(), None),
             "pos_err_trace": array_of(number(), None), "ori_err_trace": array_of(number(), None),
             "trace_dt_s": number(), "initial_pose": array_of(number(), Some(3)),
             "target_pose": array_of(number(), Some(3)), "wall_s": number(),
+        }),
+    )
+}
+
+/// JSON schema of [`SetupRecord`].
+pub fn setup_record_schema() -> Value {
+    let string = || json!({"type": "string"});
+    object(
+        "pgcem.SetupRecord",
+        json!({
+            "engine": string(), "config_toml": string(), "config_checksum": string(), "seed": integer(),
+            "object": string(), "condition": string(), "backend": string(), "domains": integer(),
+            "state_len": integer(), "policy_checksum": {"type": ["string", "null"]},
+        }),
+    )
+}
+
+/// JSON schema of [`ReplayRecord`].
+pub fn replay_record_schema() -> Value {
+    let numbers = || array_of(number(), None);
+    let warm_start = json!({
+        "type": ["object", "null"],
+        "properties": {"mean": numbers(), "std": numbers(), "last_step": {"type": ["integer", "null"]}},
+    });
+    object(
+        "pgcem.ReplayRecord",
+        json!({
+            "step": integer(), "x0": numbers(),
+            "prior_action": {"type": ["array", "null"], "items": number()},
+            "warm_start": warm_start, "sample_seed": integer(), "domain_seed": integer(),
+            "missing_domains": array_of(integer(), None), "action": array_of(number(), Some(ACTION_DIM)),
         }),
     )
 }

@@ -40,8 +40,13 @@ pub struct EpisodeSummary {
     pub ipc_overhead_pct: f64,
     /// Episode length simulated (s).
     pub duration_s: f64,
-    /// Domains lost to dead workers during the episode.
+    /// Domains whose worker never answered again: no result from some plan step
+    /// to the end of the episode (a dead worker, or one that hung for good).
     pub lost_domains: Vec<usize>,
+    /// Per domain d: plan steps without d's result (a late, stopped or lost worker).
+    /// A domain that came back has missed steps but is not lost.
+    #[serde(default)]
+    pub missed_steps: Vec<u64>,
     /// Position error (m) every `trace_dt_s` seconds, starting at t = 0.
     pub pos_err_trace: Vec<f64>,
     /// Orientation error (deg) at the same times.

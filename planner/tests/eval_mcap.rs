@@ -63,6 +63,7 @@ fn summary() -> EpisodeSummary {
         ipc_overhead_pct: 0.1,
         duration_s: 0.1,
         lost_domains: vec![],
+        missed_steps: vec![],
         pos_err_trace: vec![0.1, 0.05],
         ori_err_trace: vec![30.0, 10.0],
         trace_dt_s: 0.05,

@@ -38,6 +38,7 @@ fn fake_episode(spec: &EpisodeSpec) -> EpisodeSummary {
         ipc_overhead_pct: 1.0,
         duration_s: spec.duration_s.unwrap_or(2.0),
         lost_domains: vec![],
+        missed_steps: vec![],
         pos_err_trace: vec![0.2, 0.1 + 0.01 * i, 0.01 * (i + 1.0)],
         ori_err_trace: vec![40.0, 20.0, 2.0 * (i + 1.0)],
         trace_dt_s: 0.5,

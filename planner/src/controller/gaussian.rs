@@ -41,6 +41,21 @@ impl DiagonalGaussian {
         self.std.fill(sigma);
     }
 
+    /// Sets mean and standard deviations (e.g. from a log); both must have [`Self::len`] values.
+    pub fn restore(&mut self, mean: &[f64], std: &[f64]) -> Result<(), String> {
+        if mean.len() != self.len() || std.len() != self.len() {
+            return Err(format!(
+                "the distribution has {} values per sequence, the given mean {} and std {}",
+                self.len(),
+                mean.len(),
+                std.len()
+            ));
+        }
+        self.mean.copy_from_slice(mean);
+        self.std.copy_from_slice(std);
+        Ok(())
+    }
+
     /// Every standard deviation set to `sigma`, the mean kept.
     pub fn set_std(&mut self, sigma: f64) {
         self.std.fill(sigma);

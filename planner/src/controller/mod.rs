@@ -21,7 +21,7 @@ pub mod policy;
 pub mod sampling;
 
 use pgcem_protocol::{DomainParams, ACTION_DIM};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::backend::{BackendError, RolloutBackend};
 use crate::config::{ControllerKind, PlannerConfig};
@@ -77,7 +77,8 @@ pub struct PlanStats {
     pub iterations: u32,
     /// One entry per domain that answered the last iteration.
     pub domains: Vec<DomainStats>,
-    /// Domains reported lost during this step (any iteration), ascending.
+    /// Domains without a result in some iteration of this step (a worker that was
+    /// late or is gone), ascending.
     pub lost_domains: Vec<usize>,
     /// Wall time spent inside `RolloutBackend::evaluate` (s), all iterations.
     pub backend_s: f64,
@@ -100,6 +101,16 @@ pub struct DomainStats {
     pub worker_pid: u32,
 }
 
+/// What a sampling controller carries from one plan step to the next: its
+/// distribution after the last update and the step of that update (the next plan
+/// shifts it by the steps elapsed). With x0 and the seed it fixes a plan step.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WarmStart {
+    pub mean: Vec<f64>,
+    pub std: Vec<f64>,
+    pub last_step: Option<u64>,
+}
+
 /// A controller: called once per control step.
 pub trait Controller: Send {
     fn kind(&self) -> ControllerKind;
@@ -119,6 +130,19 @@ pub trait Controller: Send {
     /// Forgets everything learnt (mean, sigma, warm start) and reseeds: call it
     /// at the start of each episode.
     fn reset(&mut self, seed: u64);
+
+    /// The state the next plan step starts from besides x0; `None` for a
+    /// controller without one (`policy`).
+    fn warm_start(&self) -> Option<WarmStart> {
+        None
+    }
+
+    /// Sets the state captured by [`Controller::warm_start`] (replay of a logged
+    /// step); fails if it does not fit this controller.
+    fn restore_warm_start(&mut self, warm: &WarmStart) -> Result<(), String> {
+        let _ = warm;
+        Err(format!("controller `{}` keeps no warm start", self.kind()))
+    }
 }
 
 /// The controller named by `cfg.planner.controller`, seeded with `seed`.

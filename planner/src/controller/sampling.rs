@@ -24,7 +24,7 @@ use std::time::Instant;
 use pgcem_protocol::{CostParams, DomainParams, ACTION_DIM, MAX_DOMAINS};
 
 use super::gaussian::{DiagonalGaussian, TailFill};
-use super::{missing_prior, Controller, DomainStats, PlanContext, PlanOutput, PlanStats};
+use super::{missing_prior, Controller, DomainStats, PlanContext, PlanOutput, PlanStats, WarmStart};
 use crate::backend::{BackendError, Batch, BatchResult, RolloutBackend};
 use crate::config::{ControllerKind, PlannerConfig, RandomizationSection, WorkerLossPolicy};
 use crate::randomization::{stream_rng, DomainSampler, RngStream};
@@ -309,6 +309,20 @@ impl Controller for SamplingController {
             *s = *m as f32;
         }
         Ok(PlanOutput { action: self.space.action(mean_u0, prior), stats })
+    }
+
+    fn warm_start(&self) -> Option<WarmStart> {
+        Some(WarmStart {
+            mean: self.dist.mean().to_vec(),
+            std: self.dist.std().to_vec(),
+            last_step: self.last_step,
+        })
+    }
+
+    fn restore_warm_start(&mut self, warm: &WarmStart) -> Result<(), String> {
+        self.dist.restore(&warm.mean, &warm.std)?;
+        self.last_step = warm.last_step;
+        Ok(())
     }
 
     fn reset(&mut self, seed: u64) {
