@@ -2,8 +2,11 @@
 """Check an episode log written by `pgcem` (planner/src/mcap_log.rs) with the
 Python `mcap` package (pip install mcap).
 
-Uses the streaming reader, so it also reads a file cut short by a crash (the
-seeking reader needs the summary section a crashed writer never wrote).
+Uses the streaming reader, so it also reads a file cut short by a crash or a
+full disk (the seeking reader needs the summary section a crashed writer never
+wrote): it stops at the first record it cannot read (cut, half-written, or with
+a placeholder length) and keeps every complete record before it; a note on
+stderr says where the file ends early.
 
     python3 deploy/read_mcap.py run/episode.mcap            # counts, first/last step, summary
     python3 deploy/read_mcap.py run/episode.mcap --topic /plan/step   # JSON lines
@@ -16,28 +19,39 @@ from collections import Counter
 try:
     from mcap.stream_reader import StreamReader
     from mcap.records import Channel, Message, Schema
-    from mcap.exceptions import EndOfFile
 except ImportError:
     sys.exit("needs the Python mcap package: pip install mcap")
+
+
+def complete_records(f):
+    """The records of an MCAP stream up to the first one that cannot be read."""
+    records = StreamReader(f, skip_magic=False).records
+    while True:
+        try:
+            record = next(records)
+        except StopIteration:
+            return
+        except Exception as e:  # a cut or broken record: what came before is complete
+            print(f"note: the file ends early at byte {f.tell()} ({type(e).__name__}: {e}); "
+                  "read every complete record before it", file=sys.stderr)
+            return
+        yield record
 
 
 def messages(path):
     """Yields (topic, log_time_ns, decoded JSON) in file order."""
     schemas, channels = {}, {}
     with open(path, "rb") as f:
-        try:
-            for record in StreamReader(f, skip_magic=False).records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Channel):
-                    channels[record.id] = record
-                elif isinstance(record, Message):
-                    channel = channels[record.channel_id]
-                    if channel.message_encoding != "json":
-                        raise ValueError(f"{channel.topic}: encoding {channel.message_encoding}, expected json")
-                    yield channel.topic, record.log_time, json.loads(record.data)
-        except EndOfFile:
-            pass  # truncated file: everything before the cut has been read
+        for record in complete_records(f):
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Message):
+                channel = channels[record.channel_id]
+                if channel.message_encoding != "json":
+                    raise ValueError(f"{channel.topic}: encoding {channel.message_encoding}, expected json")
+                yield channel.topic, record.log_time, json.loads(record.data)
 
 
 def main():

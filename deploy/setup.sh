@@ -16,3 +16,7 @@ if [ ${#need[@]} -gt 0 ]; then
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need[@]}" >/dev/null
 fi
 command -v cargo >/dev/null || { echo "setup: cargo not found (install Rust with rustup)" >&2; exit 1; }
+# deploy/read_mcap.py (and the fault tests that run it) need the Python mcap package; best effort.
+if command -v python3 >/dev/null && ! python3 -c 'import mcap' 2>/dev/null; then
+  python3 -m pip install -q mcap >/dev/null 2>&1 || echo "setup: could not install the Python mcap package (pip install mcap)" >&2
+fi
