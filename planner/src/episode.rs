@@ -146,7 +146,7 @@ pub fn run_episode(
         Some(dir) => {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
             remove_stale_outputs(dir)?;
-            let opts = crate::mcap_log::LogOptions { log_samples: setup.log_samples, ..Default::default() };
+            let opts = crate::mcap_log::LogOptions { log_samples: setup.log_samples };
             let mut log =
                 McapLogger::create_with(dir.join("plan.mcap"), opts).context("creating plan.mcap")?;
             log.log_setup(&setup_record(setup, nominal, prior.as_deref(), backend))

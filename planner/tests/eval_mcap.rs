@@ -39,6 +39,7 @@ fn step(i: u64) -> StepRecord {
         pos_err_m: 0.1 - 0.001 * f,
         ori_err_deg: 30.0 - f,
         violation: i == 3,
+        missing_domains: vec![],
     }
 }
 
