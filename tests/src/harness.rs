@@ -108,6 +108,12 @@ impl Running {
         }
     }
 
+    /// Waits for the process itself to exit (its stderr may stay open in processes
+    /// it started: [`Running::finish`] waits for those too).
+    pub fn wait_exit(&mut self) -> ExitStatus {
+        self.child.wait().unwrap()
+    }
+
     /// Waits for the exit; returns the status and everything it printed (stderr, then stdout).
     pub fn finish(mut self) -> (ExitStatus, String) {
         let status = self.child.wait().unwrap();

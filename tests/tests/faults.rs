@@ -120,16 +120,19 @@ fn a_killed_supervisor_takes_its_planner_and_workers_with_it() {
     let out = dir.path().join("out");
     let run = RunId::unique();
     let args = cem_args(&cfg, "30", &out);
-    let sup = Running::start(supervise(&run, 2, &strs(&args)));
+    let mut sup = Running::start(supervise(&run, 2, &strs(&args)));
     wait_for_steps(&out.join("plan.mcap"), 3, LONG, &sup);
     let children = children_of(sup.pid());
     assert_eq!(children.len(), 3, "two workers and the planner: {children:?}\n{}", sup.log());
     signal("-KILL", sup.pid());
-    let (_, log) = sup.finish();
+    sup.wait_exit();
+    // Not `finish` first: orphans would keep the supervisor's stderr open.
     let left = wait_gone(&children, Duration::from_secs(10));
     if !left.is_empty() {
-        fail_and_kill(&children, Some(&run), format!("orphans left running: {left:?}\n{log}"));
+        fail_and_kill(&children, Some(&run), format!("orphans left running: {left:?}\n{}", sup.log()));
     }
+    let (_, log) = sup.finish();
+    assert!(log.contains("interrupted at control step"), "the planner ended its episode: {log}");
     assert_no_run_files(&run);
     // the planner ended its log properly on the way out
     assert!(logged_steps(&out.join("plan.mcap")) >= 3);
