@@ -19,7 +19,10 @@ shm_files() {
         | grep -F "pgcem_${PGCEM_RUN_TAG}" | sort || true
 }
 before=$(shm_files)
-cargo test --release --workspace
+cargo test --release --workspace --exclude pgcem-e2e
+# End-to-end tests one at a time: each runs several processes with worker
+# deadlines, which two at once on a loaded 2-core machine can miss.
+cargo test --release -p pgcem-e2e -- --test-threads=1
 after=$(shm_files)
 left=$(comm -13 <(echo "$before") <(echo "$after") | sed '/^$/d')
 if [ -n "$left" ]; then
