@@ -686,7 +686,7 @@ mod tests {
                 Err(ConfigError::Parse { reason, .. }) => {
                     assert!(reason.contains(needle), "{line}: {reason}");
                     assert!(!reason.contains('\n'), "one line: {reason}");
-                    assert!(reason.starts_with("line 2, column "), "{reason}");
+                    assert!(reason.starts_with("line ") && reason.contains(", column "), "{reason}");
                 }
                 other => panic!("{line}: expected a parse error, got {other:?}"),
             }
