@@ -61,3 +61,8 @@ if [ "$mujoco4" = 1 ]; then
   dir="$(mujoco4_dir)" || { echo "setup: mujoco-core installed no libmujoco.so.$MUJOCO4_VERSION under $venv" >&2; exit 1; }
   [ -f "$dir/include/mujoco/mujoco.h" ] || { echo "setup: $dir has no include/mujoco/mujoco.h" >&2; exit 1; }
 fi
+
+# deploy/read_mcap.py (and the fault tests that run it) need the Python mcap package; best effort.
+if command -v python3 >/dev/null && ! python3 -c 'import mcap' 2>/dev/null; then
+  python3 -m pip install -q mcap >/dev/null 2>&1 || echo "setup: could not install the Python mcap package (pip install mcap)" >&2
+fi

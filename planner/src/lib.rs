@@ -15,6 +15,7 @@ pub mod mcap_log;
 pub mod names;
 pub mod provenance;
 pub mod randomization;
+pub mod replay;
 pub mod risk;
 pub mod scoring;
 pub mod summary;

@@ -11,6 +11,7 @@ pub const PROTOCOL_VERSION: u32 = 2;
 use iceoryx2::prelude::ZeroCopySend;
 
 pub mod ipc;
+pub mod lifecycle;
 pub mod transport;
 pub mod wire;
 

@@ -21,6 +21,8 @@
 //! `pgcem episode` must accept `--backend iceoryx2 --run-id ID --domains D` and build
 //! its backend with `IpcBackend::connect(&RunId::parse(id)?, d, &options)`.
 
+pub mod harness;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;

@@ -238,8 +238,11 @@ fn the_planner_refuses_a_worker_of_another_protocol_version() {
         let who = WorkerIdentity { domain: 0, pid: std::process::id(), state_len: 3, policy_checksum: 0 };
         while !stop_forger.load(std::sync::atomic::Ordering::Relaxed) {
             if worker.wait(Duration::from_millis(20)).unwrap() == Wake::Notified {
-                while worker.receive_plan().unwrap().is_some() {
-                    let ready = ResultHeader { version: PROTOCOL_VERSION + 1, ..ResultHeader::ready(&who) };
+                while let Some(plan) = worker.receive_plan().unwrap() {
+                    let ready = ResultHeader {
+                        version: PROTOCOL_VERSION + 1,
+                        ..ResultHeader::ready(&who, plan.user_header())
+                    };
                     worker.publish(&ready, &[], &[]).unwrap();
                 }
             }
@@ -296,7 +299,7 @@ fn refusal_of(forged: impl Fn(&RunId) -> PlanHeader) -> (ResultHeader, Option<i3
 fn a_worker_refuses_a_planner_of_another_protocol_version_and_exits_non_zero() {
     let (refusal, code, stderr) = refusal_of(|run| PlanHeader {
         version: PROTOCOL_VERSION + 7,
-        ..PlanHeader::control(PlanKind::Hello, run.as_str()).with_engine(&pgcem_worker::engine())
+        ..PlanHeader::control(PlanKind::Hello, run.as_str(), 1).with_engine(&pgcem_worker::engine())
     });
     assert_eq!(refusal.version, PROTOCOL_VERSION, "the refusal carries the worker's own version");
     assert!(refusal.message().contains(&format!("v{}", PROTOCOL_VERSION + 7)), "{}", refusal.message());
@@ -307,7 +310,7 @@ fn a_worker_refuses_a_planner_of_another_protocol_version_and_exits_non_zero() {
 #[test]
 fn a_worker_refuses_a_planner_of_another_engine_and_exits_non_zero() {
     let (refusal, code, stderr) = refusal_of(|run| {
-        PlanHeader::control(PlanKind::Hello, run.as_str()).with_engine("MuJoCo 0.0.1 (euler-bias)")
+        PlanHeader::control(PlanKind::Hello, run.as_str(), 1).with_engine("MuJoCo 0.0.1 (euler-bias)")
     });
     assert!(refusal.message().contains("engine mismatch"), "{}", refusal.message());
     assert!(refusal.message().contains("MuJoCo 0.0.1"), "{}", refusal.message());

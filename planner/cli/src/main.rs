@@ -6,6 +6,7 @@ mod bench;
 mod common;
 mod episode;
 mod eval;
+mod replay;
 mod report;
 mod scaling;
 mod train;
@@ -42,11 +43,17 @@ enum Command {
     BenchIpc(bench::BenchIpcArgs),
     /// Plan-step latency and rollout throughput against D (and N): CSV + PNG.
     Scaling(scaling::ScalingArgs),
+    /// Re-plan one logged step from DIR/plan.mcap and check the action bit for bit.
+    Replay(replay::ReplayArgs),
 }
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt().with_writer(std::io::stderr).with_target(false).init();
     let cli = Cli::parse();
+    if let Err(e) = pgcem_protocol::lifecycle::die_with_parent() {
+        eprintln!("error: {e}");
+        return ExitCode::FAILURE;
+    }
     let result = match &cli.command {
         Command::Episode(a) => episode::run(a),
         Command::BenchRollout(a) => bench::rollout(a),
@@ -57,6 +64,7 @@ fn main() -> ExitCode {
         Command::Report(a) => report::run(a),
         Command::BenchIpc(a) => bench::ipc(a),
         Command::Scaling(a) => scaling::run(a),
+        Command::Replay(a) => replay::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
