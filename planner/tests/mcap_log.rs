@@ -26,7 +26,7 @@ fn step(i: u64) -> StepRecord {
         gripper_pos: [0.4, 0.0, 0.1 + 0.001 * f],
         control: [0.1 * f, -0.2, 0.3, 0.0, 0.0, 0.5, -1.0],
         policy_mean: Some([0.05 * f; 7]),
-        mean_residual: (i % 2 == 0).then_some([0.01; 7]),
+        mean_residual: i.is_multiple_of(2).then_some([0.01; 7]),
         mean_sigma: 0.1 - 0.001 * f,
         elite_mean_cost: 12.0 + f,
         best_cost: 10.0 + f,

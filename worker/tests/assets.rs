@@ -21,7 +21,7 @@ fn every_scene_compiles_with_mujoco_compile() {
     for (i, scene) in scenes.iter().enumerate() {
         let mjb = out.path().join(format!("scene{i}.mjb"));
         let status = std::process::Command::new("mujoco-compile")
-            .arg(&scene)
+            .arg(scene)
             .arg(&mjb)
             .output()
             .expect("mujoco-compile not found: run deploy/setup.sh (libmujoco-samples)");

@@ -426,5 +426,5 @@ fn episodes_csv(suite: &Suite, records: &[EpisodeRecord]) -> anyhow::Result<Vec<
             target_yaw: s.target_pose[2],
         })?;
     }
-    Ok(w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?)
+    w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))
 }

@@ -344,7 +344,7 @@ fn eval_sharded_run_merged_equals_unsharded() {
 
     let (merged, single) = (root.path().join("report-merged"), root.path().join("report-single"));
     let m = report(&[a.clone(), b.clone()], &merged).unwrap();
-    report(&[whole.clone()], &single).unwrap();
+    report(std::slice::from_ref(&whole), &single).unwrap();
     assert_eq!(m.suites[0].episodes, 10);
     for file in ["episodes.csv", "report.md", "metrics.json", "episodes.json"] {
         assert_eq!(read(&merged, file), read(&single, file), "{file} differs");

@@ -15,7 +15,7 @@
 pub mod cli;
 pub mod physics;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::SignalHandlingMode;
@@ -295,11 +295,11 @@ fn check_fit(header: &PlanHeader, options: &WorkerOptions) -> Result<(), String>
     Ok(())
 }
 
-fn write_ready_file(path: &PathBuf, options: &WorkerOptions, pid: u32) -> Result<(), WorkerError> {
+fn write_ready_file(path: &Path, options: &WorkerOptions, pid: u32) -> Result<(), WorkerError> {
     let text = format!(
         "{{\"run_id\":\"{}\",\"domain\":{},\"pid\":{pid},\"state_len\":{}}}\n",
         options.run, options.domain, options.state_len
     );
     crate::atomic_write::write_atomic(path, text.as_bytes())
-        .map_err(|source| WorkerError::ReadyFile { path: path.clone(), source })
+        .map_err(|source| WorkerError::ReadyFile { path: path.to_path_buf(), source })
 }

@@ -30,8 +30,8 @@ impl PushSim {
         let pm = &*self.pm;
         let d = &mut self.data;
         d.reset(&pm.model);
-        for i in 0..ACTION_DIM {
-            d.qpos_mut()[pm.arm_qpos[i]] = HOME_QPOS[i];
+        for (&adr, &q) in pm.arm_qpos.iter().zip(&HOME_QPOS) {
+            d.qpos_mut()[adr] = q;
         }
         let o = pm.object_qpos;
         let q = yaw_quat(init.object[2]);
