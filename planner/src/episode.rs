@@ -292,8 +292,9 @@ pub fn run_episode(
 
 /// The outputs of an earlier run into the same folder: removed when a run starts,
 /// so an interrupted rerun never leaves an old `summary.json` next to its own log
-/// (`plan.mcap` is truncated when it is created).
-pub const OUTPUT_FILES: [&str; 2] = ["summary.json", "plan.mcap"];
+/// (`plan.mcap` is truncated when it is created; `errors.png` is the plot
+/// `pgcem episode` draws from the summary).
+pub const OUTPUT_FILES: [&str; 3] = ["summary.json", "plan.mcap", "errors.png"];
 
 fn remove_stale_outputs(dir: &Path) -> Result<()> {
     for name in OUTPUT_FILES {
