@@ -47,6 +47,15 @@ mod imp {
     pub const OBJ_GEOM: c_int = ffi::mjtObj__mjOBJ_GEOM as c_int;
     pub const OBJ_SITE: c_int = ffi::mjtObj__mjOBJ_SITE as c_int;
     pub const JNT_FREE: c_int = ffi::mjtJoint__mjJNT_FREE as c_int;
+    /// `mjtGeom`: plane, sphere, capsule, ellipsoid, cylinder, box.
+    pub const GEOM_TYPES: [c_int; 6] = [
+        ffi::mjtGeom__mjGEOM_PLANE as c_int,
+        ffi::mjtGeom__mjGEOM_SPHERE as c_int,
+        ffi::mjtGeom__mjGEOM_CAPSULE as c_int,
+        ffi::mjtGeom__mjGEOM_ELLIPSOID as c_int,
+        ffi::mjtGeom__mjGEOM_CYLINDER as c_int,
+        ffi::mjtGeom__mjGEOM_BOX as c_int,
+    ];
     /// Warnings that mean the simulation diverged (MuJoCo then resets the data itself).
     pub const DIVERGENCE_WARNINGS: [usize; 3] = [
         ffi::mjtWarning__mjWARN_BADQPOS as usize,
@@ -100,6 +109,15 @@ mod imp {
     pub const OBJ_GEOM: c_int = ffi::mjtObj_mjOBJ_GEOM as c_int;
     pub const OBJ_SITE: c_int = ffi::mjtObj_mjOBJ_SITE as c_int;
     pub const JNT_FREE: c_int = ffi::mjtJoint_mjJNT_FREE as c_int;
+    /// `mjtGeom`: plane, sphere, capsule, ellipsoid, cylinder, box.
+    pub const GEOM_TYPES: [c_int; 6] = [
+        ffi::mjtGeom_mjGEOM_PLANE as c_int,
+        ffi::mjtGeom_mjGEOM_SPHERE as c_int,
+        ffi::mjtGeom_mjGEOM_CAPSULE as c_int,
+        ffi::mjtGeom_mjGEOM_ELLIPSOID as c_int,
+        ffi::mjtGeom_mjGEOM_CYLINDER as c_int,
+        ffi::mjtGeom_mjGEOM_BOX as c_int,
+    ];
     pub const DIVERGENCE_WARNINGS: [usize; 3] = [
         ffi::mjtWarning_mjWARN_BADQPOS as usize,
         ffi::mjtWarning_mjWARN_BADQVEL as usize,

@@ -1,7 +1,7 @@
 //! What a viewer needs to draw the whole scene: every geom's shape and colour
 //! (fixed by the model) and its world pose (read from `mjData` after a step).
 
-use crate::mujoco::{ffi, Data, Model, ObjType};
+use crate::mujoco::{engine, Data, Model, ObjType};
 
 /// The primitive a geom is drawn as.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -53,7 +53,7 @@ pub fn geoms(model: &Model) -> Vec<GeomInfo> {
             };
             GeomInfo {
                 name: if name.is_empty() { format!("geom{i}") } else { name },
-                shape: shape_of(kind[i] as u32),
+                shape: shape_of(kind[i]),
                 size: [size[3 * i], size[3 * i + 1], size[3 * i + 2]],
                 rgba: [colour[0], colour[1], colour[2], colour[3]],
             }
@@ -61,16 +61,16 @@ pub fn geoms(model: &Model) -> Vec<GeomInfo> {
         .collect()
 }
 
-fn shape_of(kind: u32) -> GeomShape {
-    match kind {
-        ffi::mjtGeom__mjGEOM_PLANE => GeomShape::Plane,
-        ffi::mjtGeom__mjGEOM_SPHERE => GeomShape::Sphere,
-        ffi::mjtGeom__mjGEOM_CAPSULE => GeomShape::Capsule,
-        ffi::mjtGeom__mjGEOM_ELLIPSOID => GeomShape::Ellipsoid,
-        ffi::mjtGeom__mjGEOM_CYLINDER => GeomShape::Cylinder,
-        ffi::mjtGeom__mjGEOM_BOX => GeomShape::Box,
-        _ => GeomShape::Other,
-    }
+fn shape_of(kind: std::os::raw::c_int) -> GeomShape {
+    const SHAPES: [GeomShape; 6] = [
+        GeomShape::Plane,
+        GeomShape::Sphere,
+        GeomShape::Capsule,
+        GeomShape::Ellipsoid,
+        GeomShape::Cylinder,
+        GeomShape::Box,
+    ];
+    engine::GEOM_TYPES.iter().position(|&t| t == kind).map_or(GeomShape::Other, |i| SHAPES[i])
 }
 
 /// World positions (`3 x ngeom`) and rotation matrices (`9 x ngeom`, row-major) of
