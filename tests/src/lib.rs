@@ -9,17 +9,8 @@
 //! [`release_bin`] locates the real release binaries (`pgcem`, `pgcem-worker`) for
 //! the end-to-end tests, building them first.
 //!
-//! Full-episode tests (to be added): run the real binaries through the supervisor,
-//! e.g. in a test
-//! `Command::new("bash").arg(<repo>/deploy/supervise.sh).args(["--domains", "2",
-//! "--run-id", RunId::unique().as_str(), "--object", "prism", "--"]).args(<pgcem
-//! episode args, e.g. the same --object, --seed, --out DIR>)` with
-//! `PGCEM_BIN_DIR=<repo>/target/release` (built by `cargo build --release
-//! --workspace --bins`), then check the exit status (= the planner's), the episode
-//! outputs, that the `pgcem_<run id>_*` files are gone ([`pgcem_protocol::ipc::run_files`])
-//! and that no worker pid survives (see `tests/supervisor.rs` for the pattern).
-//! `pgcem episode` must accept `--backend iceoryx2 --run-id ID --domains D` and build
-//! its backend with `IpcBackend::connect(&RunId::parse(id)?, d, &options)`.
+//! Full-episode tests (`tests/episode.rs`, `tests/faults.rs`, `tests/replay.rs`) run the real
+//! binaries through the supervisor and check exit status, outputs and `/dev/shm` afterwards.
 
 pub mod harness;
 
