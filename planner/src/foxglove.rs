@@ -228,7 +228,9 @@ impl SceneDrawer {
 
     /// The object positions x_1..x_T that the plan `mean` (`T x ACTION_DIM`) leads to
     /// from state `x0` on the planner's model: u_t = mu_pi(x_t) + mean_t for a
-    /// residual plan (Eq. (10)), u_t = mean_t for CEM.
+    /// residual plan (Eq. (10)), u_t = mean_t for CEM. A preview for the viewer only: the
+    /// costs that rank samples come from the rollout engine (`pgcem_worker::rollout`), which
+    /// is where Eq. (10) is applied to every sample.
     pub fn planned_object_path(
         &mut self,
         x0: &[f64],

@@ -46,7 +46,7 @@ pub fn release_bin(name: &str) -> PathBuf {
             let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
             // The binaries must run the engine these tests were built against.
             let mut args = vec!["build", "--release", "--workspace", "--bins"];
-            if cfg!(feature = "mujoco4") || pgcem_worker::mujoco::engine_version().starts_with("MuJoCo 4") {
+            if pgcem_worker::mujoco::engine_version().starts_with("MuJoCo 4") {
                 args.extend(["--features", "pgcem-worker/mujoco4"]);
             }
             let status = Command::new(cargo)
