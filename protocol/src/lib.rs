@@ -10,6 +10,9 @@ pub const PROTOCOL_VERSION: u32 = 2;
 
 use iceoryx2::prelude::ZeroCopySend;
 
+pub use batch::{Batch, DomainResult};
+
+pub mod batch;
 pub mod ipc;
 pub mod lifecycle;
 pub mod transport;

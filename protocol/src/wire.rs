@@ -28,7 +28,7 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::{CostParams, DomainParams, Workspace, ACTION_DIM, MAX_DOMAINS, PROTOCOL_VERSION};
+use crate::{Batch, CostParams, DomainParams, Workspace, ACTION_DIM, MAX_DOMAINS, PROTOCOL_VERSION};
 
 /// Largest flat simulation state (x0) a batch can carry.
 pub const MAX_STATE_LEN: usize = 256;
@@ -182,18 +182,11 @@ impl Default for PlanHeader {
     }
 }
 
-/// The batch-describing part of a [`PlanHeader`], as the planner knows it.
-#[derive(Clone, Copy, Debug)]
-pub struct BatchMeta<'a> {
+/// What a [`PlanHeader`] carries besides the [`Batch`]: which batch it is, of
+/// which planner, and the prior residual batches are meant for.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct BatchTag {
     pub batch_id: u64,
-    pub step: u64,
-    pub iteration: u32,
-    pub residual: bool,
-    pub n_samples: usize,
-    pub horizon: usize,
-    pub x0: &'a [f64],
-    pub domains: &'a [DomainParams],
-    pub cost: CostParams,
     pub policy_checksum: u64,
     /// The planner's run nonce.
     pub run_nonce: u64,
@@ -206,32 +199,48 @@ impl PlanHeader {
     }
 
     /// The header of a batch; checks the limits of the fixed-size fields.
-    pub fn batch(run_id: &str, meta: &BatchMeta<'_>) -> Result<Self, WireError> {
-        if meta.x0.len() > MAX_STATE_LEN {
-            return Err(WireError::StateTooLong(meta.x0.len()));
+    /// (The samples travel as the payload.)
+    pub fn batch(run_id: &str, batch: &Batch<'_>, tag: BatchTag) -> Result<Self, WireError> {
+        if batch.x0.len() > MAX_STATE_LEN {
+            return Err(WireError::StateTooLong(batch.x0.len()));
         }
-        if meta.domains.is_empty() || meta.domains.len() > MAX_DOMAINS {
-            return Err(WireError::DomainCount(meta.domains.len()));
+        if batch.domains.is_empty() || batch.domains.len() > MAX_DOMAINS {
+            return Err(WireError::DomainCount(batch.domains.len()));
         }
         let mut header = Self {
             kind: PlanKind::Batch as u32,
-            batch_id: meta.batch_id,
-            step: meta.step,
-            iteration: meta.iteration,
-            residual: u32::from(meta.residual),
-            n_samples: to_u32(meta.n_samples),
-            horizon: to_u32(meta.horizon),
-            state_len: meta.x0.len() as u32,
-            domain_count: meta.domains.len() as u32,
-            policy_checksum: meta.policy_checksum,
-            run_nonce: meta.run_nonce,
+            batch_id: tag.batch_id,
+            step: batch.step,
+            iteration: batch.iteration,
+            residual: u32::from(batch.residual),
+            n_samples: to_u32(batch.n_samples),
+            horizon: to_u32(batch.horizon),
+            state_len: batch.x0.len() as u32,
+            domain_count: batch.domains.len() as u32,
+            policy_checksum: tag.policy_checksum,
+            run_nonce: tag.run_nonce,
             run_id: encode_text(run_id),
-            cost: meta.cost,
+            cost: batch.cost,
             ..Self::default()
         };
-        header.x0[..meta.x0.len()].copy_from_slice(meta.x0);
-        header.domains[..meta.domains.len()].copy_from_slice(meta.domains);
+        header.x0[..batch.x0.len()].copy_from_slice(batch.x0);
+        header.domains[..batch.domains.len()].copy_from_slice(batch.domains);
         Ok(header)
+    }
+
+    /// The [`Batch`] this header describes, with `samples` (its payload), read in place.
+    pub fn as_batch<'a>(&'a self, samples: &'a [f32]) -> Batch<'a> {
+        Batch {
+            step: self.step,
+            iteration: self.iteration,
+            x0: self.x0(),
+            samples,
+            n_samples: self.n_samples as usize,
+            horizon: self.horizon as usize,
+            residual: self.residual != 0,
+            domains: self.domains(),
+            cost: self.cost,
+        }
     }
 
     /// The message kind, if known.
@@ -520,20 +529,21 @@ mod tests {
     fn batch_header_round_trips_x0_bit_exact_and_counts_samples() {
         let x0 = [0.1, -0.0, f64::MIN_POSITIVE, 1e300, f64::from_bits(0x7ff8_0000_0000_1234)];
         let domains = [DomainParams { mass_scale: 1.5, friction_scale: 0.7 }, DomainParams::NOMINAL];
-        let meta = BatchMeta {
-            batch_id: 9,
+        let samples = vec![0.5f32; 140];
+        let batch = Batch {
             step: 3,
             iteration: 2,
-            residual: true,
+            x0: &x0,
+            samples: &samples,
             n_samples: 4,
             horizon: 5,
-            x0: &x0,
+            residual: true,
             domains: &domains,
             cost: cost(),
-            policy_checksum: 77,
-            run_nonce: 5,
         };
-        let h = PlanHeader::batch("run-1", &meta).unwrap();
+        let tag = BatchTag { batch_id: 9, policy_checksum: 77, run_nonce: 5 };
+        let h = PlanHeader::batch("run-1", &batch, tag).unwrap();
+        assert_eq!((h.batch_id, h.policy_checksum), (9, 77));
         assert_eq!(h.plan_kind(), Ok(PlanKind::Batch));
         assert_eq!(h.run_id(), "run-1");
         assert_eq!(h.run_nonce, 5);
@@ -548,32 +558,38 @@ mod tests {
         assert_eq!(h.sample_len(), 140);
         assert!(h.check_batch(140).is_ok());
         assert_eq!(h.check_batch(139), Err(WireError::PayloadLength { expected: 140, found: 139 }));
+        // The worker reads the same batch back.
+        let back = h.as_batch(&samples);
+        assert_eq!((back.step, back.iteration, back.n_samples, back.horizon), (3, 2, 4, 5));
+        assert!(back.residual);
+        assert_eq!(back.cost, cost());
+        assert_eq!(back.domains, &domains);
+        assert!(back.x0.iter().zip(&x0).all(|(a, b)| a.to_bits() == b.to_bits()));
     }
 
     #[test]
     fn batch_header_rejects_oversized_state_and_bad_domain_counts() {
         let x0 = vec![0.0; MAX_STATE_LEN + 1];
         let one = [DomainParams::NOMINAL];
-        let mut meta = BatchMeta {
-            batch_id: 0,
+        let mut batch = Batch {
             step: 0,
             iteration: 0,
-            residual: false,
+            x0: &x0,
+            samples: &[],
             n_samples: 1,
             horizon: 1,
-            x0: &x0,
+            residual: false,
             domains: &one,
             cost: cost(),
-            policy_checksum: 0,
-            run_nonce: 0,
         };
-        assert_eq!(PlanHeader::batch("r", &meta).unwrap_err(), WireError::StateTooLong(257));
-        meta.x0 = &x0[..3];
-        meta.domains = &[];
-        assert_eq!(PlanHeader::batch("r", &meta).unwrap_err(), WireError::DomainCount(0));
+        let tag = BatchTag::default();
+        assert_eq!(PlanHeader::batch("r", &batch, tag).unwrap_err(), WireError::StateTooLong(257));
+        batch.x0 = &x0[..3];
+        batch.domains = &[];
+        assert_eq!(PlanHeader::batch("r", &batch, tag).unwrap_err(), WireError::DomainCount(0));
         let many = [DomainParams::NOMINAL; MAX_DOMAINS + 1];
-        meta.domains = &many;
-        assert_eq!(PlanHeader::batch("r", &meta).unwrap_err(), WireError::DomainCount(17));
+        batch.domains = &many;
+        assert_eq!(PlanHeader::batch("r", &batch, tag).unwrap_err(), WireError::DomainCount(17));
     }
 
     #[test]

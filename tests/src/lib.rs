@@ -19,9 +19,8 @@ use std::process::Command;
 use std::sync::OnceLock;
 use std::time::Duration;
 
-use pgcem_planner::backend::Batch;
-use pgcem_protocol::{CostParams, DomainParams, Workspace, ACTION_DIM};
-use pgcem_worker::ipc_worker::{BatchView, ComputeError, DomainOutput};
+use pgcem_protocol::{Batch, CostParams, DomainParams, DomainResult, Workspace, ACTION_DIM};
+use pgcem_worker::domain_rollouts::ComputeError;
 
 /// The repository root.
 pub fn repo_root() -> PathBuf {
@@ -78,18 +77,21 @@ pub const FAKE_STATE_LEN: usize = 3;
 /// J_i = mass_scale * (x0[0] + sum of sample i's controls), C_i = friction_scale * i.
 /// Sleeps `delay` first to stand in for rollouts.
 pub fn fake_compute(
-    view: &BatchView<'_>,
-    out: &mut DomainOutput,
+    batch: &Batch<'_>,
+    domain: usize,
+    out: &mut DomainResult,
     delay: Duration,
 ) -> Result<(), ComputeError> {
     std::thread::sleep(delay);
-    let per_sample = view.horizon * ACTION_DIM;
+    let per_sample = batch.horizon * ACTION_DIM;
+    let params = batch.domains[domain];
+    out.domain = domain;
     out.costs.clear();
     out.violations.clear();
-    for (i, controls) in view.samples.chunks(per_sample.max(1)).take(view.n_samples).enumerate() {
+    for (i, controls) in batch.samples.chunks(per_sample.max(1)).take(batch.n_samples).enumerate() {
         let sum: f64 = controls.iter().map(|&u| f64::from(u)).sum();
-        out.costs.push(view.domain.mass_scale * (view.x0[0] + sum));
-        out.violations.push(view.domain.friction_scale * i as f64);
+        out.costs.push(params.mass_scale * (batch.x0[0] + sum));
+        out.violations.push(params.friction_scale * i as f64);
     }
     out.diverged = 0;
     Ok(())

@@ -6,7 +6,8 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use pgcem_planner::backend::in_process::InProcessBackend;
-use pgcem_planner::backend::ipc::{compare_backends, fixed_plan_step, IpcBackend, IpcOptions, OnWorkerLoss};
+use pgcem_planner::backend::ipc::{compare_backends, fixed_plan_step, IpcBackend, IpcOptions};
+use pgcem_planner::config::WorkerLossPolicy;
 use pgcem_planner::backend::{Batch, BatchResult, RolloutBackend};
 use pgcem_protocol::{DomainParams, ACTION_DIM};
 use pgcem_worker::assets::ObjectSpec;
@@ -83,7 +84,7 @@ fn iceoryx2_and_in_process_backends_give_identical_costs() {
         .collect();
     let options = IpcOptions {
         deadline_s: 60.0,
-        on_worker_loss: OnWorkerLoss::Stop,
+        on_worker_loss: WorkerLossPolicy::Stop,
         policy_checksum: Some(policy.checksum()),
         ..IpcOptions::default()
     };

@@ -7,7 +7,8 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::SignalHandlingMode;
 use pgcem_e2e::BatchData;
-use pgcem_planner::backend::ipc::{IpcBackend, IpcOptions, OnWorkerLoss, RunId};
+use pgcem_planner::backend::ipc::{IpcBackend, IpcOptions, RunId};
+use pgcem_planner::config::WorkerLossPolicy;
 use pgcem_planner::backend::{BackendError, RolloutBackend};
 use pgcem_protocol::ipc::{run_files, IceoryxPlanner, IceoryxWorker, Wake};
 use pgcem_protocol::transport::PlannerTransport;
@@ -20,7 +21,7 @@ fn args(list: &[&str]) -> Vec<String> {
     list.iter().map(|s| s.to_string()).collect()
 }
 
-fn options(deadline_s: f64, on_worker_loss: OnWorkerLoss) -> IpcOptions {
+fn options(deadline_s: f64, on_worker_loss: WorkerLossPolicy) -> IpcOptions {
     IpcOptions {
         deadline_s,
         ready_timeout_s: 20.0,
@@ -45,7 +46,7 @@ fn batch_round_trip_gives_the_hand_computed_costs_and_cleans_up() {
     // x0[0] = 1, sample i: 2 steps x 7 controls all equal to i -> sum = 14 i.
     let data = BatchData::constant(1.0, 4, 2, 2, |i| i as f32);
     let mut backend =
-        IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 2, &options(5.0, OnWorkerLoss::Stop)).unwrap();
+        IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 2, &options(5.0, WorkerLossPolicy::Stop)).unwrap();
     let run = backend.run_id().clone();
     let result = backend.evaluate(&data.batch(0, 0, false)).unwrap();
     assert!(result.lost.is_empty());
@@ -77,7 +78,7 @@ fn a_late_result_is_dropped_as_stale_and_the_next_batch_is_complete() {
         Path::new(FAKE_WORKER),
         &worker_args,
         2,
-        &options(2.0, OnWorkerLoss::Continue),
+        &options(2.0, WorkerLossPolicy::Continue),
     )
     .unwrap();
     let r1 = backend.evaluate(&first.batch(0, 0, false)).unwrap();
@@ -105,7 +106,7 @@ fn a_sigkilled_worker_is_found_by_the_liveness_poll_and_the_batch_completes() {
         Path::new(FAKE_WORKER),
         &worker_args,
         2,
-        &options(deadline, OnWorkerLoss::Continue),
+        &options(deadline, WorkerLossPolicy::Continue),
     )
     .unwrap();
     let run = backend.run_id().clone();
@@ -146,7 +147,7 @@ fn a_sigkilled_worker_is_found_by_the_liveness_poll_and_the_batch_completes() {
 fn with_on_worker_loss_stop_a_dead_worker_fails_the_batch() {
     let data = BatchData::constant(1.0, 2, 1, 2, |_| 0.0);
     let mut backend =
-        IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 2, &options(120.0, OnWorkerLoss::Stop))
+        IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 2, &options(120.0, WorkerLossPolicy::Stop))
             .unwrap();
     backend.evaluate(&data.batch(0, 0, false)).unwrap();
     sigkill(backend.worker_pids()[0]);
@@ -170,7 +171,7 @@ fn with_on_worker_loss_stop_a_dead_worker_fails_the_batch() {
 fn all_workers_lost_is_an_error() {
     let data = BatchData::constant(1.0, 2, 1, 1, |_| 0.0);
     let mut backend =
-        IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 1, &options(2.0, OnWorkerLoss::Continue))
+        IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 1, &options(2.0, WorkerLossPolicy::Continue))
             .unwrap();
     sigkill(backend.worker_pids()[0]);
     assert!(matches!(
@@ -185,7 +186,7 @@ fn two_runs_at_once_do_not_interfere() {
         std::thread::spawn(move || {
             let data = BatchData::constant(x0, 5, 3, 1, |i| 0.5 * i as f32);
             let mut backend =
-                IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 1, &options(5.0, OnWorkerLoss::Stop))
+                IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 1, &options(5.0, WorkerLossPolicy::Stop))
                     .unwrap();
             for step in 0..30 {
                 let r = backend.evaluate(&data.batch(step, 0, false)).unwrap();
@@ -219,7 +220,7 @@ fn a_worker_that_exits_early_is_reported_during_the_handshake() {
         Path::new(FAKE_WORKER),
         &args(&["--no-such-flag"]),
         1,
-        &options(1.0, OnWorkerLoss::Stop),
+        &options(1.0, WorkerLossPolicy::Stop),
     )
     .err()
     .expect("the worker cannot start");

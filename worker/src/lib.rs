@@ -6,6 +6,7 @@ pub mod assets;
 pub mod atomic_write;
 pub mod bench;
 pub mod domain;
+pub mod domain_rollouts;
 pub mod ipc_worker;
 pub mod mujoco;
 pub mod policy;

@@ -5,8 +5,7 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use pgcem_worker::ipc_worker::physics::DomainRollouts;
-use pgcem_worker::ipc_worker::{BatchView, DomainOutput};
+use pgcem_worker::domain_rollouts::DomainRollouts;
 use pgcem_worker::policy::Prior;
 use pgcem_worker::rollout::RolloutEngine;
 use pgcem_worker::task::PushModel;
@@ -16,7 +15,6 @@ use super::{BackendError, Batch, BatchResult, DomainResult, RolloutBackend};
 /// Rollouts in this process, on the engine's own thread pool.
 pub struct InProcessBackend {
     rollouts: DomainRollouts,
-    out: DomainOutput,
 }
 
 impl InProcessBackend {
@@ -29,7 +27,6 @@ impl InProcessBackend {
         let engine = RolloutEngine::new(threads).map_err(|e| BackendError::Other(e.to_string()))?;
         Ok(InProcessBackend {
             rollouts: DomainRollouts::from_parts(nominal, prior, engine),
-            out: DomainOutput::default(),
         })
     }
 }
@@ -41,28 +38,12 @@ impl RolloutBackend for InProcessBackend {
 
     fn evaluate(&mut self, batch: &Batch<'_>) -> Result<BatchResult, BackendError> {
         let mut result = BatchResult::default();
-        for (d, params) in batch.domains.iter().enumerate() {
-            let view = BatchView {
-                step: batch.step,
-                iteration: batch.iteration,
-                x0: batch.x0,
-                samples: batch.samples,
-                n_samples: batch.n_samples,
-                horizon: batch.horizon,
-                residual: batch.residual,
-                domain: *params,
-                cost: batch.cost,
-            };
+        for d in 0..batch.domains.len() {
+            let mut out = DomainResult { worker_pid: std::process::id(), ..DomainResult::default() };
             let t0 = Instant::now();
-            self.rollouts.compute(&view, &mut self.out).map_err(|e| BackendError::Other(e.to_string()))?;
-            result.domains.push(DomainResult {
-                domain: d,
-                costs: self.out.costs.clone(),
-                violations: self.out.violations.clone(),
-                diverged: self.out.diverged,
-                compute_s: t0.elapsed().as_secs_f64(),
-                worker_pid: std::process::id(),
-            });
+            self.rollouts.compute(batch, d, &mut out).map_err(|e| BackendError::Other(e.to_string()))?;
+            out.compute_s = t0.elapsed().as_secs_f64();
+            result.domains.push(out);
         }
         Ok(result)
     }

@@ -51,7 +51,7 @@ use crate::backend::{BackendError, Batch, BatchResult, RolloutBackend};
 use spawn::Children;
 
 /// What to do when a worker is lost: the config's `runtime.on_worker_loss`.
-pub use crate::config::WorkerLossPolicy as OnWorkerLoss;
+use crate::config::WorkerLossPolicy;
 
 /// Settings of the iceoryx2 backend (a `[ipc]`-style config table).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -64,7 +64,7 @@ pub struct IpcOptions {
     /// While waiting for results, how often to check that pending workers exist (s).
     pub liveness_poll_s: f64,
     /// `"continue"` or `"stop"`.
-    pub on_worker_loss: OnWorkerLoss,
+    pub on_worker_loss: WorkerLossPolicy,
     /// On drop, how long spawned workers get to exit before they are killed (s).
     pub shutdown_grace_s: f64,
     /// Checksum of the planner's policy (`Prior::checksum`), sent with every batch
@@ -79,7 +79,7 @@ impl Default for IpcOptions {
             deadline_s: 10.0,
             ready_timeout_s: 60.0,
             liveness_poll_s: 0.25,
-            on_worker_loss: OnWorkerLoss::Continue,
+            on_worker_loss: WorkerLossPolicy::Continue,
             shutdown_grace_s: 3.0,
             policy_checksum: None,
         }

@@ -8,7 +8,8 @@ use clap::Parser;
 use pgcem_e2e::{fake_compute, FAKE_STATE_LEN};
 use pgcem_protocol::ipc::quiet_iceoryx2_logs;
 use pgcem_worker::ipc_worker::cli::{exit_code, Failure, WorkerArgs};
-use pgcem_worker::ipc_worker::{serve, BatchView, DomainOutput};
+use pgcem_protocol::{Batch, DomainResult};
+use pgcem_worker::ipc_worker::serve;
 
 #[derive(Parser, Debug)]
 struct Args {
@@ -44,11 +45,11 @@ fn main() -> ExitCode {
     };
     let slow = args.slow_domain == Some(args.worker.domain);
     let mut batches_done = 0u64;
-    let compute = |view: &BatchView<'_>, out: &mut DomainOutput| {
+    let compute = |batch: &Batch<'_>, domain: usize, out: &mut DomainResult| {
         let slow_now = slow && args.slow_batches.is_none_or(|k| batches_done < k);
         batches_done += 1;
         let delay = Duration::from_millis(if slow_now { args.slow_ms } else { args.compute_ms });
-        fake_compute(view, out, delay)
+        fake_compute(batch, domain, out, delay)
     };
     exit_code(&tag, serve(&options, compute).map_err(Failure::Worker))
 }

@@ -13,7 +13,7 @@ use pgcem_protocol::ipc::quiet_iceoryx2_logs;
 use pgcem_protocol::lifecycle::die_with_parent;
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::ipc_worker::cli::{exit_code, Failure, WorkerArgs};
-use pgcem_worker::ipc_worker::physics::DomainRollouts;
+use pgcem_worker::domain_rollouts::DomainRollouts;
 use pgcem_worker::ipc_worker::{serve, WorkerExit};
 
 /// Rollout worker for one physics domain of a pgcem run (iceoryx2 shared memory).
@@ -41,5 +41,5 @@ fn run(args: &WorkerArgs) -> Result<WorkerExit, Failure> {
     let mut rollouts = DomainRollouts::new(&object, args.policy.as_deref(), args.threads)
         .map_err(|e| Failure::Usage(e.to_string()))?;
     let options = args.options(rollouts.state_len(), rollouts.policy_checksum())?;
-    serve(&options, |batch, out| rollouts.compute(batch, out)).map_err(Failure::Worker)
+    serve(&options, |batch, domain, out| rollouts.compute(batch, domain, out)).map_err(Failure::Worker)
 }

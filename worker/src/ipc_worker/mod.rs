@@ -1,6 +1,6 @@
 //! The worker process's main loop over the iceoryx2 transport, generic over the
-//! computation so tests can run it with a fake one ([`physics::DomainRollouts`] is
-//! the real one).
+//! computation so tests can run it with a fake one
+//! ([`crate::domain_rollouts::DomainRollouts`] is the real one).
 //!
 //! Loop: block on the plan event (WaitSet, no spinning) with a heartbeat timeout;
 //! answer `Hello` with `Ready`; of the queued batches evaluate only the newest
@@ -13,7 +13,6 @@
 //! `Ready` states this worker's engine, so the planner checks it as well.
 
 pub mod cli;
-pub mod physics;
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -24,45 +23,9 @@ use pgcem_protocol::transport::Presence;
 use pgcem_protocol::wire::{
     check_engine, check_version, FailureCode, PlanHeader, PlanKind, ResultHeader, WireError, WorkerIdentity,
 };
-use pgcem_protocol::{CostParams, DomainParams};
+use pgcem_protocol::{Batch, DomainResult};
 
-/// One batch as the computation sees it, read in place from shared memory.
-#[derive(Clone, Copy, Debug)]
-pub struct BatchView<'a> {
-    pub step: u64,
-    pub iteration: u32,
-    pub x0: &'a [f64],
-    /// `n_samples x horizon x ACTION_DIM`, sample-major then time.
-    pub samples: &'a [f32],
-    pub n_samples: usize,
-    pub horizon: usize,
-    /// Samples are residuals on the policy mean (Algorithm 2) rather than controls.
-    pub residual: bool,
-    /// theta_d of this worker's domain.
-    pub domain: DomainParams,
-    pub cost: CostParams,
-}
-
-/// Per-sample results of one batch; the buffers are reused from batch to batch.
-#[derive(Clone, Debug, Default)]
-pub struct DomainOutput {
-    /// J per sample (+inf when diverged).
-    pub costs: Vec<f64>,
-    /// C per sample (+inf when diverged).
-    pub violations: Vec<f64>,
-    pub diverged: u32,
-}
-
-/// Why a computation could not produce a result.
-#[derive(Debug, thiserror::Error)]
-pub enum ComputeError {
-    /// The batch does not fit this worker (shape, policy).
-    #[error("{0}")]
-    Protocol(String),
-    /// The rollouts failed.
-    #[error("{0}")]
-    Compute(String),
-}
+use crate::domain_rollouts::ComputeError;
 
 /// How a worker finds and serves its run.
 #[derive(Clone, Debug)]
@@ -114,7 +77,7 @@ pub enum WorkerError {
 /// termination signal arrives. `compute` fills `out` for one batch.
 pub fn serve<F>(options: &WorkerOptions, mut compute: F) -> Result<WorkerExit, WorkerError>
 where
-    F: FnMut(&BatchView<'_>, &mut DomainOutput) -> Result<(), ComputeError>,
+    F: FnMut(&Batch<'_>, usize, &mut DomainResult) -> Result<(), ComputeError>,
 {
     let endpoint = IceoryxWorker::open(&options.run, options.domain, options.signals)?;
     let who = WorkerIdentity {
@@ -132,7 +95,7 @@ where
     // The run nonce of the planner this worker serves: bound at its first Hello.
     let mut bound: Option<u64> = None;
     let mut foreign_warned = false;
-    let mut out = DomainOutput::default();
+    let mut out = DomainResult::default();
     loop {
         match endpoint.wait(options.heartbeat)? {
             Wake::Terminate => return Ok(WorkerExit::Terminated),
@@ -224,34 +187,24 @@ fn evaluate<F>(
     options: &WorkerOptions,
     sample: &PlanSample,
     compute: &mut F,
-    out: &mut DomainOutput,
+    out: &mut DomainResult,
 ) -> Result<ResultHeader, ResultHeader>
 where
-    F: FnMut(&BatchView<'_>, &mut DomainOutput) -> Result<(), ComputeError>,
+    F: FnMut(&Batch<'_>, usize, &mut DomainResult) -> Result<(), ComputeError>,
 {
     let header: &PlanHeader = sample.user_header();
     let refuse =
         |code: FailureCode, message: String| ResultHeader::failure(who, Some(header), code, &message);
     header.check_batch(sample.payload().len()).map_err(|e| refuse(FailureCode::Protocol, e.to_string()))?;
     check_fit(header, options).map_err(|m| refuse(FailureCode::Protocol, m))?;
-    let view = BatchView {
-        step: header.step,
-        iteration: header.iteration,
-        x0: header.x0(),
-        samples: sample.payload(),
-        n_samples: header.n_samples as usize,
-        horizon: header.horizon as usize,
-        residual: header.residual != 0,
-        domain: header.domains()[options.domain],
-        cost: header.cost,
-    };
+    let batch = header.as_batch(sample.payload());
     let start = Instant::now();
-    compute(&view, out).map_err(|e| match e {
+    compute(&batch, options.domain, out).map_err(|e| match e {
         ComputeError::Protocol(m) => refuse(FailureCode::Protocol, m),
         ComputeError::Compute(m) => refuse(FailureCode::Compute, m),
     })?;
     let compute_s = start.elapsed().as_secs_f64();
-    let n = view.n_samples;
+    let n = batch.n_samples;
     if out.costs.len() != n || out.violations.len() != n {
         return Err(refuse(
             FailureCode::Compute,

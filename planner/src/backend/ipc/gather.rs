@@ -6,12 +6,12 @@ use std::time::{Duration, Instant};
 
 use pgcem_protocol::transport::{PlannerTransport, Presence, TransportError};
 use pgcem_protocol::wire::{
-    check_engine, check_version, split_result_payload, BatchMeta, FailureCode, PlanHeader, PlanKind,
+    check_engine, check_version, split_result_payload, BatchTag, FailureCode, PlanHeader, PlanKind,
     ResultHeader, ResultKind,
 };
 
 use super::timing::IpcTiming;
-use super::OnWorkerLoss;
+use crate::config::WorkerLossPolicy;
 use crate::backend::{BackendError, Batch, BatchResult, DomainResult, RolloutBackend};
 
 /// How often the handshake repeats its `Hello` (workers may still be starting).
@@ -22,7 +22,7 @@ const HELLO_PERIOD: Duration = Duration::from_millis(100);
 pub struct GatherOptions {
     pub deadline: Duration,
     pub liveness_poll: Duration,
-    pub on_worker_loss: OnWorkerLoss,
+    pub on_worker_loss: WorkerLossPolicy,
     /// Checksum of the planner's policy (0: none); sent with every batch.
     pub policy_checksum: u64,
 }
@@ -200,21 +200,9 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         }
         let batch_id = self.next_batch_id;
         self.next_batch_id += 1;
-        let meta = BatchMeta {
-            batch_id,
-            step: batch.step,
-            iteration: batch.iteration,
-            residual: batch.residual,
-            n_samples: batch.n_samples,
-            horizon: batch.horizon,
-            x0: batch.x0,
-            domains: batch.domains,
-            cost: batch.cost,
-            policy_checksum: self.options.policy_checksum,
-            run_nonce: self.run_nonce,
-        };
+        let tag = BatchTag { batch_id, policy_checksum: self.options.policy_checksum, run_nonce: self.run_nonce };
         let header =
-            PlanHeader::batch(&self.run_id, &meta).map_err(|e| BackendError::Protocol(e.to_string()))?;
+            PlanHeader::batch(&self.run_id, batch, tag).map_err(|e| BackendError::Protocol(e.to_string()))?;
         let mut gathering = Gathering::new(&header, &self.workers);
         let start = Instant::now();
         self.transport.publish(&header, batch.samples).map_err(transport_error)?;
@@ -269,7 +257,7 @@ impl<T: PlannerTransport> DistributedBackend<T> {
     ) -> Result<BatchResult, BackendError> {
         let Gathering { results, lost_now, .. } = gathering;
         let lost: Vec<usize> = (0..self.workers.len()).filter(|&d| results[d].is_none()).collect();
-        if let (OnWorkerLoss::Stop, Some(&domain)) = (self.options.on_worker_loss, lost.first()) {
+        if let (WorkerLossPolicy::Stop, Some(&domain)) = (self.options.on_worker_loss, lost.first()) {
             let reason = lost_now
                 .iter()
                 .find(|(d, _)| *d == domain)
@@ -533,7 +521,7 @@ mod tests {
         })
     }
 
-    fn options(on_worker_loss: OnWorkerLoss, policy_checksum: u64) -> GatherOptions {
+    fn options(on_worker_loss: WorkerLossPolicy, policy_checksum: u64) -> GatherOptions {
         GatherOptions {
             deadline: Duration::from_millis(200),
             liveness_poll: Duration::from_millis(20),
@@ -594,7 +582,7 @@ mod tests {
             }
             out
         });
-        let mut backend = connect(reply, 2, options(OnWorkerLoss::Stop, 0)).unwrap();
+        let mut backend = connect(reply, 2, options(WorkerLossPolicy::Stop, 0)).unwrap();
         assert_eq!(backend.worker_pids(), vec![100, 101]);
         let r = evaluate(&mut backend, 3).unwrap();
         assert_eq!(r.domains[0].costs, vec![0.0, 1.0, 2.0]);
@@ -621,7 +609,7 @@ mod tests {
             out.extend(inner(h));
             out
         });
-        let mut backend = connect(reply, 2, options(OnWorkerLoss::Stop, 0)).unwrap();
+        let mut backend = connect(reply, 2, options(WorkerLossPolicy::Stop, 0)).unwrap();
         assert_eq!(backend.worker_pids(), vec![100, 101], "only our own workers are ready");
         let r = evaluate(&mut backend, 3).unwrap();
         assert_eq!(r.domains[0].costs, vec![0.0, 1.0, 2.0]);
@@ -631,7 +619,7 @@ mod tests {
 
     #[test]
     fn a_dead_worker_is_lost_early_or_stops_the_run() {
-        for policy in [OnWorkerLoss::Continue, OnWorkerLoss::Stop] {
+        for policy in [WorkerLossPolicy::Continue, WorkerLossPolicy::Stop] {
             let mut inner = honest(2);
             // domain 1 answers the Hello, then never again
             let reply: Reply = Box::new(move |h: &PlanHeader| {
@@ -653,8 +641,8 @@ mod tests {
             assert_eq!(backend.lost_reason(1), Some("worker process 101 died"));
             assert_eq!(backend.lost_reason(0), None);
             match (policy, r) {
-                (OnWorkerLoss::Continue, Ok(r)) => assert_eq!((r.domains.len(), r.lost), (1, vec![1])),
-                (OnWorkerLoss::Stop, Err(BackendError::WorkerLost { domain: 1, reason })) => {
+                (WorkerLossPolicy::Continue, Ok(r)) => assert_eq!((r.domains.len(), r.lost), (1, vec![1])),
+                (WorkerLossPolicy::Stop, Err(BackendError::WorkerLost { domain: 1, reason })) => {
                     assert!(reason.contains("101 died"), "{reason}")
                 }
                 (p, other) => panic!("{p:?}: unexpected {other:?}"),
@@ -677,7 +665,7 @@ mod tests {
                 })
                 .collect()
         });
-        let mut backend = connect(reply, 1, options(OnWorkerLoss::Continue, 0)).unwrap();
+        let mut backend = connect(reply, 1, options(WorkerLossPolicy::Continue, 0)).unwrap();
         assert!(
             matches!(evaluate(&mut backend, 2), Err(BackendError::Protocol(m)) if m.contains("answered 3 samples"))
         );
@@ -691,7 +679,7 @@ mod tests {
             )],
             _ => inner(h),
         });
-        let mut backend = connect(reply, 1, options(OnWorkerLoss::Continue, 0)).unwrap();
+        let mut backend = connect(reply, 1, options(WorkerLossPolicy::Continue, 0)).unwrap();
         assert!(
             matches!(evaluate(&mut backend, 2), Err(BackendError::Other(m)) if m.contains("mj_step exploded"))
         );
@@ -703,19 +691,19 @@ mod tests {
             vec![(ResultHeader { version: pgcem_protocol::PROTOCOL_VERSION + 1, ..ready(0, h) }, vec![])]
         });
         assert!(
-            matches!(connect(wrong_version, 1, options(OnWorkerLoss::Stop, 0)), Err(BackendError::Protocol(m)) if m.contains("version"))
+            matches!(connect(wrong_version, 1, options(WorkerLossPolicy::Stop, 0)), Err(BackendError::Protocol(m)) if m.contains("version"))
         );
         // the workers' policy checksum is 9
         assert!(
-            matches!(connect(honest(1), 1, options(OnWorkerLoss::Stop, 8)), Err(BackendError::Protocol(m)) if m.contains("another policy"))
+            matches!(connect(honest(1), 1, options(WorkerLossPolicy::Stop, 8)), Err(BackendError::Protocol(m)) if m.contains("another policy"))
         );
-        assert!(connect(honest(1), 1, options(OnWorkerLoss::Stop, 9)).is_ok());
+        assert!(connect(honest(1), 1, options(WorkerLossPolicy::Stop, 9)).is_ok());
         // a worker simulating with another engine (or stating none) is refused
         for engine in ["MuJoCo 9.9.9 (euler-bias)", ""] {
             let other_engine: Reply =
                 Box::new(move |h: &PlanHeader| vec![(ready(0, h).with_engine(engine), vec![])]);
             assert!(
-                matches!(connect(other_engine, 1, options(OnWorkerLoss::Stop, 0)), Err(BackendError::Protocol(m)) if m.contains("engine mismatch")),
+                matches!(connect(other_engine, 1, options(WorkerLossPolicy::Stop, 0)), Err(BackendError::Protocol(m)) if m.contains("engine mismatch")),
                 "engine {engine:?} accepted"
             );
         }

@@ -1,10 +1,13 @@
-//! The real computation of a worker: the rollout engine in this worker's physics
-//! domain, with the domain model cached between batches (see [`DomainCache`]).
+//! What a worker computes, free of any transport: the rollouts of a whole batch
+//! in one physics domain, with the domain model cached between batches (see
+//! [`DomainCache`]). Worker processes serve it over a transport
+//! ([`crate::ipc_worker::serve`]); the planner's in-process backend calls it directly.
 
 use std::path::Path;
 use std::sync::Arc;
 
-use super::{BatchView, ComputeError, DomainOutput};
+use pgcem_protocol::{Batch, DomainResult};
+
 use crate::assets::ObjectSpec;
 use crate::policy::{load_prior, Prior};
 use crate::rollout::{RolloutEngine, RolloutError, SampleOutcome};
@@ -20,6 +23,17 @@ pub enum SetupError {
     Policy(#[from] crate::policy::io::PolicyIoError),
     #[error(transparent)]
     Engine(#[from] RolloutError),
+}
+
+/// Why a computation could not produce a result.
+#[derive(Debug, thiserror::Error)]
+pub enum ComputeError {
+    /// The batch does not fit this worker (shape, policy).
+    #[error("{0}")]
+    Protocol(String),
+    /// The rollouts failed.
+    #[error("{0}")]
+    Compute(String),
 }
 
 /// Domain models kept by a worker: its domain's theta_d changes only when the
@@ -63,11 +77,21 @@ impl DomainRollouts {
         self.policy.as_ref().map(|p| p.checksum())
     }
 
-    /// Evaluates `batch` in its domain into `out`.
-    pub fn compute(&mut self, batch: &BatchView<'_>, out: &mut DomainOutput) -> Result<(), ComputeError> {
-        let model = self.models.get(&batch.domain).map_err(|e| {
-            ComputeError::Protocol(format!("invalid domain parameters {:?}: {e}", batch.domain))
+    /// Evaluates `batch` in its domain `domain` into `out` (J, C and the divergence
+    /// count; the caller times it and names the process).
+    pub fn compute(
+        &mut self,
+        batch: &Batch<'_>,
+        domain: usize,
+        out: &mut DomainResult,
+    ) -> Result<(), ComputeError> {
+        let params = batch.domains.get(domain).ok_or_else(|| {
+            ComputeError::Protocol(format!("the batch has no domain {domain} ({} domains)", batch.domains.len()))
         })?;
+        let model = self
+            .models
+            .get(params)
+            .map_err(|e| ComputeError::Protocol(format!("invalid domain parameters {params:?}: {e}")))?;
         let prior: Option<&dyn Prior> = if batch.residual {
             let policy = self
                 .policy
@@ -92,6 +116,7 @@ impl DomainRollouts {
                 RolloutError::Shape(m) => ComputeError::Protocol(m),
                 other => ComputeError::Compute(other.to_string()),
             })?;
+        out.domain = domain;
         out.costs.clear();
         out.violations.clear();
         out.costs.extend(self.outcomes.iter().map(|o| o.cost));
