@@ -11,7 +11,7 @@ use anyhow::{bail, Context, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use pgcem_protocol::{CostParams, DomainParams, ACTION_DIM};
+use pgcem_protocol::{CostParams, ACTION_DIM};
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::policy::Prior;
 use pgcem_worker::stats::quantile_sorted;
@@ -22,40 +22,13 @@ use pgcem_worker::task::sim::PushSim;
 use pgcem_worker::task::{PushModel, CONTROL_DT};
 
 use crate::backend::RolloutBackend;
+use crate::condition::Condition;
 use crate::config::PlannerConfig;
 use crate::controller::{build_controller, PlanContext};
 use crate::foxglove::SceneDrawer;
 use crate::mcap_log::{McapLogger, ReplayRecord, SamplesRecord, SetupRecord, StepRecord};
-use crate::names::named_enum;
 use crate::summary::EpisodeSummary;
 use pgcem_worker::atomic_write::write_atomic;
-
-named_enum! {
-    /// Plant perturbations of Table V (the planner keeps its own model).
-    Condition, "condition" {
-        Nominal => "nominal",
-        Light => "light",
-        Heavy => "heavy",
-        Slippery => "slippery",
-        Sticky => "sticky",
-        LightSlippery => "light-slippery",
-    }
-}
-
-impl Condition {
-    /// Table V: mass and friction scales of the plant.
-    pub fn params(self) -> DomainParams {
-        let (m, f) = match self {
-            Condition::Nominal => (1.0, 1.0),
-            Condition::Light => (0.5, 1.0),
-            Condition::Heavy => (2.0, 1.0),
-            Condition::Slippery => (1.0, 0.3),
-            Condition::Sticky => (1.0, 2.0),
-            Condition::LightSlippery => (0.5, 0.5),
-        };
-        DomainParams { mass_scale: m, friction_scale: f }
-    }
-}
 
 /// Everything that defines one episode besides the backend.
 #[derive(Clone, Debug)]

@@ -17,7 +17,8 @@ use pgcem_worker::task::PushModel;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-use crate::mcap_log::WORLD_FRAME;
+/// Frame the scene poses are expressed in.
+pub const WORLD_FRAME: &str = "world";
 
 /// Id of the entity holding the predicted object path.
 pub const PLANNED_PATH_ID: &str = "planned_object_path";
@@ -77,7 +78,7 @@ impl Quaternion {
 }
 
 /// One frame of `foxglove.FrameTransforms`.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, JsonSchema)]
 pub struct FrameTransform {
     pub timestamp: Time,
     pub parent_frame_id: &'static str,
@@ -87,7 +88,7 @@ pub struct FrameTransform {
 }
 
 /// `foxglove.FrameTransforms` (`/scene/poses`).
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, JsonSchema)]
 pub struct FrameTransforms {
     pub transforms: [FrameTransform; 3],
 }

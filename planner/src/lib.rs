@@ -7,6 +7,7 @@
 //! `config`) see physics only through [`backend::RolloutBackend`].
 
 pub mod backend;
+pub mod condition;
 pub mod config;
 pub mod controller;
 pub mod episode;

@@ -30,7 +30,7 @@
 //!
 //! JSON cannot hold non-finite numbers: serde_json writes NaN and +-inf as
 //! `null`. The cost fields of [`StepRecord`] are declared `number | null` in the
-//! schema and read back as NaN.
+//! schema (derived with schemars, like every schema of the log) and read back as NaN.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -43,10 +43,11 @@ use mcap::records::MessageHeader;
 use mcap::sans_io::LinearReaderOptions;
 use mcap::{Compression, WriteOptions, Writer};
 use pgcem_protocol::ACTION_DIM;
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
-use serde_json::{json, Value};
+use serde_json::Value;
 
-use crate::foxglove::{FrameTransform, FrameTransforms, Quaternion, SceneUpdate, Time};
+use crate::foxglove::{FrameTransform, FrameTransforms, Quaternion, SceneUpdate, Time, WORLD_FRAME};
 use crate::summary::EpisodeSummary;
 
 /// Per-plan-step record.
@@ -63,9 +64,6 @@ pub const TOPIC_SAMPLES: &str = "/plan/samples";
 pub const TOPIC_SETUP: &str = "/episode/setup";
 /// One [`ReplayRecord`] per control step.
 pub const TOPIC_REPLAY: &str = "/plan/replay";
-
-/// Frame the scene poses are expressed in.
-pub const WORLD_FRAME: &str = "world";
 
 /// Why the log could not be written or read.
 #[derive(Debug, thiserror::Error)]
@@ -94,7 +92,7 @@ pub enum McapLogError {
 /// Eq. (14)-(18) plus, for PG-CCEM, the feasibility ordering of its scoring.
 /// Fields that do not apply to a controller (the policy has no samples) are
 /// NaN (written as `null`) or `None`.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct StepRecord {
     /// Simulated time at the start of the step (s); also the message log time.
     pub t_s: f64,
@@ -119,21 +117,27 @@ pub struct StepRecord {
     pub mean_residual: Option<[f64; ACTION_DIM]>,
     /// Mean of the sampling standard deviations over horizon and action dims.
     #[serde(deserialize_with = "null_as_nan")]
+    #[schemars(with = "Option<f64>")]
     pub mean_sigma: f64,
     /// Mean cost of the elite set.
     #[serde(deserialize_with = "null_as_nan")]
+    #[schemars(with = "Option<f64>")]
     pub elite_mean_cost: f64,
     /// Lowest sample cost.
     #[serde(deserialize_with = "null_as_nan")]
+    #[schemars(with = "Option<f64>")]
     pub best_cost: f64,
     /// Median sample cost.
     #[serde(deserialize_with = "null_as_nan")]
+    #[schemars(with = "Option<f64>")]
     pub median_cost: f64,
     /// Per domain d: mean over samples of J^(d) (length D).
     #[serde(deserialize_with = "nulls_as_nan")]
+    #[schemars(with = "Vec<Option<f64>>")]
     pub domain_cost_mean: Vec<f64>,
     /// Per domain d: minimum over samples of J^(d) (length D).
     #[serde(deserialize_with = "nulls_as_nan")]
+    #[schemars(with = "Vec<Option<f64>>")]
     pub domain_cost_min: Vec<f64>,
     /// Samples with zero aggregated constraint violation (C = 0, Eq. (13)).
     pub feasible_count: u32,
@@ -159,7 +163,7 @@ pub struct StepRecord {
 }
 
 /// What replaying any step of the episode needs once (`/episode/setup`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct SetupRecord {
     /// [`crate::replay::engine_version`] of the binary that wrote the log.
     pub engine: String,
@@ -182,7 +186,7 @@ pub struct SetupRecord {
 
 /// What replaying one plan step needs besides the setup (`/plan/replay`).
 /// Floats are `f64` so JSON carries them bit for bit.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct ReplayRecord {
     pub step: u64,
     /// The full simulation state x0 the step planned from.
@@ -201,7 +205,7 @@ pub struct ReplayRecord {
 }
 
 /// One raw sample batch (`/plan/samples`), borrowed from the controller.
-#[derive(Clone, Copy, Debug, Serialize)]
+#[derive(Clone, Copy, Debug, Serialize, JsonSchema)]
 pub struct SamplesRecord<'a> {
     pub t_s: f64,
     pub step: u64,
@@ -214,9 +218,11 @@ pub struct SamplesRecord<'a> {
     pub residual: bool,
     /// `n_samples x horizon x action_dim`, sample-major.
     pub samples: &'a [f32],
-    /// Aggregated cost of each sample (length n_samples).
+    /// Aggregated cost of each sample (length n_samples; null where not finite).
+    #[schemars(with = "Vec<Option<f64>>")]
     pub costs: &'a [f64],
-    /// Aggregated constraint violation of each sample (length n_samples).
+    /// Aggregated constraint violation of each sample (length n_samples; null where not finite).
+    #[schemars(with = "Vec<Option<f64>>")]
     pub violations: &'a [f64],
 }
 
@@ -317,21 +323,23 @@ impl McapLogger {
                 let schema_id = writer.add_schema(schema_name, "jsonschema", &schema_bytes)?;
                 writer.add_channel(schema_id, topic, "json", &no_metadata)
             };
-        let step =
-            add(&mut writer, "pgcem.StepRecord", step_record_schema(), TOPIC_STEP).map_err(write_err)?;
-        let poses = add(&mut writer, "foxglove.FrameTransforms", frame_transforms_schema(), TOPIC_POSES)
+        let step = add(&mut writer, "pgcem.StepRecord", json_schema::<StepRecord>(), TOPIC_STEP)
             .map_err(write_err)?;
-        let entities = add(&mut writer, "foxglove.SceneUpdate", scene_update_schema(), TOPIC_ENTITIES)
+        let poses =
+            add(&mut writer, "foxglove.FrameTransforms", json_schema::<FrameTransforms>(), TOPIC_POSES)
+                .map_err(write_err)?;
+        let entities = add(&mut writer, "foxglove.SceneUpdate", json_schema::<SceneUpdate>(), TOPIC_ENTITIES)
             .map_err(write_err)?;
-        let summary = add(&mut writer, "pgcem.EpisodeSummary", episode_summary_schema(), TOPIC_SUMMARY)
+        let summary =
+            add(&mut writer, "pgcem.EpisodeSummary", json_schema::<EpisodeSummary>(), TOPIC_SUMMARY)
+                .map_err(write_err)?;
+        let setup = add(&mut writer, "pgcem.SetupRecord", json_schema::<SetupRecord>(), TOPIC_SETUP)
             .map_err(write_err)?;
-        let setup =
-            add(&mut writer, "pgcem.SetupRecord", setup_record_schema(), TOPIC_SETUP).map_err(write_err)?;
-        let replay = add(&mut writer, "pgcem.ReplayRecord", replay_record_schema(), TOPIC_REPLAY)
+        let replay = add(&mut writer, "pgcem.ReplayRecord", json_schema::<ReplayRecord>(), TOPIC_REPLAY)
             .map_err(write_err)?;
         let samples = if options.log_samples {
             Some(
-                add(&mut writer, "pgcem.SamplesRecord", samples_record_schema(), TOPIC_SAMPLES)
+                add(&mut writer, "pgcem.SamplesRecord", json_schema::<SamplesRecord>(), TOPIC_SAMPLES)
                     .map_err(write_err)?,
             )
         } else {
@@ -591,146 +599,8 @@ fn nulls_as_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<f64>, D::E
     Ok(Vec::<Option<f64>>::deserialize(d)?.into_iter().map(|v| v.unwrap_or(f64::NAN)).collect())
 }
 
-fn number() -> Value {
-    json!({"type": "number"})
-}
-
-fn number_or_null() -> Value {
-    json!({"type": ["number", "null"]})
-}
-
-fn integer() -> Value {
-    json!({"type": "integer", "minimum": 0})
-}
-
-fn array_of(items: Value, len: Option<usize>) -> Value {
-    match len {
-        Some(n) => json!({"type": "array", "items": items, "minItems": n, "maxItems": n}),
-        None => json!({"type": "array", "items": items}),
-    }
-}
-
-fn object(title: &str, properties: Value) -> Value {
-    json!({"title": title, "type": "object", "properties": properties})
-}
-
-/// JSON schema of [`StepRecord`] (kept in step by a test that compares its
-/// property names with a serialized record).
-pub fn step_record_schema() -> Value {
-    let vec3 = || array_of(number(), Some(3));
-    let quat = || array_of(number(), Some(4));
-    let action = || array_of(number(), Some(ACTION_DIM));
-    let optional_action = || json!({"type": ["array", "null"], "items": number()});
-    object(
-        "pgcem.StepRecord",
-        json!({
-            "t_s": number(), "step": integer(),
-            "object_pos": vec3(), "object_quat": quat(),
-            "target_pos": vec3(), "target_quat": quat(), "gripper_pos": vec3(),
-            "control": action(), "policy_mean": optional_action(), "mean_residual": optional_action(),
-            "mean_sigma": number_or_null(),
-            "elite_mean_cost": number_or_null(), "best_cost": number_or_null(), "median_cost": number_or_null(),
-            "domain_cost_mean": array_of(number_or_null(), None), "domain_cost_min": array_of(number_or_null(), None),
-            "feasible_count": integer(), "sample_count": integer(),
-            "domain_compute_ms": array_of(number(), None), "domain_worker_pid": array_of(integer(), None),
-            "ipc_ms": number(), "plan_ms": number(),
-            "pos_err_m": number(), "ori_err_deg": number(), "violation": {"type": "boolean"},
-            "missing_domains": array_of(integer(), None),
-        }),
-    )
-}
-
-/// JSON schema of the `foxglove.SceneUpdate` messages on `/scene/entities`.
-pub fn scene_update_schema() -> Value {
-    serde_json::to_value(schemars::schema_for!(SceneUpdate)).expect("a JSON schema always serializes")
-}
-
-/// JSON schema of the `foxglove.FrameTransforms` messages on `/scene/poses`.
-pub fn frame_transforms_schema() -> Value {
-    let xyz = |title: &str, with_w: bool| {
-        let mut p = json!({"x": number(), "y": number(), "z": number()});
-        if with_w {
-            p["w"] = number();
-        }
-        object(title, p)
-    };
-    let time = json!({
-        "type": "object", "title": "time",
-        "properties": {"sec": integer(), "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}},
-    });
-    let transform = object(
-        "foxglove.FrameTransform",
-        json!({
-            "timestamp": time,
-            "parent_frame_id": {"type": "string"},
-            "child_frame_id": {"type": "string"},
-            "translation": xyz("foxglove.Vector3", false),
-            "rotation": xyz("foxglove.Quaternion", true),
-        }),
-    );
-    object("foxglove.FrameTransforms", json!({"transforms": array_of(transform, None)}))
-}
-
-/// JSON schema of [`EpisodeSummary`].
-pub fn episode_summary_schema() -> Value {
-    let string = || json!({"type": "string"});
-    object(
-        "pgcem.EpisodeSummary",
-        json!({
-            "controller": string(), "object": string(), "condition": string(), "domains": integer(),
-            "risk": string(), "backend": string(), "engine": string(), "seed": integer(), "success": {"type": "boolean"},
-            "final_pos_err_m": number(), "final_ori_err_deg": number(), "total_cost": number_or_null(),
-            "time_to_success_s": number_or_null(), "violation_pct": number(), "plan_steps": integer(),
-            "plan_ms_median": number(), "plan_ms_p99": number(), "ipc_overhead_pct": number(),
-            "duration_s": number(), "lost_domains": array_of(integer(), None),
-            "missed_steps": array_of(integer(), None),
-            "pos_err_trace": array_of(number(), None), "ori_err_trace": array_of(number(), None),
-            "trace_dt_s": number(), "initial_pose": array_of(number(), Some(3)),
-            "target_pose": array_of(number(), Some(3)), "wall_s": number(),
-        }),
-    )
-}
-
-/// JSON schema of [`SetupRecord`].
-pub fn setup_record_schema() -> Value {
-    let string = || json!({"type": "string"});
-    object(
-        "pgcem.SetupRecord",
-        json!({
-            "engine": string(), "config_toml": string(), "config_checksum": string(), "seed": integer(),
-            "object": string(), "condition": string(), "backend": string(), "domains": integer(),
-            "state_len": integer(), "policy_checksum": {"type": ["string", "null"]},
-        }),
-    )
-}
-
-/// JSON schema of [`ReplayRecord`].
-pub fn replay_record_schema() -> Value {
-    let numbers = || array_of(number(), None);
-    let warm_start = json!({
-        "type": ["object", "null"],
-        "properties": {"mean": numbers(), "std": numbers(), "last_step": {"type": ["integer", "null"]}},
-    });
-    object(
-        "pgcem.ReplayRecord",
-        json!({
-            "step": integer(), "x0": numbers(),
-            "prior_action": {"type": ["array", "null"], "items": number()},
-            "warm_start": warm_start, "sample_seed": integer(), "domain_seed": integer(),
-            "missing_domains": array_of(integer(), None), "action": array_of(number(), Some(ACTION_DIM)),
-        }),
-    )
-}
-
-/// JSON schema of [`SamplesRecord`].
-pub fn samples_record_schema() -> Value {
-    object(
-        "pgcem.SamplesRecord",
-        json!({
-            "t_s": number(), "step": integer(), "iteration": integer(), "n_samples": integer(),
-            "horizon": integer(), "action_dim": integer(), "residual": {"type": "boolean"},
-            "samples": array_of(number(), None), "costs": array_of(number_or_null(), None),
-            "violations": array_of(number_or_null(), None),
-        }),
-    )
+/// The JSON schema of a record type, derived from its definition (schemars), so
+/// it cannot drift from what is written.
+pub fn json_schema<T: JsonSchema>() -> Value {
+    serde_json::to_value(schemars::schema_for!(T)).expect("a JSON schema always serializes")
 }

@@ -11,7 +11,8 @@ pub struct UnknownName {
 }
 
 /// Declares an enum whose CLI / TOML spellings are listed once and shared by
-/// `FromStr`, `Display` and serde (`ALL` lists the variants, `as_str` spells one).
+/// `FromStr`, `Display`, serde and the JSON schema (`ALL` lists the variants,
+/// `as_str` spells one).
 macro_rules! named_enum {
     ($(#[$meta:meta])* $name:ident, $what:literal {
         $($(#[$vmeta:meta])* $variant:ident => $spelling:literal),+ $(,)?
@@ -49,6 +50,16 @@ macro_rules! named_enum {
                     given: s.to_owned(),
                     expected: Self::ALL.iter().map(|v| v.as_str()).collect::<Vec<_>>().join(", "),
                 })
+            }
+        }
+
+        impl schemars::JsonSchema for $name {
+            fn schema_name() -> std::borrow::Cow<'static, str> {
+                stringify!($name).into()
+            }
+
+            fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+                schemars::json_schema!({"type": "string", "enum": [$($spelling),+]})
             }
         }
 

@@ -2,17 +2,19 @@
 //! evaluation suite's `episodes.jsonl`. Scripts depend on these key names.
 
 use pgcem_worker::assets::ObjectSpec;
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
+use crate::condition::Condition;
 use crate::config::{ControllerKind, RiskKind};
-use crate::episode::Condition;
 
 /// Outcome and metrics of one closed-loop episode.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct EpisodeSummary {
     /// `policy`, `cem`, `pg-cem` or `pg-ccem`.
     pub controller: ControllerKind,
     /// `prism`, `cube`, `tblock` or the path of a user object.
+    #[schemars(with = "String")]
     pub object: ObjectSpec,
     /// Plant condition: `nominal`, `light`, `heavy`, `slippery`, `sticky`, `light-slippery`.
     pub condition: Condition,
@@ -34,6 +36,7 @@ pub struct EpisodeSummary {
     /// Final orientation error (deg).
     pub final_ori_err_deg: f64,
     /// Sum over the episode's control steps of the stage cost of Eq. (19).
+    #[schemars(with = "Option<f64>")]
     pub total_cost: f64,
     /// First time (s) the success test held, `null` if never.
     pub time_to_success_s: Option<f64>,

@@ -5,11 +5,11 @@ use std::collections::BTreeSet;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
+use pgcem_planner::condition::Condition;
 use pgcem_planner::config::{ControllerKind, RiskKind};
-use pgcem_planner::episode::Condition;
 use pgcem_planner::mcap_log::{
-    read_topic, step_record_schema, LogOptions, McapLogger, SamplesRecord, StepRecord, TOPIC_POSES,
-    TOPIC_SAMPLES, TOPIC_STEP, TOPIC_SUMMARY,
+    json_schema, read_topic, LogOptions, McapLogger, SamplesRecord, StepRecord, TOPIC_POSES, TOPIC_SAMPLES,
+    TOPIC_STEP, TOPIC_SUMMARY,
 };
 use pgcem_planner::summary::EpisodeSummary;
 use pgcem_worker::assets::ObjectSpec;
@@ -158,11 +158,16 @@ fn mcap_log_round_trips_through_the_mcap_crate() {
 
 #[test]
 fn mcap_step_schema_lists_exactly_the_record_fields() {
-    let schema = step_record_schema();
+    let schema = json_schema::<StepRecord>();
     let schema_keys: BTreeSet<String> = schema["properties"].as_object().unwrap().keys().cloned().collect();
     let record = serde_json::to_value(step(0)).unwrap();
     let record_keys: BTreeSet<String> = record.as_object().unwrap().keys().cloned().collect();
     assert_eq!(schema_keys, record_keys);
+    // Costs that may be non-finite are written as null: the schema must allow it.
+    let types = |key: &str| schema["properties"][key]["type"].to_string();
+    assert!(types("best_cost").contains("null"), "{}", types("best_cost"));
+    assert!(schema["properties"]["domain_cost_min"]["items"]["type"].to_string().contains("null"));
+    assert!(!types("plan_ms").contains("null"));
 }
 
 #[test]

@@ -5,8 +5,9 @@
 use std::sync::Arc;
 
 use pgcem_planner::backend::in_process::InProcessBackend;
+use pgcem_planner::condition::Condition;
 use pgcem_planner::config::PlannerConfig;
-use pgcem_planner::episode::{run_episode, Condition, EpisodeSetup};
+use pgcem_planner::episode::{run_episode, EpisodeSetup};
 use pgcem_planner::foxglove::PLANNED_PATH_ID;
 use pgcem_planner::mcap_log::{read_topic, TOPIC_ENTITIES, TOPIC_SAMPLES, TOPIC_STEP};
 use pgcem_worker::assets::{default_policy_path, ObjectSpec};

@@ -7,8 +7,8 @@ use std::sync::Arc;
 
 use pgcem_planner::backend::in_process::InProcessBackend;
 use pgcem_planner::backend::ipc::{compare_backends, fixed_plan_step, IpcBackend, IpcOptions};
-use pgcem_planner::config::WorkerLossPolicy;
 use pgcem_planner::backend::{Batch, BatchResult, RolloutBackend};
+use pgcem_planner::config::WorkerLossPolicy;
 use pgcem_protocol::{DomainParams, ACTION_DIM};
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::policy::gaussian::{GaussianPolicy, HeadConfig, ObsNormaliser};

@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::SignalHandlingMode;
 use pgcem_e2e::BatchData;
 use pgcem_planner::backend::ipc::{IpcBackend, IpcOptions, RunId};
-use pgcem_planner::config::WorkerLossPolicy;
 use pgcem_planner::backend::{BackendError, RolloutBackend};
+use pgcem_planner::config::WorkerLossPolicy;
 use pgcem_protocol::ipc::{run_files, IceoryxPlanner, IceoryxWorker, Wake};
 use pgcem_protocol::transport::PlannerTransport;
 use pgcem_protocol::wire::{PlanHeader, PlanKind, ResultHeader, WorkerIdentity};
@@ -46,7 +46,8 @@ fn batch_round_trip_gives_the_hand_computed_costs_and_cleans_up() {
     // x0[0] = 1, sample i: 2 steps x 7 controls all equal to i -> sum = 14 i.
     let data = BatchData::constant(1.0, 4, 2, 2, |i| i as f32);
     let mut backend =
-        IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 2, &options(5.0, WorkerLossPolicy::Stop)).unwrap();
+        IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 2, &options(5.0, WorkerLossPolicy::Stop))
+            .unwrap();
     let run = backend.run_id().clone();
     let result = backend.evaluate(&data.batch(0, 0, false)).unwrap();
     assert!(result.lost.is_empty());
@@ -185,9 +186,13 @@ fn two_runs_at_once_do_not_interfere() {
     let run_one = |x0: f64| {
         std::thread::spawn(move || {
             let data = BatchData::constant(x0, 5, 3, 1, |i| 0.5 * i as f32);
-            let mut backend =
-                IpcBackend::spawn_workers(Path::new(FAKE_WORKER), &[], 1, &options(5.0, WorkerLossPolicy::Stop))
-                    .unwrap();
+            let mut backend = IpcBackend::spawn_workers(
+                Path::new(FAKE_WORKER),
+                &[],
+                1,
+                &options(5.0, WorkerLossPolicy::Stop),
+            )
+            .unwrap();
             for step in 0..30 {
                 let r = backend.evaluate(&data.batch(step, 0, false)).unwrap();
                 // sample i: 3 x 7 controls of 0.5 i -> sum 10.5 i; domain 0 has mass 1

@@ -86,7 +86,10 @@ impl DomainRollouts {
         out: &mut DomainResult,
     ) -> Result<(), ComputeError> {
         let params = batch.domains.get(domain).ok_or_else(|| {
-            ComputeError::Protocol(format!("the batch has no domain {domain} ({} domains)", batch.domains.len()))
+            ComputeError::Protocol(format!(
+                "the batch has no domain {domain} ({} domains)",
+                batch.domains.len()
+            ))
         })?;
         let model = self
             .models

@@ -21,8 +21,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context};
 use serde::Serialize;
 
+use pgcem_planner::condition::Condition;
 use pgcem_planner::config::{ControllerKind, RiskKind};
-use pgcem_planner::episode::Condition;
 
 use super::metrics::{mean_std_band, CellMetrics, MedianIqr};
 use super::plots::{self, BarSeries, TraceSeries};

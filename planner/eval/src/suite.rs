@@ -35,8 +35,8 @@
 
 use std::path::{Path, PathBuf};
 
+use pgcem_planner::condition::Condition;
 use pgcem_planner::config::{ControllerKind, RiskKind};
-use pgcem_planner::episode::Condition;
 use pgcem_protocol::Workspace;
 use pgcem_worker::assets::ObjectSpec;
 use serde::{Deserialize, Serialize};

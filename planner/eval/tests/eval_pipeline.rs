@@ -8,8 +8,8 @@ use pgcem_eval::metrics::CellMetrics;
 use pgcem_eval::runner::{read_records, PolicyRecord, EPISODES_FILE, RUN_FILE};
 use pgcem_eval::suite::{apply_overrides, episode_seed, TargetSampling};
 use pgcem_eval::{report, run_suite, EpisodeSpec, RunOptions, Shard, Suite};
+use pgcem_planner::condition::Condition;
 use pgcem_planner::config::{ControllerKind, RiskKind};
-use pgcem_planner::episode::Condition;
 use pgcem_planner::summary::EpisodeSummary;
 
 fn suites_dir() -> PathBuf {

@@ -25,9 +25,7 @@ impl InProcessBackend {
         threads: usize,
     ) -> Result<Self, BackendError> {
         let engine = RolloutEngine::new(threads).map_err(|e| BackendError::Other(e.to_string()))?;
-        Ok(InProcessBackend {
-            rollouts: DomainRollouts::from_parts(nominal, prior, engine),
-        })
+        Ok(InProcessBackend { rollouts: DomainRollouts::from_parts(nominal, prior, engine) })
     }
 }
 

@@ -1,9 +1,9 @@
 //! The controllers: one entry point ([`Controller::plan`]) per control step.
 //!
 //! In the spirit of hydrax, one sampling-controller base ([`SamplingController`]:
-//! sample, roll out, score, update, warm start) carries the algorithms; each
-//! algorithm file only says what the Gaussian is over and how its step-0 mean
-//! becomes the applied action:
+//! sample, roll out, score, update, warm start) carries the algorithms; the
+//! [`SearchSpace`] says what the Gaussian is over and how its step-0 mean becomes
+//! the applied action, and each algorithm file only picks its space and ranking:
 //!
 //! | name      | file          | searches over             | ranking        |
 //! |-----------|---------------|---------------------------|----------------|
@@ -19,6 +19,7 @@ pub mod gaussian;
 pub mod pg_cem;
 pub mod policy;
 pub mod sampling;
+pub mod search_space;
 
 use pgcem_protocol::{DomainParams, ACTION_DIM};
 use serde::{Deserialize, Serialize};
@@ -28,7 +29,8 @@ use crate::config::{ControllerKind, PlannerConfig};
 
 pub use gaussian::{DiagonalGaussian, TailFill};
 pub use policy::PolicyController;
-pub use sampling::{SamplingController, SearchSpace};
+pub use sampling::SamplingController;
+pub use search_space::SearchSpace;
 
 /// What a controller sees at one control step.
 #[derive(Clone, Copy, Debug)]
@@ -104,7 +106,7 @@ pub struct DomainStats {
 /// What a sampling controller carries from one plan step to the next: its
 /// distribution after the last update and the step of that update (the next plan
 /// shifts it by the steps elapsed). With x0 and the seed it fixes a plan step.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct WarmStart {
     pub mean: Vec<f64>,
     pub std: Vec<f64>,

@@ -24,7 +24,8 @@ use std::time::Instant;
 
 use pgcem_protocol::{CostParams, DomainParams, ACTION_DIM, MAX_DOMAINS};
 
-use super::gaussian::{DiagonalGaussian, TailFill};
+use super::gaussian::DiagonalGaussian;
+use super::search_space::SearchSpace;
 use super::{
     missing_prior, Controller, DomainStats, EvaluatedBatch, PlanContext, PlanOutput, PlanStats, WarmStart,
 };
@@ -33,45 +34,6 @@ use crate::config::{ControllerKind, PlannerConfig, RandomizationSection, WorkerL
 use crate::randomization::{stream_rng, DomainSampler, RngStream};
 use crate::risk::RiskAggregator;
 use crate::scoring::{aggregate_domains, is_feasible, select_elites, Scoring};
-
-/// What the Gaussian is over.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum SearchSpace {
-    /// Raw controls u_t (Algorithm 1).
-    Raw,
-    /// Residuals du_t on the prior, u_t = mu_pi(x_t) + du_t (Algorithm 2, Eq. (10)).
-    Residual { limit: f64 },
-}
-
-impl SearchSpace {
-    fn is_residual(self) -> bool {
-        matches!(self, SearchSpace::Residual { .. })
-    }
-
-    fn sample_limit(self) -> f64 {
-        match self {
-            SearchSpace::Raw => 1.0,
-            SearchSpace::Residual { limit } => limit,
-        }
-    }
-
-    fn tail(self) -> TailFill {
-        match self {
-            SearchSpace::Raw => TailFill::Hold,
-            SearchSpace::Residual { .. } => TailFill::Zero,
-        }
-    }
-
-    /// The applied action from the step-0 mean.
-    fn action(self, mean_u0: &[f64], prior: Option<[f32; ACTION_DIM]>) -> [f32; ACTION_DIM] {
-        let mut m = [0.0; ACTION_DIM];
-        m.iter_mut().zip(mean_u0).for_each(|(d, s)| *d = *s);
-        match (self, prior) {
-            (SearchSpace::Residual { .. }, Some(p)) => super::pg_cem::compose_action(p, m),
-            _ => super::cem::raw_action(m),
-        }
-    }
-}
 
 /// CEM (Algorithm 1) or Policy-guided CEM (Algorithm 2), by its [`SearchSpace`].
 pub struct SamplingController {

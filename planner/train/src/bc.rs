@@ -31,6 +31,8 @@ use pgcem_worker::policy::features::Features;
 use pgcem_worker::policy::gaussian::{GaussianPolicy, HeadConfig, ObsNormaliser, PolicyScratch};
 use pgcem_worker::policy::io::{save_policy, TrainingInfo, PLAYGROUND_PUSH_48};
 use pgcem_worker::policy::mlp::{Mlp, Workspace};
+
+use crate::backprop::Backprop;
 use pgcem_worker::task::cost::{is_success, orientation_error, position_error};
 use pgcem_worker::task::expert::{ExpertConfig, PushExpert};
 use pgcem_worker::task::observation::OBS_DIM;
@@ -520,23 +522,26 @@ pub fn loss_and_grad(mlp: &Mlp, x: &[f32], y: &[f32]) -> (f64, Vec<f32>) {
     let parts: Vec<(f64, Vec<f32>)> = x
         .par_chunks(CHUNK * mlp.in_dim())
         .zip(y.par_chunks(CHUNK * ACTION_DIM))
-        .map_init(Workspace::new, |ws, (xc, yc)| {
-            let rows = yc.len() / ACTION_DIM;
-            let out = mlp.forward(xc, rows, ws);
-            let mut g_out = vec![0.0f32; rows * 2 * ACTION_DIM];
-            let mut loss = 0.0f64;
-            for r in 0..rows {
-                for k in 0..ACTION_DIM {
-                    let t = out[r * 2 * ACTION_DIM + k].tanh();
-                    let e = t - yc[r * ACTION_DIM + k];
-                    loss += (e * e) as f64;
-                    g_out[r * 2 * ACTION_DIM + k] = 2.0 * e * (1.0 - t * t) * scale;
+        .map_init(
+            || (Workspace::new(), Backprop::new()),
+            |(ws, bp), (xc, yc)| {
+                let rows = yc.len() / ACTION_DIM;
+                let out = mlp.forward(xc, rows, ws);
+                let mut g_out = vec![0.0f32; rows * 2 * ACTION_DIM];
+                let mut loss = 0.0f64;
+                for r in 0..rows {
+                    for k in 0..ACTION_DIM {
+                        let t = out[r * 2 * ACTION_DIM + k].tanh();
+                        let e = t - yc[r * ACTION_DIM + k];
+                        loss += (e * e) as f64;
+                        g_out[r * 2 * ACTION_DIM + k] = 2.0 * e * (1.0 - t * t) * scale;
+                    }
                 }
-            }
-            let mut grad = vec![0.0f32; mlp.num_params()];
-            mlp.backward(ws, rows, &g_out, &mut grad);
-            (loss, grad)
-        })
+                let mut grad = vec![0.0f32; mlp.num_params()];
+                bp.backward(mlp, ws, rows, &g_out, &mut grad);
+                (loss, grad)
+            },
+        )
         .collect();
     let mut grad = vec![0.0f32; mlp.num_params()];
     let mut loss = 0.0;

@@ -2,7 +2,8 @@
 //!
 //! * [`env`]: the [`VecEnv`] interface (auto-reset, termination vs truncation);
 //! * [`ppo`]: [`PpoConfig`] and [`train`], the training loop;
-//! * [`loss`]: the PPO loss and its hand-written gradient; [`gae`], [`adam`],
+//! * [`loss`]: the PPO loss and its hand-written gradient; [`backprop`] (the MLP's
+//!   backward pass), [`gae`], [`adam`],
 //!   [`stats`] (running observation statistics): the pieces it uses;
 //! * [`checkpoint`]: resumable trainer state; [`curve`]: learning-curve CSV and PNG;
 //! * [`point_mass`]: a tiny env for tests and smoke runs; [`push_env`]: the Franka
@@ -12,6 +13,7 @@
 //! loaded by the planner as the prior.
 
 pub mod adam;
+pub mod backprop;
 pub mod bc;
 pub mod checkpoint;
 pub mod curve;

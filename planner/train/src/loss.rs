@@ -22,6 +22,8 @@
 
 use pgcem_worker::policy::gaussian::HeadConfig;
 use pgcem_worker::policy::mlp::{Mlp, Workspace};
+
+use crate::backprop::Backprop;
 use rayon::prelude::*;
 
 /// `0.5 * ln(2 pi)`.
@@ -206,6 +208,7 @@ pub struct ChunkScratch {
     obs: Vec<f32>,
     policy_ws: Workspace,
     value_ws: Workspace,
+    backprop: Backprop,
     policy_gout: Vec<f32>,
     value_gout: Vec<f32>,
     policy_grad: Vec<f32>,
@@ -268,14 +271,14 @@ pub fn minibatch_grad(
             );
             stats.add(&row_stats);
         }
-        nets.policy.backward(&mut s.policy_ws, b, &s.policy_gout, &mut s.policy_grad);
+        s.backprop.backward(nets.policy, &s.policy_ws, b, &s.policy_gout, &mut s.policy_grad);
         let v = nets.value.forward(&s.obs, b, &mut s.value_ws);
         for (k, &r) in rows.iter().enumerate() {
             let err = v[k] - samples.ret[r];
             stats.value_loss += w * 0.5 * err * err;
             s.value_gout[k] = coefs.value_coef * w * err;
         }
-        nets.value.backward(&mut s.value_ws, b, &s.value_gout, &mut s.value_grad);
+        s.backprop.backward(nets.value, &s.value_ws, b, &s.value_gout, &mut s.value_grad);
         s.stats = stats;
     });
     policy_grad.fill(0.0);

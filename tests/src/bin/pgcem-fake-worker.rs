@@ -7,8 +7,8 @@ use std::time::Duration;
 use clap::Parser;
 use pgcem_e2e::{fake_compute, FAKE_STATE_LEN};
 use pgcem_protocol::ipc::quiet_iceoryx2_logs;
-use pgcem_worker::ipc_worker::cli::{exit_code, Failure, WorkerArgs};
 use pgcem_protocol::{Batch, DomainResult};
+use pgcem_worker::ipc_worker::cli::{exit_code, Failure, WorkerArgs};
 use pgcem_worker::ipc_worker::serve;
 
 #[derive(Parser, Debug)]

@@ -12,8 +12,8 @@ use clap::Parser;
 use pgcem_protocol::ipc::quiet_iceoryx2_logs;
 use pgcem_protocol::lifecycle::die_with_parent;
 use pgcem_worker::assets::ObjectSpec;
-use pgcem_worker::ipc_worker::cli::{exit_code, Failure, WorkerArgs};
 use pgcem_worker::domain_rollouts::DomainRollouts;
+use pgcem_worker::ipc_worker::cli::{exit_code, Failure, WorkerArgs};
 use pgcem_worker::ipc_worker::{serve, WorkerExit};
 
 /// Rollout worker for one physics domain of a pgcem run (iceoryx2 shared memory).

@@ -1,6 +1,7 @@
 //! A small multilayer perceptron written by hand: swish (SiLU) hidden layers, a
-//! linear output layer, batched forward into caller-provided scratch and a
-//! backward pass producing parameter gradients.
+//! linear output layer, batched forward into caller-provided scratch. The backward
+//! pass (parameter gradients) belongs to training: `pgcem_train::backprop`, which
+//! reads the activations this forward pass keeps in the [`Workspace`].
 //!
 //! Why not a tensor library (candle etc.): the networks are tiny (a 4 x 64 policy),
 //! the prior's inference must be bitwise row-independent and allocation-free inside
@@ -8,8 +9,9 @@
 //! output element is accumulated in one fixed order that does not depend on the
 //! batch size or on the thread count, no buffer is allocated once the [`Workspace`]
 //! has grown to the largest batch, and there is no thread pool or kernel launch
-//! overhead. The backward pass is checked against finite differences of an
-//! independent f64 implementation in the tests.
+//! overhead. The forward pass is checked against an independent f64 implementation
+//! ([`forward_f64_reference`]) in the tests; the backward pass against finite
+//! differences of the same reference in `pgcem_train`.
 //!
 //! Parameter layout (one flat `Vec<f32>`, so Adam and gradient clipping work on
 //! one slice): for each layer `l` with `n_in` inputs and `n_out` outputs, first the
@@ -69,13 +71,6 @@ pub fn sigmoid(x: f32) -> f32 {
 #[inline]
 pub fn swish(z: f32) -> f32 {
     z * sigmoid(z)
-}
-
-/// Derivative of [`swish`] from its sigmoid `s` and value `a = z s`:
-/// `d/dz (z s) = s + z s (1 - s) = s + a (1 - s)`.
-#[inline]
-pub fn swish_grad(s: f32, a: f32) -> f32 {
-    s + a * (1.0 - s)
 }
 
 /// A fully connected network `sizes[0] -> sizes[1] -> ... -> sizes[L]` with swish
@@ -184,7 +179,7 @@ impl Mlp {
     }
 
     /// Forward pass for `batch` rows of `x` (`batch x in_dim`, row-major). Keeps every
-    /// layer's activations and sigmoids in `ws` (for [`Self::backward`]) and returns the output
+    /// layer's activations and sigmoids in `ws` (for training's backward pass) and returns the output
     /// (`batch x out_dim`). Each output row depends only on its input row, with one
     /// fixed summation order, so results are bit-identical for any batch split.
     /// Allocates only when `ws` has never seen a batch this large.
@@ -208,74 +203,6 @@ impl Mlp {
             }
         }
         &ws.acts[layers][..batch * self.out_dim()]
-    }
-
-    /// Backward pass for the batch of the last [`Self::forward`] on `ws`:
-    /// given `grad_out = dL/d output` (`batch x out_dim`), ADDS `dL/d params` into
-    /// `grad` (same layout as [`Self::params`]). `ws` must hold that forward pass.
-    pub fn backward(&self, ws: &mut Workspace, batch: usize, grad_out: &[f32], grad: &mut [f32]) {
-        assert_eq!(grad_out.len(), batch * self.out_dim(), "Mlp::backward: grad_out length");
-        assert_eq!(grad.len(), self.params.len(), "Mlp::backward: grad length");
-        assert!(ws.batch >= batch, "Mlp::backward: workspace holds no forward pass of this batch");
-        let layers = self.num_layers();
-        // `delta` = dL/dz of the current layer, `prev` receives dL/da of the layer below.
-        let Workspace { acts, sig, delta, prev, .. } = ws;
-        delta[..grad_out.len()].copy_from_slice(grad_out);
-        for l in (0..layers).rev() {
-            let (n_in, n_out) = self.layer_dims(l);
-            let dz = &mut delta[..batch * n_out];
-            if l + 1 < layers {
-                let (s, a) = (&sig[l][..batch * n_out], &acts[l + 1][..batch * n_out]);
-                for ((d, &s), &a) in dz.iter_mut().zip(s).zip(a) {
-                    *d *= swish_grad(s, a);
-                }
-            }
-            let input = &acts[l][..batch * n_in];
-            let (kr, br) = (self.kernel_range(l), self.bias_range(l));
-            let (gk, rest) = grad[kr.start..br.end].split_at_mut(kr.len());
-            for dz_r in dz.chunks_exact(n_out) {
-                for (gb, &d) in rest.iter_mut().zip(dz_r) {
-                    *gb += d;
-                }
-            }
-            accumulate_kernel_grad(gk, input, dz, batch, n_in, n_out);
-            if l > 0 {
-                let kernel = &self.params[kr];
-                let da = &mut prev[..batch * n_in];
-                for r in 0..batch {
-                    let dz_r = &dz[r * n_out..(r + 1) * n_out];
-                    for k in 0..n_in {
-                        da[r * n_in + k] = dot(&kernel[k * n_out..(k + 1) * n_out], dz_r);
-                    }
-                }
-                std::mem::swap(delta, prev);
-            }
-        }
-    }
-}
-
-/// `gk[k, j] += sum_r x[r, k] dz[r, j]`, four rows at a time (one read-modify-write
-/// of `gk` per four products; training only, so the grouping of the row sum is free).
-fn accumulate_kernel_grad(gk: &mut [f32], x: &[f32], dz: &[f32], batch: usize, n_in: usize, n_out: usize) {
-    let mut r = 0;
-    while r + 4 <= batch {
-        let d = [0, 1, 2, 3].map(|i| &dz[(r + i) * n_out..(r + i + 1) * n_out]);
-        for k in 0..n_in {
-            let a = [0, 1, 2, 3].map(|i| x[(r + i) * n_in + k]);
-            for (j, g) in gk[k * n_out..(k + 1) * n_out].iter_mut().enumerate() {
-                *g += ((a[0] * d[0][j] + a[1] * d[1][j]) + a[2] * d[2][j]) + a[3] * d[3][j];
-            }
-        }
-        r += 4;
-    }
-    for r in r..batch {
-        let d = &dz[r * n_out..(r + 1) * n_out];
-        for k in 0..n_in {
-            let a = x[r * n_in + k];
-            for (g, &dj) in gk[k * n_out..(k + 1) * n_out].iter_mut().zip(d) {
-                *g += a * dj;
-            }
-        }
     }
 }
 
@@ -371,24 +298,7 @@ fn dense_block<const R: usize, const W: usize>(
     }
 }
 
-/// Dot product with 8 fixed partial sums (deterministic, vectorisable).
-#[inline]
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let mut acc = [0.0f32; 8];
-    let chunks = a.len() / 8;
-    for c in 0..chunks {
-        for i in 0..8 {
-            acc[i] += a[c * 8 + i] * b[c * 8 + i];
-        }
-    }
-    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
-    for i in chunks * 8..a.len() {
-        s += a[i] * b[i];
-    }
-    s
-}
-
-/// Scratch memory for [`Mlp::forward`] / [`Mlp::backward`]: per-layer activations and
+/// Scratch memory for [`Mlp::forward`]: per-layer activations and
 /// sigmoids of the hidden pre-activations for a batch. It only grows, so after the largest batch has been
 /// seen no call allocates. One workspace can serve networks of different shapes.
 #[derive(Debug, Default, Clone)]
@@ -397,8 +307,6 @@ pub struct Workspace {
     acts: Vec<Vec<f32>>,
     /// `sig[l]` = sigmoid of hidden layer `l`'s pre-activation (for swish').
     sig: Vec<Vec<f32>>,
-    delta: Vec<f32>,
-    prev: Vec<f32>,
     /// Batch of the last prepared pass.
     batch: usize,
 }
@@ -406,6 +314,24 @@ pub struct Workspace {
 impl Workspace {
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// Rows of the last forward pass.
+    pub fn batch(&self) -> usize {
+        self.batch
+    }
+
+    /// Input of layer `l` in the last forward pass (`acts[0]` is the network's
+    /// input, `acts[l]` the output of layer `l - 1`); longer than `batch x n_in`
+    /// when an earlier pass was larger.
+    pub fn layer_input(&self, l: usize) -> &[f32] {
+        &self.acts[l]
+    }
+
+    /// Sigmoid of hidden layer `l`'s pre-activation in the last forward pass (the
+    /// swish derivative needs it).
+    pub fn hidden_sigmoid(&self, l: usize) -> &[f32] {
+        &self.sig[l]
     }
 
     fn prepare(&mut self, sizes: &[usize], batch: usize) {
@@ -421,9 +347,6 @@ impl Workspace {
             grow(&mut self.sig[l], batch * sizes[l + 1]);
             grow(&mut self.acts[l + 1], batch * sizes[l + 1]);
         }
-        let widest = sizes.iter().copied().max().unwrap_or(0);
-        grow(&mut self.delta, batch * widest);
-        grow(&mut self.prev, batch * widest);
         self.batch = batch;
     }
 }
@@ -434,34 +357,33 @@ fn grow(v: &mut Vec<f32>, len: usize) {
     }
 }
 
+/// An independent f64 forward pass of `mlp`'s architecture with parameters
+/// `params` (same layout as [`Mlp::params`]) for one input row: explicit loops over
+/// `W[k][j]`, swish by its definition. A reference for tests of the f32 forward
+/// pass here and of the backward pass in training; not for inference.
+pub fn forward_f64_reference(mlp: &Mlp, params: &[f64], x: &[f64]) -> Vec<f64> {
+    let mut a = x.to_vec();
+    let layers = mlp.num_layers();
+    for l in 0..layers {
+        let (n_in, n_out) = mlp.layer_dims(l);
+        let (kr, br) = (mlp.kernel_range(l), mlp.bias_range(l));
+        let mut z = vec![0.0; n_out];
+        for j in 0..n_out {
+            z[j] = params[br.start + j];
+            for k in 0..n_in {
+                z[j] += a[k] * params[kr.start + k * n_out + j];
+            }
+        }
+        a = if l + 1 == layers { z } else { z.iter().map(|&v| v / (1.0 + (-v).exp())).collect() };
+    }
+    a
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
-
-    /// Independent f64 forward: explicit loops over `W[k][j]`, swish by its definition.
-    fn forward_f64(mlp: &Mlp, params: &[f64], x: &[f64]) -> Vec<f64> {
-        let mut a = x.to_vec();
-        let layers = mlp.num_layers();
-        for l in 0..layers {
-            let (n_in, n_out) = mlp.layer_dims(l);
-            let (kr, br) = (mlp.kernel_range(l), mlp.bias_range(l));
-            let mut z = vec![0.0; n_out];
-            for j in 0..n_out {
-                z[j] = params[br.start + j];
-                for k in 0..n_in {
-                    z[j] += a[k] * params[kr.start + k * n_out + j];
-                }
-            }
-            a = if l + 1 == layers { z } else { z.iter().map(|&v| v / (1.0 + (-v).exp())).collect() };
-        }
-        a
-    }
-
-    fn rel_err(a: f64, b: f64) -> f64 {
-        (a - b).abs() / (a.abs() + b.abs()).max(1e-3)
-    }
 
     #[test]
     fn exp_matches_libm_to_a_few_ulps() {
@@ -482,12 +404,6 @@ mod tests {
         // 1 / (1 + e^-1) = 0.7310585786
         assert!((swish(1.0) - 0.731_058_6).abs() < 1e-6);
         assert!((swish(-2.0) - (-2.0 * 0.119_202_92)).abs() < 1e-6);
-        // d/dz at 0 is 1/2.
-        assert!((swish_grad(sigmoid(0.0), swish(0.0)) - 0.5).abs() < 1e-7);
-        let h = 1e-3f64;
-        let f = |z: f64| z / (1.0 + (-z).exp());
-        let fd = (f(0.7 + h) - f(0.7 - h)) / (2.0 * h);
-        assert!((swish_grad(sigmoid(0.7), swish(0.7)) as f64 - fd).abs() < 1e-5);
         assert!(swish(-200.0).abs() < 1e-30 && swish(200.0) == 200.0);
     }
 
@@ -510,7 +426,7 @@ mod tests {
     }
 
     #[test]
-    fn forward_matches_f64_reference_and_backward_matches_finite_differences() {
+    fn forward_matches_the_f64_reference() {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let sizes = [5, 8, 6, 3];
         let mut mlp = Mlp::init(&sizes, 1.0, &mut rng).unwrap();
@@ -519,55 +435,22 @@ mod tests {
         }
         let batch = 4;
         let x: Vec<f32> = (0..batch * 5).map(|_| rng.random_range(-2.0f32..2.0)).collect();
-        // Loss L = sum_rows sum_j c[r, j] * y[r, j] with random weights c.
-        let c: Vec<f32> = (0..batch * 3).map(|_| rng.random_range(-1.0f32..1.0)).collect();
-
         let mut ws = Workspace::new();
         let y = mlp.forward(&x, batch, &mut ws).to_vec();
         let p64: Vec<f64> = mlp.params().iter().map(|&v| v as f64).collect();
-        let loss64 = |p: &[f64]| -> f64 {
-            let mut s = 0.0;
-            for r in 0..batch {
-                let xr: Vec<f64> = x[r * 5..(r + 1) * 5].iter().map(|&v| v as f64).collect();
-                let yr = forward_f64(&mlp, p, &xr);
-                for j in 0..3 {
-                    s += c[r * 3 + j] as f64 * yr[j];
-                    assert!((yr[j] - y[r * 3 + j] as f64).abs() < 1e-5, "forward mismatch");
-                }
+        for r in 0..batch {
+            let xr: Vec<f64> = x[r * 5..(r + 1) * 5].iter().map(|&v| v as f64).collect();
+            let yr = forward_f64_reference(&mlp, &p64, &xr);
+            for j in 0..3 {
+                assert!(
+                    (yr[j] - y[r * 3 + j] as f64).abs() < 1e-5,
+                    "row {r} output {j}: {} vs {}",
+                    yr[j],
+                    y[r * 3 + j]
+                );
             }
-            s
-        };
-        let mut grad = vec![0.0f32; mlp.num_params()];
-        mlp.backward(&mut ws, batch, &c, &mut grad);
-        let h = 1e-6;
-        let mut worst: f64 = 0.0;
-        for i in 0..p64.len() {
-            let mut pp = p64.clone();
-            pp[i] += h;
-            let lp = loss64(&pp);
-            pp[i] -= 2.0 * h;
-            let lm = loss64(&pp);
-            let fd = (lp - lm) / (2.0 * h);
-            worst = worst.max(rel_err(fd, grad[i] as f64));
         }
-        assert!(worst < 1e-3, "worst relative gradient error {worst}");
-    }
-
-    #[test]
-    fn backward_accumulates_into_grad() {
-        let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let mlp = Mlp::init(&[3, 4, 2], 1.0, &mut rng).unwrap();
-        let x = [0.3, -0.2, 0.9];
-        let g_out = [1.0, -0.5];
-        let mut ws = Workspace::new();
-        mlp.forward(&x, 1, &mut ws);
-        let mut once = vec![0.0; mlp.num_params()];
-        mlp.backward(&mut ws, 1, &g_out, &mut once);
-        let mut twice = once.clone();
-        mlp.forward(&x, 1, &mut ws);
-        mlp.backward(&mut ws, 1, &g_out, &mut twice);
-        for (a, b) in once.iter().zip(&twice) {
-            assert!((2.0 * a - b).abs() <= 1e-6 * a.abs().max(1.0));
-        }
+        assert_eq!(ws.batch(), batch);
+        assert_eq!(&ws.layer_input(0)[..x.len()], &x[..]);
     }
 }

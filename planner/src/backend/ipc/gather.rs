@@ -11,8 +11,8 @@ use pgcem_protocol::wire::{
 };
 
 use super::timing::IpcTiming;
-use crate::config::WorkerLossPolicy;
 use crate::backend::{BackendError, Batch, BatchResult, DomainResult, RolloutBackend};
+use crate::config::WorkerLossPolicy;
 
 /// How often the handshake repeats its `Hello` (workers may still be starting).
 const HELLO_PERIOD: Duration = Duration::from_millis(100);
@@ -200,7 +200,8 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         }
         let batch_id = self.next_batch_id;
         self.next_batch_id += 1;
-        let tag = BatchTag { batch_id, policy_checksum: self.options.policy_checksum, run_nonce: self.run_nonce };
+        let tag =
+            BatchTag { batch_id, policy_checksum: self.options.policy_checksum, run_nonce: self.run_nonce };
         let header =
             PlanHeader::batch(&self.run_id, batch, tag).map_err(|e| BackendError::Protocol(e.to_string()))?;
         let mut gathering = Gathering::new(&header, &self.workers);
