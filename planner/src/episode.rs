@@ -15,7 +15,9 @@ use pgcem_protocol::{CostParams, ACTION_DIM};
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::policy::Prior;
 use pgcem_worker::stats::quantile_sorted;
-use pgcem_worker::task::cost::{constraint, is_success, orientation_error, position_error, stage_cost};
+use pgcem_worker::task::cost::{
+    constraint, is_success, orientation_error, position_error, stage_cost, PoseState,
+};
 use pgcem_worker::task::observation::OBS_DIM;
 use pgcem_worker::task::sampling::{sample_episode, EpisodeInit, TargetSampling};
 use pgcem_worker::task::sim::PushSim;
@@ -24,7 +26,7 @@ use pgcem_worker::task::{PushModel, CONTROL_DT};
 use crate::backend::RolloutBackend;
 use crate::condition::Condition;
 use crate::config::PlannerConfig;
-use crate::controller::{build_controller, PlanContext};
+use crate::controller::{build_controller, EvaluatedBatch, PlanContext, PlanStats};
 use crate::foxglove::SceneDrawer;
 use crate::mcap_log::{McapLogger, ReplayRecord, SamplesRecord, SetupRecord, StepRecord};
 use crate::summary::EpisodeSummary;
@@ -76,184 +78,56 @@ pub fn run_episode(
     let mut plant = PushSim::new(plant_model);
     let init = episode_init(setup.seed, &setup.target_sampling);
     plant.reset(&init);
-
-    let mut logger = match &setup.out_dir {
-        Some(dir) => {
-            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-            remove_stale_outputs(dir)?;
-            let opts = crate::mcap_log::LogOptions { log_samples: setup.log_samples };
-            let mut log =
-                McapLogger::create_with(dir.join("plan.mcap"), opts).context("creating plan.mcap")?;
-            log.log_setup(&setup_record(setup, nominal, prior.as_deref(), backend))
-                .context("writing plan.mcap")?;
-            Some(log)
-        }
+    let mut log = match &setup.out_dir {
+        Some(dir) => Some(EpisodeLog::open(dir, setup, nominal, prior.as_deref(), backend)?),
         None => None,
     };
-    let mut drawer = logger.as_ref().map(|_| SceneDrawer::new(nominal.clone()));
 
     let steps = (cfg.episode.duration_s / CONTROL_DT).round() as u64;
-    let trace_every = (TRACE_DT / CONTROL_DT).round() as u64;
     let wall0 = Instant::now();
-    let (mut total_cost, mut violations, mut first_success) = (0.0, 0u64, None);
-    let (mut plan_ms, mut overhead_s, mut plan_s_sum) = (Vec::new(), 0.0, 0.0);
-    let (mut pos_trace, mut ori_trace) = (Vec::new(), Vec::new());
-    let domain_count = cfg.randomization.domains;
-    let mut missing = MissingDomains::new(domain_count);
-    let domain_seed = cfg.randomization.seed.unwrap_or(setup.seed);
-    let mut obs = [0f32; OBS_DIM];
-    let (mut mean, mut inv_var) = ([0f32; ACTION_DIM], [0f32; ACTION_DIM]);
+    let mut metrics = EpisodeMetrics::new(cfg.randomization.domains);
+    let mut prior_input = PriorInput::new();
     for step in 0..steps {
         if setup.cancel.as_ref().is_some_and(|c| c.load(Ordering::SeqCst)) {
             bail!("interrupted at control step {step} of {steps}");
         }
-        let p = plant.poses();
-        if step % trace_every == 0 {
-            pos_trace.push(position_error(&p));
-            ori_trace.push(orientation_error(&p.obj_quat, &p.target_quat).to_degrees());
-        }
+        metrics.trace(step, &plant.poses());
         let x0 = plant.state();
-        let prior_action = prior.as_ref().map(|pr| {
-            plant.observe(&mut obs);
-            pr.eval_batch(&obs, 1, &mut mean, &mut inv_var);
-            mean
-        });
+        let prior_action = prior.as_deref().map(|pr| prior_input.mean(pr, &plant));
         let warm_start = controller.warm_start();
         let t0 = Instant::now();
         let out = controller
             .plan(&PlanContext { step, x0: &x0, prior_action }, backend)
             .with_context(|| format!("plan step {step}"))?;
-        let dt = t0.elapsed().as_secs_f64();
-        let t_start = plant.time();
-        let planned_path = match (drawer.as_mut(), controller.last_batch()) {
-            (Some(d), Some(b)) => d.planned_object_path(&x0, b.mean, b.residual, prior.as_deref()),
-            _ => Vec::new(),
-        };
-        if let (Some(log), Some(b)) = (logger.as_mut(), controller.last_batch()) {
-            if log.logs_samples() {
-                log.log_samples(&SamplesRecord {
-                    t_s: t_start,
-                    step,
-                    iteration: b.iteration,
-                    n_samples: b.n_samples,
-                    horizon: b.horizon,
-                    action_dim: ACTION_DIM,
-                    residual: b.residual,
-                    samples: b.samples,
-                    costs: b.costs,
-                    violations: b.violations,
-                })
-                .context("writing plan.mcap")?;
-            }
+        let timing = StepTiming::of(&out.stats, t0.elapsed().as_secs_f64(), backend.concurrent_domains());
+        if let Some(log) = log.as_mut() {
+            log.planned(plant.time(), step, &x0, controller.last_batch(), prior.as_deref())?;
         }
-        plan_ms.push(dt * 1e3);
-        plan_s_sum += dt;
-        let st = &out.stats;
-        let compute: Vec<f64> = st.domains.iter().map(|d| d.compute_s).collect();
-        let busy = if backend.concurrent_domains() {
-            compute.iter().cloned().fold(0.0, f64::max)
-        } else {
-            compute.iter().sum()
-        };
-        let step_overhead = (st.backend_s - busy).max(0.0);
-        overhead_s += step_overhead;
-        missing.record(step, &st.lost_domains);
+        metrics.planned(step, &timing, &out.stats.lost_domains);
         let action: [f64; ACTION_DIM] = std::array::from_fn(|k| out.action[k] as f64);
         if !plant.step(&action) {
             bail!("the plant simulation diverged at t = {:.2} s", plant.time());
         }
-        let p = plant.poses();
-        total_cost += stage_cost(&p, &cost);
-        let viol = constraint(&p, &cost.workspace) > 0.0;
-        violations += viol as u64;
-        if first_success.is_none() && is_success(&p) {
-            first_success = Some(plant.time());
-        }
-        if let Some(log) = logger.as_mut() {
+        let violation = metrics.stepped(&plant.poses(), &cost, plant.time());
+        if let Some(log) = log.as_mut() {
             let replay = ReplayRecord {
                 step,
-                x0: x0.clone(),
+                x0,
                 prior_action: prior_action.map(|m| m.map(f64::from)),
                 warm_start,
                 sample_seed: setup.seed,
-                domain_seed,
-                missing_domains: st.lost_domains.clone(),
+                domain_seed: cfg.randomization.seed.unwrap_or(setup.seed),
+                missing_domains: out.stats.lost_domains.clone(),
                 action: out.action.map(f64::from),
             };
-            log.log_replay(plant.time(), &replay).context("writing plan.mcap")?;
-            let rec = StepRecord {
-                t_s: plant.time(),
-                step,
-                object_pos: p.obj_pos,
-                object_quat: p.obj_quat,
-                target_pos: p.target_pos,
-                target_quat: p.target_quat,
-                gripper_pos: p.grip_pos,
-                control: action,
-                policy_mean: prior_action.map(|m| m.map(|v| v as f64)),
-                mean_residual: if controller.uses_prior() && st.iterations > 0 {
-                    Some(st.mean_u0.map(|v| v as f64))
-                } else {
-                    None
-                },
-                mean_sigma: st.mean_sigma,
-                elite_mean_cost: st.elite_mean_cost,
-                best_cost: st.best_cost,
-                median_cost: st.median_cost,
-                domain_cost_mean: st.domains.iter().map(|d| d.cost_mean).collect(),
-                domain_cost_min: st.domains.iter().map(|d| d.cost_min).collect(),
-                feasible_count: st.feasible as u32,
-                sample_count: st.n_samples as u32,
-                domain_compute_ms: compute.iter().map(|c| c * 1e3).collect(),
-                domain_worker_pid: st.domains.iter().map(|d| d.worker_pid).collect(),
-                ipc_ms: step_overhead * 1e3,
-                plan_ms: dt * 1e3,
-                pos_err_m: position_error(&p),
-                ori_err_deg: orientation_error(&p.obj_quat, &p.target_quat).to_degrees(),
-                violation: viol,
-                missing_domains: st.lost_domains.clone(),
-            };
-            if let Some(d) = drawer.as_ref() {
-                log.log_scene(rec.t_s, &d.scene(&plant, &planned_path)).context("writing plan.mcap")?;
-            }
-            log.log_step(&rec).context("writing plan.mcap")?;
+            let outcome =
+                StepOutcome { action, prior_action, violation, uses_prior: controller.uses_prior() };
+            log.stepped(&plant, &replay, step_record(&plant, step, &outcome, &out.stats, &timing))?;
         }
     }
-    let p = plant.poses();
-    let mut sorted = plan_ms.clone();
-    sorted.sort_by(|a, b| a.total_cmp(b));
-    let summary = EpisodeSummary {
-        controller: cfg.planner.controller,
-        object: setup.object.clone(),
-        condition: setup.condition,
-        domains: cfg.randomization.domains,
-        risk: cfg.randomization.risk,
-        backend: backend.name().into(),
-        engine: pgcem_worker::engine_of(plant.pm.physics),
-        seed: setup.seed,
-        success: is_success(&p),
-        final_pos_err_m: position_error(&p),
-        final_ori_err_deg: orientation_error(&p.obj_quat, &p.target_quat).to_degrees(),
-        total_cost,
-        time_to_success_s: first_success,
-        violation_pct: crate::summary::violation_pct(violations, steps),
-        plan_steps: steps,
-        plan_ms_median: quantile_sorted(&sorted, 0.5).unwrap_or(0.0),
-        plan_ms_p99: quantile_sorted(&sorted, 0.99).unwrap_or(0.0),
-        ipc_overhead_pct: if plan_s_sum > 0.0 { 100.0 * overhead_s / plan_s_sum } else { 0.0 },
-        duration_s: plant.time(),
-        lost_domains: missing.lost(),
-        missed_steps: missing.missed.clone(),
-        pos_err_trace: pos_trace,
-        ori_err_trace: ori_trace,
-        trace_dt_s: TRACE_DT,
-        initial_pose: init.object,
-        target_pose: init.target,
-        wall_s: wall0.elapsed().as_secs_f64(),
-    };
-    if let Some(log) = logger.as_mut() {
-        log.log_summary(&summary).context("writing plan.mcap")?;
-        log.finish().context("finishing plan.mcap")?;
+    let summary = metrics.summary(setup, backend.name(), &plant, &init, steps, wall0.elapsed().as_secs_f64());
+    if let Some(log) = log {
+        log.finish(&summary)?;
     }
     if let Some(dir) = &setup.out_dir {
         let path = dir.join("summary.json");
@@ -261,6 +135,277 @@ pub fn run_episode(
             .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(summary)
+}
+
+/// Observation and output buffers for the prior's action mu_pi(x0) at the plant's state.
+struct PriorInput {
+    obs: [f32; OBS_DIM],
+    mean: [f32; ACTION_DIM],
+    inv_var: [f32; ACTION_DIM],
+}
+
+impl PriorInput {
+    fn new() -> Self {
+        Self { obs: [0.0; OBS_DIM], mean: [0.0; ACTION_DIM], inv_var: [0.0; ACTION_DIM] }
+    }
+
+    fn mean(&mut self, prior: &dyn Prior, plant: &PushSim) -> [f32; ACTION_DIM] {
+        plant.observe(&mut self.obs);
+        prior.eval_batch(&self.obs, 1, &mut self.mean, &mut self.inv_var);
+        self.mean
+    }
+}
+
+/// Where the time of one plan step went.
+struct StepTiming {
+    /// Wall time of the plan step (s).
+    plan_s: f64,
+    /// Per domain: wall time of its rollouts where they ran (s).
+    compute_s: Vec<f64>,
+    /// Time inside the backend not spent in rollouts: transport and waiting (s).
+    overhead_s: f64,
+}
+
+impl StepTiming {
+    /// `concurrent`: the domains ran side by side, so the busy time is the longest
+    /// domain's, else their sum.
+    fn of(stats: &PlanStats, plan_s: f64, concurrent: bool) -> Self {
+        let compute_s: Vec<f64> = stats.domains.iter().map(|d| d.compute_s).collect();
+        let busy =
+            if concurrent { compute_s.iter().cloned().fold(0.0, f64::max) } else { compute_s.iter().sum() };
+        Self { plan_s, compute_s, overhead_s: (stats.backend_s - busy).max(0.0) }
+    }
+}
+
+/// What the applied step did, besides the plan's statistics.
+struct StepOutcome {
+    action: [f64; ACTION_DIM],
+    prior_action: Option<[f32; ACTION_DIM]>,
+    /// c(x) > 0 after the step (Eq. (20)).
+    violation: bool,
+    uses_prior: bool,
+}
+
+/// The `/plan/step` record of a step, taken after the plant moved.
+fn step_record(
+    plant: &PushSim,
+    step: u64,
+    outcome: &StepOutcome,
+    st: &PlanStats,
+    timing: &StepTiming,
+) -> StepRecord {
+    let p = plant.poses();
+    StepRecord {
+        t_s: plant.time(),
+        step,
+        object_pos: p.obj_pos,
+        object_quat: p.obj_quat,
+        target_pos: p.target_pos,
+        target_quat: p.target_quat,
+        gripper_pos: p.grip_pos,
+        control: outcome.action,
+        policy_mean: outcome.prior_action.map(|m| m.map(|v| v as f64)),
+        mean_residual: if outcome.uses_prior && st.iterations > 0 {
+            Some(st.mean_u0.map(|v| v as f64))
+        } else {
+            None
+        },
+        mean_sigma: st.mean_sigma,
+        elite_mean_cost: st.elite_mean_cost,
+        best_cost: st.best_cost,
+        median_cost: st.median_cost,
+        domain_cost_mean: st.domains.iter().map(|d| d.cost_mean).collect(),
+        domain_cost_min: st.domains.iter().map(|d| d.cost_min).collect(),
+        feasible_count: st.feasible as u32,
+        sample_count: st.n_samples as u32,
+        domain_compute_ms: timing.compute_s.iter().map(|c| c * 1e3).collect(),
+        domain_worker_pid: st.domains.iter().map(|d| d.worker_pid).collect(),
+        ipc_ms: timing.overhead_s * 1e3,
+        plan_ms: timing.plan_s * 1e3,
+        pos_err_m: position_error(&p),
+        ori_err_deg: orientation_error(&p.obj_quat, &p.target_quat).to_degrees(),
+        violation: outcome.violation,
+        missing_domains: st.lost_domains.clone(),
+    }
+}
+
+/// The episode's `plan.mcap`, with the scene drawer for `/scene/entities`.
+struct EpisodeLog {
+    log: McapLogger,
+    drawer: SceneDrawer,
+    /// The object path predicted by the last plan, drawn with the next scene.
+    planned_path: Vec<[f64; 3]>,
+}
+
+impl EpisodeLog {
+    /// Creates `dir` and its `plan.mcap` (removing an earlier run's outputs) and
+    /// writes the `/episode/setup` record.
+    fn open(
+        dir: &Path,
+        setup: &EpisodeSetup,
+        nominal: &Arc<PushModel>,
+        prior: Option<&dyn Prior>,
+        backend: &dyn RolloutBackend,
+    ) -> Result<Self> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        remove_stale_outputs(dir)?;
+        let opts = crate::mcap_log::LogOptions { log_samples: setup.log_samples };
+        let mut log = McapLogger::create_with(dir.join("plan.mcap"), opts).context("creating plan.mcap")?;
+        log.log_setup(&setup_record(setup, nominal, prior, backend)).context("writing plan.mcap")?;
+        Ok(Self { log, drawer: SceneDrawer::new(nominal.clone()), planned_path: Vec::new() })
+    }
+
+    /// After planning from `x0` at time `t_s`: predicts the object path of the
+    /// plan's mean and writes the last iteration's samples (`--log-samples`).
+    fn planned(
+        &mut self,
+        t_s: f64,
+        step: u64,
+        x0: &[f64],
+        batch: Option<EvaluatedBatch<'_>>,
+        prior: Option<&dyn Prior>,
+    ) -> Result<()> {
+        let Some(b) = batch else {
+            self.planned_path.clear();
+            return Ok(());
+        };
+        self.planned_path = self.drawer.planned_object_path(x0, b.mean, b.residual, prior);
+        if self.log.logs_samples() {
+            let record = SamplesRecord {
+                t_s,
+                step,
+                iteration: b.iteration,
+                n_samples: b.n_samples,
+                horizon: b.horizon,
+                action_dim: ACTION_DIM,
+                residual: b.residual,
+                samples: b.samples,
+                costs: b.costs,
+                violations: b.violations,
+            };
+            self.log.log_samples(&record).context("writing plan.mcap")?;
+        }
+        Ok(())
+    }
+
+    /// After the plant stepped: the replay record, the scene and the step record.
+    fn stepped(&mut self, plant: &PushSim, replay: &ReplayRecord, record: StepRecord) -> Result<()> {
+        self.log.log_replay(plant.time(), replay).context("writing plan.mcap")?;
+        let scene = self.drawer.scene(plant, &self.planned_path);
+        self.log.log_scene(record.t_s, &scene).context("writing plan.mcap")?;
+        self.log.log_step(&record).context("writing plan.mcap")
+    }
+
+    /// Writes the summary and closes the file.
+    fn finish(mut self, summary: &EpisodeSummary) -> Result<()> {
+        self.log.log_summary(summary).context("writing plan.mcap")?;
+        self.log.finish().context("finishing plan.mcap")
+    }
+}
+
+/// The episode's running metrics, summed step by step into the [`EpisodeSummary`].
+struct EpisodeMetrics {
+    total_cost: f64,
+    violations: u64,
+    first_success: Option<f64>,
+    plan_ms: Vec<f64>,
+    plan_s_sum: f64,
+    overhead_s: f64,
+    pos_trace: Vec<f64>,
+    ori_trace: Vec<f64>,
+    missing: MissingDomains,
+}
+
+impl EpisodeMetrics {
+    fn new(domains: usize) -> Self {
+        Self {
+            total_cost: 0.0,
+            violations: 0,
+            first_success: None,
+            plan_ms: Vec::new(),
+            plan_s_sum: 0.0,
+            overhead_s: 0.0,
+            pos_trace: Vec::new(),
+            ori_trace: Vec::new(),
+            missing: MissingDomains::new(domains),
+        }
+    }
+
+    /// Samples the error traces every [`TRACE_DT`] at the start of a step.
+    fn trace(&mut self, step: u64, p: &PoseState) {
+        if step % (TRACE_DT / CONTROL_DT).round() as u64 == 0 {
+            self.pos_trace.push(position_error(p));
+            self.ori_trace.push(orientation_error(&p.obj_quat, &p.target_quat).to_degrees());
+        }
+    }
+
+    /// Records a plan step's timing and the domains it missed.
+    fn planned(&mut self, step: u64, timing: &StepTiming, lost_domains: &[usize]) {
+        self.plan_ms.push(timing.plan_s * 1e3);
+        self.plan_s_sum += timing.plan_s;
+        self.overhead_s += timing.overhead_s;
+        self.missing.record(step, lost_domains);
+    }
+
+    /// Records the state after a step at time `t`: stage cost (Eq. (19)), the
+    /// constraint (Eq. (20); returns whether it is violated) and the first success.
+    fn stepped(&mut self, p: &PoseState, cost: &CostParams, t: f64) -> bool {
+        self.total_cost += stage_cost(p, cost);
+        let violation = constraint(p, &cost.workspace) > 0.0;
+        self.violations += violation as u64;
+        if self.first_success.is_none() && is_success(p) {
+            self.first_success = Some(t);
+        }
+        violation
+    }
+
+    fn summary(
+        self,
+        setup: &EpisodeSetup,
+        backend: &str,
+        plant: &PushSim,
+        init: &EpisodeInit,
+        steps: u64,
+        wall_s: f64,
+    ) -> EpisodeSummary {
+        let cfg = &setup.config;
+        let p = plant.poses();
+        let mut sorted = self.plan_ms;
+        sorted.sort_by(|a, b| a.total_cmp(b));
+        EpisodeSummary {
+            controller: cfg.planner.controller,
+            object: setup.object.clone(),
+            condition: setup.condition,
+            domains: cfg.randomization.domains,
+            risk: cfg.randomization.risk,
+            backend: backend.into(),
+            engine: pgcem_worker::engine_of(plant.pm.physics),
+            seed: setup.seed,
+            success: is_success(&p),
+            final_pos_err_m: position_error(&p),
+            final_ori_err_deg: orientation_error(&p.obj_quat, &p.target_quat).to_degrees(),
+            total_cost: self.total_cost,
+            time_to_success_s: self.first_success,
+            violation_pct: crate::summary::violation_pct(self.violations, steps),
+            plan_steps: steps,
+            plan_ms_median: quantile_sorted(&sorted, 0.5).unwrap_or(0.0),
+            plan_ms_p99: quantile_sorted(&sorted, 0.99).unwrap_or(0.0),
+            ipc_overhead_pct: if self.plan_s_sum > 0.0 {
+                100.0 * self.overhead_s / self.plan_s_sum
+            } else {
+                0.0
+            },
+            duration_s: plant.time(),
+            lost_domains: self.missing.lost(),
+            missed_steps: self.missing.missed.clone(),
+            pos_err_trace: self.pos_trace,
+            ori_err_trace: self.ori_trace,
+            trace_dt_s: TRACE_DT,
+            initial_pose: init.object,
+            target_pose: init.target,
+            wall_s,
+        }
+    }
 }
 
 /// The outputs of an earlier run into the same folder: removed when a run starts,
