@@ -12,8 +12,8 @@ pub fn quantile_sorted(sorted: &[f64], p: f64) -> Option<f64> {
     let lo = h.floor() as usize;
     let hi = (lo + 1).min(sorted.len() - 1);
     let frac = h - lo as f64;
-    if frac == 0.0 {
-        // Avoids inf - inf when the neighbour is infinite.
+    if frac == 0.0 || sorted[lo] == sorted[hi] {
+        // Avoids inf - inf when the neighbour is infinite (or both are).
         return Some(sorted[lo]);
     }
     Some(sorted[lo] + frac * (sorted[hi] - sorted[lo]))
@@ -42,6 +42,10 @@ mod tests {
         assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), 2.5);
         assert_eq!(median(&[5.0]), 5.0);
         assert!(median(&[]).is_nan());
+        // Diverged samples (J = +inf) in the middle: no inf - inf.
+        assert_eq!(median(&[f64::INFINITY, 1.0, f64::INFINITY, 2.0]), f64::INFINITY);
+        assert_eq!(median(&[f64::INFINITY, f64::INFINITY]), f64::INFINITY);
+        assert_eq!(median(&[1.0, f64::INFINITY]), f64::INFINITY);
         // (n - 1) p = 3 * 0.9 = 2.7: 30 + 0.7 * (40 - 30).
         assert_eq!(quantile_sorted(&[10.0, 20.0, 30.0, 40.0], 0.9), Some(37.0));
         assert_eq!(quantile_sorted(&[1.0, f64::INFINITY], 1.0), Some(f64::INFINITY));

@@ -8,6 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use pgcem_worker::assets::ObjectSpec;
+use pgcem_worker::stats::median;
 use pgcem_worker::task::cost::position_error;
 use pgcem_worker::task::expert::{
     run_episode, yaw_error, yaw_of, EpisodeOutcome as Outcome, ExpertConfig, PushExpert,
@@ -55,19 +56,14 @@ fn evaluate(object: ObjectSpec, n: usize, seed: u64, driver: Driver) -> Vec<Outc
     inits(n, seed).par_iter().map(|init| episode(&pm, init, cfg)).collect()
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 fn summary(label: &str, out: &[Outcome]) -> f64 {
     let rate = out.iter().filter(|o| o.success).count() as f64 / out.len() as f64;
     eprintln!(
         "{label}: success {:.0}% of {}, median position error {:.4} m, median orientation error {:.2} deg",
         100.0 * rate,
         out.len(),
-        median(out.iter().map(|o| o.pos_err).collect()),
-        median(out.iter().map(|o| o.ori_err_deg).collect()),
+        median(&out.iter().map(|o| o.pos_err).collect::<Vec<_>>()),
+        median(&out.iter().map(|o| o.ori_err_deg).collect::<Vec<_>>()),
     );
     rate
 }

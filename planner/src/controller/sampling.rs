@@ -23,6 +23,7 @@
 use std::time::Instant;
 
 use pgcem_protocol::{CostParams, DomainParams, ACTION_DIM, MAX_DOMAINS};
+use pgcem_worker::stats::median;
 
 use super::gaussian::DiagonalGaussian;
 use super::search_space::SearchSpace;
@@ -63,7 +64,6 @@ pub struct SamplingController {
     c: Vec<f64>,
     scores: Vec<f64>,
     elites: Vec<usize>,
-    scratch: Vec<f64>,
 }
 
 impl SamplingController {
@@ -103,7 +103,6 @@ impl SamplingController {
             c: vec![0.0; n],
             scores: vec![0.0; n],
             elites: Vec::with_capacity(n),
-            scratch: Vec::with_capacity(n),
         }
     }
 
@@ -178,7 +177,7 @@ impl SamplingController {
         stats.best_score = best.map_or(f64::INFINITY, |b| self.scores[b]);
         stats.elite_mean_cost = mean(self.elites.iter().map(|&e| self.j[e]));
         stats.elite_feasible = self.elites.iter().filter(|&&e| is_feasible(self.j[e], self.c[e])).count();
-        stats.median_cost = median(&self.j, &mut self.scratch);
+        stats.median_cost = median(&self.j);
         stats.feasible = feasible;
         stats.domains = result
             .domains
@@ -334,41 +333,10 @@ fn mean(values: impl Iterator<Item = f64>) -> f64 {
     }
 }
 
-/// Median (mean of the two middle values for even counts); `scratch` is reused.
-fn median(values: &[f64], scratch: &mut Vec<f64>) -> f64 {
-    if values.is_empty() {
-        return 0.0;
-    }
-    scratch.clear();
-    scratch.extend_from_slice(values);
-    let n = scratch.len();
-    let mid = n / 2;
-    let (_, hi, _) = scratch.select_nth_unstable_by(mid, f64::total_cmp);
-    let hi = *hi;
-    if n % 2 == 1 {
-        return hi;
-    }
-    let lo = scratch[..mid].iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    if lo == hi {
-        hi
-    } else {
-        0.5 * (lo + hi)
-    }
-}
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn median_hand_computed() {
-        let mut s = Vec::new();
-        assert_eq!(median(&[3.0, 1.0, 2.0], &mut s), 2.0);
-        assert_eq!(median(&[4.0, 1.0, 3.0, 2.0], &mut s), 2.5);
-        assert_eq!(median(&[f64::INFINITY, 1.0, f64::INFINITY, 2.0], &mut s), f64::INFINITY);
-        assert_eq!(median(&[f64::INFINITY, f64::INFINITY], &mut s), f64::INFINITY);
-        assert_eq!(median(&[], &mut s), 0.0);
-    }
 
     #[test]
     fn only_finite_elites_are_fitted() {
