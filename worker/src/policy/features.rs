@@ -12,6 +12,8 @@
 use std::fmt;
 use std::str::FromStr;
 
+use nalgebra::{Rotation2, Vector3};
+
 /// Which features are appended to the observation. In config files and reports
 /// it is its name: `"none"` or `"push-relative-14"` (an unknown name is a parse error).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -120,34 +122,35 @@ impl FromStr for Features {
 pub fn push_relative(obs: &[f32], out: &mut [f32]) {
     assert_eq!(out.len(), PUSH_RELATIVE_DIM);
     let o = |i: usize| obs[i] as f64;
-    let (target, grip, obj) = ([o(0), o(1), o(2)], [o(30), o(31), o(32)], [o(45), o(46), o(47)]);
+    let v3 = |i: usize| Vector3::new(o(i), o(i + 1), o(i + 2));
+    let (target, grip, obj) = (v3(0), v3(30), v3(45));
     let (st, ct) = (o(3), o(4));
     let (so, co) = (o(39), o(40));
     let e = (st * co - ct * so).atan2(ct * co + st * so);
-    let yaw_o = so.atan2(co);
-    let (sy, cy) = yaw_o.sin_cos();
-    let to_obj_frame = |v: [f64; 2]| [cy * v[0] + sy * v[1], -sy * v[0] + cy * v[1]];
-    let rel_t = [target[0] - obj[0], target[1] - obj[1]];
-    let r = rel_t[0].hypot(rel_t[1]);
-    let d = [rel_t[0] / r.max(0.01), rel_t[1] / r.max(0.01)];
-    let rel_g = [grip[0] - obj[0], grip[1] - obj[1]];
-    let t_obj = to_obj_frame(rel_t);
-    let d_obj = to_obj_frame(d);
-    let g_obj = to_obj_frame(rel_g);
+    // world to object frame: the inverse of the object's yaw rotation (the yaw by atan2,
+    // as the golden f64 reference in tests/shipped_policy.rs computes it)
+    let to_obj_frame = Rotation2::new(so.atan2(co)).inverse();
+    let rel_t = (target - obj).xy();
+    let r = rel_t.x.hypot(rel_t.y);
+    let d = rel_t / r.max(0.01);
+    let rel_g = (grip - obj).xy();
+    let t_obj = to_obj_frame * rel_t;
+    let d_obj = to_obj_frame * d;
+    let g_obj = to_obj_frame * rel_g;
     let vals = [
         e,
         e.sin(),
         e.cos(),
-        t_obj[0],
-        t_obj[1],
+        t_obj.x,
+        t_obj.y,
         r,
-        d_obj[0],
-        d_obj[1],
-        g_obj[0],
-        g_obj[1],
-        grip[2] - obj[2],
-        rel_g[0] * d[0] + rel_g[1] * d[1],
-        -rel_g[0] * d[1] + rel_g[1] * d[0],
+        d_obj.x,
+        d_obj.y,
+        g_obj.x,
+        g_obj.y,
+        grip.z - obj.z,
+        rel_g.dot(&d),
+        d.perp(&rel_g),
         (e / r.max(0.05)).clamp(-20.0, 20.0),
     ];
     for (y, v) in out.iter_mut().zip(vals) {

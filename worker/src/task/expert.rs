@@ -32,6 +32,8 @@
 
 use std::sync::Arc;
 
+use nalgebra::{Rotation2, Vector2, Vector3};
+
 use super::cost::{is_success, orientation_error, position_error, PoseState};
 use super::sampling::EpisodeInit;
 use super::scripted::{action_toward, PusherGains};
@@ -84,8 +86,8 @@ pub fn run_episode(
 pub struct ExpertConfig {
     /// Planar half-extents of the object's bounding box in its own frame (x, y),
     /// and the box's centre in that frame.
-    pub half_extents: [f64; 2],
-    pub box_centre: [f64; 2],
+    pub half_extents: Vector2<f64>,
+    pub box_centre: Vector2<f64>,
     /// Pinch-point height for moving over the object, and for pushing. The closed
     /// gripper's widest low part is its housing (radius 0.04 m, lowest sphere centre
     /// 0.055 m above the pinch point): pushes run low enough for that sphere to meet
@@ -133,10 +135,10 @@ pub struct ExpertConfig {
 
 impl ExpertConfig {
     /// Defaults for an object with planar half-extents `half_extents` and height `height`.
-    pub fn new(half_extents: [f64; 2], height: f64) -> ExpertConfig {
+    pub fn new(half_extents: Vector2<f64>, height: f64) -> ExpertConfig {
         ExpertConfig {
             half_extents,
-            box_centre: [0.0, 0.0],
+            box_centre: Vector2::zeros(),
             z_safe: height + 0.06,
             z_push: (height - 0.06).max(0.02),
             approach_margin: 0.03,
@@ -165,12 +167,15 @@ impl ExpertConfig {
     /// the prism's, which the caller can override).
     pub fn for_object(object: &ObjectSpec) -> ExpertConfig {
         match object {
-            ObjectSpec::Prism | ObjectSpec::Path(_) => ExpertConfig::new([0.07553, 0.11482], 0.10146),
-            ObjectSpec::Cube => ExpertConfig::new([0.05, 0.05], 0.1),
-            // bar y in [0.015, 0.075], stem y in [-0.135, 0.015]
-            ObjectSpec::TBlock => {
-                ExpertConfig { box_centre: [0.0, -0.03], ..ExpertConfig::new([0.12, 0.105], 0.08) }
+            ObjectSpec::Prism | ObjectSpec::Path(_) => {
+                ExpertConfig::new(Vector2::new(0.07553, 0.11482), 0.10146)
             }
+            ObjectSpec::Cube => ExpertConfig::new(Vector2::new(0.05, 0.05), 0.1),
+            // bar y in [0.015, 0.075], stem y in [-0.135, 0.015]
+            ObjectSpec::TBlock => ExpertConfig {
+                box_centre: Vector2::new(0.0, -0.03),
+                ..ExpertConfig::new(Vector2::new(0.12, 0.105), 0.08)
+            },
         }
     }
 }
@@ -182,7 +187,7 @@ enum Push {
     Translate,
     /// Along d = the inward normal of the face with outward normal `normal` (object
     /// frame), at lateral offset `offset` along `z x d`.
-    Rotate { normal: [f64; 2], offset: f64 },
+    Rotate { normal: Vector2<f64>, offset: f64 },
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -203,12 +208,18 @@ pub struct PushExpert {
     phase_steps: usize,
     push: Push,
     /// World push direction when the current push was planned.
-    planned_dir: [f64; 2],
+    planned_dir: Vector2<f64>,
 }
 
 impl PushExpert {
     pub fn new(cfg: ExpertConfig) -> PushExpert {
-        PushExpert { cfg, phase: Phase::Lift, phase_steps: 0, push: Push::Translate, planned_dir: [1.0, 0.0] }
+        PushExpert {
+            cfg,
+            phase: Phase::Lift,
+            phase_steps: 0,
+            push: Push::Translate,
+            planned_dir: Vector2::x(),
+        }
     }
 
     /// Forgets the current plan (start of an episode).
@@ -244,21 +255,23 @@ impl PushExpert {
         let before = self.phase;
         let target = self.next_target(&p);
         self.phase_steps = if self.phase == before { self.phase_steps + 1 } else { 0 };
-        let g = p.grip_pos;
-        let mut step = [target[0] - g[0], target[1] - g[1], target[2] - g[2]];
-        let n = norm3(&step);
+        let g = Vector3::from(p.grip_pos);
+        let mut step = target - g;
+        let n = step.norm();
         if n > self.cfg.max_step {
-            step.iter_mut().for_each(|v| *v *= self.cfg.max_step / n);
+            step *= self.cfg.max_step / n;
         }
-        action_toward(sim, [g[0] + step[0], g[1] + step[1], g[2] + step[2]], &self.cfg.gains)
+        action_toward(sim, (g + step).into(), &self.cfg.gains)
     }
 
     /// Advances the state machine and returns the gripper's goal point.
-    fn next_target(&mut self, p: &PoseState) -> [f64; 3] {
+    fn next_target(&mut self, p: &PoseState) -> Vector3<f64> {
         let c = self.cfg;
         let e_pos = position_error(p);
         let e_yaw = yaw_error(p);
-        let g = p.grip_pos;
+        let g = Vector3::from(p.grip_pos);
+        // 2 cm back from the gripper against the push direction `d`, at the safe height
+        let back_off = |d: Vector2<f64>| (g.xy() - 0.02 * d).push(c.z_safe);
         match self.phase {
             Phase::Hold => {
                 if e_pos > c.reengage_pos || e_yaw.abs() > c.reengage_yaw {
@@ -267,14 +280,13 @@ impl PushExpert {
                 return hold_point(&c, p);
             }
             Phase::Lift => {
-                if g[2] > c.z_safe - 0.03 {
+                if g.z > c.z_safe - 0.03 {
                     self.plan(p, e_pos, e_yaw);
                     if self.phase == Phase::Hold {
                         return hold_point(&c, p);
                     }
                 } else {
-                    let d = self.planned_dir;
-                    return [g[0] - 0.02 * d[0], g[1] - 0.02 * d[1], c.z_safe];
+                    return back_off(self.planned_dir);
                 }
             }
             _ => {}
@@ -284,25 +296,25 @@ impl PushExpert {
         let pre = pre_contact_point(&c, p, d, s);
         match self.phase {
             Phase::Approach => {
-                if (pre[0] - g[0]).hypot(pre[1] - g[1]) < 0.015 {
+                if planar_norm(pre - g.xy()) < 0.015 {
                     self.phase = Phase::Descend;
                 }
-                [pre[0], pre[1], c.z_safe]
+                pre.push(c.z_safe)
             }
             Phase::Descend => {
                 // the pinch point may stall a little above z_push: go on after 0.6 s
-                if g[2] < c.z_push + 0.025 || self.phase_steps > 30 {
+                if g.z < c.z_push + 0.025 || self.phase_steps > 30 {
                     self.phase = Phase::Contact;
                 }
-                [pre[0], pre[1], c.z_push]
+                pre.push(c.z_push)
             }
             _ => {
                 if self.push_finished(e_pos, e_yaw) || self.lost_contact(p, d, contact) {
                     self.phase = Phase::Lift;
-                    return [g[0] - 0.02 * d[0], g[1] - 0.02 * d[1], c.z_safe];
+                    return back_off(d);
                 }
                 let lead = c.push_lead * self.push_strength(e_pos, e_yaw) - c.pusher_radius;
-                [contact[0] + lead * d[0], contact[1] + lead * d[1], c.z_push]
+                (contact.xy() + lead * d).push(c.z_push)
             }
         }
     }
@@ -320,15 +332,15 @@ impl PushExpert {
         let c = self.cfg;
         let e_pos = position_error(p);
         let e_yaw = yaw_error(p);
-        let g = p.grip_pos;
+        let g = Vector3::from(p.grip_pos);
         let hold = hold_point(&c, p);
-        let at_hold = (hold[0] - g[0]).hypot(hold[1] - g[1]) < 0.03 && g[2] > c.z_safe - 0.03;
+        let at_hold = planar_norm(hold.xy() - g.xy()) < 0.03 && g.z > c.z_safe - 0.03;
         let within = |pos: f64, yaw: f64| e_pos < pos && e_yaw.abs() < yaw;
         if within(c.pos_tol, c.yaw_tol) || (at_hold && within(c.reengage_pos, c.reengage_yaw)) {
             self.phase = Phase::Hold;
             return;
         }
-        let low = g[2] < c.z_safe - 0.03;
+        let low = g.z < c.z_safe - 0.03;
         let pushing_on = |e: &PushExpert, push: Push| low && e.pushing_on(p, push, e_pos, e_yaw);
         let wants_rotation = e_pos < c.rotate_radius && e_yaw.abs() >= c.yaw_tol;
         let ongoing_rotation = rotating_pushes(&c, p, e_yaw)
@@ -343,7 +355,7 @@ impl PushExpert {
         let (d, s) = self.push_line(p, e_yaw);
         self.planned_dir = d;
         let pre = pre_contact_point(&c, p, d, s);
-        let off_pre = (pre[0] - g[0]).hypot(pre[1] - g[1]);
+        let off_pre = planar_norm(pre - g.xy());
         self.phase = if pushing_on(self, self.push) {
             Phase::Contact
         } else if off_pre < if low { 0.035 } else { 0.025 } {
@@ -405,35 +417,32 @@ impl PushExpert {
     }
 
     /// The gripper is no longer behind the object on its push line.
-    fn lost_contact(&self, p: &PoseState, d: [f64; 2], contact: [f64; 3]) -> bool {
+    fn lost_contact(&self, p: &PoseState, d: Vector2<f64>, contact: Vector3<f64>) -> bool {
         let c = self.cfg;
-        let n = [-d[1], d[0]];
+        let n = perp(d);
         // gripper relative to the contact point and to the object's centre
-        let rel = [p.grip_pos[0] - contact[0], p.grip_pos[1] - contact[1]];
-        let o = geometric_centre(&c, p);
-        let rel_o = [p.grip_pos[0] - o[0], p.grip_pos[1] - o[1]];
-        let turned = dot2(d, self.planned_dir) < c.replan_angle.cos();
-        let off_line = dot2(rel, n).abs() > c.lateral_tol;
-        let off_side = dot2(rel_o, n).abs() > 0.85 * face_half_length(&c, p, d);
-        let passed = dot2(rel, d) > 0.0;
-        let too_far = -dot2(rel_o, d) > radius(&c, p, d) + c.pusher_radius + c.approach_margin + 0.03;
+        let g = planar(&p.grip_pos);
+        let rel = g - contact.xy();
+        let rel_o = g - geometric_centre(&c, p);
+        let turned = d.dot(&self.planned_dir) < c.replan_angle.cos();
+        let off_line = rel.dot(&n).abs() > c.lateral_tol;
+        let off_side = rel_o.dot(&n).abs() > 0.85 * face_half_length(&c, p, d);
+        let passed = rel.dot(&d) > 0.0;
+        let too_far = -rel_o.dot(&d) > radius(&c, p, d) + c.pusher_radius + c.approach_margin + 0.03;
         turned || off_line || off_side || passed || too_far
     }
 
     /// World push direction and lateral offset of the current push.
-    fn push_line(&self, p: &PoseState, e_yaw: f64) -> ([f64; 2], f64) {
+    fn push_line(&self, p: &PoseState, e_yaw: f64) -> (Vector2<f64>, f64) {
         let c = self.cfg;
         match self.push {
             Push::Translate => {
-                let d = planar_unit(p.target_pos, p.obj_pos);
+                let d = planar_unit(&p.target_pos, &p.obj_pos);
                 let lim = c.max_offset_frac * face_half_length(&c, p, d);
                 let s = -c.yaw_gain * e_yaw / position_error(p).max(c.min_distance);
                 (d, s.clamp(-lim, lim))
             }
-            Push::Rotate { normal, offset } => {
-                let n = rotate(normal, yaw_of(&p.obj_quat));
-                ([-n[0], -n[1]], offset)
-            }
+            Push::Rotate { normal, offset } => (-(object_rotation(p) * normal), offset),
         }
     }
 }
@@ -451,25 +460,25 @@ fn rotating_push(c: &ExpertConfig, p: &PoseState, e_yaw: f64) -> Push {
 
 /// Every candidate of [`rotating_push`] with its score.
 fn rotating_pushes(c: &ExpertConfig, p: &PoseState, e_yaw: f64) -> Vec<(f64, Push)> {
-    let yaw = yaw_of(&p.obj_quat);
-    let to_target = planar_unit(p.target_pos, p.obj_pos);
-    let away = planar_unit(p.obj_pos, [0.0; 3]);
-    let [hx, hy] = c.half_extents;
-    let axes: &[[f64; 2]] = if hx < hy - 1e-6 {
-        &[[1.0, 0.0]]
+    let rot = object_rotation(p);
+    let to_target = planar_unit(&p.target_pos, &p.obj_pos);
+    let away = planar_unit(&p.obj_pos, &[0.0; 3]);
+    let (hx, hy) = (c.half_extents.x, c.half_extents.y);
+    let (x, y) = (Vector2::x(), Vector2::y());
+    let axes: &[Vector2<f64>] = if hx < hy - 1e-6 {
+        &[x]
     } else if hy < hx - 1e-6 {
-        &[[0.0, 1.0]]
+        &[y]
     } else {
-        &[[1.0, 0.0], [0.0, 1.0]]
+        &[x, y]
     };
     let mut out = Vec::with_capacity(4);
     for &a in axes {
         for sign in [1.0, -1.0] {
-            let normal = [sign * a[0], sign * a[1]];
-            let n = rotate(normal, yaw);
-            let dir = [-n[0], -n[1]];
-            let score = dot2(dir, to_target) * position_error(p) / c.rotate_radius + dot2(dir, away);
-            let half_len = if a[0] != 0.0 { hy } else { hx };
+            let normal = sign * a;
+            let dir = -(rot * normal);
+            let score = dir.dot(&to_target) * position_error(p) / c.rotate_radius + dir.dot(&away);
+            let half_len = if a.x != 0.0 { hy } else { hx };
             let offset = -e_yaw.signum() * c.rotate_offset_frac * half_len;
             out.push((score, Push::Rotate { normal, offset }));
         }
@@ -479,29 +488,27 @@ fn rotating_pushes(c: &ExpertConfig, p: &PoseState, e_yaw: f64) -> Vec<(f64, Pus
 
 /// Where the gripper waits once the task is done: at the safe height, 8 cm out
 /// from the object's side that faces the robot.
-fn hold_point(c: &ExpertConfig, p: &PoseState) -> [f64; 3] {
-    let away = planar_unit(p.obj_pos, [0.0; 3]);
+fn hold_point(c: &ExpertConfig, p: &PoseState) -> Vector3<f64> {
+    let away = planar_unit(&p.obj_pos, &[0.0; 3]);
     let r = radius(c, p, away) + 0.08;
-    let o = geometric_centre(c, p);
-    [o[0] - r * away[0], o[1] - r * away[1], c.z_safe]
+    (geometric_centre(c, p) - r * away).push(c.z_safe)
 }
 
 /// Where a push along `d` at lateral offset `s` starts: on the push line, clear of
 /// the object's whole extent along `d` (planar).
-fn pre_contact_point(c: &ExpertConfig, p: &PoseState, d: [f64; 2], s: f64) -> [f64; 2] {
+fn pre_contact_point(c: &ExpertConfig, p: &PoseState, d: Vector2<f64>, s: f64) -> Vector2<f64> {
     let back = radius(c, p, d) + c.pusher_radius + c.approach_margin;
-    let o = geometric_centre(c, p);
-    [o[0] - s * d[1] - back * d[0], o[1] + s * d[0] - back * d[1]]
+    geometric_centre(c, p) + s * perp(d) - back * d
 }
 
 /// The point on the object's boundary where the line `p_obj + s n + t d` (n = z x d)
 /// leaves it backwards (smallest t), at push height; `d` is a world unit vector.
-fn contact_point(c: &ExpertConfig, p: &PoseState, d: [f64; 2], s: f64) -> [f64; 3] {
-    let yaw = yaw_of(&p.obj_quat);
-    let n = [-d[1], d[0]];
+fn contact_point(c: &ExpertConfig, p: &PoseState, d: Vector2<f64>, s: f64) -> Vector3<f64> {
+    let to_object = object_rotation(p).inverse();
+    let n = perp(d);
     // ray from the offset point going backwards (-d), in the object frame
-    let o = rotate([s * n[0], s * n[1]], -yaw);
-    let r = rotate([-d[0], -d[1]], -yaw);
+    let o = to_object * (s * n);
+    let r = to_object * -d;
     let mut t_exit = f64::INFINITY;
     for k in 0..2 {
         if r[k].abs() > 1e-9 {
@@ -509,29 +516,36 @@ fn contact_point(c: &ExpertConfig, p: &PoseState, d: [f64; 2], s: f64) -> [f64; 
         }
     }
     let t = t_exit.max(0.0);
-    let o = geometric_centre(c, p);
-    [o[0] + s * n[0] - t * d[0], o[1] + s * n[1] - t * d[1], c.z_push]
+    (geometric_centre(c, p) + s * n - t * d).push(c.z_push)
 }
 
 /// World position of the centre of the object's bounding box.
-fn geometric_centre(c: &ExpertConfig, p: &PoseState) -> [f64; 2] {
-    let r = rotate(c.box_centre, yaw_of(&p.obj_quat));
-    [p.obj_pos[0] + r[0], p.obj_pos[1] + r[1]]
+fn geometric_centre(c: &ExpertConfig, p: &PoseState) -> Vector2<f64> {
+    planar(&p.obj_pos) + object_rotation(p) * c.box_centre
 }
 
 /// Half-length of the object's support along `d` plus a clearance: how far a point
 /// along `d` from the centre must be to be clear of the object.
-fn radius(c: &ExpertConfig, p: &PoseState, d: [f64; 2]) -> f64 {
-    let b = rotate(d, -yaw_of(&p.obj_quat));
-    c.half_extents[0] * b[0].abs() + c.half_extents[1] * b[1].abs()
+fn radius(c: &ExpertConfig, p: &PoseState, d: Vector2<f64>) -> f64 {
+    c.half_extents.dot(&(object_rotation(p).inverse() * d).abs())
 }
 
 /// Half-length of the object's extent across a push along `d` (the width of its shadow).
-fn face_half_length(c: &ExpertConfig, p: &PoseState, d: [f64; 2]) -> f64 {
-    radius(c, p, [-d[1], d[0]])
+fn face_half_length(c: &ExpertConfig, p: &PoseState, d: Vector2<f64>) -> f64 {
+    radius(c, p, perp(d))
 }
 
-/// Yaw (rad) of a quaternion w x y z about the world z axis.
+/// The object's planar orientation: its yaw as a rotation of the plane (object frame
+/// to world; `.inverse()` maps world vectors into the object frame).
+fn object_rotation(p: &PoseState) -> Rotation2<f64> {
+    Rotation2::new(yaw_of(&p.obj_quat))
+}
+
+/// Yaw (rad) of a unit quaternion w x y z about the world z axis: the first angle of
+/// its z-y-x (yaw, pitch, roll) decomposition, `atan2(R[1,0], R[0,0])` of its
+/// rotation matrix `R` written out. Kept in closed form rather than
+/// `UnitQuaternion::euler_angles`, which builds `R` with `R[0,0] = w^2 + x^2 - y^2 - z^2`
+/// (a different rounding of the same value) and returns yaw 0 at pitch +-90 deg.
 pub fn yaw_of(q: &[f64; 4]) -> f64 {
     (2.0 * (q[0] * q[3] + q[1] * q[2])).atan2(1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
 }
@@ -543,25 +557,30 @@ pub fn yaw_error(p: &PoseState) -> f64 {
     (e + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
 }
 
-fn rotate(v: [f64; 2], angle: f64) -> [f64; 2] {
-    let (s, c) = angle.sin_cos();
-    [c * v[0] - s * v[1], s * v[0] + c * v[1]]
-}
-
-fn planar_unit(to: [f64; 3], from: [f64; 3]) -> [f64; 2] {
-    let (dx, dy) = (to[0] - from[0], to[1] - from[1]);
-    let n = dx.hypot(dy);
+/// The unit vector from `from` to `to` in the plane (x when they coincide).
+fn planar_unit(to: &[f64; 3], from: &[f64; 3]) -> Vector2<f64> {
+    let v = planar(to) - planar(from);
+    let n = planar_norm(v);
     if n < 1e-9 {
-        [1.0, 0.0]
+        Vector2::x()
     } else {
-        [dx / n, dy / n]
+        v / n
     }
 }
 
-fn dot2(a: [f64; 2], b: [f64; 2]) -> f64 {
-    a[0] * b[0] + a[1] * b[1]
+/// The planar (x, y) part of a world point.
+fn planar(v: &[f64; 3]) -> Vector2<f64> {
+    Vector2::new(v[0], v[1])
 }
 
-fn norm3(v: &[f64; 3]) -> f64 {
-    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+/// Length of a planar vector by `hypot`, as the expert's directions and distances have
+/// always been measured: `Vector2::norm` (square root of the sum of squares) rounds
+/// differently in the last bit, which a closed-loop episode amplifies.
+fn planar_norm(v: Vector2<f64>) -> f64 {
+    v.x.hypot(v.y)
+}
+
+/// `d` turned by +90 deg about z (`z x d`): exact, unlike `Rotation2::new(FRAC_PI_2) * d`.
+fn perp(d: Vector2<f64>) -> Vector2<f64> {
+    Vector2::new(-d.y, d.x)
 }

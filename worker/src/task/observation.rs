@@ -15,6 +15,8 @@
 //!
 //! Body and site poses must be current (`Data::kinematics` after a restore or step).
 
+use nalgebra::{Quaternion, UnitQuaternion};
+
 use super::PushModel;
 use crate::mujoco::Data;
 use pgcem_protocol::ACTION_DIM;
@@ -24,20 +26,14 @@ pub const OBS_DIM: usize = 48;
 /// Name of this layout, stored with policy weights.
 pub const OBS_LAYOUT: &str = "playground-push-48";
 
-/// Rotation matrix (row-major) of a unit quaternion w x y z.
+/// Rotation matrix (row-major) of a unit quaternion w x y z. `new_unchecked`: the
+/// quaternions given are unit already (the target's mocap quaternion in MuJoCo's data,
+/// which [`super::sim::PushSim::reset`] writes from [`super::sampling::yaw_quat`]), and
+/// renormalising would only change their last bits.
 pub fn quat_to_mat(q: &[f64]) -> [f64; 9] {
-    let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
-    [
-        1.0 - 2.0 * (y * y + z * z),
-        2.0 * (x * y - w * z),
-        2.0 * (x * z + w * y),
-        2.0 * (x * y + w * z),
-        1.0 - 2.0 * (x * x + z * z),
-        2.0 * (y * z - w * x),
-        2.0 * (x * z - w * y),
-        2.0 * (y * z + w * x),
-        1.0 - 2.0 * (x * x + y * y),
-    ]
+    let r = UnitQuaternion::new_unchecked(Quaternion::new(q[0], q[1], q[2], q[3])).to_rotation_matrix();
+    let m = r.matrix();
+    std::array::from_fn(|k| m[(k / 3, k % 3)])
 }
 
 /// Writes the observation of the current state into `out` (length [`OBS_DIM`]).
