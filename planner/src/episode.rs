@@ -333,7 +333,7 @@ impl EpisodeMetrics {
 
     /// Samples the error traces every [`TRACE_DT`] at the start of a step.
     fn trace(&mut self, step: u64, p: &PoseState) {
-        if step % (TRACE_DT / CONTROL_DT).round() as u64 == 0 {
+        if step.is_multiple_of((TRACE_DT / CONTROL_DT).round() as u64) {
             self.pos_trace.push(position_error(p));
             self.ori_trace.push(orientation_error(&p.obj_quat, &p.target_quat).to_degrees());
         }

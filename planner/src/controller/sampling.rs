@@ -333,7 +333,6 @@ fn mean(values: impl Iterator<Item = f64>) -> f64 {
     }
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
