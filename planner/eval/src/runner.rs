@@ -25,6 +25,7 @@
 use std::collections::HashSet;
 use std::fs::{File, OpenOptions};
 use std::io::{BufRead, BufReader, Write};
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -178,12 +179,39 @@ pub fn run_suite(
     opts: &RunOptions,
     run_episode: &EpisodeFn<'_>,
 ) -> anyhow::Result<RunOutcome> {
-    let started = Instant::now();
-    let started_unix_s = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0);
     // Read before any episode is appended: a run into a tracked folder would
     // otherwise always record its own output as a dirty tree.
-    let git_revision = pgcem_planner::provenance::git(&["rev-parse", "HEAD"]);
-    let git_dirty = pgcem_planner::provenance::git(&["status", "--porcelain"]).map(|s| !s.is_empty());
+    let invocation = Invocation::start();
+    let episodes = episodes_per_cell(suite, opts)?;
+    std::fs::create_dir_all(out_dir)
+        .with_context(|| format!("cannot create output folder {}", out_dir.display()))?;
+    write_suite_json(suite, out_dir)?;
+
+    let episodes_path = out_dir.join(EPISODES_FILE);
+    let done = load_for_resume(suite, &episodes_path)?;
+    let (planned, work) = pending_episodes(suite, opts, episodes, &done);
+    let skipped = planned - work.len();
+
+    let jobs = job_count(opts.jobs, work.len());
+    let runner = EpisodeRunner::new(&work, opts, &episodes_path, run_episode)?;
+    runner.run(jobs)?;
+    let (outcome, write_error) = runner.finish(planned, skipped, invocation.started);
+    write_run_info(out_dir, &invocation.run_info(suite, opts, jobs, episodes, &outcome))?;
+    if let Some(e) = write_error {
+        return Err(e);
+    }
+    check_outcome(outcome)
+}
+
+impl RunOptions {
+    /// Whether [`RunOptions::interrupt`] has been raised.
+    fn interrupted(&self) -> bool {
+        self.interrupt.as_ref().is_some_and(|f| f.load(Ordering::SeqCst))
+    }
+}
+
+/// Checks the options against the suite; returns the episodes to run per cell.
+fn episodes_per_cell(suite: &Suite, opts: &RunOptions) -> anyhow::Result<u64> {
     if let Some(d) = opts.duration_s {
         super::suite::check_duration(d).map_err(|e| anyhow!(e))?;
     }
@@ -195,13 +223,17 @@ pub fn run_suite(
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    std::fs::create_dir_all(out_dir)
-        .with_context(|| format!("cannot create output folder {}", out_dir.display()))?;
-    write_suite_json(suite, out_dir)?;
+    Ok(episodes)
+}
 
-    let episodes_path = out_dir.join(EPISODES_FILE);
-    let done = load_for_resume(suite, &episodes_path)?;
-
+/// This invocation's episodes (the shard's, of the selected cells): how many there
+/// are, and the specs of those not yet `done`.
+fn pending_episodes(
+    suite: &Suite,
+    opts: &RunOptions,
+    episodes: u64,
+    done: &HashSet<(String, u64)>,
+) -> (usize, Vec<EpisodeSpec>) {
     // Episode-major order, so an interrupted run leaves the cells balanced.
     let mut planned = 0;
     let mut work = Vec::new();
@@ -216,119 +248,218 @@ pub fn run_suite(
             }
         }
     }
-    let skipped = planned - work.len();
+    (planned, work)
+}
 
-    let jobs = if opts.jobs == 0 {
-        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
-    } else {
-        opts.jobs
-    };
-    let jobs = jobs.min(work.len()).max(1);
-    let progress = progress_bar(work.len() as u64, opts.progress);
-    let out = Mutex::new(
-        OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&episodes_path)
-            .with_context(|| format!("cannot open {}", episodes_path.display()))?,
-    );
-    let next = AtomicUsize::new(0);
-    let started_count = AtomicUsize::new(0);
-    let stop = AtomicBool::new(false);
-    let completed = AtomicUsize::new(0);
-    let dropped = AtomicUsize::new(0);
-    let interrupted = || opts.interrupt.as_ref().is_some_and(|f| f.load(Ordering::SeqCst));
-    let failed = Mutex::new(Vec::new());
-    let write_error: Mutex<Option<anyhow::Error>> = Mutex::new(None);
+/// Episode threads: `requested`, or one per available core when it is 0; at most
+/// one per pending episode and at least one.
+fn job_count(requested: usize, pending: usize) -> usize {
+    let jobs = if requested == 0 { available_cores() } else { requested };
+    jobs.min(pending).max(1)
+}
 
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs)
-        .thread_name(|i| format!("pgcem-eval-{i}"))
-        .build()
-        .context("cannot start the episode thread pool")?;
-    pool.scope(|scope| {
-        for _ in 0..jobs {
-            scope.spawn(|_| loop {
-                if stop.load(Ordering::SeqCst) || interrupted() {
-                    break;
-                }
-                let i = next.fetch_add(1, Ordering::SeqCst);
-                let Some(spec) = work.get(i) else { break };
-                started_count.fetch_add(1, Ordering::SeqCst);
-                match run_episode(spec) {
-                    Ok(summary) => {
-                        let record = EpisodeRecord {
-                            suite: spec.suite.clone(),
-                            cell: spec.cell.clone(),
-                            episode_index: spec.episode_index,
-                            summary,
-                        };
-                        if let Err(e) = append_record(&out, &record) {
-                            *write_error.lock().unwrap_or_else(|p| p.into_inner()) =
-                                Some(e.context(format!("cannot append to {}", episodes_path.display())));
-                            stop.store(true, Ordering::SeqCst);
-                            break;
-                        }
-                        completed.fetch_add(1, Ordering::SeqCst);
-                        progress.set_message(format!("{} #{}", spec.cell, spec.episode_index));
-                    }
-                    Err(e) if interrupted() => {
-                        tracing::warn!("episode {} of {} dropped: {e:#}", spec.episode_index, spec.cell);
-                        dropped.fetch_add(1, Ordering::SeqCst);
-                    }
-                    Err(e) => {
-                        tracing::error!("episode {} of {} failed: {e:#}", spec.episode_index, spec.cell);
-                        failed.lock().unwrap_or_else(|p| p.into_inner()).push(FailedEpisode {
-                            cell: spec.cell.clone(),
-                            episode_index: spec.episode_index,
-                            error: format!("{e:#}"),
-                        });
-                        if !opts.keep_going {
-                            stop.store(true, Ordering::SeqCst);
-                        }
-                    }
-                }
-                progress.inc(1);
-            });
-        }
-    });
-    progress.finish_and_clear();
+/// The cores this process may use (1 when unknown).
+fn available_cores() -> usize {
+    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+}
 
-    let mut failed = failed.into_inner().unwrap_or_else(|p| p.into_inner());
-    failed.sort_by(|a, b| (a.episode_index, &a.cell).cmp(&(b.episode_index, &b.cell)));
-    let outcome = RunOutcome {
-        planned,
-        skipped,
-        completed: completed.into_inner(),
-        not_started: work.len() - started_count.into_inner().min(work.len()),
-        failed,
-        dropped: dropped.into_inner(),
-        interrupted: interrupted(),
-        wall_s: started.elapsed().as_secs_f64(),
-    };
-    let command_line =
-        if opts.command_line.is_empty() { std::env::args().collect() } else { opts.command_line.clone() };
-    let info = RunInfo {
-        suite: &suite.name,
-        command_line,
-        git_revision,
-        git_dirty,
-        machine: Machine {
-            hostname: pgcem_planner::provenance::hostname(),
-            nproc: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
-        },
-        started_unix_s,
-        jobs,
-        episodes_per_cell: episodes,
-        duration_s: opts.duration_s.or(suite.duration_s),
-        shard: opts.shard,
-        policy: opts.policy.as_ref(),
-        outcome: &outcome,
-    };
-    write_run_info(out_dir, &info)?;
-    if let Some(e) = write_error.into_inner().unwrap_or_else(|p| p.into_inner()) {
-        return Err(e);
+/// The episode threads' shared state: the pending episodes, the output file, the
+/// progress bar and the tallies.
+struct EpisodeRunner<'a> {
+    work: &'a [EpisodeSpec],
+    opts: &'a RunOptions,
+    episodes_path: &'a Path,
+    run_episode: &'a EpisodeFn<'a>,
+    out: Mutex<File>,
+    progress: indicatif::ProgressBar,
+    /// Index into `work` of the next episode to start.
+    next: AtomicUsize,
+    started: AtomicUsize,
+    /// Raised after a failure (without `keep_going`) or a failed write: no new
+    /// episode starts.
+    stop: AtomicBool,
+    completed: AtomicUsize,
+    dropped: AtomicUsize,
+    failed: Mutex<Vec<FailedEpisode>>,
+    write_error: Mutex<Option<anyhow::Error>>,
+}
+
+impl<'a> EpisodeRunner<'a> {
+    /// Shows the progress bar and opens `episodes_path` for appending.
+    fn new(
+        work: &'a [EpisodeSpec],
+        opts: &'a RunOptions,
+        episodes_path: &'a Path,
+        run_episode: &'a EpisodeFn<'a>,
+    ) -> anyhow::Result<Self> {
+        let progress = progress_bar(work.len() as u64, opts.progress);
+        let out = Mutex::new(
+            OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(episodes_path)
+                .with_context(|| format!("cannot open {}", episodes_path.display()))?,
+        );
+        Ok(Self {
+            work,
+            opts,
+            episodes_path,
+            run_episode,
+            out,
+            progress,
+            next: AtomicUsize::new(0),
+            started: AtomicUsize::new(0),
+            stop: AtomicBool::new(false),
+            completed: AtomicUsize::new(0),
+            dropped: AtomicUsize::new(0),
+            failed: Mutex::new(Vec::new()),
+            write_error: Mutex::new(None),
+        })
     }
+
+    /// Runs the pending episodes on `jobs` threads until none is left or the run
+    /// stops.
+    fn run(&self, jobs: usize) -> anyhow::Result<()> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(jobs)
+            .thread_name(|i| format!("pgcem-eval-{i}"))
+            .build()
+            .context("cannot start the episode thread pool")?;
+        pool.scope(|scope| {
+            for _ in 0..jobs {
+                scope.spawn(|_| self.take_episodes());
+            }
+        });
+        Ok(())
+    }
+
+    /// One thread's loop: starts the next pending episode until none is left, the
+    /// run stops or it is interrupted.
+    fn take_episodes(&self) {
+        while !self.stop.load(Ordering::SeqCst) && !self.opts.interrupted() {
+            let i = self.next.fetch_add(1, Ordering::SeqCst);
+            let Some(spec) = self.work.get(i) else { break };
+            self.started.fetch_add(1, Ordering::SeqCst);
+            if self.run_one(spec).is_break() {
+                break;
+            }
+            self.progress.inc(1);
+        }
+    }
+
+    /// Runs one episode and books its result: the record appended to
+    /// `episodes.jsonl`, a drop (interrupted) or a failure. Breaks when the record
+    /// could not be written.
+    fn run_one(&self, spec: &EpisodeSpec) -> ControlFlow<()> {
+        match (self.run_episode)(spec) {
+            Ok(summary) => {
+                let record = EpisodeRecord {
+                    suite: spec.suite.clone(),
+                    cell: spec.cell.clone(),
+                    episode_index: spec.episode_index,
+                    summary,
+                };
+                if let Err(e) = append_record(&self.out, &record) {
+                    *self.write_error.lock().unwrap_or_else(|p| p.into_inner()) =
+                        Some(e.context(format!("cannot append to {}", self.episodes_path.display())));
+                    self.stop.store(true, Ordering::SeqCst);
+                    return ControlFlow::Break(());
+                }
+                self.completed.fetch_add(1, Ordering::SeqCst);
+                self.progress.set_message(format!("{} #{}", spec.cell, spec.episode_index));
+            }
+            Err(e) if self.opts.interrupted() => {
+                tracing::warn!("episode {} of {} dropped: {e:#}", spec.episode_index, spec.cell);
+                self.dropped.fetch_add(1, Ordering::SeqCst);
+            }
+            Err(e) => {
+                tracing::error!("episode {} of {} failed: {e:#}", spec.episode_index, spec.cell);
+                self.failed.lock().unwrap_or_else(|p| p.into_inner()).push(FailedEpisode {
+                    cell: spec.cell.clone(),
+                    episode_index: spec.episode_index,
+                    error: format!("{e:#}"),
+                });
+                if !self.opts.keep_going {
+                    self.stop.store(true, Ordering::SeqCst);
+                }
+            }
+        }
+        ControlFlow::Continue(())
+    }
+
+    /// Clears the progress bar and tallies the run: the outcome, and the error of
+    /// a failed write to `episodes.jsonl` if there was one.
+    fn finish(self, planned: usize, skipped: usize, started: Instant) -> (RunOutcome, Option<anyhow::Error>) {
+        self.progress.finish_and_clear();
+        let mut failed = self.failed.into_inner().unwrap_or_else(|p| p.into_inner());
+        failed.sort_by(|a, b| (a.episode_index, &a.cell).cmp(&(b.episode_index, &b.cell)));
+        let outcome = RunOutcome {
+            planned,
+            skipped,
+            completed: self.completed.into_inner(),
+            not_started: self.work.len() - self.started.into_inner().min(self.work.len()),
+            failed,
+            dropped: self.dropped.into_inner(),
+            interrupted: self.opts.interrupted(),
+            wall_s: started.elapsed().as_secs_f64(),
+        };
+        (outcome, self.write_error.into_inner().unwrap_or_else(|p| p.into_inner()))
+    }
+}
+
+/// When an invocation started and the source tree it ran from, for `run.json`.
+struct Invocation {
+    started: Instant,
+    started_unix_s: f64,
+    git_revision: Option<String>,
+    git_dirty: Option<bool>,
+}
+
+impl Invocation {
+    /// Reads the clocks and the git state now.
+    fn start() -> Self {
+        let started = Instant::now();
+        let started_unix_s =
+            SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0);
+        Self {
+            started,
+            started_unix_s,
+            git_revision: pgcem_planner::provenance::git(&["rev-parse", "HEAD"]),
+            git_dirty: pgcem_planner::provenance::git(&["status", "--porcelain"]).map(|s| !s.is_empty()),
+        }
+    }
+
+    /// The `run.json` record of this invocation and its outcome.
+    fn run_info<'a>(
+        self,
+        suite: &'a Suite,
+        opts: &'a RunOptions,
+        jobs: usize,
+        episodes_per_cell: u64,
+        outcome: &'a RunOutcome,
+    ) -> RunInfo<'a> {
+        let command_line =
+            if opts.command_line.is_empty() { std::env::args().collect() } else { opts.command_line.clone() };
+        RunInfo {
+            suite: &suite.name,
+            command_line,
+            git_revision: self.git_revision,
+            git_dirty: self.git_dirty,
+            machine: Machine { hostname: pgcem_planner::provenance::hostname(), nproc: available_cores() },
+            started_unix_s: self.started_unix_s,
+            jobs,
+            episodes_per_cell,
+            duration_s: opts.duration_s.or(suite.duration_s),
+            shard: opts.shard,
+            policy: opts.policy.as_ref(),
+            outcome,
+        }
+    }
+}
+
+/// The invocation's result once `run.json` is written: an error when it was
+/// interrupted or an episode failed, otherwise the outcome.
+fn check_outcome(outcome: RunOutcome) -> anyhow::Result<RunOutcome> {
     if outcome.interrupted {
         bail!(
             "interrupted: {} episode(s) recorded, {} in flight dropped, {} not started; rerun the same command to resume",

@@ -27,12 +27,14 @@ use super::checkpoint::{layer_sizes, Progress, TrainerState, STATE_FILE};
 use super::curve::{self, CurveRow};
 use super::env::{Done, FeatureEnv, StepOut, VecEnv};
 use super::gae::gae;
-use super::loss::{clip_global_norm, minibatch_grad, AdvNorm, ChunkScratch, LossStats, Nets, Samples};
+use super::loss::{
+    clip_global_norm, minibatch_grad, AdvNorm, ChunkScratch, LossCoefs, LossStats, Nets, Samples,
+};
 pub use super::ppo_config::PpoConfig;
 use super::stats::RunningStats;
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use pgcem_worker::policy::gaussian::{split_head, GaussianPolicy, HeadConfig, ObsNormaliser};
+use pgcem_worker::policy::gaussian::{split_head, GaussianPolicy, HeadConfig, ObsNormaliser, PolicyScratch};
 use pgcem_worker::policy::io::{self, TrainingInfo};
 use pgcem_worker::policy::mlp::{Mlp, Workspace};
 use rand::seq::SliceRandom;
@@ -172,6 +174,22 @@ impl Rollout {
             finished_returns: Vec::new(),
             finished_success: Vec::new(),
         }
+    }
+
+    /// Samples per rollout (`T x N`).
+    fn samples(&self) -> usize {
+        self.t_len * self.n
+    }
+
+    /// The rollout's raw observations without the bootstrap block.
+    fn batch_raw_obs(&self) -> &[f32] {
+        &self.raw_obs[..self.samples() * self.d]
+    }
+
+    /// Moves the bootstrap observations to block 0, where the next rollout starts.
+    fn carry_bootstrap_obs(&mut self) {
+        let bootstrap = self.samples() * self.d..self.raw_obs.len();
+        self.raw_obs.copy_within(bootstrap, 0);
     }
 
     /// Step 1: collect `T` steps. `raw_obs` block 0 must hold the current observations.
@@ -380,39 +398,90 @@ pub fn train_until<E: VecEnv>(
     std::fs::create_dir_all(out_dir)
         .with_context(|| format!("creating output folder {}", out_dir.display()))?;
     let paths = RunPaths::new(out_dir);
+    let mut st = starting_state(cfg, out_dir, &paths, resume, d, a)?;
+    let resumed_from = resume.then_some(st.progress.iteration);
+    let rows = starting_curve(&paths.csv, resume, st.progress.iteration)?;
 
+    let mut ro = Rollout::new(n, cfg.unroll_length, d, a);
+    env.reset(reset_seed(cfg.seed, st.progress.iteration), &mut ro.raw_obs[..n * d]);
+    let bar = progress_bar(cfg, st.progress.env_steps);
+    let mut updater = Updater::new(cfg, &st, ro.samples())?;
+    let mut log = RunLog::new(paths, rows, bar, cfg.stats_window, st.progress.wall_s);
+    let mut normaliser = st.stats.normaliser();
+
+    let mut stopped = false;
+    while st.progress.env_steps < cfg.total_env_steps {
+        if cfg.max_wall_s.is_some_and(|w| log.elapsed_s() >= w) {
+            break;
+        }
+        if stop.load(Ordering::Relaxed) {
+            stopped = true;
+            break;
+        }
+        // 1. Rollout.
+        let (physics, inference) =
+            ro.collect(env, &st.policy, &st.head, &normaliser, cfg.reward_scaling, &mut st.rng);
+
+        // 2.-4. Update, with the normaliser the rollout used (so the probability
+        // ratio compares the same function of the raw observation); the statistics
+        // take in this batch for the next rollout afterwards.
+        let t_up = Instant::now();
+        ro.targets(&st.value, &normaliser, cfg.discount, cfg.gae_lambda);
+        let sums = updater.update(cfg, &mut st, &ro);
+        st.stats.update(ro.batch_raw_obs());
+        normaliser = st.stats.normaliser();
+        let update = t_up.elapsed().as_secs_f64();
+        ro.carry_bootstrap_obs();
+
+        log.record(cfg, &mut st, &ro, IterationSeconds { physics, inference, update }, &sums)?;
+    }
+    log.finish(cfg, st, resumed_from, stopped)
+}
+
+/// The state a run starts from: with `resume` the checkpoint under `paths`,
+/// otherwise a fresh one, refusing an `out_dir` that already holds a checkpoint.
+/// Either way the optimisers take the config's learning rate.
+fn starting_state(
+    cfg: &PpoConfig,
+    out_dir: &Path,
+    paths: &RunPaths,
+    resume: bool,
+    obs_dim: usize,
+    act_dim: usize,
+) -> Result<TrainerState> {
     let mut st = if resume {
-        TrainerState::load(&paths.checkpoint, cfg, d, a)?
+        TrainerState::load(&paths.checkpoint, cfg, obs_dim, act_dim)?
     } else if paths.checkpoint.join(STATE_FILE).exists() {
         bail!(
             "{} already holds a training checkpoint: resume it, or train into another folder",
             out_dir.display()
         );
     } else {
-        fresh_state(cfg, d, a)?
+        fresh_state(cfg, obs_dim, act_dim)?
     };
     for adam in [&mut st.policy_adam, &mut st.value_adam] {
         adam.lr = cfg.learning_rate;
     }
-    let resumed_from = resume.then_some(st.progress.iteration);
-    let mut rows = if resume && paths.csv.exists() {
-        let mut rows = curve::read_csv(&paths.csv)?;
-        rows.retain(|r| r.iteration <= st.progress.iteration);
+    Ok(st)
+}
+
+/// The learning curve a run continues, written back to `csv`: on resume the rows up
+/// to the checkpoint's `iteration` (the CSV may hold later ones), otherwise none.
+fn starting_curve(csv: &Path, resume: bool, iteration: u64) -> Result<Vec<CurveRow>> {
+    let rows = if resume && csv.exists() {
+        let mut rows = curve::read_csv(csv)?;
+        rows.retain(|r| r.iteration <= iteration);
         rows
     } else {
         Vec::new()
     };
-    curve::write_csv(&paths.csv, &rows)?;
+    curve::write_csv(csv, &rows)?;
+    Ok(rows)
+}
 
-    let mut ro = Rollout::new(n, cfg.unroll_length, d, a);
-    env.reset(reset_seed(cfg.seed, st.progress.iteration), &mut ro.raw_obs[..n * d]);
-    let info = |st: &TrainerState| TrainingInfo {
-        observation_layout: cfg.observation_layout.clone(),
-        training_revision: cfg.training_revision.clone(),
-        seed: cfg.seed,
-        env_steps: st.progress.env_steps,
-    };
-
+/// The env-step progress bar on stderr (hidden without `show_progress`), placed at
+/// `env_steps`.
+fn progress_bar(cfg: &PpoConfig, env_steps: u64) -> ProgressBar {
     let bar = if cfg.show_progress {
         ProgressBar::with_draw_target(Some(cfg.total_env_steps), ProgressDrawTarget::stderr())
     } else {
@@ -425,61 +494,86 @@ pub fn train_until<E: VecEnv>(
         .expect("static template")
         .progress_chars("=> "),
     );
-    bar.set_position(st.progress.env_steps.min(cfg.total_env_steps));
+    bar.set_position(env_steps.min(cfg.total_env_steps));
+    bar
+}
 
-    let coefs = cfg.coefs();
-    // The anchor: the warm-start policy as loaded (its own normaliser), re-read on
-    // resume. Its network is applied to the trainer's observations, which already
-    // carry the features (see `FeatureEnv`).
-    let anchor = match (&cfg.init_policy, cfg.anchor_coef > 0.0) {
-        (Some(path), true) => {
-            let p = io::load_policy(path)?.0;
-            Some(GaussianPolicy::new(p.mlp().clone(), p.normaliser().clone(), *p.head())?)
-        }
-        _ => None,
-    };
-    let mut anchor_m: Vec<f32> = Vec::new();
-    let mut anchor_scratch = pgcem_worker::policy::gaussian::PolicyScratch::new();
-    let samples_per_iter = cfg.unroll_length * n;
-    let mb_size = samples_per_iter / cfg.num_minibatches;
-    let mut order: Vec<usize> = (0..samples_per_iter).collect();
-    let mut chunks: Vec<ChunkScratch> = Vec::new();
-    let (mut gp, mut gv) = (vec![0.0f32; st.policy.num_params()], vec![0.0f32; st.value.num_params()]);
-    let start = Instant::now();
-    let wall0 = st.progress.wall_s;
-    let mut last_ckpt = Instant::now();
-    let mut normaliser = st.stats.normaliser();
-    let mut window: VecDeque<(f64, bool)> = VecDeque::with_capacity(cfg.stats_window);
+/// The provenance saved with the checkpoint and the policy.
+fn training_info(cfg: &PpoConfig, st: &TrainerState) -> TrainingInfo {
+    TrainingInfo {
+        observation_layout: cfg.observation_layout.clone(),
+        training_revision: cfg.training_revision.clone(),
+        seed: cfg.seed,
+        env_steps: st.progress.env_steps,
+    }
+}
 
-    let mut stopped = false;
-    while st.progress.env_steps < cfg.total_env_steps {
-        if cfg.max_wall_s.is_some_and(|w| start.elapsed().as_secs_f64() >= w) {
-            break;
-        }
-        if stop.load(Ordering::Relaxed) {
-            stopped = true;
-            break;
-        }
-        // 1. Rollout.
-        let (phys, infer) =
-            ro.collect(env, &st.policy, &st.head, &normaliser, cfg.reward_scaling, &mut st.rng);
+/// What step 4 keeps across iterations: the loss coefficients, the anchor policy,
+/// the sample order and the gradient buffers.
+struct Updater {
+    coefs: LossCoefs,
+    anchor: Option<GaussianPolicy>,
+    /// The anchor's pre-squash means on the rollout's observations (empty without
+    /// an anchor).
+    anchor_m: Vec<f32>,
+    anchor_scratch: PolicyScratch,
+    mb_size: usize,
+    order: Vec<usize>,
+    chunks: Vec<ChunkScratch>,
+    gp: Vec<f32>,
+    gv: Vec<f32>,
+}
 
-        // 2.-4. Update, with the normaliser the rollout used (so the probability
-        // ratio compares the same function of the raw observation); the statistics
-        // take in this batch for the next rollout afterwards.
-        let t_up = Instant::now();
-        ro.targets(&st.value, &normaliser, cfg.discount, cfg.gae_lambda);
-        if let Some(anchor) = &anchor {
-            anchor_m.resize(samples_per_iter * a, 0.0);
-            let mut ls = vec![0.0f32; samples_per_iter * a];
-            let raw = &ro.raw_obs[..samples_per_iter * d];
-            anchor.pre_squash_with(raw, samples_per_iter, &mut anchor_scratch, &mut anchor_m, &mut ls);
+impl Updater {
+    /// Loads the anchor when the config has one and sizes the buffers for `samples`
+    /// samples per iteration.
+    fn new(cfg: &PpoConfig, st: &TrainerState, samples: usize) -> Result<Self> {
+        let coefs = cfg.coefs();
+        // The anchor: the warm-start policy as loaded (its own normaliser), re-read on
+        // resume. Its network is applied to the trainer's observations, which already
+        // carry the features (see `FeatureEnv`).
+        let anchor = match (&cfg.init_policy, cfg.anchor_coef > 0.0) {
+            (Some(path), true) => {
+                let p = io::load_policy(path)?.0;
+                Some(GaussianPolicy::new(p.mlp().clone(), p.normaliser().clone(), *p.head())?)
+            }
+            _ => None,
+        };
+        Ok(Self {
+            coefs,
+            anchor,
+            anchor_m: Vec::new(),
+            anchor_scratch: PolicyScratch::new(),
+            mb_size: samples / cfg.num_minibatches,
+            order: (0..samples).collect(),
+            chunks: Vec::new(),
+            gp: vec![0.0f32; st.policy.num_params()],
+            gv: vec![0.0f32; st.value.num_params()],
+        })
+    }
+
+    /// Step 4 on a rollout whose targets are computed: the anchor's means, then
+    /// `num_epochs` passes of shuffled minibatches, each a clipped gradient and one
+    /// Adam step per network (the policy's only after the value warm-up). Returns
+    /// the minibatches' summed statistics.
+    fn update(&mut self, cfg: &PpoConfig, st: &mut TrainerState, ro: &Rollout) -> UpdateSums {
+        let samples_per_iter = ro.samples();
+        if let Some(anchor) = &self.anchor {
+            self.anchor_m.resize(samples_per_iter * ro.a, 0.0);
+            let mut ls = vec![0.0f32; samples_per_iter * ro.a];
+            let raw = ro.batch_raw_obs();
+            anchor.pre_squash_with(
+                raw,
+                samples_per_iter,
+                &mut self.anchor_scratch,
+                &mut self.anchor_m,
+                &mut ls,
+            );
         }
-        let mut sums = LossStats::default();
-        let (mut grad_norm_sum, mut steps) = (0.0f64, 0usize);
+        let mut sums = UpdateSums::default();
         for _ in 0..cfg.num_epochs {
-            order.shuffle(&mut st.rng);
-            for mb in order.chunks_exact(mb_size) {
+            self.order.shuffle(&mut st.rng);
+            for mb in self.order.chunks_exact(self.mb_size) {
                 let norm = if cfg.normalize_advantage { AdvNorm::of(&ro.adv, mb) } else { AdvNorm::IDENTITY };
                 let nets = Nets { policy: &st.policy, value: &st.value, head: &st.head };
                 let samples = Samples {
@@ -488,72 +582,152 @@ pub fn train_until<E: VecEnv>(
                     logp: &ro.logp,
                     adv: &ro.adv,
                     ret: &ro.ret,
-                    anchor: &anchor_m,
+                    anchor: &self.anchor_m,
                 };
                 let s = minibatch_grad(
                     nets,
                     samples,
                     mb,
                     norm,
-                    &coefs,
+                    &self.coefs,
                     cfg.update_chunk,
-                    &mut chunks,
-                    &mut gp,
-                    &mut gv,
+                    &mut self.chunks,
+                    &mut self.gp,
+                    &mut self.gv,
                 );
-                let gn = clip_global_norm(&mut [&mut gp, &mut gv], cfg.max_grad_norm);
+                let gn = clip_global_norm(&mut [&mut self.gp, &mut self.gv], cfg.max_grad_norm);
                 if st.progress.iteration >= cfg.value_warmup_iterations {
-                    st.policy_adam.step(st.policy.params_mut(), &gp);
+                    st.policy_adam.step(st.policy.params_mut(), &self.gp);
                 }
-                st.value_adam.step(st.value.params_mut(), &gv);
-                sums.add(&s);
-                grad_norm_sum += gn as f64;
-                steps += 1;
+                st.value_adam.step(st.value.params_mut(), &self.gv);
+                sums.add(&s, gn);
             }
         }
-        st.stats.update(&ro.raw_obs[..samples_per_iter * d]);
-        normaliser = st.stats.normaliser();
-        let update = t_up.elapsed().as_secs_f64();
-        let raw_obs_len = ro.raw_obs.len();
-        ro.raw_obs.copy_within(samples_per_iter * d..raw_obs_len, 0);
+        sums
+    }
+}
 
+/// One iteration's minibatch statistics, summed, and the number of minibatches.
+#[derive(Default)]
+struct UpdateSums {
+    losses: LossStats,
+    grad_norm: f64,
+    steps: usize,
+}
+
+impl UpdateSums {
+    /// Adds one minibatch's statistics and gradient norm (before clipping).
+    fn add(&mut self, s: &LossStats, grad_norm: f32) {
+        self.losses.add(s);
+        self.grad_norm += grad_norm as f64;
+        self.steps += 1;
+    }
+}
+
+/// Seconds one iteration spent in each phase.
+struct IterationSeconds {
+    physics: f64,
+    inference: f64,
+    update: f64,
+}
+
+/// The curve row of the iteration just counted into `p`: the window's mean return
+/// and success rate, the iteration's finished episodes and its mean update
+/// statistics.
+fn curve_row(
+    p: &Progress,
+    (mean_return, success_rate): (f64, f64),
+    episodes: usize,
+    upd: &UpdateSums,
+) -> CurveRow {
+    let k = 1.0 / upd.steps.max(1) as f64;
+    let l = &upd.losses;
+    CurveRow {
+        iteration: p.iteration,
+        env_steps: p.env_steps,
+        wall_s: p.wall_s,
+        mean_return,
+        success_rate,
+        episodes: episodes as u64,
+        physics_s: p.physics_s,
+        inference_s: p.inference_s,
+        update_s: p.update_s,
+        policy_loss: l.policy_loss as f64 * k,
+        value_loss: l.value_loss as f64 * k,
+        entropy: l.entropy as f64 * k,
+        approx_kl: l.approx_kl as f64 * k,
+        clip_frac: l.clip_frac as f64 * k,
+        grad_norm: upd.grad_norm * k,
+    }
+}
+
+/// A run's outputs as it goes: the learning curve (CSV and in memory), the
+/// episode-statistics window, the progress bar, the wall clock and the periodic
+/// checkpoint.
+struct RunLog {
+    paths: RunPaths,
+    rows: Vec<CurveRow>,
+    window: VecDeque<(f64, bool)>,
+    bar: ProgressBar,
+    start: Instant,
+    /// Wall seconds of the earlier invocations.
+    wall0: f64,
+    last_ckpt: Instant,
+}
+
+impl RunLog {
+    /// Starts this invocation's clock and checkpoint timer.
+    fn new(paths: RunPaths, rows: Vec<CurveRow>, bar: ProgressBar, stats_window: usize, wall0: f64) -> Self {
+        Self {
+            paths,
+            rows,
+            window: VecDeque::with_capacity(stats_window),
+            bar,
+            start: Instant::now(),
+            wall0,
+            last_ckpt: Instant::now(),
+        }
+    }
+
+    /// Seconds since this invocation's clock started.
+    fn elapsed_s(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+
+    /// The run's wall seconds, earlier invocations included.
+    fn wall_s(&self) -> f64 {
+        self.wall0 + self.elapsed_s()
+    }
+
+    /// Counts a finished iteration into `st.progress`, appends its curve row, moves
+    /// the progress bar and, once `checkpoint_minutes` have passed since the last
+    /// one, writes the checkpoint and the plot.
+    fn record(
+        &mut self,
+        cfg: &PpoConfig,
+        st: &mut TrainerState,
+        ro: &Rollout,
+        secs: IterationSeconds,
+        upd: &UpdateSums,
+    ) -> Result<()> {
         let p = &mut st.progress;
         p.iteration += 1;
-        p.env_steps += samples_per_iter as u64;
-        p.physics_s += phys;
-        p.inference_s += infer;
-        p.update_s += update;
-        p.wall_s = wall0 + start.elapsed().as_secs_f64();
-        let eps = ro.finished_returns.len();
+        p.env_steps += ro.samples() as u64;
+        p.physics_s += secs.physics;
+        p.inference_s += secs.inference;
+        p.update_s += secs.update;
+        p.wall_s = self.wall_s();
         for (&r, &s) in ro.finished_returns.iter().zip(&ro.finished_success) {
-            if window.len() == cfg.stats_window {
-                window.pop_front();
+            if self.window.len() == cfg.stats_window {
+                self.window.pop_front();
             }
-            window.push_back((r, s));
+            self.window.push_back((r, s));
         }
-        let (mean_return, success_rate) = window_means(&window);
-        let k = 1.0 / steps.max(1) as f64;
-        let row = CurveRow {
-            iteration: p.iteration,
-            env_steps: p.env_steps,
-            wall_s: p.wall_s,
-            mean_return,
-            success_rate,
-            episodes: eps as u64,
-            physics_s: p.physics_s,
-            inference_s: p.inference_s,
-            update_s: p.update_s,
-            policy_loss: sums.policy_loss as f64 * k,
-            value_loss: sums.value_loss as f64 * k,
-            entropy: sums.entropy as f64 * k,
-            approx_kl: sums.approx_kl as f64 * k,
-            clip_frac: sums.clip_frac as f64 * k,
-            grad_norm: grad_norm_sum * k,
-        };
-        curve::append_csv(&paths.csv, &row)?;
-        rows.push(row);
-        bar.set_position(p.env_steps.min(cfg.total_env_steps));
-        bar.set_message(format!(
+        let row = curve_row(p, window_means(&self.window), ro.finished_returns.len(), upd);
+        curve::append_csv(&self.paths.csv, &row)?;
+        self.rows.push(row);
+        self.bar.set_position(p.env_steps.min(cfg.total_env_steps));
+        self.bar.set_message(format!(
             "it {} return {:.3} success {:.1}% (physics {:.0}s, update {:.0}s)",
             p.iteration,
             row.mean_return,
@@ -561,35 +735,46 @@ pub fn train_until<E: VecEnv>(
             p.physics_s,
             p.update_s
         ));
-        if last_ckpt.elapsed().as_secs_f64() >= cfg.checkpoint_minutes * 60.0 {
-            st.save(&paths.checkpoint, cfg, &info(&st))?;
-            let _ = curve::plot_png(&rows, &paths.png);
-            last_ckpt = Instant::now();
+        if self.last_ckpt.elapsed().as_secs_f64() >= cfg.checkpoint_minutes * 60.0 {
+            st.save(&self.paths.checkpoint, cfg, &training_info(cfg, st))?;
+            let _ = curve::plot_png(&self.rows, &self.paths.png);
+            self.last_ckpt = Instant::now();
         }
+        Ok(())
     }
-    bar.finish();
 
-    st.progress.wall_s = wall0 + start.elapsed().as_secs_f64();
-    st.save(&paths.checkpoint, cfg, &info(&st))?;
-    io::save_policy(&st.gaussian_policy()?, &info(&st), &paths.policy)?;
-    let plot_error = curve::plot_png(&rows, &paths.png).err().map(|e| format!("{e:#}"));
-    let p = st.progress;
-    Ok(TrainReport {
-        iterations: p.iteration,
-        env_steps: p.env_steps,
-        wall_s: p.wall_s,
-        physics_s: p.physics_s,
-        inference_s: p.inference_s,
-        update_s: p.update_s,
-        resumed_from,
-        curve: rows,
-        policy_path: paths.policy,
-        checkpoint_dir: paths.checkpoint,
-        curve_csv: paths.csv,
-        curve_png: plot_error.is_none().then_some(paths.png),
-        plot_error,
-        stopped,
-    })
+    /// Ends the run: writes the final checkpoint, the policy and the plot, and
+    /// reports.
+    fn finish(
+        self,
+        cfg: &PpoConfig,
+        mut st: TrainerState,
+        resumed_from: Option<u64>,
+        stopped: bool,
+    ) -> Result<TrainReport> {
+        self.bar.finish();
+        st.progress.wall_s = self.wall_s();
+        st.save(&self.paths.checkpoint, cfg, &training_info(cfg, &st))?;
+        io::save_policy(&st.gaussian_policy()?, &training_info(cfg, &st), &self.paths.policy)?;
+        let plot_error = curve::plot_png(&self.rows, &self.paths.png).err().map(|e| format!("{e:#}"));
+        let p = st.progress;
+        Ok(TrainReport {
+            iterations: p.iteration,
+            env_steps: p.env_steps,
+            wall_s: p.wall_s,
+            physics_s: p.physics_s,
+            inference_s: p.inference_s,
+            update_s: p.update_s,
+            resumed_from,
+            curve: self.rows,
+            policy_path: self.paths.policy,
+            checkpoint_dir: self.paths.checkpoint,
+            curve_csv: self.paths.csv,
+            curve_png: plot_error.is_none().then_some(self.paths.png),
+            plot_error,
+            stopped,
+        })
+    }
 }
 
 /// Mean return and success fraction of the window (NaN when empty).
