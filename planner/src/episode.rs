@@ -87,8 +87,9 @@ pub fn run_episode(
     let wall0 = Instant::now();
     let mut metrics = EpisodeMetrics::new(cfg.randomization.domains);
     let mut prior_input = PriorInput::new();
+    let cancelled = || setup.cancel.as_ref().is_some_and(|c| c.load(Ordering::SeqCst));
     for step in 0..steps {
-        if setup.cancel.as_ref().is_some_and(|c| c.load(Ordering::SeqCst)) {
+        if cancelled() {
             bail!("interrupted at control step {step} of {steps}");
         }
         metrics.trace(step, &plant.poses());
@@ -96,9 +97,12 @@ pub fn run_episode(
         let prior_action = prior.as_deref().map(|pr| prior_input.mean(pr, &plant));
         let warm_start = controller.warm_start();
         let t0 = Instant::now();
-        let out = controller
-            .plan(&PlanContext { step, x0: &x0, prior_action }, backend)
-            .with_context(|| format!("plan step {step}"))?;
+        let out = match controller.plan(&PlanContext { step, x0: &x0, prior_action }, backend) {
+            Ok(out) => out,
+            // A terminal's Ctrl-C reaches the workers too: their loss is the interruption.
+            Err(e) if cancelled() => bail!("interrupted at control step {step} of {steps} ({e})"),
+            Err(e) => return Err(e).with_context(|| format!("plan step {step}")),
+        };
         let timing = StepTiming::of(&out.stats, t0.elapsed().as_secs_f64(), backend.concurrent_domains());
         if let Some(log) = log.as_mut() {
             log.planned(plant.time(), step, &x0, controller.last_batch(), prior.as_deref())?;
