@@ -143,12 +143,19 @@ cleanup() {
     rm -f "$lock_file"
 }
 
+# Children run in sessions of their own where setsid exists: a terminal's Ctrl-C
+# (SIGINT to the whole foreground group) then reaches them only through this
+# script. The workers' SIGINT handler would otherwise end them at once, under a
+# planner still planning. Not group leaders, setsid keeps their pids.
+launcher=()
+command -v setsid >/dev/null 2>&1 && launcher=(setsid)
+
 # 1. workers
 for (( d = 0; d < domains; d++ )); do
     args=(--run-id "$run_id" --domain "$d" --object "$object" --threads "$threads"
           --ready-file "$state_dir/ready-$d")
     [ -n "$policy" ] && args+=(--policy "$policy")
-    "$worker_exe" "${args[@]}" &
+    "${launcher[@]}" "$worker_exe" "${args[@]}" &
     worker_pids+=($!)
 done
 log "started $domains workers (pids ${worker_pids[*]})"
@@ -172,11 +179,8 @@ for (( d = 0; d < domains; d++ )); do
 done
 log "all workers ready"
 
-# 3. planner, in its own session where setsid exists: a terminal's Ctrl-C then
-# reaches it only through this script, as one SIGTERM (two signals would make it
-# exit without finishing its log). Not a group leader, setsid keeps its pid.
-launcher=()
-command -v setsid >/dev/null 2>&1 && launcher=(setsid)
+# 3. planner, in its own session too: a terminal's Ctrl-C reaches it only through
+# this script, as one SIGTERM (two signals would make it exit without finishing its log).
 "${launcher[@]}" "$planner_exe" episode --backend iceoryx2 --run-id "$run_id" --domains "$domains" "$@" &
 planner_pid=$!
 log "started the planner (pid $planner_pid)"

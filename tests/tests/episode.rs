@@ -275,6 +275,11 @@ fn interrupted_episode(terminal_ctrl_c: bool) {
     // the supervisor passes on (a planner killed by the signal would give 143).
     assert_eq!(status.code(), Some(1), "{log}");
     assert!(log.contains("interrupted at control step"), "{log}");
+    if terminal_ctrl_c {
+        // The terminal's SIGINT never reaches the workers (sessions of their own):
+        // they end on the planner's shutdown, not under a planner still planning.
+        assert!(!log.contains("exiting (termination signal)"), "{log}");
+    }
     let steps = read_topic(&mcap, Some("/plan/step")).unwrap();
     assert!(steps.len() >= 3 && steps.len() < 1000, "{} steps", steps.len());
     // Finished, not just flushed: the file ends with the MCAP magic after its footer.
