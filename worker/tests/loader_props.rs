@@ -65,6 +65,17 @@ fn header_len(bytes: &[u8]) -> usize {
     8 + n.min(bytes.len())
 }
 
+#[test]
+fn an_object_that_compiles_but_has_no_free_body_names_the_file() {
+    let text = String::from_utf8(asset("objects/prism.xml")).unwrap();
+    assert!(text.contains("<freejoint"));
+    let fixed = text.replace("<freejoint name=\"object\"/>", "");
+    let (_dir, path) = file_with(fixed.as_bytes(), "object.xml");
+    let err = PushModel::load(&ObjectSpec::Path(path.clone())).err().expect("no free body: refused");
+    let text = err.to_string();
+    assert!(text.contains(&path.display().to_string()) && text.contains("free joint"), "{text}");
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(64))]
 

@@ -74,14 +74,18 @@ impl PushModel {
     /// or the base scene plus a user MJCF file with exactly one free body.
     pub fn load_with(object: &ObjectSpec, physics: Physics) -> Result<PushModel, MjError> {
         let edits = physics.scene_edits();
-        let model = match builtin_scene(object) {
-            Some(path) => Model::from_xml_with(path, &edits)?,
-            None => {
-                let ObjectSpec::Path(p) = object else { unreachable!() };
-                load_user_object(p, &edits)?
+        match (builtin_scene(object), object) {
+            (Some(path), _) => Self::from_model(Model::from_xml_with(path, &edits)?, object.clone(), physics),
+            (None, ObjectSpec::Path(p)) => {
+                let model = load_user_object(p, &edits)?;
+                // A user's file that compiles but does not fit the task: say which file.
+                Self::from_model(model, object.clone(), physics).map_err(|e| MjError::BadObjectFile {
+                    path: p.clone(),
+                    problem: format!("does not fit the task: {e}"),
+                })
             }
-        };
-        Self::from_model(model, object.clone(), physics)
+            (None, _) => unreachable!("every built-in object has a scene"),
+        }
     }
 
     /// Indexes a compiled push scene built for `physics`.
