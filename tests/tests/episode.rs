@@ -251,12 +251,18 @@ fn interrupted_episode(terminal_ctrl_c: bool) {
     let out = tempfile::tempdir().unwrap();
     let run = RunId::unique();
     let mcap = out.path().join("plan.mcap");
-    let mut child = supervise(&run, "2", &episode_args(out.path(), "20"))
-        .process_group(0)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut command = supervise(&run, "2", &episode_args(out.path(), "20"));
+    // A shell started in the background (nohup, `cmd &` in a script) ignores SIGINT, and
+    // bash cannot trap a signal ignored at its start: give the supervisor a terminal's
+    // default disposition, as an interactive shell would.
+    // SAFETY: `signal` is async-signal-safe, as `pre_exec` requires.
+    unsafe {
+        command.pre_exec(|| {
+            libc::signal(libc::SIGINT, libc::SIG_DFL);
+            Ok(())
+        });
+    }
+    let mut child = command.process_group(0).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
     // Wait until planning is under way: the first steps are flushed to the log.
     let t0 = Instant::now();
     while read_topic(&mcap, Some("/plan/step")).map_or(true, |s| s.len() < 3) {
