@@ -4,8 +4,8 @@
 # cells, whose seeds depend on (suite seed, episode index) only, so both engines face the same poses.
 #   bash results/mujoco4/suite.sh mujoco2 [EPISODES]   # Debian's MuJoCo 2.2.2 (euler-bias)
 #   bash results/mujoco4/suite.sh mujoco4 [EPISODES]   # MuJoCo 4.1 (implicitfast-gravcomp)
-#   python3 results/mujoco4/compare.py results/mujoco4/performance-mujoco2/episodes.csv \
-#       results/mujoco4/performance-mujoco4/episodes.csv
+#   python3 results/mujoco4/compare.py results/mujoco4/performance-mujoco2/episodes.jsonl \
+#       results/mujoco4/performance-mujoco4/episodes.jsonl
 # Writes results/mujoco4/performance-<engine>/ and appends the command to COMMANDS.log. Resumable:
 # rerunning it continues an interrupted run. The binary is built first and copied to
 # results/mujoco4/.bin/<engine>/ (gitignored), so the two engines can run side by side.
