@@ -99,7 +99,8 @@ pub fn run_episode(
         let t0 = Instant::now();
         let out = match controller.plan(&PlanContext { step, x0: &x0, prior_action }, backend) {
             Ok(out) => out,
-            // A terminal's Ctrl-C reaches the workers too: their loss is the interruption.
+            // The signal may have ended the workers too (e.g. workers in this process group):
+            // their loss is then the interruption.
             Err(e) if cancelled() => bail!("interrupted at control step {step} of {steps} ({e})"),
             Err(e) => return Err(e).with_context(|| format!("plan step {step}")),
         };
