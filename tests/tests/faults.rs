@@ -77,24 +77,28 @@ fn a_second_run_on_a_live_run_id_is_refused_and_the_first_is_untouched() {
     assert_no_run_files(&run);
 }
 
+/// A worker of domain 0 of `run`, started by hand: it waits `planner_timeout`
+/// seconds for a planner, with a short heartbeat.
+fn worker_of_domain_0(run: &RunId, planner_timeout: &str) -> Command {
+    let mut c = Command::new(bin("pgcem-worker"));
+    c.args([
+        "--run-id",
+        run.as_str(),
+        "--domain",
+        "0",
+        "--planner-timeout",
+        planner_timeout,
+        "--heartbeat",
+        "0.05",
+    ]);
+    c
+}
+
 #[test]
 fn a_worker_started_by_hand_on_a_live_domain_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let run = RunId::unique();
-    let worker = |timeout: &str| {
-        let mut c = Command::new(bin("pgcem-worker"));
-        c.args([
-            "--run-id",
-            run.as_str(),
-            "--domain",
-            "0",
-            "--planner-timeout",
-            timeout,
-            "--heartbeat",
-            "0.05",
-        ]);
-        c
-    };
+    let worker = |timeout: &str| worker_of_domain_0(&run, timeout);
     let first = Running::start(worker("20"));
     // the first worker is up once its node exists
     let t0 = std::time::Instant::now();
@@ -141,20 +145,7 @@ fn a_killed_supervisor_takes_its_planner_and_workers_with_it() {
 #[test]
 fn a_worker_that_never_sees_a_planner_gives_up_and_leaves_no_files() {
     let run = RunId::unique();
-    let (status, log) = run_to_end({
-        let mut c = Command::new(bin("pgcem-worker"));
-        c.args([
-            "--run-id",
-            run.as_str(),
-            "--domain",
-            "0",
-            "--planner-timeout",
-            "0.3",
-            "--heartbeat",
-            "0.05",
-        ]);
-        c
-    });
+    let (status, log) = run_to_end(worker_of_domain_0(&run, "0.3"));
     assert_eq!(status.code(), Some(1), "{log}");
     assert!(log.contains("no planner joined run"), "{log}");
     assert_no_run_files(&run);
