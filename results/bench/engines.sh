@@ -79,6 +79,11 @@ for label in ["2.2.2-euler-bias", "4.1-euler-bias", "4.1-implicitfast-gravcomp"]
         r["py1"] = med(prow, lambda x: x["threads"]["1"]["steps_per_s"])
         r["pyn"] = med(prow, lambda x: x["threads"][threads]["steps_per_s"])
         r["py_ms"] = med(prow, lambda x: x["threads"][threads]["batch_ms"])
+        # The same repeat's two runs are seconds apart: their ratio shares the machine's state.
+        r["paired"] = sorted(
+            steps / x["engine_with_policy_steps_per_s"] * 1e3 / y["threads"][threads]["batch_ms"]
+            for x, y in zip(rows, prow)
+        )
     res[label] = r
 
 print(f"MuJoCo engines, same model / start state / controls: N={n}, T={horizon} ({steps} physics steps "
@@ -103,6 +108,8 @@ for label, r in res.items():
     line = f"  {label:28} pgcem {ms:8.2f} ms"
     if "py_ms" in r:
         line += f"   Python rollout {r['py_ms']:8.2f} ms   ratio pgcem / Python {ms / r['py_ms']:.2f}"
+        p = r["paired"]
+        line += f"\n  {'':28} per repeat (paired): median ratio {statistics.median(p):.2f}, range {p[0]:.2f}-{p[-1]:.2f}"
     print(line)
 print(f"\n{a['engine']} | {b['engine']} | {g['engine']} | peer: {b.get('peer_engine')}")
 EOF

@@ -3,13 +3,19 @@
 //! pass (parameter gradients) belongs to training: `pgcem_train::backprop`, which
 //! reads the activations this forward pass keeps in the [`Workspace`].
 //!
-//! Why not a tensor library (candle etc.): the networks are tiny (a 4 x 64 policy),
-//! the prior's inference must be bitwise row-independent and allocation-free inside
-//! rollouts, and the machines have 2 cores. Plain f32 loops give all three: each
-//! output element is accumulated in one fixed order that does not depend on the
-//! batch size or on the thread count, no buffer is allocated once the [`Workspace`]
-//! has grown to the largest batch, and there is no thread pool or kernel launch
-//! overhead. The forward pass is checked against an independent f64 implementation
+//! Why not a tensor library (candle etc.) or a GEMM crate: the networks are tiny (the
+//! shipped prior is 62 -> 4 x 128 -> 14), the prior's inference must be bitwise
+//! row-independent and allocation-free inside rollouts, and its bits must not depend
+//! on the machine (workers on several hosts must agree with the planner). Plain f32
+//! loops give all of it: each output element is accumulated in one fixed order that
+//! does not depend on the batch size or on the thread count, with separate multiply
+//! and add (GEMM crates use fused multiply-add where the CPU has it, which rounds
+//! differently), no buffer is allocated once the [`Workspace`] has grown to the
+//! largest batch, and there is no thread pool or kernel launch overhead. For speed
+//! the kernels are re-laid out once into column panels (kept with the [`Mlp`], redone
+//! after [`Mlp::params_mut`]) and the layer is compiled a second time for AVX2,
+//! picked at run time; `cargo run --release -p pgcem-worker --example mlp_speed`
+//! times one forward pass of the shipped architecture. The forward pass is checked against an independent f64 implementation
 //! ([`forward_f64_reference`]) in the tests; the backward pass against finite
 //! differences of the same reference in `pgcem_train`.
 //!
@@ -21,6 +27,7 @@
 
 use rand::Rng;
 use std::ops::Range;
+use std::sync::OnceLock;
 
 /// Errors in building an MLP from sizes or parameters.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
@@ -75,17 +82,26 @@ pub fn swish(z: f32) -> f32 {
 
 /// A fully connected network `sizes[0] -> sizes[1] -> ... -> sizes[L]` with swish
 /// between layers and a linear last layer.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct Mlp {
     sizes: Vec<usize>,
     params: Vec<f32>,
+    /// The kernels re-laid out for [`dense_rows`] ([`pack_kernel`]), made on the first
+    /// forward pass after the parameters last changed. A cache: equality ignores it.
+    packed: OnceLock<Vec<f32>>,
+}
+
+impl PartialEq for Mlp {
+    fn eq(&self, other: &Self) -> bool {
+        self.sizes == other.sizes && self.params == other.params
+    }
 }
 
 impl Mlp {
     /// An MLP with all parameters zero.
     pub fn zeros(sizes: &[usize]) -> Result<Self, MlpError> {
         let n = Self::param_count(sizes)?;
-        Ok(Self { sizes: sizes.to_vec(), params: vec![0.0; n] })
+        Ok(Self { sizes: sizes.to_vec(), params: vec![0.0; n], packed: OnceLock::new() })
     }
 
     /// An MLP from an existing flat parameter vector (layout in the module docs).
@@ -94,7 +110,7 @@ impl Mlp {
         if params.len() != expected {
             return Err(MlpError::ParamCount { sizes: sizes.to_vec(), expected, got: params.len() });
         }
-        Ok(Self { sizes: sizes.to_vec(), params })
+        Ok(Self { sizes: sizes.to_vec(), params, packed: OnceLock::new() })
     }
 
     /// LeCun-uniform initialisation (`U(-sqrt(3/n_in), sqrt(3/n_in))`, unit variance
@@ -150,6 +166,7 @@ impl Mlp {
         &self.params
     }
     pub fn params_mut(&mut self) -> &mut [f32] {
+        self.packed = OnceLock::new();
         &mut self.params
     }
     pub fn num_params(&self) -> usize {
@@ -187,32 +204,142 @@ impl Mlp {
         assert_eq!(x.len(), batch * self.in_dim(), "Mlp::forward: input length != batch * in_dim");
         ws.prepare(&self.sizes, batch);
         ws.acts[0][..x.len()].copy_from_slice(x);
+        let packed = self.packed.get_or_init(|| self.pack_kernels());
         let layers = self.num_layers();
+        let mut offset = 0;
         for l in 0..layers {
             let (n_in, n_out) = self.layer_dims(l);
-            let (kernel, bias) = (self.kernel(l), self.bias(l));
+            let kernel = &packed[offset..offset + n_in * n_out];
+            offset += n_in * n_out;
+            let bias = self.bias(l);
             let (below, above) = ws.acts.split_at_mut(l + 1);
             let (input, out) = (&below[l][..batch * n_in], &mut above[0][..batch * n_out]);
-            dense_rows(kernel, bias, input, out, batch, n_in, n_out);
-            if l + 1 < layers {
-                for (a, s) in out.iter_mut().zip(ws.sig[l][..batch * n_out].iter_mut()) {
-                    let z = *a;
-                    *s = sigmoid(z);
-                    *a = z * *s;
-                }
-            }
+            let sig = (l + 1 < layers).then(|| &mut ws.sig[l][..batch * n_out]);
+            layer(kernel, bias, input, out, sig, batch, n_in, n_out);
         }
         &ws.acts[layers][..batch * self.out_dim()]
+    }
+
+    /// Every layer's kernel through [`pack_kernel`], one after the other.
+    fn pack_kernels(&self) -> Vec<f32> {
+        let mut packed = Vec::with_capacity(self.params.len());
+        for l in 0..self.num_layers() {
+            let (n_in, n_out) = self.layer_dims(l);
+            pack_kernel(self.kernel(l), n_in, n_out, &mut packed);
+        }
+        packed
+    }
+}
+
+/// Column-block widths of [`dense_rows`], widest first: 16 outputs at a time, then
+/// 8, 4 and 1 for the remainder.
+const BLOCK_WIDTHS: [usize; 4] = [16, 8, 4, 1];
+
+/// Calls `f(j0, width)` for the column blocks of a layer with `n_out` outputs, in order.
+fn for_column_blocks(n_out: usize, mut f: impl FnMut(usize, usize)) {
+    let mut j0 = 0;
+    for w in BLOCK_WIDTHS {
+        while j0 + w <= n_out {
+            f(j0, w);
+            j0 += w;
+        }
+    }
+}
+
+/// Appends a row-major `n_in x n_out` kernel to `out` as column panels: for each
+/// column block `j0..j0 + width` of [`for_column_blocks`], the `n_in x width`
+/// sub-matrix, row-major. A panel is then one contiguous run that [`dense_block`]
+/// reads front to back (the row-major kernel would be read at a stride of `n_out`
+/// floats, which maps many rows onto the same few cache sets).
+fn pack_kernel(kernel: &[f32], n_in: usize, n_out: usize, out: &mut Vec<f32>) {
+    for_column_blocks(n_out, |j0, width| {
+        for k in 0..n_in {
+            out.extend_from_slice(&kernel[k * n_out + j0..k * n_out + j0 + width]);
+        }
+    });
+}
+
+/// One layer of [`Mlp::forward`]: [`dense_rows`], then, for a hidden layer (`sig` given),
+/// swish in place with the sigmoids kept in `sig`.
+///
+/// On x86-64 CPUs with AVX2 (checked at run time, once per process) the same code is
+/// compiled for 256-bit vectors ([`layer_avx2`]); elsewhere for the baseline SSE2.
+/// Both do the same IEEE operations in the same order: separate multiply and add (no
+/// fused multiply-add, which rounds once instead of twice), so the bits do not depend
+/// on which path ran, on which machine, or on the batch split.
+#[allow(clippy::too_many_arguments)]
+fn layer(
+    kernel: &[f32],
+    bias: &[f32],
+    x: &[f32],
+    z: &mut [f32],
+    sig: Option<&mut [f32]>,
+    batch: usize,
+    n_in: usize,
+    n_out: usize,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (checked just above), all `layer_avx2` requires.
+        unsafe { layer_avx2(kernel, bias, x, z, sig, batch, n_in, n_out) };
+        return;
+    }
+    layer_portable(kernel, bias, x, z, sig, batch, n_in, n_out);
+}
+
+/// [`layer_portable`] compiled with AVX2 enabled (the body is inlined here, so the
+/// compiler vectorises it for 256-bit registers).
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn layer_avx2(
+    kernel: &[f32],
+    bias: &[f32],
+    x: &[f32],
+    z: &mut [f32],
+    sig: Option<&mut [f32]>,
+    batch: usize,
+    n_in: usize,
+    n_out: usize,
+) {
+    layer_portable(kernel, bias, x, z, sig, batch, n_in, n_out);
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn layer_portable(
+    kernel: &[f32],
+    bias: &[f32],
+    x: &[f32],
+    z: &mut [f32],
+    sig: Option<&mut [f32]>,
+    batch: usize,
+    n_in: usize,
+    n_out: usize,
+) {
+    dense_rows(kernel, bias, x, z, batch, n_in, n_out);
+    if let Some(sig) = sig {
+        for (a, s) in z.iter_mut().zip(sig.iter_mut()) {
+            let v = *a;
+            *s = sigmoid(v);
+            *a = v * *s;
+        }
     }
 }
 
 /// One dense layer for `batch` rows: `z[r, j] = b[j] + sum_k x[r, k] W[k, j]`, each
-/// sum accumulated in increasing `k`. Rows go in blocks of 4 and columns in blocks of
-/// 8 (then 4, then 1) so that enough independent accumulators are in flight; blocking
-/// only groups independent sums, it never changes the order inside one, so every
-/// output is bit-identical whatever the batch size or the row's position in it.
+/// sum accumulated in increasing `k`, with `W` given as the panels of [`pack_kernel`].
+/// Columns go in blocks of 16 (then 8, 4, 1), and within one column block rows in
+/// blocks of 4, so that the block's panel stays in the L1 cache across the batch and
+/// enough independent accumulators are in flight. Blocking only groups independent
+/// sums, it never changes the order inside one, so every output is bit-identical
+/// whatever the batch size or the row's position in it.
+#[inline(always)]
 fn dense_rows(
-    kernel: &[f32],
+    packed: &[f32],
     bias: &[f32],
     x: &[f32],
     z: &mut [f32],
@@ -220,81 +347,93 @@ fn dense_rows(
     n_in: usize,
     n_out: usize,
 ) {
-    let mut r = 0;
-    while r + 4 <= batch {
-        dense_cols::<4>(
-            kernel,
-            bias,
-            &x[r * n_in..(r + 4) * n_in],
-            &mut z[r * n_out..(r + 4) * n_out],
-            n_in,
-            n_out,
-        );
-        r += 4;
+    assert!(packed.len() == n_in * n_out && bias.len() == n_out);
+    assert!(x.len() == batch * n_in && z.len() == batch * n_out);
+    // The same blocks as `for_column_blocks`, spelled out: a closure would not be
+    // compiled with the caller's AVX2.
+    let (mut j0, mut panels) = (0, packed);
+    while j0 + 16 <= n_out {
+        panels = dense_cols::<16>(panels, bias, x, z, batch, n_in, n_out, j0);
+        j0 += 16;
     }
-    while r < batch {
-        dense_cols::<1>(
-            kernel,
-            bias,
-            &x[r * n_in..(r + 1) * n_in],
-            &mut z[r * n_out..(r + 1) * n_out],
-            n_in,
-            n_out,
-        );
-        r += 1;
+    while j0 + 8 <= n_out {
+        panels = dense_cols::<8>(panels, bias, x, z, batch, n_in, n_out, j0);
+        j0 += 8;
+    }
+    while j0 + 4 <= n_out {
+        panels = dense_cols::<4>(panels, bias, x, z, batch, n_in, n_out, j0);
+        j0 += 4;
+    }
+    while j0 < n_out {
+        panels = dense_cols::<1>(panels, bias, x, z, batch, n_in, n_out, j0);
+        j0 += 1;
     }
 }
 
+/// Columns `j0..j0 + W` of [`dense_rows`] for every row, from their `n_in x W` panel
+/// at the front of `panels`; returns the panels after it.
 #[inline(always)]
-fn dense_cols<const R: usize>(
-    kernel: &[f32],
+#[allow(clippy::too_many_arguments)]
+fn dense_cols<'p, const W: usize>(
+    panels: &'p [f32],
     bias: &[f32],
     x: &[f32],
     z: &mut [f32],
-    n_in: usize,
-    n_out: usize,
-) {
-    let mut j = 0;
-    while j + 8 <= n_out {
-        dense_block::<R, 8>(kernel, bias, x, z, n_in, n_out, j);
-        j += 8;
-    }
-    while j + 4 <= n_out {
-        dense_block::<R, 4>(kernel, bias, x, z, n_in, n_out, j);
-        j += 4;
-    }
-    while j < n_out {
-        dense_block::<R, 1>(kernel, bias, x, z, n_in, n_out, j);
-        j += 1;
-    }
-}
-
-/// Rows `0..R` x columns `j0..j0 + W` of [`dense_rows`] in fixed-size accumulators.
-#[inline(always)]
-fn dense_block<const R: usize, const W: usize>(
-    kernel: &[f32],
-    bias: &[f32],
-    x: &[f32],
-    z: &mut [f32],
+    batch: usize,
     n_in: usize,
     n_out: usize,
     j0: usize,
-) {
-    let mut acc = [[0.0f32; W]; R];
-    for a in acc.iter_mut() {
-        a.copy_from_slice(&bias[j0..j0 + W]);
+) -> &'p [f32] {
+    let (panel, rest) = panels.split_at(n_in * W);
+    let b: &[f32; W] = bias[j0..j0 + W].try_into().expect("bias block of width W");
+    let mut r = 0;
+    while r + 4 <= batch {
+        let acc = dense_block::<4, W>(panel, b, &x[r * n_in..(r + 4) * n_in], n_in);
+        store_block(&acc, z, n_out, r, j0);
+        r += 4;
     }
-    for k in 0..n_in {
-        let w = &kernel[k * n_out + j0..k * n_out + j0 + W];
-        for (r, a) in acc.iter_mut().enumerate() {
-            let xk = x[r * n_in + k];
+    while r < batch {
+        let acc = dense_block::<1, W>(panel, b, &x[r * n_in..(r + 1) * n_in], n_in);
+        store_block(&acc, z, n_out, r, j0);
+        r += 1;
+    }
+    rest
+}
+
+/// `R` rows (`x`, `R x n_in`) times one `n_in x W` panel plus the bias block `b`, in
+/// fixed-size accumulators (`R x W` of them in registers).
+#[inline(always)]
+fn dense_block<const R: usize, const W: usize>(
+    panel: &[f32],
+    b: &[f32; W],
+    x: &[f32],
+    n_in: usize,
+) -> [[f32; W]; R] {
+    let mut acc = [*b; R];
+    let rows: [&[f32]; R] = std::array::from_fn(|r| &x[r * n_in..(r + 1) * n_in]);
+    for (k, w) in panel.chunks_exact(W).enumerate() {
+        for (a, row) in acc.iter_mut().zip(&rows) {
+            let xk = unsafe { *row.get_unchecked(k) };
             for i in 0..W {
                 a[i] += w[i] * xk;
             }
         }
     }
+    acc
+}
+
+/// Writes an `R x W` block of outputs at rows `r0..` and columns `j0..` of `z`.
+#[inline(always)]
+fn store_block<const R: usize, const W: usize>(
+    acc: &[[f32; W]; R],
+    z: &mut [f32],
+    n_out: usize,
+    r0: usize,
+    j0: usize,
+) {
     for (r, a) in acc.iter().enumerate() {
-        z[r * n_out + j0..r * n_out + j0 + W].copy_from_slice(a);
+        let start = (r0 + r) * n_out + j0;
+        z[start..start + W].copy_from_slice(a);
     }
 }
 
@@ -415,6 +554,77 @@ mod tests {
         let mut ws = Workspace::new();
         let y = mlp.forward(&[1.0, -1.0], 1, &mut ws);
         assert_eq!(y, &[1.0 - 4.0 + 0.5, 2.0 - 5.0 - 1.0, 3.0 - 6.0]);
+    }
+
+    /// f32 forward pass with the same summation order as [`Mlp::forward`] (bias, then
+    /// increasing k), written as the plainest loops over the unpacked kernel.
+    fn forward_f32_naive(mlp: &Mlp, x: &[f32]) -> Vec<f32> {
+        let mut a = x.to_vec();
+        for l in 0..mlp.num_layers() {
+            let (n_in, n_out) = mlp.layer_dims(l);
+            let (w, b) = (mlp.kernel(l), mlp.bias(l));
+            let z: Vec<f32> = (0..n_out)
+                .map(|j| {
+                    let mut acc = b[j];
+                    for k in 0..n_in {
+                        acc += w[k * n_out + j] * a[k];
+                    }
+                    acc
+                })
+                .collect();
+            a = if l + 1 == mlp.num_layers() { z } else { z.into_iter().map(swish).collect() };
+        }
+        a
+    }
+
+    #[test]
+    fn forward_is_bitwise_the_naive_loop_for_every_block_shape_and_batch() {
+        // 37 and 29 outputs use every column block (16 + 16 + 4 + 1, 16 + 8 + 4 + 1);
+        // batches 1..=9 every row block and remainder.
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut mlp = Mlp::init(&[13, 37, 29, 5], 1.0, &mut rng).unwrap();
+        for p in mlp.params_mut() {
+            *p += rng.random_range(-0.3f32..0.3);
+        }
+        let mut ws = Workspace::new();
+        for batch in 1..=9 {
+            let x: Vec<f32> = (0..batch * 13).map(|_| rng.random_range(-3.0f32..3.0)).collect();
+            let y = mlp.forward(&x, batch, &mut ws).to_vec();
+            for r in 0..batch {
+                let want = forward_f32_naive(&mlp, &x[r * 13..(r + 1) * 13]);
+                assert_eq!(&y[r * 5..(r + 1) * 5], &want[..], "batch {batch} row {r}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_portable_and_the_vector_layer_give_the_same_bits() {
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let (n_in, n_out, batch) = (21, 45, 7);
+        let mlp = Mlp::init(&[n_in, n_out], 1.0, &mut rng).unwrap();
+        let packed = mlp.pack_kernels();
+        let x: Vec<f32> = (0..batch * n_in).map(|_| rng.random_range(-3.0f32..3.0)).collect();
+        let (mut z1, mut s1) = (vec![0.0; batch * n_out], vec![0.0; batch * n_out]);
+        let (mut z2, mut s2) = (z1.clone(), s1.clone());
+        layer(&packed, mlp.bias(0), &x, &mut z1, Some(&mut s1), batch, n_in, n_out);
+        layer_portable(&packed, mlp.bias(0), &x, &mut z2, Some(&mut s2), batch, n_in, n_out);
+        assert_eq!((z1, s1), (z2, s2));
+    }
+
+    #[test]
+    fn changed_parameters_are_used_by_the_next_forward_pass() {
+        let mut rng = ChaCha8Rng::seed_from_u64(13);
+        let mut mlp = Mlp::init(&[3, 20, 2], 1.0, &mut rng).unwrap();
+        let x = [0.5f32, -1.0, 2.0];
+        let mut ws = Workspace::new();
+        let before = mlp.forward(&x, 1, &mut ws).to_vec();
+        let copy = mlp.clone();
+        mlp.params_mut()[5] += 1.0; // a first-layer weight
+        let after = mlp.forward(&x, 1, &mut ws).to_vec();
+        assert_ne!(before, after);
+        assert_eq!(after, forward_f32_naive(&mlp, &x));
+        assert_ne!(mlp, copy);
+        assert_eq!(copy.forward(&x, 1, &mut ws), &before[..]);
     }
 
     #[test]
