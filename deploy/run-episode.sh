@@ -10,5 +10,5 @@ cargo build --release --bins
 run_id="main-$(date +%Y%m%d-%H%M%S)-$$"
 out="runs/$run_id"
 policy=assets/policy/push_prism.safetensors
-bash deploy/supervise.sh --domains 2 --run-id "$run_id" --object prism --policy "$policy" -- \
+bash deploy/supervise.sh --domains 2 --run-id "$run_id" -- \
   --config configs/default.toml --controller pg-cem --risk average --object prism --policy "$policy" --out "$out" "$@"

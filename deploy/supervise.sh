@@ -2,11 +2,19 @@
 # Runs one distributed pgcem episode: D rollout workers plus the planner, each a
 # separate process talking over iceoryx2 shared memory.
 #
-#   deploy/supervise.sh --domains D [--run-id ID] [--object O] [--policy FILE]
-#                       [--threads N] [--ready-timeout S] -- <pgcem episode arguments>
+#   deploy/supervise.sh --domains D [--run-id ID] [--threads N] [--ready-timeout S]
+#                       -- <pgcem episode arguments>
 #
-# 1. starts D workers: pgcem-worker --run-id ID --domain d --object O [--policy FILE]
-#    --threads N --ready-file <tmp>/ready-d   (N defaults to max(1, cores / D));
+# The planner is the one source of the run: the workers take the object and the
+# prior from its handshake (give --object and --policy to the planner, after --)
+# and refuse it if their compiled model or prior would differ. --domains and
+# --run-id may also be given after -- (the same value twice is fine; two different
+# values are refused); --backend iceoryx2 after -- is accepted, another backend refused.
+#
+# 0. checks the planner's arguments (pgcem episode --check ...): a bad argument or
+#    config is reported before anything starts (exit 64);
+# 1. starts D workers: pgcem-worker --run-id ID --domain d --threads N
+#    --ready-file <tmp>/ready-d   (N defaults to max(1, cores / D));
 # 2. waits until every worker wrote its ready file (fails if one exits first or
 #    S seconds, default 120, pass);
 # 3. starts the planner: pgcem episode --backend iceoryx2 --run-id ID --domains D <args>;
@@ -28,7 +36,7 @@
 set -u
 
 usage() {
-    sed -n '2,28p' "$0" | sed 's/^# \{0,1\}//'
+    sed -n '2,35p' "$0" | sed 's/^# \{0,1\}//'
     exit "${1:-64}"
 }
 
@@ -39,21 +47,42 @@ die() {
 
 domains=""
 run_id=""
-object="prism"
-policy=""
 threads=""
 ready_timeout=120
 while [ $# -gt 0 ]; do
     case "$1" in
         --domains) [ $# -ge 2 ] || die "--domains needs a value"; domains=$2; shift 2 ;;
         --run-id) [ $# -ge 2 ] || die "--run-id needs a value"; run_id=$2; shift 2 ;;
-        --object) [ $# -ge 2 ] || die "--object needs a value"; object=$2; shift 2 ;;
-        --policy) [ $# -ge 2 ] || die "--policy needs a value"; policy=$2; shift 2 ;;
+        --object|--policy|--object=*|--policy=*)
+            die "${1%%=*} is the planner's option: give it after -- (the workers take the object and the prior from the planner)" ;;
         --threads) [ $# -ge 2 ] || die "--threads needs a value"; threads=$2; shift 2 ;;
         --ready-timeout) [ $# -ge 2 ] || die "--ready-timeout needs a value"; ready_timeout=$2; shift 2 ;;
         -h|--help) usage 0 ;;
         --) shift; break ;;
         *) die "unknown option $1 (planner arguments go after --)" ;;
+    esac
+done
+
+# The planner's arguments: --backend, --run-id and --domains are the supervisor's
+# to set; the same values after -- are taken (or dropped as redundant), others refused.
+planner_args=()
+while [ $# -gt 0 ]; do
+    case "$1" in
+        --backend|--run-id|--domains)
+            [ $# -ge 2 ] || die "$1 after -- needs a value"; key=${1#--}; value=$2; shift 2 ;;
+        --backend=*|--run-id=*|--domains=*)
+            key=${1%%=*}; key=${key#--}; value=${1#*=}; shift ;;
+        *) planner_args+=("$1"); shift; continue ;;
+    esac
+    case "$key" in
+        backend)
+            [ "$value" = iceoryx2 ] || die "--backend $value after --: the supervisor runs the planner on the iceoryx2 backend (run pgcem episode yourself for another)" ;;
+        run-id)
+            if [ -z "$run_id" ]; then run_id=$value
+            elif [ "$value" != "$run_id" ]; then die "--run-id $value after -- differs from the supervisor's --run-id $run_id"; fi ;;
+        domains)
+            if [ -z "$domains" ]; then domains=$value
+            elif [ "$value" != "$domains" ]; then die "--domains $value after -- differs from the supervisor's --domains $domains"; fi ;;
     esac
 done
 
@@ -73,6 +102,13 @@ worker_exe="$bin_dir/pgcem-worker"
 planner_exe="$bin_dir/pgcem"
 [ -x "$worker_exe" ] || die "$worker_exe not found (build it or set PGCEM_BIN_DIR)"
 [ -x "$planner_exe" ] || die "$planner_exe not found (build it or set PGCEM_BIN_DIR)"
+planner_cmd=("$planner_exe" episode --backend iceoryx2 --run-id "$run_id" --domains "$domains" "${planner_args[@]}")
+
+# 0. the planner's arguments, before anything starts
+if ! "${planner_cmd[@]}" --check >/dev/null; then
+    echo "supervise.sh: error: the planner refuses its arguments (see above); nothing was started" >&2
+    exit 64
+fi
 
 # One run per run id: hold a lock for the whole run (children inherit it, so it is
 # held until the last process of the run is gone).
@@ -152,10 +188,8 @@ command -v setsid >/dev/null 2>&1 && launcher=(setsid)
 
 # 1. workers
 for (( d = 0; d < domains; d++ )); do
-    args=(--run-id "$run_id" --domain "$d" --object "$object" --threads "$threads"
-          --ready-file "$state_dir/ready-$d")
-    [ -n "$policy" ] && args+=(--policy "$policy")
-    "${launcher[@]}" "$worker_exe" "${args[@]}" &
+    "${launcher[@]}" "$worker_exe" --run-id "$run_id" --domain "$d" --threads "$threads" \
+        --ready-file "$state_dir/ready-$d" &
     worker_pids+=($!)
 done
 log "started $domains workers (pids ${worker_pids[*]})"
@@ -181,7 +215,7 @@ log "all workers ready"
 
 # 3. planner, in its own session too: a terminal's Ctrl-C reaches it only through
 # this script, as one SIGTERM (two signals would make it exit without finishing its log).
-"${launcher[@]}" "$planner_exe" episode --backend iceoryx2 --run-id "$run_id" --domains "$domains" "$@" &
+"${launcher[@]}" "${planner_cmd[@]}" &
 planner_pid=$!
 log "started the planner (pid $planner_pid)"
 # `wait` returns early (status > 128) whenever a trapped signal arrives: loop until

@@ -400,7 +400,11 @@ impl PlannerConfig {
             r.risk != RiskKind::Nominal || r.domains == 1,
             "randomization.risk",
             r.risk,
-            &format!("`nominal` plans in one nominal domain; randomization.domains is {}", r.domains),
+            &format!(
+                "`nominal` plans in one nominal domain, but randomization.domains is {}; \
+                 for D > 1 choose average, cvar, worst-case or exp-weight (--risk)",
+                r.domains
+            ),
         )?;
         check(
             r.cvar_beta.is_finite() && (0.0..1.0).contains(&r.cvar_beta),

@@ -6,7 +6,7 @@
 
 /// Version of the planner <-> worker protocol. Bump it whenever a wire type
 /// changes layout or meaning; peers with different versions refuse each other.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 
 use iceoryx2::prelude::ZeroCopySend;
 

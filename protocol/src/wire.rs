@@ -20,6 +20,13 @@
 //! mode, see `pgcem_worker::engine`): costs of different engines must not mix, so
 //! both sides refuse a peer whose engine differs ([`check_engine`]).
 //!
+//! The planner is the one source of the run: its `Hello` carries a
+//! [`RunDescription`] (the object, the content hash of the model it compiled, where
+//! its prior is and the prior's checksum). A worker sets itself up from it, or
+//! checks the set-up it was started with against it, and refuses with one line
+//! naming what differs; its `Ready` states its own model hash and prior checksum,
+//! which the planner checks too. Cost parameters, N and T travel with every batch.
+//!
 //! Every header also carries the planner's **run nonce**, a random number the
 //! planner draws at start-up: a worker binds to the nonce of the first `Hello` it
 //! answers and ignores plans with another one; results echo the nonce of the plan
@@ -38,6 +45,8 @@ pub const RUN_ID_BYTES: usize = 40;
 pub const MESSAGE_BYTES: usize = 192;
 /// Bytes reserved for the engine of the handshake (NUL padded UTF-8).
 pub const ENGINE_BYTES: usize = 64;
+/// Bytes reserved for each path or name of a [`RunDescription`] (NUL padded UTF-8).
+pub const RUN_TEXT_BYTES: usize = 512;
 
 /// What a plan message asks the workers to do.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -106,6 +115,26 @@ pub enum WireError {
     PayloadLength { expected: usize, found: usize },
     #[error("unknown message kind {0}")]
     UnknownKind(u32),
+    #[error(
+        "the run's {field} is {len} bytes long; the protocol carries at most {RUN_TEXT_BYTES}: {text:?}"
+    )]
+    TextTooLong { field: &'static str, len: usize, text: String },
+}
+
+/// What a planner tells its workers about the run in its `Hello`: everything a
+/// worker needs to set itself up, and what its set-up must match.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct RunDescription {
+    /// The object as the planner names it: a shipped one (`prism`, `cube`, `tblock`)
+    /// or the absolute path of an MJCF file.
+    pub object: String,
+    /// Content hash of the nominal model the planner compiled for it (the MJB bytes,
+    /// `pgcem_worker::mujoco::Model::content_hash`); the worker's must be equal.
+    pub scene_hash: u64,
+    /// Absolute path of the planner's prior (safetensors); empty without one.
+    pub policy_path: String,
+    /// Checksum of the planner's prior (`Prior::checksum`); 0 without one.
+    pub policy_checksum: u64,
 }
 
 /// Header of every plan message (planner -> workers).
@@ -142,6 +171,12 @@ pub struct PlanHeader {
     pub run_id: [u8; RUN_ID_BYTES],
     /// The planner's engine, in a `Hello` (NUL padded UTF-8).
     pub engine: [u8; ENGINE_BYTES],
+    /// [`RunDescription::scene_hash`] (in every message of the planner).
+    pub scene_hash: u64,
+    /// [`RunDescription::object`], in a `Hello` (NUL padded UTF-8).
+    pub object: [u8; RUN_TEXT_BYTES],
+    /// [`RunDescription::policy_path`], in a `Hello` (NUL padded UTF-8).
+    pub policy_path: [u8; RUN_TEXT_BYTES],
     /// Cost weights, KL weight and workspace for every domain.
     pub cost: CostParams,
     /// theta_d of domain d at index d.
@@ -167,6 +202,9 @@ impl Default for PlanHeader {
             run_nonce: 0,
             run_id: [0; RUN_ID_BYTES],
             engine: [0; ENGINE_BYTES],
+            scene_hash: 0,
+            object: [0; RUN_TEXT_BYTES],
+            policy_path: [0; RUN_TEXT_BYTES],
             cost: CostParams {
                 w_pos: 0.0,
                 w_grip: 0.0,
@@ -188,6 +226,8 @@ impl Default for PlanHeader {
 pub struct BatchTag {
     pub batch_id: u64,
     pub policy_checksum: u64,
+    /// [`RunDescription::scene_hash`].
+    pub scene_hash: u64,
     /// The planner's run nonce.
     pub run_nonce: u64,
 }
@@ -196,6 +236,39 @@ impl PlanHeader {
     /// A payload-less control message (`Hello` or `Shutdown`) of the planner with `run_nonce`.
     pub fn control(kind: PlanKind, run_id: &str, run_nonce: u64) -> Self {
         Self { kind: kind as u32, run_id: encode_text(run_id), run_nonce, ..Self::default() }
+    }
+
+    /// The planner's `Hello`: its engine and the run its workers must serve. Paths
+    /// too long for the header are refused, never cut.
+    pub fn hello(
+        run_id: &str,
+        run_nonce: u64,
+        engine: &str,
+        run: &RunDescription,
+    ) -> Result<Self, WireError> {
+        let text = |field: &'static str, value: &str| -> Result<[u8; RUN_TEXT_BYTES], WireError> {
+            if value.len() > RUN_TEXT_BYTES {
+                return Err(WireError::TextTooLong { field, len: value.len(), text: value.to_owned() });
+            }
+            Ok(encode_text(value))
+        };
+        Ok(Self {
+            scene_hash: run.scene_hash,
+            object: text("object", &run.object)?,
+            policy_path: text("policy path", &run.policy_path)?,
+            policy_checksum: run.policy_checksum,
+            ..Self::control(PlanKind::Hello, run_id, run_nonce).with_engine(engine)
+        })
+    }
+
+    /// The run a `Hello` describes.
+    pub fn run_description(&self) -> RunDescription {
+        RunDescription {
+            object: decode_text(&self.object).to_owned(),
+            scene_hash: self.scene_hash,
+            policy_path: decode_text(&self.policy_path).to_owned(),
+            policy_checksum: self.policy_checksum,
+        }
     }
 
     /// The header of a batch; checks the limits of the fixed-size fields.
@@ -218,6 +291,7 @@ impl PlanHeader {
             state_len: batch.x0.len() as u32,
             domain_count: batch.domains.len() as u32,
             policy_checksum: tag.policy_checksum,
+            scene_hash: tag.scene_hash,
             run_nonce: tag.run_nonce,
             run_id: encode_text(run_id),
             cost: batch.cost,
@@ -323,6 +397,8 @@ pub struct ResultHeader {
     pub compute_s: f64,
     /// Checksum of the worker's policy (0: none loaded).
     pub policy_checksum: u64,
+    /// Content hash of the worker's compiled nominal model (see [`RunDescription`]).
+    pub scene_hash: u64,
     /// Echo of the run nonce of the plan this answers (0 when it answers none).
     pub run_nonce: u64,
     /// Length of the worker's simulation state.
@@ -350,6 +426,7 @@ impl Default for ResultHeader {
             failure_code: 0,
             compute_s: 0.0,
             policy_checksum: 0,
+            scene_hash: 0,
             run_nonce: 0,
             state_len: 0,
             reserved: 0,
@@ -364,7 +441,10 @@ impl Default for ResultHeader {
 pub struct WorkerIdentity {
     pub domain: u32,
     pub pid: u32,
+    /// The set-up's state length, model hash and prior checksum (0 before the
+    /// worker is set up, or without a prior).
     pub state_len: u32,
+    pub scene_hash: u64,
     pub policy_checksum: u64,
 }
 
@@ -375,6 +455,7 @@ impl ResultHeader {
             domain: who.domain,
             worker_pid: who.pid,
             state_len: who.state_len,
+            scene_hash: who.scene_hash,
             policy_checksum: who.policy_checksum,
             ..Self::default()
         }
@@ -541,13 +622,13 @@ mod tests {
             domains: &domains,
             cost: cost(),
         };
-        let tag = BatchTag { batch_id: 9, policy_checksum: 77, run_nonce: 5 };
+        let tag = BatchTag { batch_id: 9, policy_checksum: 77, scene_hash: 6, run_nonce: 5 };
         let h = PlanHeader::batch("run-1", &batch, tag).unwrap();
-        assert_eq!((h.batch_id, h.policy_checksum), (9, 77));
+        assert_eq!((h.batch_id, h.policy_checksum, h.scene_hash), (9, 77, 6));
         assert_eq!(h.plan_kind(), Ok(PlanKind::Batch));
         assert_eq!(h.run_id(), "run-1");
         assert_eq!(h.run_nonce, 5);
-        let who = WorkerIdentity { domain: 0, pid: 1, state_len: 5, policy_checksum: 77 };
+        let who = WorkerIdentity { domain: 0, pid: 1, state_len: 5, scene_hash: 0, policy_checksum: 77 };
         assert_eq!(ResultHeader::result(&who, &h, 0, 0.0).run_nonce, 5, "results echo the nonce");
         assert_eq!(h.x0().len(), 5);
         for (a, b) in h.x0().iter().zip(&x0) {
@@ -606,7 +687,7 @@ mod tests {
         let ours = "MuJoCo 2.2.2 (euler-bias)";
         let hello = PlanHeader::control(PlanKind::Hello, "r", 1).with_engine(ours);
         assert_eq!(hello.engine(), ours);
-        let who = WorkerIdentity { domain: 0, pid: 1, state_len: 3, policy_checksum: 0 };
+        let who = WorkerIdentity { domain: 0, pid: 1, state_len: 3, scene_hash: 0, policy_checksum: 0 };
         let ready = ResultHeader::ready(&who, &hello).with_engine("MuJoCo 4.1.0 (implicitfast-gravcomp)");
         assert!(check_engine(ours, hello.engine(), "worker", "planner").is_ok());
         let err = check_engine(ours, ready.engine(), "planner", "worker 0").unwrap_err();
@@ -625,6 +706,25 @@ mod tests {
     }
 
     #[test]
+    fn the_hello_carries_the_run_description_and_refuses_to_cut_paths() {
+        let run = RunDescription {
+            object: "/data/objects/my prism é.xml".into(),
+            scene_hash: 0xfeed_beef_0123_4567,
+            policy_path: "/opt/pgcem/assets/policy/push_prism.safetensors".into(),
+            policy_checksum: 0xd78f_1a23_7f91_c4d0,
+        };
+        let hello = PlanHeader::hello("r", 7, "MuJoCo 2.2.2 (euler-bias)", &run).unwrap();
+        assert_eq!(hello.plan_kind(), Ok(PlanKind::Hello));
+        assert_eq!((hello.run_nonce, hello.engine()), (7, "MuJoCo 2.2.2 (euler-bias)"));
+        assert_eq!(hello.run_description(), run);
+        let none = RunDescription { object: "prism".into(), ..RunDescription::default() };
+        assert_eq!(PlanHeader::hello("r", 7, "e", &none).unwrap().run_description(), none);
+        let long = RunDescription { policy_path: "/a".repeat(RUN_TEXT_BYTES), ..run };
+        let err = PlanHeader::hello("r", 7, "e", &long).unwrap_err();
+        assert!(matches!(err, WireError::TextTooLong { field: "policy path", len: 1024, .. }), "{err}");
+    }
+
+    #[test]
     fn result_payload_is_costs_then_violations() {
         let payload = [1.0, 2.0, 3.0, 10.0, 20.0, 30.0];
         let (j, c) = split_result_payload(&payload, 3).unwrap();
@@ -635,7 +735,7 @@ mod tests {
 
     #[test]
     fn failure_header_carries_text_and_echoes_the_plan() {
-        let who = WorkerIdentity { domain: 2, pid: 42, state_len: 31, policy_checksum: 5 };
+        let who = WorkerIdentity { domain: 2, pid: 42, state_len: 31, scene_hash: 0, policy_checksum: 5 };
         let plan = PlanHeader { batch_id: 11, step: 4, iteration: 1, run_nonce: 3, ..PlanHeader::default() };
         let h = ResultHeader::failure(&who, Some(&plan), FailureCode::Protocol, "état too long");
         assert_eq!(h.result_kind(), Ok(ResultKind::Failure));

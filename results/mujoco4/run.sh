@@ -27,7 +27,7 @@ for run in mujoco2:euler-bias mujoco4:implicitfast-gravcomp mujoco4:euler-bias; 
   IFS=: read -r label physics <<<"$run"
   out="results/mujoco4/$label-$physics-seed$seed"
   rm -rf "$out"
-  cmd=(bash deploy/supervise.sh --domains 2 --run-id "m4-$label-$physics-$$" --object prism --policy "$policy" --
+  cmd=(bash deploy/supervise.sh --domains 2 --run-id "m4-$label-$physics-$$" --
        --config configs/default.toml --controller pg-cem --risk average --object prism --policy "$policy"
        --seed "$seed" --out "$out" "$@")
   echo "PGCEM_PHYSICS=$physics PGCEM_BIN_DIR=<$label build> ${cmd[*]}" >>"$log"

@@ -42,6 +42,23 @@ pub fn supervise(run: &RunId, domains: usize, planner_args: &[&str]) -> Command 
     c
 }
 
+/// A worker of domain 0 of `run`, started by hand: it waits `planner_timeout`
+/// seconds for a planner, with a short heartbeat.
+pub fn worker_of_domain_0(run: &RunId, planner_timeout: &str) -> Command {
+    let mut c = Command::new(bin("pgcem-worker"));
+    c.args([
+        "--run-id",
+        run.as_str(),
+        "--domain",
+        "0",
+        "--planner-timeout",
+        planner_timeout,
+        "--heartbeat",
+        "0.05",
+    ]);
+    c
+}
+
 /// A small, fast planner config in `dir` (N = 16, T = 5, 300 ms worker deadline)
 /// with `extra` TOML appended; returns its path.
 pub fn small_config(dir: &Path, extra: &str) -> PathBuf {

@@ -41,35 +41,19 @@ fn controller_episode_args(controller: &str, out: &Path, duration: &str) -> Vec<
 }
 
 fn supervise(run: &RunId, domains: &str, planner_args: &[String]) -> Command {
-    supervise_with(run, domains, "1", None, planner_args)
+    supervise_with(run, domains, "1", planner_args)
 }
 
-/// `deploy/supervise.sh` with `threads` rollout threads per worker and the workers'
-/// prior `policy` (needed for `pg-cem`).
-fn supervise_with(
-    run: &RunId,
-    domains: &str,
-    threads: &str,
-    policy: Option<&Path>,
-    planner_args: &[String],
-) -> Command {
+/// `deploy/supervise.sh` with `threads` rollout threads per worker. The workers
+/// take the object and the prior from the planner.
+fn supervise_with(run: &RunId, domains: &str, threads: &str, planner_args: &[String]) -> Command {
     bin("pgcem");
     bin("pgcem-worker");
     let mut c = Command::new("bash");
-    c.arg(repo().join("deploy/supervise.sh")).args([
-        "--domains",
-        domains,
-        "--run-id",
-        run.as_str(),
-        "--object",
-        "prism",
-        "--threads",
-        threads,
-    ]);
-    if let Some(p) = policy {
-        c.arg("--policy").arg(p);
-    }
-    c.arg("--").args(planner_args).env("PGCEM_BIN_DIR", release_dir());
+    c.arg(repo().join("deploy/supervise.sh"))
+        .args(["--domains", domains, "--run-id", run.as_str(), "--threads", threads, "--"])
+        .args(planner_args)
+        .env("PGCEM_BIN_DIR", release_dir());
     c
 }
 
@@ -126,7 +110,7 @@ fn same_episode_on_both_backends(controller: &str, ipc_threads: &str, local_thre
         }
         v
     };
-    let ipc = supervise_with(&run, "2", ipc_threads, Some(&policy), &args(a.path())).output().unwrap();
+    let ipc = supervise_with(&run, "2", ipc_threads, &args(a.path())).output().unwrap();
     assert!(ipc.status.success(), "{}", String::from_utf8_lossy(&ipc.stderr));
     let local = Command::new(bin("pgcem"))
         .arg("episode")

@@ -77,23 +77,6 @@ fn a_second_run_on_a_live_run_id_is_refused_and_the_first_is_untouched() {
     assert_no_run_files(&run);
 }
 
-/// A worker of domain 0 of `run`, started by hand: it waits `planner_timeout`
-/// seconds for a planner, with a short heartbeat.
-fn worker_of_domain_0(run: &RunId, planner_timeout: &str) -> Command {
-    let mut c = Command::new(bin("pgcem-worker"));
-    c.args([
-        "--run-id",
-        run.as_str(),
-        "--domain",
-        "0",
-        "--planner-timeout",
-        planner_timeout,
-        "--heartbeat",
-        "0.05",
-    ]);
-    c
-}
-
 #[test]
 fn a_worker_started_by_hand_on_a_live_domain_is_refused() {
     let dir = tempfile::tempdir().unwrap();
@@ -252,7 +235,13 @@ fn a_planner_facing_a_worker_of_another_protocol_version_stops_with_a_clear_erro
     // Answers every Hello with a Ready of another protocol version.
     let forger = std::thread::spawn(move || {
         let w = IceoryxWorker::open(&forger_run, 0, SignalHandlingMode::Disabled).unwrap();
-        let who = WorkerIdentity { domain: 0, pid: std::process::id(), state_len: 3, policy_checksum: 0 };
+        let who = WorkerIdentity {
+            domain: 0,
+            pid: std::process::id(),
+            state_len: 3,
+            scene_hash: 0,
+            policy_checksum: 0,
+        };
         while !forger_stop.load(Ordering::Relaxed) {
             if w.wait(Duration::from_millis(20)).unwrap() == Wake::Notified {
                 while let Some(plan) = w.receive_plan().unwrap() {

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use pgcem_planner::backend::in_process::InProcessBackend;
-use pgcem_planner::backend::ipc::{compare_backends, fixed_plan_step, IpcBackend, IpcOptions};
+use pgcem_planner::backend::ipc::{compare_backends, describe_run, fixed_plan_step, IpcBackend, IpcOptions};
 use pgcem_planner::backend::{Batch, BatchResult, RolloutBackend};
 use pgcem_planner::config::WorkerLossPolicy;
 use pgcem_protocol::{DomainParams, ACTION_DIM};
@@ -77,15 +77,12 @@ fn iceoryx2_and_in_process_backends_give_identical_costs() {
 
     let prior: Arc<dyn Prior> = Arc::new(policy.clone());
     let mut in_process = InProcessBackend::new(pm.clone(), Some(prior), 2).unwrap();
-    let worker_args: Vec<String> = ["--object", "prism", "--threads", "1", "--policy"]
-        .iter()
-        .map(|s| s.to_string())
-        .chain([policy_path.display().to_string()])
-        .collect();
+    // The workers load the object and the prior the planner names.
+    let worker_args: Vec<String> = vec!["--threads".into(), "1".into()];
     let options = IpcOptions {
         deadline_s: 60.0,
         on_worker_loss: WorkerLossPolicy::Stop,
-        policy_checksum: Some(policy.checksum()),
+        run: describe_run(&pm, Some((&policy, &policy_path))).unwrap(),
         ..IpcOptions::default()
     };
     let mut ipc = IpcBackend::spawn_workers(&worker_exe(), &worker_args, domains.len(), &options).unwrap();
@@ -142,9 +139,9 @@ fn bench_ipc_overhead() {
             cost,
         };
         let mut in_process = InProcessBackend::new(pm.clone(), None, threads).unwrap();
-        let args: Vec<String> =
-            ["--object", "prism", "--threads", &threads.to_string()].iter().map(|s| s.to_string()).collect();
-        let mut ipc = IpcBackend::spawn_workers(&worker_exe(), &args, d, &IpcOptions::default()).unwrap();
+        let args: Vec<String> = vec!["--threads".into(), threads.to_string()];
+        let options = IpcOptions { run: describe_run(&pm, None).unwrap(), ..IpcOptions::default() };
+        let mut ipc = IpcBackend::spawn_workers(&worker_exe(), &args, d, &options).unwrap();
         let report = compare_backends(&mut in_process, &mut ipc, 15, fixed_plan_step(batch, 1)).unwrap();
         println!("D = {d}, N = {n}, T = {horizon}, threads/domain = {threads}: {report}");
     }

@@ -241,7 +241,13 @@ fn the_planner_refuses_a_worker_of_another_protocol_version() {
     // A worker that answers every Hello with a Ready of protocol version + 1.
     let forger = std::thread::spawn(move || {
         let worker = IceoryxWorker::open(&forger_run, 0, SignalHandlingMode::Disabled).unwrap();
-        let who = WorkerIdentity { domain: 0, pid: std::process::id(), state_len: 3, policy_checksum: 0 };
+        let who = WorkerIdentity {
+            domain: 0,
+            pid: std::process::id(),
+            state_len: 3,
+            scene_hash: 0,
+            policy_checksum: 0,
+        };
         while !stop_forger.load(std::sync::atomic::Ordering::Relaxed) {
             if worker.wait(Duration::from_millis(20)).unwrap() == Wake::Notified {
                 while let Some(plan) = worker.receive_plan().unwrap() {

@@ -121,3 +121,66 @@ fn bad_arguments_are_refused() {
         assert_eq!(output.status.code(), Some(64), "{args:?}");
     }
 }
+
+/// Runs the supervisor with the fake binaries; returns (exit code, stdout, stderr).
+fn supervise_output(supervisor_args: &[&str], planner_args: &[&str]) -> (Option<i32>, String, String) {
+    let bins = bin_dir(FAKE_PLANNER, FAKE_WORKER);
+    let output = supervise(bins.path(), supervisor_args, planner_args).wait_with_output().unwrap();
+    let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+    (output.status.code(), text(&output.stdout), text(&output.stderr))
+}
+
+#[test]
+fn the_workers_files_are_the_planners_options() {
+    for flag in ["--object", "--policy"] {
+        let (code, _, stderr) = supervise_output(&["--domains", "1", flag, "x"], &[]);
+        assert_eq!(code, Some(64), "{stderr}");
+        assert!(stderr.contains(&format!("{flag} is the planner's option: give it after --")), "{stderr}");
+        assert!(!stderr.contains("started"), "nothing may start: {stderr}");
+    }
+}
+
+#[test]
+fn the_supervisors_own_flags_after_the_separator_are_taken_or_refused() {
+    let run = RunId::unique();
+    // Only after `--`: taken.
+    let (code, stdout, stderr) =
+        supervise_output(&[], &["--domains", "2", "--run-id", run.as_str(), "--batches", "1"]);
+    assert_eq!(code, Some(0), "{stderr}");
+    assert_eq!(
+        pids_after(stdout.lines().find(|l| l.starts_with("connected")).unwrap(), "connected").len(),
+        2
+    );
+    // Repeated with the same value (and --backend iceoryx2): redundant, accepted.
+    let (code, _, stderr) =
+        supervise_output(&["--domains", "1"], &["--domains=1", "--backend", "iceoryx2", "--batches", "1"]);
+    assert_eq!(code, Some(0), "{stderr}");
+    // Contradicting the supervisor, or another backend: refused before anything starts.
+    for (sup, planner, needle) in [
+        (
+            &["--domains", "2"][..],
+            &["--domains", "3"][..],
+            "--domains 3 after -- differs from the supervisor's --domains 2",
+        ),
+        (&["--domains", "1", "--run-id", "a1"], &["--run-id", "b2"], "--run-id b2 after -- differs"),
+        (&["--domains", "1"], &["--backend", "in-process"], "runs the planner on the iceoryx2 backend"),
+    ] {
+        let (code, _, stderr) = supervise_output(sup, planner);
+        assert_eq!(code, Some(64), "{sup:?} -- {planner:?}: {stderr}");
+        assert!(stderr.contains(needle) && !stderr.contains("started"), "{stderr}");
+    }
+}
+
+#[test]
+fn planner_arguments_the_planner_refuses_stop_the_run_before_it_starts() {
+    let run = RunId::unique();
+    let (code, stdout, stderr) =
+        supervise_output(&["--domains", "2", "--run-id", run.as_str()], &["--refuse-check"]);
+    assert_eq!(code, Some(64), "{stderr}");
+    assert!(
+        stderr.contains("these arguments are refused") && stderr.contains("nothing was started"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("started 2 workers") && stdout.is_empty(), "{stderr}");
+    assert_no_run_files(&run);
+}

@@ -3,13 +3,11 @@
 //! [`DomainCache`]). Worker processes serve it over a transport
 //! ([`crate::ipc_worker::serve`]); the planner's in-process backend calls it directly.
 
-use std::path::Path;
 use std::sync::Arc;
 
 use pgcem_protocol::{Batch, DomainResult};
 
-use crate::assets::ObjectSpec;
-use crate::policy::{load_prior, Prior};
+use crate::policy::Prior;
 use crate::rollout::{RolloutEngine, RolloutError, SampleOutcome};
 use crate::task::domain_cache::DomainCache;
 use crate::task::PushModel;
@@ -50,16 +48,7 @@ pub struct DomainRollouts {
 }
 
 impl DomainRollouts {
-    /// Loads the scene of `object`, the prior from `policy` (if given) and starts
-    /// an engine on `threads` threads (0: all cores).
-    pub fn new(object: &ObjectSpec, policy: Option<&Path>, threads: usize) -> Result<Self, SetupError> {
-        let nominal =
-            PushModel::load(object).map_err(|source| SetupError::Scene { object: object.label(), source })?;
-        let policy = policy.map(load_prior).transpose()?.map(|p| Arc::new(p) as Arc<dyn Prior>);
-        Ok(Self::from_parts(Arc::new(nominal), policy, RolloutEngine::new(threads)?))
-    }
-
-    /// From already loaded parts (tests, benchmarks).
+    /// From loaded parts: the nominal model, the prior (if any) and an engine.
     pub fn from_parts(
         nominal: Arc<PushModel>,
         policy: Option<Arc<dyn Prior>>,

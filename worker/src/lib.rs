@@ -5,6 +5,7 @@
 pub mod assets;
 pub mod atomic_write;
 pub mod bench;
+pub mod checksum;
 pub mod domain;
 pub mod domain_rollouts;
 pub mod ipc_worker;

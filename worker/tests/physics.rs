@@ -81,6 +81,26 @@ fn scripted_push(sim: &mut PushSim, init: &EpisodeInit, back_offset: f64) -> f64
 }
 
 #[test]
+fn the_model_hash_is_the_same_for_the_same_scene_and_differs_for_another() {
+    let prism = model(ObjectSpec::Prism).model.content_hash();
+    assert_eq!(prism, model(ObjectSpec::Prism).model.content_hash(), "compiling again gives the same hash");
+    assert_ne!(prism, model(ObjectSpec::Cube).model.content_hash());
+    assert_ne!(prism, model(ObjectSpec::TBlock).model.content_hash());
+    let modes = physics_modes();
+    let hashes: Vec<u64> =
+        modes.iter().map(|&p| model_with(ObjectSpec::Prism, p).model.content_hash()).collect();
+    for i in 0..hashes.len() {
+        for j in 0..i {
+            assert_ne!(hashes[i], hashes[j], "{:?} and {:?} compile to one hash", modes[i], modes[j]);
+        }
+    }
+    // One parameter changed by the domain scaling changes it too.
+    let mut cache = pgcem_worker::task::domain_cache::DomainCache::new(model(ObjectSpec::Prism), 1);
+    let heavy = cache.get(&DomainParams { mass_scale: 1.5, friction_scale: 1.0 }).expect("scaled domain");
+    assert_ne!(prism, heavy.model.content_hash());
+}
+
+#[test]
 fn gravity_compensation_holds_the_arm_still() {
     for physics in physics_modes() {
         let pm = model_with(ObjectSpec::Prism, physics);

@@ -179,7 +179,7 @@ pub fn policy(a: &BenchPolicyArgs) -> Result<()> {
 pub fn ipc(a: &BenchIpcArgs) -> Result<()> {
     let pm = scene(&a.object)?;
     for &d in &a.domains {
-        let r = pgcem_eval::scaling::bench_ipc(pm.clone(), &a.object, a.n, a.horizon, d, a.repeats)?;
+        let r = pgcem_eval::scaling::bench_ipc(pm.clone(), a.n, a.horizon, d, a.repeats)?;
         if a.json {
             println!(
                 "{}",

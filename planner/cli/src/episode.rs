@@ -69,6 +69,10 @@ pub struct EpisodeArgs {
     /// Draw targets near the workspace boundary (the constraint experiment).
     #[arg(long)]
     pub near_boundary: bool,
+    /// Only check the arguments, the config, the scene and the prior, say what would
+    /// run and exit (deploy/supervise.sh does this before it starts any worker).
+    #[arg(long)]
+    pub check: bool,
 }
 
 /// Applies the command-line overrides of `pgcem episode` to a config and validates it.
@@ -104,6 +108,19 @@ pub fn run(a: &EpisodeArgs) -> Result<()> {
     let nominal = Arc::new(PushModel::load(&object).with_context(|| format!("loading the {object} scene"))?);
     let needs_prior = cfg.planner.controller != pgcem_planner::config::ControllerKind::Cem;
     let prior = load_policy_opt(a.policy.as_deref(), needs_prior)?;
+    if a.check {
+        println!(
+            "episode arguments ok: {} on {} ({}, D={}, risk {}, backend {}, prior {})",
+            cfg.planner.controller,
+            object,
+            condition.as_str(),
+            cfg.randomization.domains,
+            cfg.randomization.risk,
+            cfg.runtime.backend,
+            prior.as_ref().map_or("none".to_string(), |p| format!("{:016x}", p.checksum()))
+        );
+        return Ok(());
+    }
     let seed = cfg.episode.seed;
     let out = a.out.clone().unwrap_or_else(|| {
         PathBuf::from("runs").join(format!(
@@ -173,11 +190,14 @@ pub fn make_backend(
             InProcessBackend::new(nominal.clone(), prior, a.threads).map_err(|e| anyhow::anyhow!("{e}"))?,
         )),
         pgcem_planner::config::BackendKind::Iceoryx2 => {
-            use pgcem_planner::backend::ipc::{sibling_worker_exe, IpcBackend, IpcOptions};
+            use pgcem_planner::backend::ipc::{describe_run, sibling_worker_exe, IpcBackend, IpcOptions};
+            let prior_path = a.policy.clone().unwrap_or_else(default_policy_path);
+            let run = describe_run(nominal, prior.as_deref().map(|p| (p, prior_path.as_path())))
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
             let options = IpcOptions {
                 deadline_s: cfg.runtime.worker_deadline_ms as f64 / 1000.0,
                 on_worker_loss: cfg.runtime.on_worker_loss,
-                policy_checksum: prior.as_ref().map(|p| p.checksum()),
+                run,
                 ..IpcOptions::default()
             };
             let d = cfg.randomization.domains;
@@ -188,15 +208,9 @@ pub fn make_backend(
                         .map_err(|e| anyhow::anyhow!("--run-id {id}: {e}"))?;
                     IpcBackend::connect(&run, d, &options)
                 }
-                // No run id: start the D workers as child processes.
-                None => {
-                    let mut args = vec!["--object".to_string(), a.object.label()];
-                    if prior.is_some() {
-                        let p = a.policy.clone().unwrap_or_else(default_policy_path);
-                        args.extend(["--policy".to_string(), p.display().to_string()]);
-                    }
-                    IpcBackend::spawn_workers(&sibling_worker_exe()?, &args, d, &options)
-                }
+                // No run id: start the D workers as child processes; they take the
+                // run from the handshake.
+                None => IpcBackend::spawn_workers(&sibling_worker_exe()?, &[], d, &options),
             }
             .map_err(|e| anyhow::anyhow!("{e}"))?;
             Ok(Box::new(backend))

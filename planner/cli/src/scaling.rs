@@ -27,9 +27,7 @@ pub struct ScalingArgs {
 /// `pgcem scaling`.
 pub fn run(a: &ScalingArgs) -> Result<()> {
     let pm = scene(&a.object)?;
-    let rows = pgcem_eval::scaling::scaling_study(
-        pm, &a.object, &a.domains, &a.samples, a.horizon, a.repeats, &a.out,
-    )?;
+    let rows = pgcem_eval::scaling::scaling_study(pm, &a.domains, &a.samples, a.horizon, a.repeats, &a.out)?;
     println!(
         "{:<11} {:>3} {:>5} {:>12} {:>12} {:>14}",
         "backend", "D", "N", "plan ms p50", "plan ms p90", "steps/s"

@@ -15,7 +15,7 @@ use pgcem_worker::task::{PushModel, SUBSTEPS};
 
 use pgcem_planner::backend::in_process::InProcessBackend;
 use pgcem_planner::backend::ipc::bench::{compare_backends, fixed_plan_step, BenchReport};
-use pgcem_planner::backend::ipc::{sibling_worker_exe, IpcBackend, IpcOptions};
+use pgcem_planner::backend::ipc::{describe_run, sibling_worker_exe, IpcBackend, IpcOptions};
 use pgcem_planner::backend::{Batch, RolloutBackend};
 use pgcem_planner::config::PlannerConfig;
 
@@ -59,16 +59,16 @@ fn threads_per_worker(d: usize) -> usize {
     (rayon::current_num_threads() / d).max(1)
 }
 
-fn spawn_ipc(object: &str, d: usize) -> Result<IpcBackend> {
-    let args = vec!["--object".into(), object.into(), "--threads".into(), threads_per_worker(d).to_string()];
-    IpcBackend::spawn_workers(&sibling_worker_exe()?, &args, d, &IpcOptions::default())
-        .map_err(|e| anyhow::anyhow!("{e}"))
+/// D workers for `pm`'s object (no prior), each on its share of the cores.
+fn spawn_ipc(pm: &PushModel, d: usize) -> Result<IpcBackend> {
+    let args = vec!["--threads".into(), threads_per_worker(d).to_string()];
+    let options = IpcOptions { run: describe_run(pm, None)?, ..IpcOptions::default() };
+    IpcBackend::spawn_workers(&sibling_worker_exe()?, &args, d, &options).map_err(|e| anyhow::anyhow!("{e}"))
 }
 
 /// One run of `bench-ipc`: the same batch through both backends, alternating.
 pub fn bench_ipc(
     pm: Arc<PushModel>,
-    object: &str,
     n: usize,
     horizon: usize,
     d: usize,
@@ -77,8 +77,8 @@ pub fn bench_ipc(
     let work = BenchBatch::new(pm.clone(), n, horizon, d);
     // In-process rolls the D domains one after the other on all cores; the IPC
     // workers run them side by side on cores / D threads each: the same core count.
+    let mut ipc = spawn_ipc(&pm, d)?;
     let mut local = InProcessBackend::new(pm, None, 0).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let mut ipc = spawn_ipc(object, d)?;
     compare_backends(&mut local, &mut ipc, repeats, fixed_plan_step(work.batch(), 1))
         .map_err(|e| anyhow::anyhow!("{e}"))
 }
@@ -133,7 +133,6 @@ fn row(backend: &str, d: usize, work: &BenchBatch, times: &[f64]) -> ScalingRow 
 /// the in-process backend; writes `scaling.csv` and `scaling.png` into `out`.
 pub fn scaling_study(
     pm: Arc<PushModel>,
-    object: &str,
     domains: &[usize],
     samples: &[usize],
     horizon: usize,
@@ -144,7 +143,7 @@ pub fn scaling_study(
     let mut rows = Vec::new();
     let bar = indicatif::ProgressBar::new((domains.len() * samples.len() * 2) as u64);
     for &d in domains {
-        let mut ipc = spawn_ipc(object, d)?;
+        let mut ipc = spawn_ipc(&pm, d)?;
         let mut local = InProcessBackend::new(pm.clone(), None, 0).map_err(|e| anyhow::anyhow!("{e}"))?;
         for &n in samples {
             let work = BenchBatch::new(pm.clone(), n, horizon, d);

@@ -46,6 +46,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use pgcem_protocol::ipc::{quiet_iceoryx2_logs, remove_run_files, IceoryxPlanner};
+pub use pgcem_protocol::wire::RunDescription;
 
 use crate::backend::{BackendError, Batch, BatchResult, RolloutBackend};
 use spawn::Children;
@@ -67,10 +68,10 @@ pub struct IpcOptions {
     pub on_worker_loss: WorkerLossPolicy,
     /// On drop, how long spawned workers get to exit before they are killed (s).
     pub shutdown_grace_s: f64,
-    /// Checksum of the planner's policy (`Prior::checksum`), sent with every batch
-    /// and compared with each worker's; `None` without a policy. Not a config key.
+    /// The run the workers must serve (object, model hash, prior path and checksum),
+    /// sent in the handshake. Not a config key.
     #[serde(skip)]
-    pub policy_checksum: Option<u64>,
+    pub run: RunDescription,
 }
 
 impl Default for IpcOptions {
@@ -81,7 +82,7 @@ impl Default for IpcOptions {
             liveness_poll_s: 0.25,
             on_worker_loss: WorkerLossPolicy::Continue,
             shutdown_grace_s: 3.0,
-            policy_checksum: None,
+            run: RunDescription::default(),
         }
     }
 }
@@ -101,7 +102,7 @@ impl IpcOptions {
             deadline: positive_seconds("deadline_s", self.deadline_s)?,
             liveness_poll: positive_seconds("liveness_poll_s", self.liveness_poll_s)?,
             on_worker_loss: self.on_worker_loss,
-            policy_checksum: self.policy_checksum.unwrap_or(0),
+            run: self.run.clone(),
         })
     }
 }
@@ -133,6 +134,29 @@ pub fn sibling_worker_exe() -> Result<std::path::PathBuf, BackendError> {
             worker.display()
         )))
     }
+}
+
+/// The run description of a planner that simulates `nominal` (the nominal model of
+/// its object) and plans with `prior` loaded from `prior_path`: paths made absolute,
+/// so that workers started elsewhere find the same files.
+pub fn describe_run(
+    nominal: &pgcem_worker::task::PushModel,
+    prior: Option<(&dyn pgcem_worker::policy::Prior, &Path)>,
+) -> Result<RunDescription, BackendError> {
+    let absolute = |what: &str, p: &Path| {
+        std::fs::canonicalize(p)
+            .map(|p| p.display().to_string())
+            .map_err(|e| BackendError::Other(format!("cannot resolve the {what} path {}: {e}", p.display())))
+    };
+    let object = match &nominal.object {
+        pgcem_worker::assets::ObjectSpec::Path(p) => absolute("object", p)?,
+        shipped => shipped.label(),
+    };
+    let (policy_path, policy_checksum) = match prior {
+        Some((prior, path)) => (absolute("prior", path)?, prior.checksum()),
+        None => (String::new(), 0),
+    };
+    Ok(RunDescription { object, scene_hash: nominal.model.content_hash(), policy_path, policy_checksum })
 }
 
 fn open_planner(run: &RunId) -> Result<IceoryxPlanner, BackendError> {

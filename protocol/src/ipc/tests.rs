@@ -51,7 +51,7 @@ fn hello_ready_and_result_round_trip_and_files_vanish() {
         let hello = worker.receive_plan().unwrap().expect("hello arrives");
         assert_eq!(hello.user_header().plan_kind(), Ok(PlanKind::Hello));
         assert!(hello.payload().is_empty());
-        let who = WorkerIdentity { domain: 1, pid: 7, state_len: 3, policy_checksum: 0 };
+        let who = WorkerIdentity { domain: 1, pid: 7, state_len: 3, scene_hash: 0, policy_checksum: 0 };
         let ready = ResultHeader::ready(&who, hello.user_header());
         drop(hello);
         worker.publish(&ready, &[], &[]).unwrap();

@@ -28,6 +28,11 @@ struct Args {
     pause_ms: u64,
     #[arg(long, default_value_t = 0)]
     exit_code: u8,
+    /// As `pgcem episode --check`: accept (or, with `--refuse-check`, refuse) and exit.
+    #[arg(long)]
+    check: bool,
+    #[arg(long)]
+    refuse_check: bool,
 }
 
 fn main() -> ExitCode {
@@ -35,6 +40,14 @@ fn main() -> ExitCode {
     if args.command != "episode" || args.backend != "iceoryx2" {
         eprintln!("fake planner: expected `episode --backend iceoryx2`, got {args:?}");
         return ExitCode::from(64);
+    }
+    if args.check {
+        if args.refuse_check {
+            eprintln!("fake planner: these arguments are refused");
+            return ExitCode::from(1);
+        }
+        println!("episode arguments ok");
+        return ExitCode::SUCCESS;
     }
     let run = RunId::parse(&args.run_id).expect("valid run id");
     let options = IpcOptions { ready_timeout_s: 10.0, deadline_s: 5.0, ..IpcOptions::default() };

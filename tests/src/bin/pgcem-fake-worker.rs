@@ -7,9 +7,11 @@ use std::time::Duration;
 use clap::Parser;
 use pgcem_e2e::{fake_compute, FAKE_STATE_LEN};
 use pgcem_protocol::ipc::quiet_iceoryx2_logs;
+use pgcem_protocol::wire::RunDescription;
 use pgcem_protocol::{Batch, DomainResult};
+use pgcem_worker::domain_rollouts::ComputeError;
 use pgcem_worker::ipc_worker::cli::{exit_code, Failure, WorkerArgs};
-use pgcem_worker::ipc_worker::serve;
+use pgcem_worker::ipc_worker::{serve, DomainServer, WorkerSetup};
 
 #[derive(Parser, Debug)]
 struct Args {
@@ -29,6 +31,9 @@ struct Args {
     /// Pretend to have a policy with this checksum.
     #[arg(long)]
     policy_checksum: Option<u64>,
+    /// Pretend to have compiled a model with this content hash (default: the one the planner names).
+    #[arg(long)]
+    scene_hash: Option<u64>,
 }
 
 fn main() -> ExitCode {
@@ -39,17 +44,40 @@ fn main() -> ExitCode {
         eprintln!("{tag}: error: {e}");
         return ExitCode::FAILURE;
     }
-    let options = match args.worker.options(FAKE_STATE_LEN, args.policy_checksum) {
+    let options = match args.worker.options() {
         Ok(o) => o,
         Err(e) => return exit_code(&tag, Err(e)),
     };
-    let slow = args.slow_domain == Some(args.worker.domain);
-    let mut batches_done = 0u64;
-    let compute = |batch: &Batch<'_>, domain: usize, out: &mut DomainResult| {
-        let slow_now = slow && args.slow_batches.is_none_or(|k| batches_done < k);
-        batches_done += 1;
-        let delay = Duration::from_millis(if slow_now { args.slow_ms } else { args.compute_ms });
-        fake_compute(batch, domain, out, delay)
-    };
-    exit_code(&tag, serve(&options, compute).map_err(Failure::Worker))
+    let mut server = Fake { args: &args, batches_done: 0 };
+    exit_code(&tag, serve(&options, &mut server).map_err(Failure::Worker))
+}
+
+/// Any run is accepted as it is described, with the fake's state length (and the
+/// policy checksum and model hash it was told to pretend to have).
+struct Fake<'a> {
+    args: &'a Args,
+    batches_done: u64,
+}
+
+impl DomainServer for Fake<'_> {
+    fn prepare(&mut self, run: &RunDescription) -> Result<WorkerSetup, String> {
+        Ok(WorkerSetup {
+            state_len: FAKE_STATE_LEN,
+            scene_hash: self.args.scene_hash.unwrap_or(run.scene_hash),
+            policy_checksum: self.args.policy_checksum,
+        })
+    }
+
+    fn compute(
+        &mut self,
+        batch: &Batch<'_>,
+        domain: usize,
+        out: &mut DomainResult,
+    ) -> Result<(), ComputeError> {
+        let a = self.args;
+        let slow =
+            a.slow_domain == Some(a.worker.domain) && a.slow_batches.is_none_or(|k| self.batches_done < k);
+        self.batches_done += 1;
+        fake_compute(batch, domain, out, Duration::from_millis(if slow { a.slow_ms } else { a.compute_ms }))
+    }
 }

@@ -1,10 +1,12 @@
 //! `pgcem-worker`: one physics domain of a distributed pgcem run.
 //!
-//! Joins the run's iceoryx2 services, loads the scene (and the policy prior),
-//! announces readiness, then evaluates every batch the planner publishes in its
-//! own randomized domain and publishes per-sample J and C. Exits 0 on the
+//! Joins the run's iceoryx2 services and waits for its planner; loads the object
+//! and the prior the planner's handshake names (or checks its own `--object` /
+//! `--policy` against them), then evaluates every batch the planner publishes in
+//! its own randomized domain and publishes per-sample J and C. Exits 0 on the
 //! planner's shutdown, when the planner is gone, or on SIGINT/SIGTERM; non-zero on
-//! errors (2 for a planner of another protocol version or engine, 64 for bad options).
+//! errors (2 for a planner of another protocol version or engine, or a run this
+//! worker refused; 64 for bad options).
 
 use std::process::ExitCode;
 
@@ -12,8 +14,8 @@ use clap::Parser;
 use pgcem_protocol::ipc::quiet_iceoryx2_logs;
 use pgcem_protocol::lifecycle::die_with_parent;
 use pgcem_worker::assets::ObjectSpec;
-use pgcem_worker::domain_rollouts::DomainRollouts;
 use pgcem_worker::ipc_worker::cli::{exit_code, Failure, WorkerArgs};
+use pgcem_worker::ipc_worker::planner_run::PlannerRun;
 use pgcem_worker::ipc_worker::{serve, WorkerExit};
 
 /// Rollout worker for one physics domain of a pgcem run (iceoryx2 shared memory).
@@ -36,10 +38,10 @@ fn main() -> ExitCode {
 
 fn run(args: &WorkerArgs) -> Result<WorkerExit, Failure> {
     quiet_iceoryx2_logs();
-    args.validate()?;
-    let object: ObjectSpec = args.object.parse().unwrap_or_else(|never| match never {});
-    let mut rollouts = DomainRollouts::new(&object, args.policy.as_deref(), args.threads)
+    let options = args.options()?;
+    let object: Option<ObjectSpec> =
+        args.object.as_deref().map(|o| o.parse().unwrap_or_else(|never| match never {}));
+    let mut server = PlannerRun::new(object.as_ref(), args.policy.as_deref(), args.threads)
         .map_err(|e| Failure::Usage(e.to_string()))?;
-    let options = args.options(rollouts.state_len(), rollouts.policy_checksum())?;
-    serve(&options, |batch, domain, out| rollouts.compute(batch, domain, out)).map_err(Failure::Worker)
+    serve(&options, &mut server).map_err(Failure::Worker)
 }

@@ -13,7 +13,7 @@ use super::{WorkerError, WorkerExit, WorkerOptions};
 
 /// Exit code for bad options (EX_USAGE).
 pub const EXIT_USAGE: u8 = 64;
-/// Exit code for a planner speaking another protocol version.
+/// Exit code for a planner speaking another protocol version, or whose run this worker refused.
 pub const EXIT_PROTOCOL: u8 = 2;
 
 /// Options of a worker process.
@@ -25,10 +25,13 @@ pub struct WorkerArgs {
     /// Index d of the physics domain this worker evaluates (0-based).
     #[arg(long)]
     pub domain: usize,
-    /// Object to push: prism, cube, tblock, or the path of an MJCF file with one free body.
-    #[arg(long, default_value = "prism")]
-    pub object: String,
-    /// Policy prior (safetensors) for residual (Policy-guided CEM) batches.
+    /// Use this object instead of loading the one the planner names (prism, cube,
+    /// tblock, or the path of an MJCF file with one free body); its compiled model must
+    /// still be the planner's. By default the worker takes the planner's.
+    #[arg(long)]
+    pub object: Option<String>,
+    /// Use this prior file (safetensors) instead of the planner's path, e.g. on a host
+    /// that keeps it elsewhere; its checksum must still be the planner's.
     #[arg(long)]
     pub policy: Option<PathBuf>,
     /// Rollout threads (0: all cores; with D workers on one machine give each about cores / D).
@@ -59,15 +62,12 @@ impl WorkerArgs {
         format!("{binary}[domain {} pid {}]", self.domain, std::process::id())
     }
 
-    /// Validated serve options for a computation with `state_len` state values and
-    /// (for residual batches) a prior with `policy_checksum`.
-    pub fn options(&self, state_len: usize, policy_checksum: Option<u64>) -> Result<WorkerOptions, Failure> {
+    /// Validated serve options.
+    pub fn options(&self) -> Result<WorkerOptions, Failure> {
         let (run, planner_timeout, heartbeat) = self.checked()?;
         Ok(WorkerOptions {
             run,
             domain: self.domain,
-            state_len,
-            policy_checksum,
             planner_timeout,
             heartbeat,
             ready_file: self.ready_file.clone(),
@@ -122,7 +122,7 @@ pub fn exit_code(tag: &str, result: Result<WorkerExit, Failure>) -> ExitCode {
             eprintln!("{tag}: error: {message}");
             ExitCode::from(EXIT_USAGE)
         }
-        Err(Failure::Worker(e @ WorkerError::Protocol(_))) => {
+        Err(Failure::Worker(e @ (WorkerError::Protocol(_) | WorkerError::Refused(_)))) => {
             eprintln!("{tag}: error: {e}");
             ExitCode::from(EXIT_PROTOCOL)
         }
@@ -158,10 +158,11 @@ mod tests {
     #[test]
     fn defaults_become_the_serve_options() {
         let a = parse(&["--run-id", "r1", "--domain", "2"]);
-        let o = a.options(10, Some(7)).unwrap();
-        assert_eq!((o.domain, o.state_len, o.policy_checksum), (2, 10, Some(7)));
+        let o = a.options().unwrap();
+        assert_eq!((o.run.as_str(), o.domain), ("r1", 2));
         assert_eq!((o.planner_timeout, o.heartbeat), (Duration::from_secs(120), Duration::from_millis(500)));
-        assert_eq!(a.object, "prism");
+        // Object and prior come from the planner unless overridden.
+        assert_eq!((a.object, a.policy), (None, None));
     }
 
     #[test]

@@ -3,7 +3,9 @@
 //! ([`crate::domain_rollouts::DomainRollouts`] is the real one).
 //!
 //! Loop: block on the plan event (WaitSet, no spinning) with a heartbeat timeout;
-//! answer `Hello` with `Ready`; of the queued batches evaluate only the newest
+//! on the first `Hello` of its planner set up from the run it describes
+//! ([`DomainServer::prepare`]: the object, the model hash and the prior the worker
+//! must match), then answer every `Hello` with `Ready`; of the queued batches evaluate only the newest
 //! (older ones are stale: the planner has moved on); publish per-sample J and C
 //! and wake the planner; exit on `Shutdown`, on SIGINT/SIGTERM, or when the
 //! planner is gone (its node vanished or died). A planner that speaks another
@@ -13,6 +15,7 @@
 //! `Ready` states this worker's engine, so the planner checks it as well.
 
 pub mod cli;
+pub mod planner_run;
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -21,21 +24,45 @@ use iceoryx2::prelude::SignalHandlingMode;
 use pgcem_protocol::ipc::{IceoryxWorker, IpcError, PlanSample, RunId, Wake};
 use pgcem_protocol::transport::Presence;
 use pgcem_protocol::wire::{
-    check_engine, check_version, FailureCode, PlanHeader, PlanKind, ResultHeader, WireError, WorkerIdentity,
+    check_engine, check_version, FailureCode, PlanHeader, PlanKind, ResultHeader, RunDescription, WireError,
+    WorkerIdentity,
 };
 use pgcem_protocol::{Batch, DomainResult};
 
 use crate::domain_rollouts::ComputeError;
+
+/// What a worker is set up with, once [`DomainServer::prepare`] accepted the run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct WorkerSetup {
+    /// Length of the simulation state (batches must match it).
+    pub state_len: usize,
+    /// Content hash of the compiled nominal model ([`RunDescription::scene_hash`]).
+    pub scene_hash: u64,
+    /// Checksum of the loaded prior; `None` without one.
+    pub policy_checksum: Option<u64>,
+}
+
+/// What a worker serves: [`serve`] calls `prepare` once, with the run its planner
+/// describes in its first `Hello`, then `compute` for every batch.
+pub trait DomainServer {
+    /// Sets the worker up for `run`, or checks the set-up it already has against it.
+    /// `Err` is the one-line reason for refusing the run (sent to the planner).
+    fn prepare(&mut self, run: &RunDescription) -> Result<WorkerSetup, String>;
+
+    /// Fills `out` for one batch in domain `domain`.
+    fn compute(
+        &mut self,
+        batch: &Batch<'_>,
+        domain: usize,
+        out: &mut DomainResult,
+    ) -> Result<(), ComputeError>;
+}
 
 /// How a worker finds and serves its run.
 #[derive(Clone, Debug)]
 pub struct WorkerOptions {
     pub run: RunId,
     pub domain: usize,
-    /// Length of this worker's simulation state (batches must match it).
-    pub state_len: usize,
-    /// Checksum of the loaded policy; `None` when the worker has no policy.
-    pub policy_checksum: Option<u64>,
     /// How long to wait for a planner that has never shown up.
     pub planner_timeout: Duration,
     /// Idle period after which the worker checks that its planner still exists.
@@ -57,16 +84,18 @@ pub enum WorkerExit {
     Terminated,
 }
 
-/// Why [`serve`] failed.
 /// How long a worker that refuses a planner stays alive after sending its refusal.
 const REFUSAL_LINGER: std::time::Duration = std::time::Duration::from_secs(1);
 
+/// Why [`serve`] failed.
 #[derive(Debug, thiserror::Error)]
 pub enum WorkerError {
     #[error(transparent)]
     Ipc(#[from] IpcError),
     #[error("refusing the planner: {0}")]
     Protocol(#[from] WireError),
+    #[error("refusing the planner's run: {0}")]
+    Refused(String),
     #[error("no planner joined run {run} within {waited:?}")]
     NoPlanner { run: RunId, waited: Duration },
     #[error("cannot write the ready file {path}: {source}")]
@@ -74,18 +103,18 @@ pub enum WorkerError {
 }
 
 /// Serves batches for one domain until the planner says stop, goes away, or a
-/// termination signal arrives. `compute` fills `out` for one batch.
-pub fn serve<F>(options: &WorkerOptions, mut compute: F) -> Result<WorkerExit, WorkerError>
-where
-    F: FnMut(&Batch<'_>, usize, &mut DomainResult) -> Result<(), ComputeError>,
-{
+/// termination signal arrives.
+pub fn serve(options: &WorkerOptions, server: &mut impl DomainServer) -> Result<WorkerExit, WorkerError> {
     let endpoint = IceoryxWorker::open(&options.run, options.domain, options.signals)?;
-    let who = WorkerIdentity {
+    // State length, model hash and prior checksum stay 0 until the run is set up.
+    let mut who = WorkerIdentity {
         domain: options.domain as u32,
         pid: std::process::id(),
-        state_len: options.state_len as u32,
-        policy_checksum: options.policy_checksum.unwrap_or(0),
+        state_len: 0,
+        scene_hash: 0,
+        policy_checksum: 0,
     };
+    let mut setup: Option<WorkerSetup> = None;
     if let Some(path) = &options.ready_file {
         write_ready_file(path, options, who.pid)?;
     }
@@ -128,12 +157,7 @@ where
                 }
             });
             if let Err(e) = compatible {
-                let refusal = ResultHeader::failure(&who, None, FailureCode::Protocol, &e.to_string());
-                // Best effort: the planner may not be able to read it either.
-                let _ = endpoint.publish(&refusal, &[], &[]);
-                // The sample lives in this process's shared memory: stay a moment so the
-                // planner can read the refusal before the memory goes away with us.
-                std::thread::sleep(REFUSAL_LINGER);
+                refuse(&endpoint, &who, None, &e.to_string());
                 return Err(WorkerError::Protocol(e));
             }
             let ours = match bound {
@@ -157,6 +181,21 @@ where
             }
             match header.plan_kind() {
                 Ok(PlanKind::Hello) => {
+                    if setup.is_none() {
+                        let run = header.run_description();
+                        match server.prepare(&run) {
+                            Ok(s) => {
+                                who.state_len = s.state_len as u32;
+                                who.scene_hash = s.scene_hash;
+                                who.policy_checksum = s.policy_checksum.unwrap_or(0);
+                                setup = Some(s);
+                            }
+                            Err(reason) => {
+                                refuse(&endpoint, &who, Some(header), &reason);
+                                return Err(WorkerError::Refused(reason));
+                            }
+                        }
+                    }
                     endpoint.publish(&ResultHeader::ready(&who, header).with_engine(&engine), &[], &[])?
                 }
                 Ok(PlanKind::Shutdown) => return Ok(WorkerExit::Shutdown),
@@ -169,7 +208,15 @@ where
             }
         }
         if let Some(sample) = newest {
-            let reply = evaluate(&who, options, &sample, &mut compute, &mut out);
+            let reply = match &setup {
+                Some(s) => evaluate(&who, options.domain, s, &sample, server, &mut out),
+                None => Err(ResultHeader::failure(
+                    &who,
+                    Some(sample.user_header()),
+                    FailureCode::Protocol,
+                    "a batch before the handshake: this worker has no run yet",
+                )),
+            };
             match reply {
                 Ok(header) => endpoint.publish(&header, &out.costs, &out.violations)?,
                 Err(failure) => endpoint.publish(&failure, &[], &[])?,
@@ -178,28 +225,35 @@ where
     }
 }
 
+/// Sends a refusal (best effort: the planner may not be able to read it either),
+/// then stays a moment: the sample lives in this process's shared memory, and the
+/// planner must read it before the memory goes away with us.
+fn refuse(endpoint: &IceoryxWorker, who: &WorkerIdentity, plan: Option<&PlanHeader>, reason: &str) {
+    let refusal = ResultHeader::failure(who, plan, FailureCode::Protocol, reason);
+    let _ = endpoint.publish(&refusal, &[], &[]);
+    std::thread::sleep(REFUSAL_LINGER);
+}
+
 /// Checks one batch against this worker, runs the computation and builds the
 /// header of the answer (`Err`: a `Failure` header to send instead).
 // Both arms are one header, copied into shared memory right after: no boxing.
 #[allow(clippy::result_large_err)]
-fn evaluate<F>(
+fn evaluate(
     who: &WorkerIdentity,
-    options: &WorkerOptions,
+    domain: usize,
+    setup: &WorkerSetup,
     sample: &PlanSample,
-    compute: &mut F,
+    server: &mut impl DomainServer,
     out: &mut DomainResult,
-) -> Result<ResultHeader, ResultHeader>
-where
-    F: FnMut(&Batch<'_>, usize, &mut DomainResult) -> Result<(), ComputeError>,
-{
+) -> Result<ResultHeader, ResultHeader> {
     let header: &PlanHeader = sample.user_header();
     let refuse =
         |code: FailureCode, message: String| ResultHeader::failure(who, Some(header), code, &message);
     header.check_batch(sample.payload().len()).map_err(|e| refuse(FailureCode::Protocol, e.to_string()))?;
-    check_fit(header, options).map_err(|m| refuse(FailureCode::Protocol, m))?;
+    check_fit(header, domain, setup).map_err(|m| refuse(FailureCode::Protocol, m))?;
     let batch = header.as_batch(sample.payload());
     let start = Instant::now();
-    compute(&batch, options.domain, out).map_err(|e| match e {
+    server.compute(&batch, domain, out).map_err(|e| match e {
         ComputeError::Protocol(m) => refuse(FailureCode::Protocol, m),
         ComputeError::Compute(m) => refuse(FailureCode::Compute, m),
     })?;
@@ -219,23 +273,29 @@ where
 }
 
 /// Whether a (well-formed) batch fits this worker: its domain exists in the
-/// batch, the state length matches, and residual batches come with our policy.
-fn check_fit(header: &PlanHeader, options: &WorkerOptions) -> Result<(), String> {
-    if options.domain >= header.domain_count as usize {
+/// batch, the model and the state length match, and residual batches come with our prior.
+fn check_fit(header: &PlanHeader, domain: usize, setup: &WorkerSetup) -> Result<(), String> {
+    if domain >= header.domain_count as usize {
         return Err(format!(
-            "the batch has {} domains, this worker serves domain {}",
-            header.domain_count, options.domain
+            "the batch has {} domains, this worker serves domain {domain}",
+            header.domain_count
         ));
     }
-    if header.state_len as usize != options.state_len {
+    if header.scene_hash != setup.scene_hash {
+        return Err(format!(
+            "the batch is for the model {:016x}, this worker's is {:016x}",
+            header.scene_hash, setup.scene_hash
+        ));
+    }
+    if header.state_len as usize != setup.state_len {
         return Err(format!(
             "x0 has {} values, this worker's scene has a state of {} (different object or scene?)",
-            header.state_len, options.state_len
+            header.state_len, setup.state_len
         ));
     }
     if header.residual != 0 {
-        match options.policy_checksum {
-            None => return Err("residual batch, but this worker was started without --policy".into()),
+        match setup.policy_checksum {
+            None => return Err("residual batch, but the planner's run named no prior".into()),
             Some(ours) if header.policy_checksum != 0 && header.policy_checksum != ours => {
                 return Err(format!(
                     "policy mismatch: the planner's policy has checksum {:#x}, this worker's {ours:#x}",
@@ -249,10 +309,7 @@ fn check_fit(header: &PlanHeader, options: &WorkerOptions) -> Result<(), String>
 }
 
 fn write_ready_file(path: &Path, options: &WorkerOptions, pid: u32) -> Result<(), WorkerError> {
-    let text = format!(
-        "{{\"run_id\":\"{}\",\"domain\":{},\"pid\":{pid},\"state_len\":{}}}\n",
-        options.run, options.domain, options.state_len
-    );
+    let text = format!("{{\"run_id\":\"{}\",\"domain\":{},\"pid\":{pid}}}\n", options.run, options.domain);
     crate::atomic_write::write_atomic(path, text.as_bytes())
         .map_err(|source| WorkerError::ReadyFile { path: path.to_path_buf(), source })
 }

@@ -186,6 +186,20 @@ impl Model {
         }
     }
 
+    /// A 64-bit content hash of the compiled model: FNV-1a of its MJB bytes
+    /// (`mj_saveModel` into memory). Two processes that compiled the same scene with
+    /// the same engine get the same hash; any difference in the object, the scene or
+    /// the physics mode changes it. Planner and workers compare it in the handshake.
+    pub fn content_hash(&self) -> u64 {
+        let size = unsafe { ffi::mj_sizeModel(self.ptr) }.max(0) as usize;
+        let mut bytes = vec![0u8; size];
+        // SAFETY: the buffer holds exactly the mj_sizeModel bytes mj_saveModel writes.
+        unsafe { ffi::mj_saveModel(self.ptr, std::ptr::null(), bytes.as_mut_ptr().cast(), size as _) };
+        let mut h = crate::checksum::Fnv1a::default();
+        h.update(&bytes);
+        h.finish()
+    }
+
     /// Recomputes the model's derived constants (`mj_setConst`) after a
     /// parameter edit, using a scratch data at the model's default pose.
     pub fn set_const(&mut self) {

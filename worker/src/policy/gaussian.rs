@@ -13,6 +13,7 @@
 use super::features::Features;
 use super::mlp::{sigmoid, Mlp, Workspace};
 use super::Prior;
+use crate::checksum::Fnv1a;
 use std::cell::RefCell;
 
 /// Errors when assembling a policy from its parts.
@@ -249,7 +250,7 @@ impl GaussianPolicy {
         }
         let mut checksum = weights_checksum(&mlp, &normaliser, &head);
         if !features.is_none() {
-            let mut h = Fnv1a(checksum);
+            let mut h = Fnv1a::resume(checksum);
             h.update(features.name().as_bytes());
             checksum = h.finish();
         }
@@ -361,33 +362,6 @@ impl Prior for GaussianPolicy {
 
     fn checksum(&self) -> u64 {
         self.checksum
-    }
-}
-
-/// 64-bit FNV-1a over bytes.
-#[derive(Debug, Clone, Copy)]
-pub struct Fnv1a(u64);
-
-impl Default for Fnv1a {
-    fn default() -> Self {
-        Self(0xcbf2_9ce4_8422_2325)
-    }
-}
-
-impl Fnv1a {
-    pub fn update(&mut self, bytes: &[u8]) {
-        for &b in bytes {
-            self.0 ^= b as u64;
-            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
-        }
-    }
-    pub fn update_f32s(&mut self, values: &[f32]) {
-        for v in values {
-            self.update(&v.to_le_bytes());
-        }
-    }
-    pub fn finish(&self) -> u64 {
-        self.0
     }
 }
 
@@ -528,11 +502,6 @@ mod tests {
             p.checksum(),
             GaussianPolicy::new(p.mlp().clone(), p.normaliser().clone(), *p.head()).unwrap().checksum()
         );
-        // FNV-1a reference values: "" and "a".
-        assert_eq!(Fnv1a::default().finish(), 0xcbf29ce484222325);
-        let mut h = Fnv1a::default();
-        h.update(b"a");
-        assert_eq!(h.finish(), 0xaf63dc4c8601ec8c);
     }
 
     #[test]

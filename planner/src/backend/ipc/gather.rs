@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use pgcem_protocol::transport::{PlannerTransport, Presence, TransportError};
 use pgcem_protocol::wire::{
     check_engine, check_version, split_result_payload, BatchTag, FailureCode, PlanHeader, PlanKind,
-    ResultHeader, ResultKind,
+    ResultHeader, ResultKind, RunDescription,
 };
 
 use super::timing::IpcTiming;
@@ -18,13 +18,14 @@ use crate::config::WorkerLossPolicy;
 const HELLO_PERIOD: Duration = Duration::from_millis(100);
 
 /// Settings of [`DistributedBackend`] (see `IpcOptions` for their meaning).
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub struct GatherOptions {
     pub deadline: Duration,
     pub liveness_poll: Duration,
     pub on_worker_loss: WorkerLossPolicy,
-    /// Checksum of the planner's policy (0: none); sent with every batch.
-    pub policy_checksum: u64,
+    /// The run the workers must serve: sent in the `Hello`; its model hash and prior
+    /// checksum also with every batch.
+    pub run: RunDescription,
 }
 
 /// What the planner knows about the worker of one domain.
@@ -81,7 +82,8 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         let engine = pgcem_worker::engine();
         // Never 0: a worker's answers to no plan carry 0.
         let run_nonce = rand::random::<u64>() | 1;
-        let hello = PlanHeader::control(PlanKind::Hello, run_id, run_nonce).with_engine(&engine);
+        let hello = PlanHeader::hello(run_id, run_nonce, &engine, &options.run)
+            .map_err(|e| BackendError::Other(e.to_string()))?;
         let (mut strays, mut new_strays) = (0u64, 0u64);
         while pids.iter().any(Option::is_none) {
             if start.elapsed() > ready_timeout {
@@ -100,15 +102,9 @@ impl<T: PlannerTransport> DistributedBackend<T> {
                 transport
                     .wait_and_drain(left, &mut |h, _| {
                         if failure.is_none() {
-                            failure = accept_ready(
-                                h,
-                                &mut pids,
-                                options.policy_checksum,
-                                &engine,
-                                run_nonce,
-                                &mut new_strays,
-                            )
-                            .err();
+                            failure =
+                                accept_ready(h, &mut pids, &options.run, &engine, run_nonce, &mut new_strays)
+                                    .err();
                         }
                     })
                     .map_err(transport_error)?;
@@ -200,8 +196,12 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         }
         let batch_id = self.next_batch_id;
         self.next_batch_id += 1;
-        let tag =
-            BatchTag { batch_id, policy_checksum: self.options.policy_checksum, run_nonce: self.run_nonce };
+        let tag = BatchTag {
+            batch_id,
+            policy_checksum: self.options.run.policy_checksum,
+            scene_hash: self.options.run.scene_hash,
+            run_nonce: self.run_nonce,
+        };
         let header =
             PlanHeader::batch(&self.run_id, batch, tag).map_err(|e| BackendError::Protocol(e.to_string()))?;
         let mut gathering = Gathering::new(&header, &self.workers);
@@ -300,7 +300,7 @@ fn warn_strays(run_id: &str, total: &mut u64, new: u64) {
 fn accept_ready(
     h: &ResultHeader,
     pids: &mut [Option<u32>],
-    policy_checksum: u64,
+    run: &RunDescription,
     engine: &str,
     run_nonce: u64,
     strays: &mut u64,
@@ -319,10 +319,17 @@ fn accept_ready(
                 tracing::warn!("ignoring {peer}: the run has only {} domains", pids.len());
                 return Ok(());
             };
-            if policy_checksum != 0 && h.policy_checksum != 0 && h.policy_checksum != policy_checksum {
+            let ours = run.policy_checksum;
+            if ours != 0 && h.policy_checksum != 0 && h.policy_checksum != ours {
                 return Err(BackendError::Protocol(format!(
-                    "{peer} loaded another policy (checksum {:#x}, the planner's is {policy_checksum:#x})",
+                    "{peer} loaded another policy (checksum {:#x}, the planner's is {ours:#x})",
                     h.policy_checksum
+                )));
+            }
+            if h.scene_hash != run.scene_hash {
+                return Err(BackendError::Protocol(format!(
+                    "{peer} compiled another model (hash {:016x}, the planner's {:016x} for object {})",
+                    h.scene_hash, run.scene_hash, run.object
                 )));
             }
             *slot = Some(h.worker_pid);
@@ -497,7 +504,7 @@ mod tests {
     }
 
     fn who(domain: u32) -> WorkerIdentity {
-        WorkerIdentity { domain, pid: 100 + domain, state_len: 2, policy_checksum: 9 }
+        WorkerIdentity { domain, pid: 100 + domain, state_len: 2, scene_hash: 5, policy_checksum: 9 }
     }
 
     /// The Ready of domain `domain`'s worker to `hello`, on this build's engine.
@@ -527,7 +534,12 @@ mod tests {
             deadline: Duration::from_millis(200),
             liveness_poll: Duration::from_millis(20),
             on_worker_loss,
-            policy_checksum,
+            run: RunDescription {
+                object: "prism".into(),
+                scene_hash: 5,
+                policy_path: String::new(),
+                policy_checksum,
+            },
         }
     }
 
@@ -699,6 +711,14 @@ mod tests {
             matches!(connect(honest(1), 1, options(WorkerLossPolicy::Stop, 8)), Err(BackendError::Protocol(m)) if m.contains("another policy"))
         );
         assert!(connect(honest(1), 1, options(WorkerLossPolicy::Stop, 9)).is_ok());
+        // the workers' model hash is 5
+        let mut other_model = options(WorkerLossPolicy::Stop, 9);
+        other_model.run.scene_hash = 6;
+        let err = connect(honest(1), 1, other_model).err().expect("refused");
+        assert!(
+            matches!(&err, BackendError::Protocol(m) if m.contains("compiled another model") && m.contains("prism")),
+            "{err}"
+        );
         // a worker simulating with another engine (or stating none) is refused
         for engine in ["MuJoCo 9.9.9 (euler-bias)", ""] {
             let other_engine: Reply =
