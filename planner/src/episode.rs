@@ -94,7 +94,8 @@ pub fn run_episode(
         }
         metrics.trace(step, &plant.poses());
         let x0 = plant.state();
-        let prior_action = prior.as_deref().map(|pr| prior_input.mean(pr, &plant));
+        let prior_reading = prior.as_deref().map(|pr| prior_input.read(pr, &plant));
+        let prior_action = prior_reading.map(|r| r.mean);
         let warm_start = controller.warm_start();
         let t0 = Instant::now();
         let out = match controller.plan(&PlanContext { step, x0: &x0, prior_action }, backend) {
@@ -126,7 +127,7 @@ pub fn run_episode(
                 action: out.action.map(f64::from),
             };
             let outcome =
-                StepOutcome { action, prior_action, violation, uses_prior: controller.uses_prior() };
+                StepOutcome { action, prior: prior_reading, violation, uses_prior: controller.uses_prior() };
             log.stepped(&plant, &replay, step_record(&plant, step, &outcome, &out.stats, &timing))?;
         }
     }
@@ -142,22 +143,34 @@ pub fn run_episode(
     Ok(summary)
 }
 
-/// Observation and output buffers for the prior's action mu_pi(x0) at the plant's state.
+/// The prior at the plant's state x0: its action mu_pi(x0) and, for the log, its
+/// standard deviations.
+#[derive(Clone, Copy, Debug)]
+struct PriorReading {
+    mean: [f32; ACTION_DIM],
+    /// sqrt(Sigma_pi(x0)) per joint: the spread Eq. (12) weighs residuals with.
+    std: [f32; ACTION_DIM],
+    /// The pre-squash Gaussian's standard deviation, if the prior is one.
+    std_pre_squash: Option<[f32; ACTION_DIM]>,
+}
+
+/// Observation buffer for [`PriorReading`]s.
 struct PriorInput {
     obs: [f32; OBS_DIM],
-    mean: [f32; ACTION_DIM],
-    inv_var: [f32; ACTION_DIM],
 }
 
 impl PriorInput {
     fn new() -> Self {
-        Self { obs: [0.0; OBS_DIM], mean: [0.0; ACTION_DIM], inv_var: [0.0; ACTION_DIM] }
+        Self { obs: [0.0; OBS_DIM] }
     }
 
-    fn mean(&mut self, prior: &dyn Prior, plant: &PushSim) -> [f32; ACTION_DIM] {
+    fn read(&mut self, prior: &dyn Prior, plant: &PushSim) -> PriorReading {
         plant.observe(&mut self.obs);
-        prior.eval_batch(&self.obs, 1, &mut self.mean, &mut self.inv_var);
-        self.mean
+        let (mut mean, mut inv_var, mut pre) = ([0.0; ACTION_DIM], [0.0; ACTION_DIM], [0.0; ACTION_DIM]);
+        prior.eval_batch(&self.obs, 1, &mut mean, &mut inv_var);
+        let std = inv_var.map(|iv| (1.0 / iv).sqrt());
+        let std_pre_squash = prior.pre_squash_std(&self.obs, 1, &mut pre).then_some(pre);
+        PriorReading { mean, std, std_pre_squash }
     }
 }
 
@@ -185,7 +198,7 @@ impl StepTiming {
 /// What the applied step did, besides the plan's statistics.
 struct StepOutcome {
     action: [f64; ACTION_DIM],
-    prior_action: Option<[f32; ACTION_DIM]>,
+    prior: Option<PriorReading>,
     /// c(x) > 0 after the step (Eq. (20)).
     violation: bool,
     uses_prior: bool,
@@ -209,7 +222,10 @@ fn step_record(
         target_quat: p.target_quat,
         gripper_pos: p.grip_pos,
         control: outcome.action,
-        policy_mean: outcome.prior_action.map(|m| m.map(|v| v as f64)),
+        policy_mean: outcome.prior.map(|p| p.mean.map(f64::from)),
+        policy_std: outcome.prior.map(|p| p.std.map(f64::from)),
+        policy_std_pre_squash: outcome.prior.and_then(|p| p.std_pre_squash).map(|s| s.map(f64::from)),
+        robot_touches_object: plant.robot_touches_object(),
         mean_residual: if outcome.uses_prior && st.iterations > 0 {
             Some(st.mean_u0.map(|v| v as f64))
         } else {

@@ -112,6 +112,16 @@ pub struct StepRecord {
     pub control: [f64; ACTION_DIM],
     /// Policy mean mu_pi(x_t) at the current state; `None` for CEM.
     pub policy_mean: Option<[f64; ACTION_DIM]>,
+    /// sqrt(Sigma_pi(x_t)) per joint, after the tanh squashing (with its variance
+    /// floor): the prior's spread that Eq. (12) weighs residuals by; `None` for CEM.
+    #[serde(default)]
+    pub policy_std: Option<[f64; ACTION_DIM]>,
+    /// The prior's standard deviation before the squashing, exp(log_std(x_t)).
+    #[serde(default)]
+    pub policy_std_pre_squash: Option<[f64; ACTION_DIM]>,
+    /// The robot touches the object after the step (a contact with one of its geoms).
+    #[serde(default)]
+    pub robot_touches_object: bool,
     /// First time step of the sampling mean after the update: the residual
     /// mean for PG-CEM / PG-CCEM, the control mean for CEM; `None` for the policy.
     pub mean_residual: Option<[f64; ACTION_DIM]>,

@@ -143,6 +143,13 @@ fn same_episode_on_both_backends(controller: &str, ipc_threads: &str, local_thre
     }
     if controller != "cem" {
         assert!(steps_a.iter().all(|s| s.json["policy_mean"].is_array()), "{controller} logs the prior");
+        let positive = |v: &serde_json::Value| {
+            v.as_array()
+                .is_some_and(|a| a.len() == 7 && a.iter().all(|x| x.as_f64().is_some_and(|x| x > 0.0)))
+        };
+        for field in ["policy_std", "policy_std_pre_squash"] {
+            assert!(steps_a.iter().all(|s| positive(&s.json[field])), "{controller}: {field} not logged");
+        }
     }
 }
 

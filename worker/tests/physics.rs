@@ -56,6 +56,16 @@ fn grip_pos(sim: &PushSim) -> [f64; 3] {
 /// Drives the gripper behind the object, low, then pushes it along +x.
 /// Returns the object's x displacement.
 fn scripted_push(sim: &mut PushSim, init: &EpisodeInit, back_offset: f64) -> f64 {
+    scripted_push_observed(sim, init, back_offset, &mut |_, _| {})
+}
+
+/// [`scripted_push`], calling `observe(t, sim)` after every step.
+fn scripted_push_observed(
+    sim: &mut PushSim,
+    init: &EpisodeInit,
+    back_offset: f64,
+    observe: &mut dyn FnMut(f64, &PushSim),
+) -> f64 {
     sim.reset(init);
     let x0 = sim.poses().obj_pos[0];
     let g = PusherGains::default();
@@ -74,6 +84,7 @@ fn scripted_push(sim: &mut PushSim, init: &EpisodeInit, back_offset: f64) -> f64
         let a = action_toward(sim, p_des, &g);
         assert!(sim.step(&a), "simulation diverged at t = {t}");
         t += 0.02;
+        observe(t, sim);
     }
     let p = sim.poses();
     eprintln!("pushed {}: dx {:.4} m, gripper at {:?}", sim.pm.object, p.obj_pos[0] - x0, p.grip_pos);
@@ -98,6 +109,25 @@ fn the_model_hash_is_the_same_for_the_same_scene_and_differs_for_another() {
     let mut cache = pgcem_worker::task::domain_cache::DomainCache::new(model(ObjectSpec::Prism), 1);
     let heavy = cache.get(&DomainParams { mass_scale: 1.5, friction_scale: 1.0 }).expect("scaled domain");
     assert_ne!(prism, heavy.model.content_hash());
+}
+
+#[test]
+fn the_robot_touches_the_object_only_while_it_pushes() {
+    for pm in [model(ObjectSpec::Prism), model(ObjectSpec::TBlock)] {
+        let mut sim = PushSim::new(pm);
+        let mut touching: Vec<(f64, bool)> = Vec::new();
+        let dx = scripted_push_observed(&mut sim, &push_init(), 0.0755, &mut |t, s| {
+            touching.push((t, s.robot_touches_object()))
+        });
+        let name = sim.pm.object.label();
+        assert!(dx > 0.03, "{name}: pushed only {dx} m");
+        // Lifted above and behind the object for the first second: no contact (the table's
+        // contacts with the object do not count).
+        assert!(touching.iter().filter(|(t, _)| *t < 0.9).all(|(_, c)| !c), "{name}: contact while lifted");
+        let pushing: Vec<bool> = touching.iter().filter(|(t, _)| *t > 3.0).map(|(_, c)| *c).collect();
+        let share = pushing.iter().filter(|&&c| c).count() as f64 / pushing.len() as f64;
+        assert!(share > 0.5, "{name}: in contact on only {:.0} % of the pushing steps", 100.0 * share);
+    }
 }
 
 #[test]

@@ -6,6 +6,7 @@ mod bench;
 mod common;
 mod episode;
 mod eval;
+mod prior_spread;
 mod replay;
 mod report;
 mod scaling;
@@ -45,6 +46,8 @@ enum Command {
     Scaling(scaling::ScalingArgs),
     /// Re-plan one logged step from DIR/plan.mcap and check the action bit for bit.
     Replay(replay::ReplayArgs),
+    /// The prior's standard deviation along a logged episode: plot and coefficient of variation.
+    PriorSpread(prior_spread::PriorSpreadArgs),
 }
 
 fn main() -> ExitCode {
@@ -65,6 +68,7 @@ fn main() -> ExitCode {
         Command::BenchIpc(a) => bench::ipc(a),
         Command::Scaling(a) => scaling::run(a),
         Command::Replay(a) => replay::run(a),
+        Command::PriorSpread(a) => prior_spread::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -308,3 +308,73 @@ pub fn workspace_plot(
     draw_legend(&mut chart).map_err(&e)?;
     root.present().map_err(&e)
 }
+
+/// The prior's standard deviation along one episode (issue: Sigma_pi(x) made
+/// visible): one line per joint against time, after the tanh squashing (left) and
+/// before it (right, when the prior has one), with the steps where the robot
+/// touches the object shaded.
+pub struct PriorSpread<'a> {
+    pub title: &'a str,
+    /// Time of each plan step (s).
+    pub t_s: &'a [f64],
+    /// sqrt(Sigma_pi(x_t)) per joint.
+    pub post_squash: &'a [[f64; 7]],
+    /// exp(log_std(x_t)) per joint (empty: not drawn).
+    pub pre_squash: &'a [[f64; 7]],
+    /// Whether the robot touches the object at each step.
+    pub contact: &'a [bool],
+}
+
+/// Draws a [`PriorSpread`] into `path`.
+pub fn prior_spread(path: &Path, p: &PriorSpread<'_>) -> Result<(), PlotError> {
+    check_fonts(path)?;
+    let e = draw_err(path);
+    let root = BitMapBackend::new(path, (1280, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(&e)?;
+    let root = root.titled(p.title, ("sans-serif", 22)).map_err(&e)?;
+    let panels = root.split_evenly((1, 2));
+    let specs: [(&str, &[[f64; 7]]); 2] = [
+        ("(a) after the tanh squashing: sqrt(Sigma_pi)", p.post_squash),
+        ("(b) before it: exp(log_std)", p.pre_squash),
+    ];
+    let t_max = p.t_s.last().copied().unwrap_or(0.0).max(1e-3);
+    for (area, (caption, values)) in panels.iter().zip(specs) {
+        if values.is_empty() {
+            continue;
+        }
+        let y_max = values.iter().flatten().copied().filter(|v| v.is_finite()).fold(0.0, f64::max);
+        // Head room above the lines for the legend.
+        let y_top = (1.6 * y_max).max(1e-6);
+        let mut chart = ChartBuilder::on(area)
+            .caption(caption, ("sans-serif", 18))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(64)
+            .build_cartesian_2d(0f64..t_max, 0f64..y_top)
+            .map_err(&e)?;
+        chart
+            .configure_mesh()
+            .x_desc("Time [s]")
+            .y_desc("Standard deviation (normalised action)")
+            .draw()
+            .map_err(&e)?;
+        // Contact: one grey bar per touching step, from this step to the next.
+        let bars = p.t_s.windows(2).zip(p.contact).filter(|(_, &c)| c).map(|(w, _)| {
+            Rectangle::new([(w[0], 0.0), (w[1], y_top)], RGBColor(128, 128, 128).mix(0.18).filled())
+        });
+        chart.draw_series(bars).map_err(&e)?.label("robot touches the object").legend(|(x, y)| {
+            Rectangle::new([(x, y - 5), (x + 18, y + 5)], RGBColor(128, 128, 128).mix(0.3).filled())
+        });
+        for joint in 0..7 {
+            let c = colour(joint);
+            let line = p.t_s.iter().zip(values).map(|(&t, v)| (t, v[joint]));
+            chart
+                .draw_series(LineSeries::new(line, c.stroke_width(2)))
+                .map_err(&e)?
+                .label(format!("joint {}", joint + 1))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+        }
+        draw_legend(&mut chart).map_err(&e)?;
+    }
+    root.present().map_err(&e)
+}

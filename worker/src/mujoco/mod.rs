@@ -384,6 +384,16 @@ impl Data {
         self.raw().ncon as usize
     }
 
+    /// The geom pairs `(geom1, geom2)` of the active contacts (`contact[..ncon]`).
+    pub fn contact_geoms(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        let d = self.raw();
+        (0..self.ncon()).map(move |i| {
+            // SAFETY: MuJoCo keeps `ncon` valid contacts at `contact`.
+            let c = unsafe { &*d.contact.add(i) };
+            (c.geom1 as usize, c.geom2 as usize)
+        })
+    }
+
     /// `mj_step`: one full physics step.
     pub fn step(&mut self, model: &Model) {
         unsafe { ffi::mj_step(model.as_ptr(), self.ptr) }

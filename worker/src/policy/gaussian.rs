@@ -363,6 +363,17 @@ impl Prior for GaussianPolicy {
     fn checksum(&self) -> u64 {
         self.checksum
     }
+
+    /// `exp(log_std(x))` of the pre-squash Gaussian.
+    fn pre_squash_std(&self, obs: &[f32], batch: usize, std: &mut [f32]) -> bool {
+        let mut m = vec![0.0f32; batch * self.head.act_dim];
+        SCRATCH.with(|s| match s.try_borrow_mut() {
+            Ok(mut scratch) => self.pre_squash_with(obs, batch, &mut scratch, &mut m, std),
+            Err(_) => self.pre_squash_with(obs, batch, &mut PolicyScratch::new(), &mut m, std),
+        });
+        std[..batch * self.head.act_dim].iter_mut().for_each(|v| *v = v.exp());
+        true
+    }
 }
 
 /// FNV-1a of everything that determines the policy's outputs: the layer sizes, all
@@ -454,6 +465,10 @@ mod tests {
             assert!((iv[i] - 1.0 / var).abs() <= 1e-4 * (1.0 / var));
             assert!((-5.0..=1.0).contains(&ls[i]));
         }
+        // The pre-squash spread for the log is exp(log_std).
+        let mut sd = vec![0.0; 7];
+        assert!(p.pre_squash_std(&obs, 1, &mut sd));
+        assert_eq!(sd, ls.iter().map(|l| l.exp()).collect::<Vec<_>>());
     }
 
     #[test]

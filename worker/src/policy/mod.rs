@@ -27,4 +27,10 @@ pub trait Prior: Send + Sync {
     fn eval_batch(&self, obs: &[f32], batch: usize, mean: &mut [f32], inv_var: &mut [f32]);
     /// A checksum of the weights, so planner and workers can check they share one policy.
     fn checksum(&self) -> u64;
+    /// For `batch` observations writes the standard deviation of the Gaussian before
+    /// the tanh squashing (`batch x 7`) and returns true; a prior that is not a
+    /// squashed Gaussian returns false (the default). For logs, not for planning.
+    fn pre_squash_std(&self, _obs: &[f32], _batch: usize, _std: &mut [f32]) -> bool {
+        false
+    }
 }

@@ -89,6 +89,17 @@ impl PushSim {
     }
 
     /// Object, gripper and target poses.
+    /// Whether the robot touches the object: a contact between one of the object's
+    /// geoms and a geom of another body than the object and the world (the table).
+    pub fn robot_touches_object(&self) -> bool {
+        let body = self.pm.model.geom_bodyid();
+        let (object, world) = (self.pm.object_body, 0);
+        self.data.contact_geoms().any(|(g1, g2)| {
+            let (b1, b2) = (body[g1] as usize, body[g2] as usize);
+            (b1 == object && b2 != object && b2 != world) || (b2 == object && b1 != object && b1 != world)
+        })
+    }
+
     pub fn poses(&self) -> PoseState {
         PoseState::read(&self.pm, &self.data)
     }
