@@ -2,22 +2,25 @@
 # Runs one distributed pgcem episode: D rollout workers plus the planner, each a
 # separate process talking over iceoryx2 shared memory.
 #
-#   deploy/supervise.sh --domains D [--run-id ID] [--threads N] [--ready-timeout S]
-#                       -- <pgcem episode arguments>
+#   deploy/supervise.sh --domains D [--workers-per-domain W] [--run-id ID] [--threads N]
+#                       [--ready-timeout S] -- <pgcem episode arguments>
 #
 # The planner is the one source of the run: the workers take the object and the
 # prior from its handshake (give --object and --policy to the planner, after --)
-# and refuse it if their compiled model or prior would differ. --domains and
-# --run-id may also be given after -- (the same value twice is fine; two different
-# values are refused); --backend iceoryx2 after -- is accepted, another backend refused.
+# and refuse it if their compiled model or prior would differ. --domains,
+# --workers-per-domain and --run-id may also be given after -- (the same value twice
+# is fine; two different values are refused); --backend iceoryx2 after -- is
+# accepted, another backend refused. With W > 1 workers per domain (sample sharding)
+# each worker rolls out one contiguous shard of the samples; the results are the same.
 #
 # 0. checks the planner's arguments (pgcem episode --check ...): a bad argument or
 #    config is reported before anything starts (exit 64);
-# 1. starts D workers: pgcem-worker --run-id ID --domain d --threads N
-#    --ready-file <tmp>/ready-d   (N defaults to max(1, cores / D));
+# 1. starts D x W workers: pgcem-worker --run-id ID --domain d [--shard k --shards W]
+#    --threads N --ready-file <tmp>/ready-<slot>   (N defaults to max(1, cores / (D W)));
 # 2. waits until every worker wrote its ready file (fails if one exits first or
 #    S seconds, default 120, pass);
-# 3. starts the planner: pgcem episode --backend iceoryx2 --run-id ID --domains D <args>;
+# 3. starts the planner: pgcem episode --backend iceoryx2 --run-id ID --domains D
+#    --workers-per-domain W <args>;
 # 4. forwards Ctrl-C / SIGTERM as SIGTERM: to the planner once it runs (it ends at
 #    its next control step and finishes its log; the workers then exit on their own,
 #    and are killed after 5 s if not; a second signal makes the planner exit at once),
@@ -36,7 +39,7 @@
 set -u
 
 usage() {
-    sed -n '2,35p' "$0" | sed 's/^# \{0,1\}//'
+    sed -n '2,38p' "$0" | sed 's/^# \{0,1\}//'
     exit "${1:-64}"
 }
 
@@ -46,12 +49,14 @@ die() {
 }
 
 domains=""
+shards=""
 run_id=""
 threads=""
 ready_timeout=120
 while [ $# -gt 0 ]; do
     case "$1" in
         --domains) [ $# -ge 2 ] || die "--domains needs a value"; domains=$2; shift 2 ;;
+        --workers-per-domain) [ $# -ge 2 ] || die "--workers-per-domain needs a value"; shards=$2; shift 2 ;;
         --run-id) [ $# -ge 2 ] || die "--run-id needs a value"; run_id=$2; shift 2 ;;
         --object|--policy|--object=*|--policy=*)
             die "${1%%=*} is the planner's option: give it after -- (the workers take the object and the prior from the planner)" ;;
@@ -68,9 +73,9 @@ done
 planner_args=()
 while [ $# -gt 0 ]; do
     case "$1" in
-        --backend|--run-id|--domains)
+        --backend|--run-id|--domains|--workers-per-domain)
             [ $# -ge 2 ] || die "$1 after -- needs a value"; key=${1#--}; value=$2; shift 2 ;;
-        --backend=*|--run-id=*|--domains=*)
+        --backend=*|--run-id=*|--domains=*|--workers-per-domain=*)
             key=${1%%=*}; key=${key#--}; value=${1#*=}; shift ;;
         *) planner_args+=("$1"); shift; continue ;;
     esac
@@ -83,17 +88,24 @@ while [ $# -gt 0 ]; do
         domains)
             if [ -z "$domains" ]; then domains=$value
             elif [ "$value" != "$domains" ]; then die "--domains $value after -- differs from the supervisor's --domains $domains"; fi ;;
+        workers-per-domain)
+            if [ -z "$shards" ]; then shards=$value
+            elif [ "$value" != "$shards" ]; then die "--workers-per-domain $value after -- differs from the supervisor's --workers-per-domain $shards"; fi ;;
     esac
 done
 
 [[ "$domains" =~ ^[0-9]+$ ]] && [ "$domains" -ge 1 ] && [ "$domains" -le 16 ] \
     || die "--domains must be an integer in 1..16 (got '${domains}')"
+[ -n "$shards" ] || shards=1
+[[ "$shards" =~ ^[0-9]+$ ]] && [ "$shards" -ge 1 ] && [ $(( domains * shards )) -le 16 ] \
+    || die "--workers-per-domain must be an integer >= 1 with domains x workers-per-domain at most 16 (got '${shards}')"
+workers=$(( domains * shards ))
 [ -n "$run_id" ] || run_id="sup-$$-$(date +%s)"
 [[ "$run_id" =~ ^[A-Za-z0-9-]{1,40}$ ]] || die "--run-id must be 1..40 characters from [A-Za-z0-9-] (got '$run_id')"
 [[ "$ready_timeout" =~ ^[0-9]+$ ]] || die "--ready-timeout must be whole seconds"
 if [ -z "$threads" ]; then
     cores=$(nproc 2>/dev/null || echo 1)
-    threads=$(( cores / domains )); [ "$threads" -ge 1 ] || threads=1
+    threads=$(( cores / workers )); [ "$threads" -ge 1 ] || threads=1
 fi
 [[ "$threads" =~ ^[0-9]+$ ]] || die "--threads must be an integer"
 
@@ -102,7 +114,8 @@ worker_exe="$bin_dir/pgcem-worker"
 planner_exe="$bin_dir/pgcem"
 [ -x "$worker_exe" ] || die "$worker_exe not found (build it or set PGCEM_BIN_DIR)"
 [ -x "$planner_exe" ] || die "$planner_exe not found (build it or set PGCEM_BIN_DIR)"
-planner_cmd=("$planner_exe" episode --backend iceoryx2 --run-id "$run_id" --domains "$domains" "${planner_args[@]}")
+planner_cmd=("$planner_exe" episode --backend iceoryx2 --run-id "$run_id" --domains "$domains"
+             --workers-per-domain "$shards" "${planner_args[@]}")
 
 # 0. the planner's arguments, before anything starts
 if ! "${planner_cmd[@]}" --check >/dev/null; then
@@ -187,20 +200,23 @@ launcher=()
 command -v setsid >/dev/null 2>&1 && launcher=(setsid)
 
 # 1. workers
-for (( d = 0; d < domains; d++ )); do
-    "${launcher[@]}" "$worker_exe" --run-id "$run_id" --domain "$d" --threads "$threads" \
-        --ready-file "$state_dir/ready-$d" &
+for (( slot = 0; slot < workers; slot++ )); do
+    shard_args=()
+    [ "$shards" -gt 1 ] && shard_args=(--shard $(( slot % shards )) --shards "$shards")
+    "${launcher[@]}" "$worker_exe" --run-id "$run_id" --domain $(( slot / shards )) "${shard_args[@]}" \
+        --threads "$threads" --ready-file "$state_dir/ready-$slot" &
     worker_pids+=($!)
 done
-log "started $domains workers (pids ${worker_pids[*]})"
+log "started $workers workers (pids ${worker_pids[*]})"
 
 # 2. readiness
 deadline=$(( SECONDS + ready_timeout ))
-for (( d = 0; d < domains; d++ )); do
-    while [ ! -f "$state_dir/ready-$d" ]; do
+for (( slot = 0; slot < workers; slot++ )); do
+    d=$(( slot / shards ))
+    while [ ! -f "$state_dir/ready-$slot" ]; do
         if [ "$stopping" -eq 1 ]; then cleanup 5; exit 130; fi
-        if ! alive "${worker_pids[$d]}"; then
-            wait "${worker_pids[$d]}"; rc=$?
+        if ! alive "${worker_pids[$slot]}"; then
+            wait "${worker_pids[$slot]}"; rc=$?
             log "worker of domain $d exited (status $rc) before it became ready"
             terminate_children; cleanup 5; exit 1
         fi

@@ -251,6 +251,9 @@ pub struct RuntimeSection {
     /// How long the planner waits for a worker's answer to one batch.
     pub worker_deadline_ms: u64,
     pub on_worker_loss: WorkerLossPolicy,
+    /// W, worker processes per domain (iceoryx2 backend): each rolls out one
+    /// contiguous shard of the N samples; the results are the unsharded ones.
+    pub workers_per_domain: usize,
 }
 
 impl Default for RuntimeSection {
@@ -259,6 +262,7 @@ impl Default for RuntimeSection {
             backend: BackendKind::InProcess,
             worker_deadline_ms: 2000,
             on_worker_loss: WorkerLossPolicy::Continue,
+            workers_per_domain: 1,
         }
     }
 }
@@ -440,6 +444,19 @@ impl PlannerConfig {
             "runtime.worker_deadline_ms",
             self.runtime.worker_deadline_ms,
             "must be at least 1",
+        )?;
+        let w = self.runtime.workers_per_domain;
+        check(
+            w >= 1 && w * r.domains <= MAX_DOMAINS,
+            "runtime.workers_per_domain",
+            w,
+            &format!("must be at least 1, with domains x workers_per_domain at most {MAX_DOMAINS}"),
+        )?;
+        check(
+            w <= p.n_samples,
+            "runtime.workers_per_domain",
+            w,
+            &format!("each worker needs at least one of the {} samples (planner.n_samples)", p.n_samples),
         )?;
         Ok(())
     }
@@ -711,6 +728,9 @@ mod tests {
         assert_eq!(invalid_field(with("episode", "duration_s = 0.001")), "episode.duration_s");
         assert!(with("episode", "duration_s = 0.02").is_ok(), "one control step");
         assert_eq!(invalid_field(with("runtime", "worker_deadline_ms = 0")), "runtime.worker_deadline_ms");
+        assert_eq!(invalid_field(with("runtime", "workers_per_domain = 0")), "runtime.workers_per_domain");
+        // D = 1 by default: 17 workers exceed the 16 a run has.
+        assert_eq!(invalid_field(with("runtime", "workers_per_domain = 17")), "runtime.workers_per_domain");
     }
 
     #[test]

@@ -5,6 +5,8 @@
 //! [`DomainResult`] per domain. The wire format ([`crate::wire::PlanHeader`])
 //! carries exactly these fields, so a worker reads a `Batch` back in place.
 
+use std::ops::Range;
+
 use crate::{CostParams, DomainParams};
 
 /// N control sequences to roll out from x0 in D physics domains.
@@ -45,4 +47,75 @@ pub struct DomainResult {
     pub compute_s: f64,
     /// Process that computed it (the planner's own pid for in-process rollouts).
     pub worker_pid: u32,
+}
+
+impl<'a> Batch<'a> {
+    /// The same batch restricted to the samples `range` (their controls and count).
+    pub fn shard(&self, range: Range<usize>) -> Batch<'a> {
+        let per_sample = self.horizon * crate::ACTION_DIM;
+        Batch {
+            samples: &self.samples[range.start * per_sample..range.end * per_sample],
+            n_samples: range.len(),
+            ..*self
+        }
+    }
+}
+
+/// The samples of shard `k` when N = `n` samples are split into `shards` contiguous
+/// shards (sample sharding: several workers share one domain). The first `n % shards`
+/// shards get one sample more; concatenated in shard order they are `0..n`.
+pub fn shard_range(n: usize, shards: usize, k: usize) -> Range<usize> {
+    let shards = shards.max(1);
+    let (base, extra) = (n / shards, n % shards);
+    let start = k * base + k.min(extra);
+    start..start + base + usize::from(k < extra)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_cover_the_samples_in_order_with_sizes_differing_by_at_most_one() {
+        assert_eq!((0..3).map(|k| shard_range(10, 3, k)).collect::<Vec<_>>(), vec![0..4, 4..7, 7..10]);
+        assert_eq!(shard_range(96, 1, 0), 0..96);
+        assert_eq!((0..4).map(|k| shard_range(96, 4, k).len()).collect::<Vec<_>>(), vec![24; 4]);
+        for n in 0..40 {
+            for w in 1..8 {
+                let ranges: Vec<_> = (0..w).map(|k| shard_range(n, w, k)).collect();
+                assert_eq!(ranges[0].start, 0);
+                assert_eq!(ranges[w - 1].end, n);
+                assert!(ranges.windows(2).all(|r| r[0].end == r[1].start));
+                let (min, max) = (ranges.iter().map(|r| r.len()).min(), ranges.iter().map(|r| r.len()).max());
+                assert!(max.unwrap() - min.unwrap() <= 1);
+            }
+        }
+    }
+
+    #[test]
+    fn a_shard_of_a_batch_holds_its_samples_controls() {
+        let samples: Vec<f32> = (0..5 * 2 * crate::ACTION_DIM).map(|v| v as f32).collect();
+        let batch = Batch {
+            step: 1,
+            iteration: 0,
+            x0: &[0.0],
+            samples: &samples,
+            n_samples: 5,
+            horizon: 2,
+            residual: false,
+            domains: &[DomainParams::NOMINAL],
+            cost: CostParams {
+                w_pos: 0.0,
+                w_grip: 0.0,
+                w_ori: 0.0,
+                eta: 0.0,
+                terminal_weight: 0.0,
+                approach_offset: 0.0,
+                workspace: crate::Workspace { x_min: 0.0, x_max: 1.0, y_min: 0.0, y_max: 1.0 },
+            },
+        };
+        let s = batch.shard(3..5);
+        assert_eq!((s.n_samples, s.horizon, s.step), (2, 2, 1));
+        assert_eq!(s.samples, &samples[3 * 14..5 * 14]);
+    }
 }

@@ -10,7 +10,7 @@ pub const PROTOCOL_VERSION: u32 = 3;
 
 use iceoryx2::prelude::ZeroCopySend;
 
-pub use batch::{Batch, DomainResult};
+pub use batch::{shard_range, Batch, DomainResult};
 
 pub mod batch;
 pub mod ipc;

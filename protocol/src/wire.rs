@@ -135,6 +135,9 @@ pub struct RunDescription {
     pub policy_path: String,
     /// Checksum of the planner's prior (`Prior::checksum`); 0 without one.
     pub policy_checksum: u64,
+    /// W: workers per domain, each rolling out one contiguous shard of the samples
+    /// ([`crate::shard_range`]); 1 without sharding.
+    pub shards_per_domain: u32,
 }
 
 /// Header of every plan message (planner -> workers).
@@ -162,6 +165,10 @@ pub struct PlanHeader {
     pub state_len: u32,
     /// D: number of valid entries of `domains`.
     pub domain_count: u32,
+    /// W: [`RunDescription::shards_per_domain`] (0 reads as 1).
+    pub shards_per_domain: u32,
+    /// Keeps the layout free of implicit padding.
+    pub reserved: u32,
     /// Checksum of the planner's policy ([`crate`] users compute it with
     /// `Prior::checksum`); 0 when the planner has none.
     pub policy_checksum: u64,
@@ -198,6 +205,8 @@ impl Default for PlanHeader {
             horizon: 0,
             state_len: 0,
             domain_count: 0,
+            shards_per_domain: 1,
+            reserved: 0,
             policy_checksum: 0,
             run_nonce: 0,
             run_id: [0; RUN_ID_BYTES],
@@ -228,6 +237,8 @@ pub struct BatchTag {
     pub policy_checksum: u64,
     /// [`RunDescription::scene_hash`].
     pub scene_hash: u64,
+    /// [`RunDescription::shards_per_domain`].
+    pub shards_per_domain: u32,
     /// The planner's run nonce.
     pub run_nonce: u64,
 }
@@ -257,6 +268,7 @@ impl PlanHeader {
             object: text("object", &run.object)?,
             policy_path: text("policy path", &run.policy_path)?,
             policy_checksum: run.policy_checksum,
+            shards_per_domain: run.shards_per_domain,
             ..Self::control(PlanKind::Hello, run_id, run_nonce).with_engine(engine)
         })
     }
@@ -268,6 +280,7 @@ impl PlanHeader {
             scene_hash: self.scene_hash,
             policy_path: decode_text(&self.policy_path).to_owned(),
             policy_checksum: self.policy_checksum,
+            shards_per_domain: self.shards(),
         }
     }
 
@@ -292,6 +305,7 @@ impl PlanHeader {
             domain_count: batch.domains.len() as u32,
             policy_checksum: tag.policy_checksum,
             scene_hash: tag.scene_hash,
+            shards_per_domain: tag.shards_per_domain,
             run_nonce: tag.run_nonce,
             run_id: encode_text(run_id),
             cost: batch.cost,
@@ -315,6 +329,11 @@ impl PlanHeader {
             domains: self.domains(),
             cost: self.cost,
         }
+    }
+
+    /// W, workers per domain (at least 1).
+    pub fn shards(&self) -> u32 {
+        self.shards_per_domain.max(1)
     }
 
     /// The message kind, if known.
@@ -403,8 +422,9 @@ pub struct ResultHeader {
     pub run_nonce: u64,
     /// Length of the worker's simulation state.
     pub state_len: u32,
-    /// Keeps the layout free of implicit padding.
-    pub reserved: u32,
+    /// The worker's shard k of its domain (0 without sharding); the payload holds the
+    /// samples `shard_range(N, W, k)`.
+    pub shard: u32,
     /// The worker's engine, in a `Ready` (NUL padded UTF-8).
     pub engine: [u8; ENGINE_BYTES],
     /// Error text of a `Failure` (NUL padded UTF-8).
@@ -429,7 +449,7 @@ impl Default for ResultHeader {
             scene_hash: 0,
             run_nonce: 0,
             state_len: 0,
-            reserved: 0,
+            shard: 0,
             engine: [0; ENGINE_BYTES],
             message: [0; MESSAGE_BYTES],
         }
@@ -440,6 +460,8 @@ impl Default for ResultHeader {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct WorkerIdentity {
     pub domain: u32,
+    /// Shard k of the domain this worker rolls out (0 without sharding).
+    pub shard: u32,
     pub pid: u32,
     /// The set-up's state length, model hash and prior checksum (0 before the
     /// worker is set up, or without a prior).
@@ -453,6 +475,7 @@ impl ResultHeader {
         Self {
             kind: kind as u32,
             domain: who.domain,
+            shard: who.shard,
             worker_pid: who.pid,
             state_len: who.state_len,
             scene_hash: who.scene_hash,
@@ -466,13 +489,20 @@ impl ResultHeader {
         Self { run_nonce: hello.run_nonce, ..Self::from_worker(ResultKind::Ready, who) }
     }
 
-    /// The header of a batch result; the payload must hold `2 * plan.n_samples` values.
-    pub fn result(who: &WorkerIdentity, plan: &PlanHeader, diverged: u32, compute_s: f64) -> Self {
+    /// The header of a batch result for `n_samples` samples (the worker's shard of the
+    /// plan's); the payload must hold `2 * n_samples` values.
+    pub fn result(
+        who: &WorkerIdentity,
+        plan: &PlanHeader,
+        n_samples: usize,
+        diverged: u32,
+        compute_s: f64,
+    ) -> Self {
         Self {
             batch_id: plan.batch_id,
             step: plan.step,
             iteration: plan.iteration,
-            n_samples: plan.n_samples,
+            n_samples: to_u32(n_samples),
             run_nonce: plan.run_nonce,
             diverged,
             compute_s,
@@ -622,14 +652,16 @@ mod tests {
             domains: &domains,
             cost: cost(),
         };
-        let tag = BatchTag { batch_id: 9, policy_checksum: 77, scene_hash: 6, run_nonce: 5 };
+        let tag =
+            BatchTag { batch_id: 9, policy_checksum: 77, scene_hash: 6, shards_per_domain: 2, run_nonce: 5 };
         let h = PlanHeader::batch("run-1", &batch, tag).unwrap();
-        assert_eq!((h.batch_id, h.policy_checksum, h.scene_hash), (9, 77, 6));
+        assert_eq!((h.batch_id, h.policy_checksum, h.scene_hash, h.shards()), (9, 77, 6, 2));
         assert_eq!(h.plan_kind(), Ok(PlanKind::Batch));
         assert_eq!(h.run_id(), "run-1");
         assert_eq!(h.run_nonce, 5);
-        let who = WorkerIdentity { domain: 0, pid: 1, state_len: 5, scene_hash: 0, policy_checksum: 77 };
-        assert_eq!(ResultHeader::result(&who, &h, 0, 0.0).run_nonce, 5, "results echo the nonce");
+        let who =
+            WorkerIdentity { domain: 0, shard: 0, pid: 1, state_len: 5, scene_hash: 0, policy_checksum: 77 };
+        assert_eq!(ResultHeader::result(&who, &h, 4, 0, 0.0).run_nonce, 5, "results echo the nonce");
         assert_eq!(h.x0().len(), 5);
         for (a, b) in h.x0().iter().zip(&x0) {
             assert_eq!(a.to_bits(), b.to_bits());
@@ -687,7 +719,8 @@ mod tests {
         let ours = "MuJoCo 2.2.2 (euler-bias)";
         let hello = PlanHeader::control(PlanKind::Hello, "r", 1).with_engine(ours);
         assert_eq!(hello.engine(), ours);
-        let who = WorkerIdentity { domain: 0, pid: 1, state_len: 3, scene_hash: 0, policy_checksum: 0 };
+        let who =
+            WorkerIdentity { domain: 0, shard: 0, pid: 1, state_len: 3, scene_hash: 0, policy_checksum: 0 };
         let ready = ResultHeader::ready(&who, &hello).with_engine("MuJoCo 4.1.0 (implicitfast-gravcomp)");
         assert!(check_engine(ours, hello.engine(), "worker", "planner").is_ok());
         let err = check_engine(ours, ready.engine(), "planner", "worker 0").unwrap_err();
@@ -712,12 +745,14 @@ mod tests {
             scene_hash: 0xfeed_beef_0123_4567,
             policy_path: "/opt/pgcem/assets/policy/push_prism.safetensors".into(),
             policy_checksum: 0xd78f_1a23_7f91_c4d0,
+            shards_per_domain: 3,
         };
         let hello = PlanHeader::hello("r", 7, "MuJoCo 2.2.2 (euler-bias)", &run).unwrap();
         assert_eq!(hello.plan_kind(), Ok(PlanKind::Hello));
         assert_eq!((hello.run_nonce, hello.engine()), (7, "MuJoCo 2.2.2 (euler-bias)"));
         assert_eq!(hello.run_description(), run);
-        let none = RunDescription { object: "prism".into(), ..RunDescription::default() };
+        let none =
+            RunDescription { object: "prism".into(), shards_per_domain: 1, ..RunDescription::default() };
         assert_eq!(PlanHeader::hello("r", 7, "e", &none).unwrap().run_description(), none);
         let long = RunDescription { policy_path: "/a".repeat(RUN_TEXT_BYTES), ..run };
         let err = PlanHeader::hello("r", 7, "e", &long).unwrap_err();
@@ -735,7 +770,8 @@ mod tests {
 
     #[test]
     fn failure_header_carries_text_and_echoes_the_plan() {
-        let who = WorkerIdentity { domain: 2, pid: 42, state_len: 31, scene_hash: 0, policy_checksum: 5 };
+        let who =
+            WorkerIdentity { domain: 2, shard: 0, pid: 42, state_len: 31, scene_hash: 0, policy_checksum: 5 };
         let plan = PlanHeader { batch_id: 11, step: 4, iteration: 1, run_nonce: 3, ..PlanHeader::default() };
         let h = ResultHeader::failure(&who, Some(&plan), FailureCode::Protocol, "état too long");
         assert_eq!(h.result_kind(), Ok(ResultKind::Failure));

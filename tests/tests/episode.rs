@@ -41,17 +41,24 @@ fn controller_episode_args(controller: &str, out: &Path, duration: &str) -> Vec<
 }
 
 fn supervise(run: &RunId, domains: &str, planner_args: &[String]) -> Command {
-    supervise_with(run, domains, "1", planner_args)
+    supervise_with(run, domains, "1", "1", planner_args)
 }
 
-/// `deploy/supervise.sh` with `threads` rollout threads per worker. The workers
-/// take the object and the prior from the planner.
-fn supervise_with(run: &RunId, domains: &str, threads: &str, planner_args: &[String]) -> Command {
+/// `deploy/supervise.sh` with `shards` workers per domain and `threads` rollout
+/// threads per worker. The workers take the object and the prior from the planner.
+fn supervise_with(
+    run: &RunId,
+    domains: &str,
+    shards: &str,
+    threads: &str,
+    planner_args: &[String],
+) -> Command {
     bin("pgcem");
     bin("pgcem-worker");
     let mut c = Command::new("bash");
     c.arg(repo().join("deploy/supervise.sh"))
-        .args(["--domains", domains, "--run-id", run.as_str(), "--threads", threads, "--"])
+        .args(["--domains", domains, "--workers-per-domain", shards, "--run-id", run.as_str()])
+        .args(["--threads", threads, "--"])
         .args(planner_args)
         .env("PGCEM_BIN_DIR", release_dir());
     c
@@ -93,9 +100,10 @@ fn an_episode_through_the_supervisor_writes_a_summary_and_a_readable_mcap() {
 const TIMING_FIELDS: [&str; 4] = ["domain_compute_ms", "domain_worker_pid", "ipc_ms", "plan_ms"];
 
 /// Runs `controller` for 0.2 s on 2 domains twice, through the supervisor with
-/// `ipc_threads` rollout threads per worker and in process with `local_threads`,
-/// and checks the two episodes are the same: every step, every non-timing field.
-fn same_episode_on_both_backends(controller: &str, ipc_threads: &str, local_threads: &str) {
+/// `shards` workers per domain of `ipc_threads` rollout threads each and in process
+/// with `local_threads`, and checks the two episodes are the same: every step, every
+/// non-timing field.
+fn same_episode_on_both_backends(controller: &str, shards: &str, ipc_threads: &str, local_threads: &str) {
     let a = tempfile::tempdir().unwrap();
     let b = tempfile::tempdir().unwrap();
     let run = RunId::unique();
@@ -110,7 +118,7 @@ fn same_episode_on_both_backends(controller: &str, ipc_threads: &str, local_thre
         }
         v
     };
-    let ipc = supervise_with(&run, "2", ipc_threads, &args(a.path())).output().unwrap();
+    let ipc = supervise_with(&run, "2", shards, ipc_threads, &args(a.path())).output().unwrap();
     assert!(ipc.status.success(), "{}", String::from_utf8_lossy(&ipc.stderr));
     let local = Command::new(bin("pgcem"))
         .arg("episode")
@@ -155,14 +163,19 @@ fn same_episode_on_both_backends(controller: &str, ipc_threads: &str, local_thre
 
 #[test]
 fn in_process_and_iceoryx2_backends_give_the_same_episode() {
-    same_episode_on_both_backends("cem", "1", "1");
+    same_episode_on_both_backends("cem", "1", "1", "1");
 }
 
 #[test]
 fn pg_cem_gives_the_same_episode_on_both_backends_and_any_thread_count() {
     // With a prior the rollouts batch the prior per thread: 2 threads per worker
     // against 1 in process.
-    same_episode_on_both_backends("pg-cem", "2", "1");
+    same_episode_on_both_backends("pg-cem", "1", "2", "1");
+}
+
+#[test]
+fn pg_cem_gives_the_same_episode_with_the_samples_sharded_over_two_workers_per_domain() {
+    same_episode_on_both_backends("pg-cem", "2", "1", "2");
 }
 
 /// Starts a 2-domain episode, SIGKILLs worker 1 once planning is under way, and

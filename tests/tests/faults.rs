@@ -237,6 +237,7 @@ fn a_planner_facing_a_worker_of_another_protocol_version_stops_with_a_clear_erro
         let w = IceoryxWorker::open(&forger_run, 0, SignalHandlingMode::Disabled).unwrap();
         let who = WorkerIdentity {
             domain: 0,
+            shard: 0,
             pid: std::process::id(),
             state_len: 3,
             scene_hash: 0,

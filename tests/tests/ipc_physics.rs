@@ -77,38 +77,48 @@ fn iceoryx2_and_in_process_backends_give_identical_costs() {
 
     let prior: Arc<dyn Prior> = Arc::new(policy.clone());
     let mut in_process = InProcessBackend::new(pm.clone(), Some(prior), 2).unwrap();
-    // The workers load the object and the prior the planner names.
+    // The workers load the object and the prior the planner names. With W = 3 workers
+    // per domain (sample sharding, 12 samples: 4 per shard) the stitched results must be
+    // the unsharded ones, bit for bit.
     let worker_args: Vec<String> = vec!["--threads".into(), "1".into()];
-    let options = IpcOptions {
-        deadline_s: 60.0,
-        on_worker_loss: WorkerLossPolicy::Stop,
-        run: describe_run(&pm, Some((&policy, &policy_path))).unwrap(),
-        ..IpcOptions::default()
-    };
-    let mut ipc = IpcBackend::spawn_workers(&worker_exe(), &worker_args, domains.len(), &options).unwrap();
-
-    for (step, residual) in [(0, false), (1, true)] {
-        let batch = Batch {
-            step,
-            iteration: 0,
-            x0: &x0,
-            samples: &samples,
-            n_samples: n,
-            horizon,
-            residual,
-            domains: &domains,
-            cost,
+    for shards in [1u32, 3] {
+        let mut run = describe_run(&pm, Some((&policy, &policy_path))).unwrap();
+        run.shards_per_domain = shards;
+        let options = IpcOptions {
+            deadline_s: 60.0,
+            on_worker_loss: WorkerLossPolicy::Stop,
+            run,
+            ..IpcOptions::default()
         };
-        let a = in_process.evaluate(&batch).unwrap();
-        let b = ipc.evaluate(&batch).unwrap();
-        let what = if residual { "residual batch" } else { "control batch" };
-        assert_identical(&a, &b, what);
-        // a meaningful comparison: finite costs that differ between samples and domains
-        let j = &b.domains[0].costs;
-        assert!(j.iter().all(|c| c.is_finite()), "{what}: {j:?}");
-        assert!(j.iter().any(|&c| c != j[0]), "{what}: all samples cost the same");
-        assert_ne!(bits(&b.domains[0].costs), bits(&b.domains[1].costs), "{what}: domains do not differ");
-        assert_ne!(b.domains[0].worker_pid, b.domains[1].worker_pid);
+        let mut ipc =
+            IpcBackend::spawn_workers(&worker_exe(), &worker_args, domains.len(), &options).unwrap();
+        assert_eq!(ipc.worker_pids().len(), domains.len() * shards as usize);
+        for (step, residual) in [(0, false), (1, true)] {
+            let batch = Batch {
+                step,
+                iteration: 0,
+                x0: &x0,
+                samples: &samples,
+                n_samples: n,
+                horizon,
+                residual,
+                domains: &domains,
+                cost,
+            };
+            let a = in_process.evaluate(&batch).unwrap();
+            let b = ipc.evaluate(&batch).unwrap();
+            let what = format!(
+                "{} batch, {shards} workers per domain",
+                if residual { "residual" } else { "control" }
+            );
+            assert_identical(&a, &b, &what);
+            // a meaningful comparison: finite costs that differ between samples and domains
+            let j = &b.domains[0].costs;
+            assert!(j.iter().all(|c| c.is_finite()), "{what}: {j:?}");
+            assert!(j.iter().any(|&c| c != j[0]), "{what}: all samples cost the same");
+            assert_ne!(bits(&b.domains[0].costs), bits(&b.domains[1].costs), "{what}: domains do not differ");
+            assert_ne!(b.domains[0].worker_pid, b.domains[1].worker_pid);
+        }
     }
 }
 

@@ -243,6 +243,7 @@ fn the_planner_refuses_a_worker_of_another_protocol_version() {
         let worker = IceoryxWorker::open(&forger_run, 0, SignalHandlingMode::Disabled).unwrap();
         let who = WorkerIdentity {
             domain: 0,
+            shard: 0,
             pid: std::process::id(),
             state_len: 3,
             scene_hash: 0,

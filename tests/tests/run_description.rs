@@ -143,3 +143,13 @@ fn a_supervisor_refuses_bad_planner_arguments_before_it_starts_anything() {
     assert!(log.contains("nothing was started") && !log.contains("started 2 workers"), "{log}");
     assert_no_run_files(&run);
 }
+
+#[test]
+fn a_worker_started_for_another_sharding_is_refused_with_one_line() {
+    let (status, worker_log, planner_log) =
+        refused(&["--shard", "0", "--shards", "2"], &["--controller", "cem", "--risk", "nominal"]);
+    assert_eq!(status.code(), Some(2), "{worker_log}");
+    let line = worker_log.lines().find(|l| l.contains("error:")).expect("the worker says why");
+    assert!(line.contains("shard mismatch") && line.contains("into 1 shards"), "{line}");
+    assert!(planner_log.contains("refused the run: shard mismatch"), "{planner_log}");
+}

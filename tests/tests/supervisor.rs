@@ -184,3 +184,16 @@ fn planner_arguments_the_planner_refuses_stop_the_run_before_it_starts() {
     assert!(!stderr.contains("started 2 workers") && stdout.is_empty(), "{stderr}");
     assert_no_run_files(&run);
 }
+
+#[test]
+fn workers_per_domain_starts_domains_times_w_workers() {
+    let (code, stdout, stderr) =
+        supervise_output(&["--domains", "2", "--workers-per-domain", "2"], &["--batches", "2"]);
+    assert_eq!(code, Some(0), "{stderr}");
+    let connected = stdout.lines().find(|l| l.starts_with("connected")).expect("planner connected");
+    assert_eq!(pids_after(connected, "connected").len(), 4, "{stdout}");
+    assert!(stderr.contains("started 4 workers"), "{stderr}");
+    let (code, _, stderr) = supervise_output(&["--domains", "4", "--workers-per-domain", "5"], &[]);
+    assert_eq!(code, Some(64), "{stderr}");
+    assert!(stderr.contains("at most 16"), "{stderr}");
+}

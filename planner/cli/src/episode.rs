@@ -45,6 +45,10 @@ pub struct EpisodeArgs {
     /// in-process | iceoryx2 (overrides the config).
     #[arg(long)]
     pub backend: Option<BackendKind>,
+    /// W: iceoryx2 worker processes per domain, each rolling out one shard of the
+    /// samples (overrides runtime.workers_per_domain; the results do not change).
+    #[arg(long)]
+    pub workers_per_domain: Option<usize>,
     /// Episode seed: fixes the initial and target poses and the planner's samples.
     #[arg(long)]
     pub seed: Option<u64>,
@@ -88,6 +92,9 @@ pub fn apply_episode_overrides(cfg: &mut PlannerConfig, a: &EpisodeArgs) -> Resu
     }
     if let Some(b) = a.backend {
         cfg.runtime.backend = b;
+    }
+    if let Some(w) = a.workers_per_domain {
+        cfg.runtime.workers_per_domain = w;
     }
     if let Some(s) = a.seed {
         cfg.episode.seed = s;
@@ -192,8 +199,9 @@ pub fn make_backend(
         pgcem_planner::config::BackendKind::Iceoryx2 => {
             use pgcem_planner::backend::ipc::{describe_run, sibling_worker_exe, IpcBackend, IpcOptions};
             let prior_path = a.policy.clone().unwrap_or_else(default_policy_path);
-            let run = describe_run(nominal, prior.as_deref().map(|p| (p, prior_path.as_path())))
+            let mut run = describe_run(nominal, prior.as_deref().map(|p| (p, prior_path.as_path())))
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
+            run.shards_per_domain = cfg.runtime.workers_per_domain as u32;
             let options = IpcOptions {
                 deadline_s: cfg.runtime.worker_deadline_ms as f64 / 1000.0,
                 on_worker_loss: cfg.runtime.on_worker_loss,

@@ -156,7 +156,13 @@ pub fn describe_run(
         Some((prior, path)) => (absolute("prior", path)?, prior.checksum()),
         None => (String::new(), 0),
     };
-    Ok(RunDescription { object, scene_hash: nominal.model.content_hash(), policy_path, policy_checksum })
+    Ok(RunDescription {
+        object,
+        scene_hash: nominal.model.content_hash(),
+        policy_path,
+        policy_checksum,
+        shards_per_domain: 1,
+    })
 }
 
 fn open_planner(run: &RunId) -> Result<IceoryxPlanner, BackendError> {
@@ -180,7 +186,8 @@ impl IpcBackend {
     }
 
     /// Starts `domains` workers `worker_exe --run-id <fresh id> --domain <d> <worker_args...>`
-    /// (stdout/stderr inherited) and connects to them. They are stopped and reaped,
+    /// (W per domain with sample sharding, `options.run.shards_per_domain`; stdout/stderr
+    /// inherited) and connects to them. They are stopped and reaped,
     /// and the run's shared-memory files removed, when the backend is dropped.
     pub fn spawn_workers(
         worker_exe: &Path,
@@ -193,7 +200,8 @@ impl IpcBackend {
         let grace = positive_seconds("shutdown_grace_s", options.shutdown_grace_s)?;
         let run = RunId::unique();
         let transport = open_planner(&run)?;
-        let mut children = Children::spawn(worker_exe, worker_args, &run, domains, grace)?;
+        let shards = options.run.shards_per_domain.max(1) as usize;
+        let mut children = Children::spawn(worker_exe, worker_args, &run, domains, shards, grace)?;
         let connected =
             DistributedBackend::connect(transport, run.as_str(), domains, gather, ready_timeout, || {
                 children.check_alive()

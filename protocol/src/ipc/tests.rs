@@ -51,7 +51,8 @@ fn hello_ready_and_result_round_trip_and_files_vanish() {
         let hello = worker.receive_plan().unwrap().expect("hello arrives");
         assert_eq!(hello.user_header().plan_kind(), Ok(PlanKind::Hello));
         assert!(hello.payload().is_empty());
-        let who = WorkerIdentity { domain: 1, pid: 7, state_len: 3, scene_hash: 0, policy_checksum: 0 };
+        let who =
+            WorkerIdentity { domain: 1, pid: 7, state_len: 3, scene_hash: 0, policy_checksum: 0, shard: 0 };
         let ready = ResultHeader::ready(&who, hello.user_header());
         drop(hello);
         worker.publish(&ready, &[], &[]).unwrap();
@@ -74,7 +75,8 @@ fn hello_ready_and_result_round_trip_and_files_vanish() {
         let batch = worker.receive_plan().unwrap().unwrap();
         assert_eq!(batch.user_header().batch_id, 5);
         assert_eq!(batch.payload(), &samples[..]);
-        let header = ResultHeader::result(&who, batch.user_header(), 1, 0.25);
+        let header =
+            ResultHeader::result(&who, batch.user_header(), batch.user_header().n_samples as usize, 1, 0.25);
         worker.publish(&header, &[1.0, 2.0], &[0.0, f64::INFINITY]).unwrap();
         let got = wait_for_result(&mut planner, Duration::from_secs(2));
         assert_eq!(got[0].0.batch_id, 5);

@@ -21,6 +21,8 @@ struct Args {
     run_id: String,
     #[arg(long)]
     domains: usize,
+    #[arg(long, default_value_t = 1)]
+    workers_per_domain: u32,
     #[arg(long, default_value_t = 3)]
     batches: u64,
     /// Pause between batches (ms).
@@ -50,7 +52,8 @@ fn main() -> ExitCode {
         return ExitCode::SUCCESS;
     }
     let run = RunId::parse(&args.run_id).expect("valid run id");
-    let options = IpcOptions { ready_timeout_s: 10.0, deadline_s: 5.0, ..IpcOptions::default() };
+    let mut options = IpcOptions { ready_timeout_s: 10.0, deadline_s: 5.0, ..IpcOptions::default() };
+    options.run.shards_per_domain = args.workers_per_domain;
     let mut backend = match IpcBackend::connect(&run, args.domains, &options) {
         Ok(b) => b,
         Err(e) => {

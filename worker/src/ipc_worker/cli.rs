@@ -25,6 +25,13 @@ pub struct WorkerArgs {
     /// Index d of the physics domain this worker evaluates (0-based).
     #[arg(long)]
     pub domain: usize,
+    /// With sample sharding: the shard k (0-based) of the domain's samples this worker
+    /// rolls out, of `--shards` (the planner's --workers-per-domain).
+    #[arg(long, default_value_t = 0)]
+    pub shard: usize,
+    /// Workers per domain W (sample sharding); 1: this worker rolls out all samples.
+    #[arg(long, default_value_t = 1)]
+    pub shards: usize,
     /// Use this object instead of loading the one the planner names (prism, cube,
     /// tblock, or the path of an MJCF file with one free body); its compiled model must
     /// still be the planner's. By default the worker takes the planner's.
@@ -68,6 +75,8 @@ impl WorkerArgs {
         Ok(WorkerOptions {
             run,
             domain: self.domain,
+            shard: self.shard,
+            shards: self.shards,
             planner_timeout,
             heartbeat,
             ready_file: self.ready_file.clone(),
@@ -87,6 +96,22 @@ impl WorkerArgs {
             return Err(Failure::Usage(format!(
                 "--domain {} is out of range: a run has at most {} domains",
                 self.domain,
+                pgcem_protocol::MAX_DOMAINS
+            )));
+        }
+        if self.shards == 0 || self.shard >= self.shards {
+            return Err(Failure::Usage(format!(
+                "--shard {} of --shards {}: the shard must lie in 0..shards",
+                self.shard, self.shards
+            )));
+        }
+        if self.domain * self.shards + self.shard >= pgcem_protocol::MAX_DOMAINS {
+            return Err(Failure::Usage(format!(
+                "domain {} shard {} of {} is worker slot {}: a run has at most {} workers (domains x shards)",
+                self.domain,
+                self.shard,
+                self.shards,
+                self.domain * self.shards + self.shard,
                 pgcem_protocol::MAX_DOMAINS
             )));
         }
@@ -174,5 +199,9 @@ mod tests {
         );
         assert!(usage_error(&["--run-id", "r", "--domain", "0", "--planner-timeout=-1"])
             .contains("--planner-timeout"));
+        assert!(usage_error(&["--run-id", "r", "--domain", "0", "--shard", "2", "--shards", "2"])
+            .contains("0..shards"));
+        assert!(usage_error(&["--run-id", "r", "--domain", "4", "--shard", "0", "--shards", "4"])
+            .contains("worker slot 16"));
     }
 }

@@ -63,6 +63,10 @@ pub trait DomainServer {
 pub struct WorkerOptions {
     pub run: RunId,
     pub domain: usize,
+    /// This worker's shard k of its domain's samples, and W, the shards per domain
+    /// (0 and 1 without sharding); its endpoint is worker slot `domain * W + k`.
+    pub shard: usize,
+    pub shards: usize,
     /// How long to wait for a planner that has never shown up.
     pub planner_timeout: Duration,
     /// Idle period after which the worker checks that its planner still exists.
@@ -105,10 +109,12 @@ pub enum WorkerError {
 /// Serves batches for one domain until the planner says stop, goes away, or a
 /// termination signal arrives.
 pub fn serve(options: &WorkerOptions, server: &mut impl DomainServer) -> Result<WorkerExit, WorkerError> {
-    let endpoint = IceoryxWorker::open(&options.run, options.domain, options.signals)?;
+    let endpoint =
+        IceoryxWorker::open(&options.run, options.domain * options.shards + options.shard, options.signals)?;
     // State length, model hash and prior checksum stay 0 until the run is set up.
     let mut who = WorkerIdentity {
         domain: options.domain as u32,
+        shard: options.shard as u32,
         pid: std::process::id(),
         state_len: 0,
         scene_hash: 0,
@@ -183,7 +189,8 @@ pub fn serve(options: &WorkerOptions, server: &mut impl DomainServer) -> Result<
                 Ok(PlanKind::Hello) => {
                     if setup.is_none() {
                         let run = header.run_description();
-                        match server.prepare(&run) {
+                        let prepared = check_shards(&run, options).and_then(|()| server.prepare(&run));
+                        match prepared {
                             Ok(s) => {
                                 who.state_len = s.state_len as u32;
                                 who.scene_hash = s.scene_hash;
@@ -225,6 +232,21 @@ pub fn serve(options: &WorkerOptions, server: &mut impl DomainServer) -> Result<
     }
 }
 
+/// A planner that splits each domain's samples into another number of shards than
+/// this worker was started for is refused.
+fn check_shards(run: &RunDescription, options: &WorkerOptions) -> Result<(), String> {
+    let theirs = run.shards_per_domain.max(1) as usize;
+    if theirs == options.shards {
+        Ok(())
+    } else {
+        Err(format!(
+            "shard mismatch: this worker was started as shard {} of {} of domain {}, the planner splits each \
+             domain's samples into {theirs} shards (--workers-per-domain)",
+            options.shard, options.shards, options.domain
+        ))
+    }
+}
+
 /// Sends a refusal (best effort: the planner may not be able to read it either),
 /// then stays a moment: the sample lives in this process's shared memory, and the
 /// planner must read it before the memory goes away with us.
@@ -251,7 +273,20 @@ fn evaluate(
         |code: FailureCode, message: String| ResultHeader::failure(who, Some(header), code, &message);
     header.check_batch(sample.payload().len()).map_err(|e| refuse(FailureCode::Protocol, e.to_string()))?;
     check_fit(header, domain, setup).map_err(|m| refuse(FailureCode::Protocol, m))?;
-    let batch = header.as_batch(sample.payload());
+    let whole = header.as_batch(sample.payload());
+    let range = pgcem_protocol::shard_range(whole.n_samples, header.shards() as usize, who.shard as usize);
+    if range.is_empty() {
+        return Err(refuse(
+            FailureCode::Protocol,
+            format!(
+                "the batch has {} samples, too few for shard {} of {}",
+                whole.n_samples,
+                who.shard,
+                header.shards()
+            ),
+        ));
+    }
+    let batch = whole.shard(range);
     let start = Instant::now();
     server.compute(&batch, domain, out).map_err(|e| match e {
         ComputeError::Protocol(m) => refuse(FailureCode::Protocol, m),
@@ -269,7 +304,7 @@ fn evaluate(
             ),
         ));
     }
-    Ok(ResultHeader::result(who, header, out.diverged, compute_s))
+    Ok(ResultHeader::result(who, header, n, out.diverged, compute_s))
 }
 
 /// Whether a (well-formed) batch fits this worker: its domain exists in the

@@ -1,9 +1,16 @@
 //! Transport-independent planner logic of the distributed backend: the ready
 //! handshake, one batch out and D results back within a deadline, stale results
 //! dropped, lost workers detected and handled by the configured policy.
+//!
+//! With sample sharding (`W = shards_per_domain > 1`) each domain has W workers,
+//! worker slot `d * W + k` rolling out the contiguous samples
+//! `shard_range(N, W, k)`; the planner stitches the W answers back in sample order,
+//! so the domain's J and C are the unsharded ones. A domain with a lost shard is a
+//! lost domain.
 
 use std::time::{Duration, Instant};
 
+use pgcem_protocol::shard_range;
 use pgcem_protocol::transport::{PlannerTransport, Presence, TransportError};
 use pgcem_protocol::wire::{
     check_engine, check_version, split_result_payload, BatchTag, FailureCode, PlanHeader, PlanKind,
@@ -46,6 +53,9 @@ pub struct DistributedBackend<T: PlannerTransport> {
     /// Results of another planner's workers dropped so far (a shared run id).
     strays: u64,
     options: GatherOptions,
+    /// W: workers per domain.
+    shards: usize,
+    /// Index = worker slot `domain * W + shard`.
     workers: Vec<WorkerSlot>,
     next_batch_id: u64,
     timing: IpcTiming,
@@ -70,14 +80,16 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         ready_timeout: Duration,
         mut check_children: impl FnMut() -> Result<(), BackendError>,
     ) -> Result<Self, BackendError> {
-        if domains == 0 || domains > pgcem_protocol::MAX_DOMAINS {
+        let shards = options.run.shards_per_domain.max(1) as usize;
+        if domains == 0 || domains * shards > pgcem_protocol::MAX_DOMAINS {
             return Err(BackendError::Other(format!(
-                "{domains} domains requested; the iceoryx2 backend supports 1..={}",
+                "{domains} domains x {shards} workers per domain requested; the iceoryx2 backend supports at \
+                 most {} workers",
                 pgcem_protocol::MAX_DOMAINS
             )));
         }
         let start = Instant::now();
-        let mut pids: Vec<Option<u32>> = vec![None; domains];
+        let mut pids: Vec<Option<u32>> = vec![None; domains * shards];
         // Workers refuse a planner of another engine, and the planner refuses them.
         let engine = pgcem_worker::engine();
         // Never 0: a worker's answers to no plan carry 0.
@@ -87,7 +99,8 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         let (mut strays, mut new_strays) = (0u64, 0u64);
         while pids.iter().any(Option::is_none) {
             if start.elapsed() > ready_timeout {
-                let missing: Vec<usize> = (0..domains).filter(|&d| pids[d].is_none()).collect();
+                let missing: Vec<usize> =
+                    (0..domains).filter(|&d| (0..shards).any(|k| pids[d * shards + k].is_none())).collect();
                 return Err(BackendError::Other(format!(
                     "the workers of domains {missing:?} did not become ready within {:.1} s (run id {run_id}); \
                      start them with `pgcem-worker --run-id {run_id} --domain <d> ...` (or use deploy/supervise.sh)",
@@ -102,9 +115,16 @@ impl<T: PlannerTransport> DistributedBackend<T> {
                 transport
                     .wait_and_drain(left, &mut |h, _| {
                         if failure.is_none() {
-                            failure =
-                                accept_ready(h, &mut pids, &options.run, &engine, run_nonce, &mut new_strays)
-                                    .err();
+                            failure = accept_ready(
+                                h,
+                                &mut pids,
+                                shards,
+                                &options.run,
+                                &engine,
+                                run_nonce,
+                                &mut new_strays,
+                            )
+                            .err();
                         }
                     })
                     .map_err(transport_error)?;
@@ -123,31 +143,37 @@ impl<T: PlannerTransport> DistributedBackend<T> {
             run_nonce,
             strays,
             options,
+            shards,
             workers,
             next_batch_id: 1,
             timing: IpcTiming::default(),
         })
     }
 
-    /// Number of domains (workers) this backend was set up for.
+    /// Number of domains this backend was set up for.
     pub fn domains(&self) -> usize {
-        self.workers.len()
+        self.workers.len() / self.shards
     }
 
-    /// Process ids of the workers, index = domain.
+    /// Process ids of the workers, index = worker slot `domain * W + shard` (= domain without sharding).
     pub fn worker_pids(&self) -> Vec<u32> {
         self.workers.iter().map(|w| w.pid).collect()
     }
 
-    /// Domains whose worker is gone for good.
-    pub fn lost_domains(&self) -> Vec<usize> {
-        (0..self.workers.len()).filter(|&d| self.workers[d].gone.is_some()).collect()
+    /// The worker slots of `domain`.
+    fn slots(&self, domain: usize) -> std::ops::Range<usize> {
+        domain * self.shards..(domain + 1) * self.shards
     }
 
-    /// Why the worker of `domain` is gone for good (`None` while it is not), e.g.
+    /// Domains with a worker gone for good.
+    pub fn lost_domains(&self) -> Vec<usize> {
+        (0..self.domains()).filter(|&d| self.lost_reason(d).is_some()).collect()
+    }
+
+    /// Why a worker of `domain` is gone for good (`None` while none is), e.g.
     /// "worker process 101 died" when the liveness poll found it dead.
     pub fn lost_reason(&self, domain: usize) -> Option<&str> {
-        self.workers.get(domain)?.gone.as_deref()
+        self.workers.get(self.slots(domain))?.iter().find_map(|w| w.gone.as_deref())
     }
 
     /// Accumulated timing, for the IPC-overhead report.
@@ -167,27 +193,27 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         }
     }
 
-    /// Marks the pending domains whose worker is dead or absent as gone.
+    /// Marks the pending worker slots whose worker is dead or absent as gone.
     fn check_presence(&mut self, gathering: &mut Gathering) -> Result<(), BackendError> {
         let presence = self.transport.presence(self.workers.len()).map_err(transport_error)?;
-        for (d, p) in presence.iter().enumerate() {
-            if !gathering.pending[d] {
+        for (slot, p) in presence.iter().enumerate() {
+            if !gathering.pending[slot] {
                 continue;
             }
             let reason = match *p {
                 Presence::Alive { .. } => continue,
                 Presence::Dead { pid } => format!("worker process {pid} died"),
-                Presence::Absent => format!("worker process {} exited", self.workers[d].pid),
+                Presence::Absent => format!("worker process {} exited", self.workers[slot].pid),
             };
-            gathering.pending[d] = false;
-            self.workers[d].gone = Some(reason.clone());
-            gathering.lost_now.push((d, reason));
+            gathering.pending[slot] = false;
+            self.workers[slot].gone = Some(reason.clone());
+            gathering.lost_now.push((slot, reason));
         }
         Ok(())
     }
 
     fn evaluate_batch(&mut self, batch: &Batch<'_>) -> Result<BatchResult, BackendError> {
-        let domains = self.workers.len();
+        let domains = self.domains();
         if batch.domains.len() != domains {
             return Err(BackendError::Other(format!(
                 "the batch has {} domains, but the iceoryx2 backend runs {domains} workers",
@@ -200,11 +226,12 @@ impl<T: PlannerTransport> DistributedBackend<T> {
             batch_id,
             policy_checksum: self.options.run.policy_checksum,
             scene_hash: self.options.run.scene_hash,
+            shards_per_domain: self.shards as u32,
             run_nonce: self.run_nonce,
         };
         let header =
             PlanHeader::batch(&self.run_id, batch, tag).map_err(|e| BackendError::Protocol(e.to_string()))?;
-        let mut gathering = Gathering::new(&header, &self.workers);
+        let mut gathering = Gathering::new(&header, &self.workers, self.shards);
         let start = Instant::now();
         self.transport.publish(&header, batch.samples).map_err(transport_error)?;
 
@@ -234,15 +261,15 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         if gathering.pending.iter().any(|&p| p) {
             // Dead or exited workers are gone for good; live ones only missed this batch.
             self.check_presence(&mut gathering)?;
-            for d in 0..domains {
-                if gathering.pending[d] {
-                    gathering.pending[d] = false;
+            for slot in 0..self.workers.len() {
+                if gathering.pending[slot] {
+                    gathering.pending[slot] = false;
                     let reason = format!(
                         "worker process {} missed the deadline of {:.3} s",
-                        self.workers[d].pid,
+                        self.workers[slot].pid,
                         self.options.deadline.as_secs_f64()
                     );
-                    gathering.lost_now.push((d, reason));
+                    gathering.lost_now.push((slot, reason));
                 }
             }
         }
@@ -257,25 +284,33 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         wall_s: f64,
     ) -> Result<BatchResult, BackendError> {
         let Gathering { results, lost_now, .. } = gathering;
-        let lost: Vec<usize> = (0..self.workers.len()).filter(|&d| results[d].is_none()).collect();
+        let shards = self.shards;
+        let mut per_domain: Vec<Option<DomainResult>> = Vec::with_capacity(self.domains());
+        let mut results = results.into_iter();
+        for _ in 0..self.domains() {
+            let parts: Vec<Option<DomainResult>> = results.by_ref().take(shards).collect();
+            per_domain.push(parts.into_iter().collect::<Option<Vec<_>>>().map(stitch));
+        }
+        let lost: Vec<usize> = (0..per_domain.len()).filter(|&d| per_domain[d].is_none()).collect();
         if let (WorkerLossPolicy::Stop, Some(&domain)) = (self.options.on_worker_loss, lost.first()) {
             let reason = lost_now
                 .iter()
-                .find(|(d, _)| *d == domain)
+                .find(|(slot, _)| slot / shards == domain)
                 .map(|(_, r)| r.clone())
-                .or_else(|| self.workers[domain].gone.clone())
+                .or_else(|| self.lost_reason(domain).map(str::to_owned))
                 .unwrap_or_else(|| "no result".into());
             return Err(BackendError::WorkerLost { domain, reason });
         }
-        for (domain, reason) in &lost_now {
+        for (slot, reason) in &lost_now {
             tracing::warn!(
-                domain,
+                domain = slot / shards,
+                shard = slot % shards,
                 step = batch.step,
                 iteration = batch.iteration,
                 "{reason}; continuing with the surviving domains"
             );
         }
-        let domains: Vec<DomainResult> = results.into_iter().flatten().collect();
+        let domains: Vec<DomainResult> = per_domain.into_iter().flatten().collect();
         if domains.is_empty() {
             return Err(BackendError::AllDomainsLost { step: batch.step, iteration: batch.iteration });
         }
@@ -283,6 +318,21 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         self.timing.record(wall_s, max_compute_s);
         Ok(BatchResult { domains, lost })
     }
+}
+
+/// One domain's result from the results of its shards, in shard order: J and C
+/// concatenated (the shards are contiguous, so in sample order), divergences
+/// summed, the slowest shard's compute time, the first shard's worker.
+fn stitch(shards: Vec<DomainResult>) -> DomainResult {
+    let mut whole =
+        DomainResult { domain: shards[0].domain, worker_pid: shards[0].worker_pid, ..Default::default() };
+    for part in shards {
+        whole.costs.extend(part.costs);
+        whole.violations.extend(part.violations);
+        whole.diverged += part.diverged;
+        whole.compute_s = whole.compute_s.max(part.compute_s);
+    }
+    whole
 }
 
 /// Counts results dropped for a foreign nonce; warns at the first one.
@@ -300,6 +350,7 @@ fn warn_strays(run_id: &str, total: &mut u64, new: u64) {
 fn accept_ready(
     h: &ResultHeader,
     pids: &mut [Option<u32>],
+    shards: usize,
     run: &RunDescription,
     engine: &str,
     run_nonce: u64,
@@ -315,8 +366,12 @@ fn accept_ready(
         Ok(ResultKind::Ready) => {
             check_engine(engine, h.engine(), "planner", &peer)
                 .map_err(|e| BackendError::Protocol(e.to_string()))?;
-            let Some(slot) = pids.get_mut(h.domain as usize) else {
-                tracing::warn!("ignoring {peer}: the run has only {} domains", pids.len());
+            let (d, k) = (h.domain as usize, h.shard as usize);
+            let domains = pids.len() / shards;
+            let Some(slot) = pids.get_mut(d * shards + k).filter(|_| k < shards) else {
+                tracing::warn!(
+                    "ignoring {peer} (shard {k}): the run has {domains} domains x {shards} shards"
+                );
                 return Ok(());
             };
             let ours = run.policy_checksum;
@@ -352,17 +407,20 @@ struct Gathering {
     step: u64,
     iteration: u32,
     n_samples: usize,
-    /// Domains still expected.
+    /// W: workers per domain.
+    shards: usize,
+    /// Worker slots still expected.
     pending: Vec<bool>,
+    /// Per worker slot: its shard's result.
     results: Vec<Option<DomainResult>>,
-    /// Domains lost during this batch, with the reason.
+    /// Worker slots lost during this batch, with the reason.
     lost_now: Vec<(usize, String)>,
     /// First error found in a message; ends the batch.
     error: Option<BackendError>,
 }
 
 impl Gathering {
-    fn new(header: &PlanHeader, workers: &[WorkerSlot]) -> Self {
+    fn new(header: &PlanHeader, workers: &[WorkerSlot], shards: usize) -> Self {
         Self {
             run_nonce: header.run_nonce,
             strays: 0,
@@ -370,6 +428,7 @@ impl Gathering {
             step: header.step,
             iteration: header.iteration,
             n_samples: header.n_samples as usize,
+            shards,
             pending: workers.iter().map(|w| w.gone.is_none()).collect(),
             results: vec![None; workers.len()],
             lost_now: Vec::new(),
@@ -413,20 +472,22 @@ impl Gathering {
                 })
             }
             Ok(ResultKind::Result) => {
-                let d = h.domain as usize;
-                if !self.pending.get(d).copied().unwrap_or(false) {
-                    tracing::debug!("dropping an unexpected result of {peer}");
+                let (d, k) = (h.domain as usize, h.shard as usize);
+                let slot = d * self.shards + k;
+                if k >= self.shards || !self.pending.get(slot).copied().unwrap_or(false) {
+                    tracing::debug!("dropping an unexpected result of {peer} (shard {k})");
                     return Ok(());
                 }
-                if h.n_samples as usize != self.n_samples {
+                let expected = shard_range(self.n_samples, self.shards, k).len();
+                if h.n_samples as usize != expected {
                     return Err(BackendError::Protocol(format!(
-                        "{peer} answered {} samples, the batch has {}",
-                        h.n_samples, self.n_samples
+                        "{peer} answered {} samples, its shard {k} of the batch has {expected}",
+                        h.n_samples
                     )));
                 }
-                let (costs, violations) = split_result_payload(payload, self.n_samples)
+                let (costs, violations) = split_result_payload(payload, expected)
                     .map_err(|e| BackendError::Protocol(format!("{peer}: {e}")))?;
-                self.results[d] = Some(DomainResult {
+                self.results[slot] = Some(DomainResult {
                     domain: d,
                     costs: costs.to_vec(),
                     violations: violations.to_vec(),
@@ -434,7 +495,7 @@ impl Gathering {
                     compute_s: h.compute_s,
                     worker_pid: h.worker_pid,
                 });
-                self.pending[d] = false;
+                self.pending[slot] = false;
                 Ok(())
             }
             Err(e) => Err(BackendError::Protocol(format!("{peer}: {e}"))),
@@ -504,7 +565,14 @@ mod tests {
     }
 
     fn who(domain: u32) -> WorkerIdentity {
-        WorkerIdentity { domain, pid: 100 + domain, state_len: 2, scene_hash: 5, policy_checksum: 9 }
+        WorkerIdentity {
+            domain,
+            shard: 0,
+            pid: 100 + domain,
+            state_len: 2,
+            scene_hash: 5,
+            policy_checksum: 9,
+        }
     }
 
     /// The Ready of domain `domain`'s worker to `hello`, on this build's engine.
@@ -522,7 +590,7 @@ mod tests {
                         let n = h.n_samples as usize;
                         let mut payload: Vec<f64> = (0..n).map(|i| f64::from(d) + i as f64).collect();
                         payload.extend(std::iter::repeat_n(0.0, n));
-                        (ResultHeader::result(&who(d), h, 0, 0.001), payload)
+                        (ResultHeader::result(&who(d), h, n, 0, 0.001), payload)
                     }
                 })
                 .collect()
@@ -539,6 +607,7 @@ mod tests {
                 scene_hash: 5,
                 policy_path: String::new(),
                 policy_checksum,
+                shards_per_domain: 1,
             },
         }
     }
@@ -580,6 +649,61 @@ mod tests {
         backend.evaluate(&batch)
     }
 
+    /// Workers of `domains` domains x `shards` shards: shard k of domain d answers, for
+    /// its samples i (global index), J_i = 10 d + i and C_i = i / 100; slot `silent`
+    /// never answers a batch.
+    fn sharded(domains: u32, shards: u32, silent: Option<u32>) -> Reply {
+        Box::new(move |h: &PlanHeader| {
+            let mut out = Vec::new();
+            for slot in 0..domains * shards {
+                let (d, k) = (slot / shards, slot % shards);
+                let who = WorkerIdentity { shard: k, pid: 100 + slot, ..who(d) };
+                match h.plan_kind() {
+                    Ok(PlanKind::Hello) => {
+                        out.push((ResultHeader::ready(&who, h).with_engine(&pgcem_worker::engine()), vec![]))
+                    }
+                    _ if silent == Some(slot) => {}
+                    _ => {
+                        let range = shard_range(h.n_samples as usize, h.shards() as usize, k as usize);
+                        let mut payload: Vec<f64> =
+                            range.clone().map(|i| f64::from(10 * d) + i as f64).collect();
+                        payload.extend(range.clone().map(|i| i as f64 / 100.0));
+                        // The shards answer in reverse order: stitching must not depend on it.
+                        out.insert(0, (ResultHeader::result(&who, h, range.len(), 0, 0.001), payload));
+                    }
+                }
+            }
+            out
+        })
+    }
+
+    #[test]
+    fn the_shards_of_a_domain_are_stitched_back_in_sample_order() {
+        let mut opts = options(WorkerLossPolicy::Stop, 0);
+        opts.run.shards_per_domain = 3;
+        let presence = (0..6).map(|s| Presence::Alive { pid: 100 + s }).collect();
+        let transport = Scripted { reply: sharded(2, 3, None), queue: VecDeque::new(), presence };
+        let mut backend =
+            DistributedBackend::connect(transport, "t", 2, opts.clone(), Duration::from_secs(1), || Ok(()))
+                .unwrap();
+        assert_eq!((backend.domains(), backend.worker_pids().len()), (2, 6));
+        let r = evaluate(&mut backend, 7).unwrap();
+        assert_eq!(r.domains[0].costs, (0..7).map(|i| i as f64).collect::<Vec<_>>());
+        assert_eq!(r.domains[1].costs, (0..7).map(|i| 10.0 + i as f64).collect::<Vec<_>>());
+        assert_eq!(r.domains[1].violations, (0..7).map(|i| i as f64 / 100.0).collect::<Vec<_>>());
+        assert_eq!(r.domains[1].worker_pid, 103, "the first shard's worker names the domain");
+        // A silent shard (slot 4: domain 1, shard 1) loses its whole domain.
+        opts.on_worker_loss = WorkerLossPolicy::Continue;
+        let presence = (0..6).map(|s| Presence::Alive { pid: 100 + s }).collect();
+        let transport = Scripted { reply: sharded(2, 3, Some(4)), queue: VecDeque::new(), presence };
+        let mut backend =
+            DistributedBackend::connect(transport, "t", 2, opts, Duration::from_secs(1), || Ok(())).unwrap();
+        let r = evaluate(&mut backend, 7).unwrap();
+        assert_eq!(r.lost, vec![1]);
+        assert_eq!(r.domains.len(), 1);
+        assert_eq!(r.domains[0].costs.len(), 7);
+    }
+
     #[test]
     fn results_are_gathered_per_domain_and_stale_ones_dropped() {
         let mut inner = honest(2);
@@ -590,7 +714,10 @@ mod tests {
                 let stale = PlanHeader { batch_id: h.batch_id - 1, ..*h };
                 out.insert(
                     0,
-                    (ResultHeader::result(&who(1), &stale, 0, 0.0), vec![-1.0; 2 * h.n_samples as usize]),
+                    (
+                        ResultHeader::result(&who(1), &stale, h.n_samples as usize, 0, 0.0),
+                        vec![-1.0; 2 * h.n_samples as usize],
+                    ),
                 );
             }
             out

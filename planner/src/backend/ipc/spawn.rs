@@ -20,21 +20,30 @@ impl Children {
         Self { procs: Vec::new(), grace: Duration::ZERO }
     }
 
-    /// Starts `exe --run-id <run> --domain <d> <args...>` for every domain.
+    /// Starts `exe --run-id <run> --domain <d> [--shard <k> --shards <W>] <args...>`
+    /// for every domain (and every shard k < W of it, with sample sharding).
     pub(super) fn spawn(
         exe: &Path,
         args: &[String],
         run: &RunId,
         domains: usize,
+        shards: usize,
         grace: Duration,
     ) -> Result<Self, BackendError> {
-        let mut children = Self { procs: Vec::with_capacity(domains), grace };
-        for d in 0..domains {
-            let child = Command::new(exe)
-                .arg("--run-id")
-                .arg(run.as_str())
-                .arg("--domain")
-                .arg(d.to_string())
+        let mut children = Self { procs: Vec::with_capacity(domains * shards), grace };
+        for slot in 0..domains * shards {
+            let (d, k) = (slot / shards, slot % shards);
+            let mut command = Command::new(exe);
+            command.arg("--run-id").arg(run.as_str()).arg("--domain").arg(d.to_string());
+            if shards > 1 {
+                command.args([
+                    "--shard".to_string(),
+                    k.to_string(),
+                    "--shards".to_string(),
+                    shards.to_string(),
+                ]);
+            }
+            let child = command
                 .args(args)
                 // The worker stops itself when this process dies (see pgcem_protocol::lifecycle).
                 .env(pgcem_protocol::lifecycle::PARENT_PID_ENV, std::process::id().to_string())
