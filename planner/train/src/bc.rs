@@ -6,10 +6,13 @@
 //! action plus Gaussian noise; later rounds execute, at each control step, the
 //! learner's mean action with probability `beta[r]` and the noisy expert action
 //! otherwise. Every visited state is labelled with the expert's action. After each
-//! round the mean head is fitted on all data so far by Adam on
-//! `L = mean (tanh(m(x)) - clip(a*, +-target_clip))^2`. The observation normaliser
-//! is fitted on round 0's data and then frozen; the log-std head is constant
-//! (zero kernel, bias for `init_log_std`) so PPO starts with that exploration.
+//! round the network is fitted on all data so far by Adam on `loss`
+//! ([`crate::bc_loss`]): by default the mean head alone on
+//! `L = mean (tanh(m(x)) - clip(a*, +-target_clip))^2`, with a constant log-std head
+//! (zero kernel, bias for `init_log_std`) so PPO starts with that exploration; with
+//! `loss = "gaussian-nll"` both heads by the Gaussian NLL of the labels under
+//! `N(mu_pi(x), Sigma_pi(x))` (heteroscedastic cloning, the log-std head starting from
+//! `init_log_std`). The observation normaliser is fitted on round 0's data and then frozen.
 //! With `features` set the network sees the observation followed by fixed features
 //! computed from it ([`Features`]); the normaliser covers both.
 
@@ -30,9 +33,9 @@ use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::policy::features::Features;
 use pgcem_worker::policy::gaussian::{GaussianPolicy, HeadConfig, ObsNormaliser, PolicyScratch};
 use pgcem_worker::policy::io::{save_policy, TrainingInfo, PLAYGROUND_PUSH_48};
-use pgcem_worker::policy::mlp::{Mlp, Workspace};
+use pgcem_worker::policy::mlp::Mlp;
 
-use crate::backprop::Backprop;
+use crate::bc_loss::{loss_and_grad, BcLoss};
 use pgcem_worker::task::cost::{is_success, orientation_error, position_error};
 use pgcem_worker::task::expert::{ExpertConfig, PushExpert};
 use pgcem_worker::task::observation::OBS_DIM;
@@ -86,6 +89,10 @@ pub struct BcConfig {
     /// ([`Features`]: `"none"` or `"push-relative-14"`; default none).
     #[serde(default)]
     pub features: Features,
+    /// `"mse"` (default: the mean head, constant log-std) or `"gaussian-nll"`
+    /// (mean and log-std heads jointly: a state-dependent Sigma_pi(x)).
+    #[serde(default)]
+    pub loss: BcLoss,
 }
 
 /// Optional changes to the expert. `reactive = true` clones the expert's reactive
@@ -167,6 +174,7 @@ impl Default for BcConfig {
             expert: ExpertOverrides::default(),
             save_each_round: false,
             features: Features::None,
+            loss: BcLoss::Mse,
         }
     }
 }
@@ -301,7 +309,7 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
         for e in 0..cfg.epochs_per_round {
             let progress = (round * cfg.epochs_per_round + e) as f32 / total_epochs.max(1) as f32;
             adam.lr = cfg.learning_rate * (cfg.final_learning_rate / cfg.learning_rate).powf(progress);
-            loss = train_epoch(&mut mlp, &mut adam, &x, &data.act, cfg.minibatch, &mut rng);
+            loss = train_epoch(&mut mlp, &mut adam, cfg.loss, &head, &x, &data.act, cfg.minibatch, &mut rng);
         }
         round_losses.push(loss);
         train_s += t1.elapsed().as_secs_f64();
@@ -481,12 +489,14 @@ fn normalise_all(n: &ObsNormaliser, obs: &[f32]) -> Vec<f32> {
 }
 
 /// Rows per parallel gradient chunk (fixed, so results do not depend on the thread count).
-const CHUNK: usize = 128;
 
 /// One epoch of Adam over shuffled minibatches; returns the mean loss.
+#[allow(clippy::too_many_arguments)]
 fn train_epoch(
     mlp: &mut Mlp,
     adam: &mut Adam,
+    loss: BcLoss,
+    head: &HeadConfig,
     x: &[f32],
     y: &[f32],
     minibatch: usize,
@@ -505,97 +515,17 @@ fn train_epoch(
             xb.extend_from_slice(&x[i * w..(i + 1) * w]);
             yb.extend_from_slice(&y[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
         }
-        let (loss, grad) = loss_and_grad(mlp, &xb, &yb);
+        let (l, grad) = loss_and_grad(mlp, loss, head, &xb, &yb);
         adam.step(mlp.params_mut(), &grad);
-        total += loss * idx.len() as f64;
+        total += l * idx.len() as f64;
     }
     total / n.max(1) as f64
-}
-
-/// The BC loss `L = 1/(B A) sum_{b,k} (tanh(m_bk) - y_bk)^2` of a batch and its
-/// gradient with respect to the parameters (`dL/dm = 2 (tanh m - y)(1 - tanh^2 m) / (B A)`;
-/// the log-std outputs get no gradient). Chunks of rows run in parallel and are
-/// summed in a fixed order.
-pub fn loss_and_grad(mlp: &Mlp, x: &[f32], y: &[f32]) -> (f64, Vec<f32>) {
-    let b = y.len() / ACTION_DIM;
-    let scale = 1.0 / (b * ACTION_DIM) as f32;
-    let parts: Vec<(f64, Vec<f32>)> = x
-        .par_chunks(CHUNK * mlp.in_dim())
-        .zip(y.par_chunks(CHUNK * ACTION_DIM))
-        .map_init(
-            || (Workspace::new(), Backprop::new()),
-            |(ws, bp), (xc, yc)| {
-                let rows = yc.len() / ACTION_DIM;
-                let out = mlp.forward(xc, rows, ws);
-                let mut g_out = vec![0.0f32; rows * 2 * ACTION_DIM];
-                let mut loss = 0.0f64;
-                for r in 0..rows {
-                    for k in 0..ACTION_DIM {
-                        let t = out[r * 2 * ACTION_DIM + k].tanh();
-                        let e = t - yc[r * ACTION_DIM + k];
-                        loss += (e * e) as f64;
-                        g_out[r * 2 * ACTION_DIM + k] = 2.0 * e * (1.0 - t * t) * scale;
-                    }
-                }
-                let mut grad = vec![0.0f32; mlp.num_params()];
-                bp.backward(mlp, ws, rows, &g_out, &mut grad);
-                (loss, grad)
-            },
-        )
-        .collect();
-    let mut grad = vec![0.0f32; mlp.num_params()];
-    let mut loss = 0.0;
-    for (l, g) in parts {
-        loss += l;
-        grad.iter_mut().zip(&g).for_each(|(a, b)| *a += b);
-    }
-    (loss * scale as f64, grad)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use pgcem_worker::policy::{load_prior, Prior};
-
-    #[test]
-    fn bc_loss_gradient_matches_finite_differences() {
-        let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let mut mlp = Mlp::init(&[OBS_DIM, 8, 2 * ACTION_DIM], 1.0, &mut rng).unwrap();
-        set_constant_log_std(&mut mlp, 0.5);
-        let b = 5;
-        let x: Vec<f32> = (0..b * OBS_DIM).map(|_| rng.random_range(-1.0f32..1.0)).collect();
-        let y: Vec<f32> = (0..b * ACTION_DIM).map(|_| rng.random_range(-0.9f32..0.9)).collect();
-        let (loss, grad) = loss_and_grad(&mlp, &x, &y);
-        // independent loss: tanh of the first 7 outputs against y, by definition
-        let loss_of = |m: &Mlp| -> f64 {
-            let mut ws = Workspace::new();
-            let out = m.forward(&x, b, &mut ws);
-            let mut s = 0.0f64;
-            for r in 0..b {
-                for k in 0..ACTION_DIM {
-                    s += ((out[r * 14 + k] as f64).tanh() - y[r * ACTION_DIM + k] as f64).powi(2);
-                }
-            }
-            s / (b * ACTION_DIM) as f64
-        };
-        assert!((loss - loss_of(&mlp)).abs() < 1e-6);
-        let h = 1e-2f32;
-        let mut worst = 0.0f64;
-        for i in (0..mlp.num_params()).step_by(7) {
-            let mut p = mlp.clone();
-            p.params_mut()[i] += h;
-            let lp = loss_of(&p);
-            p.params_mut()[i] -= 2.0 * h;
-            let lm = loss_of(&p);
-            let fd = (lp - lm) / (2.0 * h as f64);
-            worst = worst.max((fd - grad[i] as f64).abs() / (fd.abs() + grad[i].abs() as f64).max(1e-3));
-        }
-        assert!(worst < 2e-2, "worst relative gradient error {worst}");
-        // the log-std half of the last layer gets no gradient
-        let last = mlp.num_layers() - 1;
-        let br = mlp.bias_range(last);
-        assert!(grad[br.start + ACTION_DIM..br.end].iter().all(|&g| g == 0.0));
-    }
 
     #[test]
     fn stats_from_a_normaliser_give_back_that_normaliser() {

@@ -15,6 +15,7 @@
 pub mod adam;
 pub mod backprop;
 pub mod bc;
+pub mod bc_loss;
 pub mod checkpoint;
 pub mod curve;
 pub mod env;
