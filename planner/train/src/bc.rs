@@ -488,8 +488,6 @@ fn normalise_all(n: &ObsNormaliser, obs: &[f32]) -> Vec<f32> {
     x
 }
 
-/// Rows per parallel gradient chunk (fixed, so results do not depend on the thread count).
-
 /// One epoch of Adam over shuffled minibatches; returns the mean loss.
 #[allow(clippy::too_many_arguments)]
 fn train_epoch(

@@ -36,7 +36,7 @@ pub enum BcLoss {
     GaussianNll,
 }
 
-/// Rows per parallel chunk.
+/// Rows per parallel gradient chunk (fixed, so results do not depend on the thread count).
 const CHUNK: usize = 128;
 
 /// Squared error of one element: `(tanh(m) - y)^2` and `dL/dm`.
