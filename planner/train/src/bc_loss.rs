@@ -156,14 +156,14 @@ mod tests {
     fn worst_fd_error(mlp: &Mlp, grad: &[f32], f: impl Fn(&Mlp) -> f64) -> f64 {
         let h = 1e-2f32;
         let mut worst = 0.0f64;
-        for i in 0..mlp.num_params() {
+        for (i, &g) in grad.iter().enumerate() {
             let mut p = mlp.clone();
             p.params_mut()[i] += h;
             let lp = f(&p);
             p.params_mut()[i] -= 2.0 * h;
             let lm = f(&p);
             let fd = (lp - lm) / (2.0 * h as f64);
-            worst = worst.max((fd - grad[i] as f64).abs() / (fd.abs() + grad[i].abs() as f64).max(1e-3));
+            worst = worst.max((fd - g as f64).abs() / (fd.abs() + g.abs() as f64).max(1e-3));
         }
         worst
     }
