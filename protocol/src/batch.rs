@@ -104,15 +104,7 @@ mod tests {
             horizon: 2,
             residual: false,
             domains: &[DomainParams::NOMINAL],
-            cost: CostParams {
-                w_pos: 0.0,
-                w_grip: 0.0,
-                w_ori: 0.0,
-                eta: 0.0,
-                terminal_weight: 0.0,
-                approach_offset: 0.0,
-                workspace: crate::Workspace { x_min: 0.0, x_max: 1.0, y_min: 0.0, y_max: 1.0 },
-            },
+            cost: CostParams::ZERO,
         };
         let s = batch.shard(3..5);
         assert_eq!((s.n_samples, s.horizon, s.step), (2, 2, 1));

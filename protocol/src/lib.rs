@@ -78,3 +78,16 @@ pub struct CostParams {
     /// Workspace bounds for the constraint c(x) of Eq. (20).
     pub workspace: Workspace,
 }
+
+impl CostParams {
+    /// Every weight, the offset and the workspace bounds at 0 (a placeholder).
+    pub const ZERO: CostParams = CostParams {
+        w_pos: 0.0,
+        w_grip: 0.0,
+        w_ori: 0.0,
+        eta: 0.0,
+        terminal_weight: 0.0,
+        approach_offset: 0.0,
+        workspace: Workspace { x_min: 0.0, x_max: 0.0, y_min: 0.0, y_max: 0.0 },
+    };
+}

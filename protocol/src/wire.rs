@@ -35,7 +35,7 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::{Batch, CostParams, DomainParams, Workspace, ACTION_DIM, MAX_DOMAINS, PROTOCOL_VERSION};
+use crate::{Batch, CostParams, DomainParams, ACTION_DIM, MAX_DOMAINS, PROTOCOL_VERSION};
 
 /// Largest flat simulation state (x0) a batch can carry.
 pub const MAX_STATE_LEN: usize = 256;
@@ -214,15 +214,7 @@ impl Default for PlanHeader {
             scene_hash: 0,
             object: [0; RUN_TEXT_BYTES],
             policy_path: [0; RUN_TEXT_BYTES],
-            cost: CostParams {
-                w_pos: 0.0,
-                w_grip: 0.0,
-                w_ori: 0.0,
-                eta: 0.0,
-                terminal_weight: 0.0,
-                approach_offset: 0.0,
-                workspace: Workspace { x_min: 0.0, x_max: 0.0, y_min: 0.0, y_max: 0.0 },
-            },
+            cost: CostParams::ZERO,
             domains: [DomainParams::NOMINAL; MAX_DOMAINS],
             x0: [0.0; MAX_STATE_LEN],
         }
@@ -632,7 +624,7 @@ mod tests {
             eta: 0.01,
             terminal_weight: 10.0,
             approach_offset: 0.05,
-            workspace: Workspace { x_min: -1.0, x_max: 1.0, y_min: -0.5, y_max: 0.5 },
+            workspace: crate::Workspace { x_min: -1.0, x_max: 1.0, y_min: -0.5, y_max: 0.5 },
         }
     }
 

@@ -59,6 +59,18 @@ pub fn worker_of_domain_0(run: &RunId, planner_timeout: &str) -> Command {
     c
 }
 
+/// The identity a test's hand-made worker endpoint (domain 0, this process) states.
+pub fn forged_worker_identity() -> pgcem_protocol::wire::WorkerIdentity {
+    pgcem_protocol::wire::WorkerIdentity {
+        domain: 0,
+        shard: 0,
+        pid: std::process::id(),
+        state_len: 3,
+        scene_hash: 0,
+        policy_checksum: 0,
+    }
+}
+
 /// A small, fast planner config in `dir` (N = 16, T = 5, 300 ms worker deadline)
 /// with `extra` TOML appended; returns its path.
 pub fn small_config(dir: &Path, extra: &str) -> PathBuf {

@@ -227,7 +227,7 @@ fn sigterm_to_the_supervisor_ends_the_episode_with_a_finished_log() {
 fn a_planner_facing_a_worker_of_another_protocol_version_stops_with_a_clear_error() {
     use iceoryx2::prelude::SignalHandlingMode;
     use pgcem_protocol::ipc::{IceoryxWorker, Wake};
-    use pgcem_protocol::wire::{ResultHeader, WorkerIdentity};
+    use pgcem_protocol::wire::ResultHeader;
     use std::sync::atomic::{AtomicBool, Ordering};
     let run = RunId::unique();
     let stop = std::sync::Arc::new(AtomicBool::new(false));
@@ -235,14 +235,7 @@ fn a_planner_facing_a_worker_of_another_protocol_version_stops_with_a_clear_erro
     // Answers every Hello with a Ready of another protocol version.
     let forger = std::thread::spawn(move || {
         let w = IceoryxWorker::open(&forger_run, 0, SignalHandlingMode::Disabled).unwrap();
-        let who = WorkerIdentity {
-            domain: 0,
-            shard: 0,
-            pid: std::process::id(),
-            state_len: 3,
-            scene_hash: 0,
-            policy_checksum: 0,
-        };
+        let who = pgcem_e2e::harness::forged_worker_identity();
         while !forger_stop.load(Ordering::Relaxed) {
             if w.wait(Duration::from_millis(20)).unwrap() == Wake::Notified {
                 while let Some(plan) = w.receive_plan().unwrap() {

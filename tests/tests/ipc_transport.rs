@@ -12,7 +12,7 @@ use pgcem_planner::backend::{BackendError, RolloutBackend};
 use pgcem_planner::config::WorkerLossPolicy;
 use pgcem_protocol::ipc::{run_files, IceoryxPlanner, IceoryxWorker, Wake};
 use pgcem_protocol::transport::PlannerTransport;
-use pgcem_protocol::wire::{PlanHeader, PlanKind, ResultHeader, WorkerIdentity};
+use pgcem_protocol::wire::{PlanHeader, PlanKind, ResultHeader};
 use pgcem_protocol::PROTOCOL_VERSION;
 
 const FAKE_WORKER: &str = env!("CARGO_BIN_EXE_pgcem-fake-worker");
@@ -241,14 +241,7 @@ fn the_planner_refuses_a_worker_of_another_protocol_version() {
     // A worker that answers every Hello with a Ready of protocol version + 1.
     let forger = std::thread::spawn(move || {
         let worker = IceoryxWorker::open(&forger_run, 0, SignalHandlingMode::Disabled).unwrap();
-        let who = WorkerIdentity {
-            domain: 0,
-            shard: 0,
-            pid: std::process::id(),
-            state_len: 3,
-            scene_hash: 0,
-            policy_checksum: 0,
-        };
+        let who = pgcem_e2e::harness::forged_worker_identity();
         while !stop_forger.load(std::sync::atomic::Ordering::Relaxed) {
             if worker.wait(Duration::from_millis(20)).unwrap() == Wake::Notified {
                 while let Some(plan) = worker.receive_plan().unwrap() {

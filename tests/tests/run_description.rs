@@ -15,13 +15,17 @@ fn s(p: &Path) -> String {
 
 /// `pgcem episode` on the iceoryx2 backend of `run` with one domain (the worker is
 /// started by hand), `extra` arguments after the common ones.
-fn planner_on(run: &RunId, out: &Path, extra: &[&str]) -> Running {
+fn planner_cmd(run: &RunId, out: &Path, extra: &[&str]) -> std::process::Command {
     let mut args =
         vec!["--backend", "iceoryx2", "--run-id", run.as_str(), "--domains", "1", "--duration", "0.1"];
     let out = s(out);
     args.extend(["--out", &out]);
     args.extend(extra);
-    Running::start(episode(&args))
+    episode(&args)
+}
+
+fn planner_on(run: &RunId, out: &Path, extra: &[&str]) -> Running {
+    Running::start(planner_cmd(run, out, extra))
 }
 
 /// Runs a hand-started worker of domain 0 with `worker_args` against a planner with
@@ -74,24 +78,8 @@ fn a_worker_loads_a_user_object_from_the_path_the_planner_names() {
     worker_cmd.args(["--threads", "1"]).current_dir("/");
     let worker = Running::start(worker_cmd);
     let out = dir.path().join("out");
-    let mut planner_cmd = episode(&[
-        "--backend",
-        "iceoryx2",
-        "--run-id",
-        run.as_str(),
-        "--domains",
-        "1",
-        "--risk",
-        "nominal",
-        "--controller",
-        "cem",
-        "--duration",
-        "0.1",
-        "--object",
-        "my_prism.xml",
-        "--out",
-        &s(&out),
-    ]);
+    let extra = ["--risk", "nominal", "--controller", "cem", "--object", "my_prism.xml"];
+    let mut planner_cmd = planner_cmd(&run, &out, &extra);
     planner_cmd.current_dir(dir.path());
     let (status, log) = Running::start(planner_cmd).finish();
     assert!(status.success(), "{log}");

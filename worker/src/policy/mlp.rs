@@ -215,7 +215,7 @@ impl Mlp {
             let (below, above) = ws.acts.split_at_mut(l + 1);
             let (input, out) = (&below[l][..batch * n_in], &mut above[0][..batch * n_out]);
             let sig = (l + 1 < layers).then(|| &mut ws.sig[l][..batch * n_out]);
-            layer(kernel, bias, input, out, sig, batch, n_in, n_out);
+            layer(&Dense { kernel, bias, x: input, batch, n_in, n_out }, out, sig);
         }
         &ws.acts[layers][..batch * self.out_dim()]
     }
@@ -259,32 +259,33 @@ fn pack_kernel(kernel: &[f32], n_in: usize, n_out: usize, out: &mut Vec<f32>) {
     });
 }
 
-/// One layer of [`Mlp::forward`]: [`dense_rows`], then, for a hidden layer (`sig` given),
-/// swish in place with the sigmoids kept in `sig`.
+/// The inputs of one dense layer: `batch` rows of `x` (`batch x n_in`) times the
+/// packed `kernel` ([`pack_kernel`]) plus `bias`.
+struct Dense<'a> {
+    kernel: &'a [f32],
+    bias: &'a [f32],
+    x: &'a [f32],
+    batch: usize,
+    n_in: usize,
+    n_out: usize,
+}
+
+/// One layer of [`Mlp::forward`] into `z`: [`dense_rows`], then, for a hidden layer
+/// (`sig` given), swish in place with the sigmoids kept in `sig`.
 ///
 /// On x86-64 CPUs with AVX2 (checked at run time, once per process) the same code is
 /// compiled for 256-bit vectors ([`layer_avx2`]); elsewhere for the baseline SSE2.
 /// Both do the same IEEE operations in the same order: separate multiply and add (no
 /// fused multiply-add, which rounds once instead of twice), so the bits do not depend
 /// on which path ran, on which machine, or on the batch split.
-#[allow(clippy::too_many_arguments)]
-fn layer(
-    kernel: &[f32],
-    bias: &[f32],
-    x: &[f32],
-    z: &mut [f32],
-    sig: Option<&mut [f32]>,
-    batch: usize,
-    n_in: usize,
-    n_out: usize,
-) {
+fn layer(d: &Dense<'_>, z: &mut [f32], sig: Option<&mut [f32]>) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2 (checked just above), all `layer_avx2` requires.
-        unsafe { layer_avx2(kernel, bias, x, z, sig, batch, n_in, n_out) };
+        unsafe { layer_avx2(d, z, sig) };
         return;
     }
-    layer_portable(kernel, bias, x, z, sig, batch, n_in, n_out);
+    layer_portable(d, z, sig);
 }
 
 /// [`layer_portable`] compiled with AVX2 enabled (the body is inlined here, so the
@@ -294,33 +295,13 @@ fn layer(
 /// The CPU must support AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn layer_avx2(
-    kernel: &[f32],
-    bias: &[f32],
-    x: &[f32],
-    z: &mut [f32],
-    sig: Option<&mut [f32]>,
-    batch: usize,
-    n_in: usize,
-    n_out: usize,
-) {
-    layer_portable(kernel, bias, x, z, sig, batch, n_in, n_out);
+unsafe fn layer_avx2(d: &Dense<'_>, z: &mut [f32], sig: Option<&mut [f32]>) {
+    layer_portable(d, z, sig);
 }
 
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn layer_portable(
-    kernel: &[f32],
-    bias: &[f32],
-    x: &[f32],
-    z: &mut [f32],
-    sig: Option<&mut [f32]>,
-    batch: usize,
-    n_in: usize,
-    n_out: usize,
-) {
-    dense_rows(kernel, bias, x, z, batch, n_in, n_out);
+fn layer_portable(d: &Dense<'_>, z: &mut [f32], sig: Option<&mut [f32]>) {
+    dense_rows(d.kernel, d.bias, d.x, z, d.batch, d.n_in, d.n_out);
     if let Some(sig) = sig {
         for (a, s) in z.iter_mut().zip(sig.iter_mut()) {
             let v = *a;
@@ -606,8 +587,9 @@ mod tests {
         let x: Vec<f32> = (0..batch * n_in).map(|_| rng.random_range(-3.0f32..3.0)).collect();
         let (mut z1, mut s1) = (vec![0.0; batch * n_out], vec![0.0; batch * n_out]);
         let (mut z2, mut s2) = (z1.clone(), s1.clone());
-        layer(&packed, mlp.bias(0), &x, &mut z1, Some(&mut s1), batch, n_in, n_out);
-        layer_portable(&packed, mlp.bias(0), &x, &mut z2, Some(&mut s2), batch, n_in, n_out);
+        let d = Dense { kernel: &packed, bias: mlp.bias(0), x: &x, batch, n_in, n_out };
+        layer(&d, &mut z1, Some(&mut s1));
+        layer_portable(&d, &mut z2, Some(&mut s2));
         assert_eq!((z1, s1), (z2, s2));
     }
 
