@@ -43,3 +43,14 @@ pub fn die_with_parent() -> Result<(), LifecycleError> {
     }
     Ok(())
 }
+
+/// Restores SIGPIPE's default action (Rust ignores it), so that a process whose
+/// output goes to a pipe that closed (`pgcem prior-spread LOG | head -1`) ends
+/// quietly, as Unix tools do, instead of panicking on its next `println!`. Logs are
+/// flushed step by step, so nothing already written is lost.
+pub fn end_quietly_on_closed_pipe() {
+    // SAFETY: setting a signal's disposition to SIG_DFL has no preconditions.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}

@@ -51,6 +51,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    pgcem_protocol::lifecycle::end_quietly_on_closed_pipe();
     tracing_subscriber::fmt().with_writer(std::io::stderr).with_target(false).init();
     let cli = Cli::parse();
     if let Err(e) = pgcem_protocol::lifecycle::die_with_parent() {
