@@ -492,3 +492,29 @@ fn bad_config_and_policy_files_are_refused_with_one_line_naming_the_file() {
     assert_eq!(st.code(), Some(1), "{log}");
     assert_one_error_line(&log, &[&s(&policy)]);
 }
+
+#[test]
+fn output_to_a_closed_pipe_ends_the_process_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    use std::process::Stdio;
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let (status, log) =
+        run_to_end(episode(&["--controller", "policy", "--duration", "0.1", "--out", &s(&out)]));
+    assert!(status.success(), "{log}");
+    // The reading end of its stdout is closed before it prints anything.
+    let mut child = Command::new(bin("pgcem"))
+        .arg("prior-spread")
+        .arg(out.join("plan.mcap"))
+        .arg("--out")
+        .arg(dir.path().join("spread.png"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let output = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(output.status.signal(), Some(libc::SIGPIPE), "{stderr}");
+}
