@@ -89,10 +89,16 @@ pub struct BcConfig {
     /// ([`Features`]: `"none"` or `"push-relative-14"`; default none).
     #[serde(default)]
     pub features: Features,
-    /// `"mse"` (default: the mean head, constant log-std) or `"gaussian-nll"`
-    /// (mean and log-std heads jointly: a state-dependent Sigma_pi(x)).
+    /// `"mse"` (default: the mean head, constant log-std), `"gaussian-nll"` (mean and
+    /// log-std heads jointly: a state-dependent Sigma_pi(x)) or `"log-std-nll"` (the
+    /// log-std head's own weights alone; meant with `init`).
     #[serde(default)]
     pub loss: BcLoss,
+    /// Start from this policy (safetensors) instead of a fresh network: its weights,
+    /// its observation normaliser (not refitted) and its head. Its features must be
+    /// `features`; `policy_hidden` and `init_log_std` are then unused.
+    #[serde(default)]
+    pub init: Option<PathBuf>,
 }
 
 /// Optional changes to the expert. `reactive = true` clones the expert's reactive
@@ -175,6 +181,7 @@ impl Default for BcConfig {
             save_each_round: false,
             features: Features::None,
             loss: BcLoss::Mse,
+            init: None,
         }
     }
 }
@@ -273,12 +280,17 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
         GaussianPolicy::with_features(mlp.clone(), normaliser.clone(), head, features)
     };
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let mut mlp = Mlp::init(&layer_sizes(n_in, &cfg.policy_hidden, 2 * ACTION_DIM), 1.0, &mut rng)?;
-    set_constant_log_std(&mut mlp, head.raw_for_log_std(cfg.init_log_std));
+    let (mut mlp, mut normaliser) = match &cfg.init {
+        Some(path) => initial_policy(path, features, &head)?,
+        None => {
+            let mut mlp = Mlp::init(&layer_sizes(n_in, &cfg.policy_hidden, 2 * ACTION_DIM), 1.0, &mut rng)?;
+            set_constant_log_std(&mut mlp, head.raw_for_log_std(cfg.init_log_std));
+            (mlp, ObsNormaliser::identity(n_in))
+        }
+    };
     let mut adam = Adam::new(mlp.num_params(), cfg.learning_rate);
     let mut data = Dataset::default();
     let mut stats = RunningStats::new(n_in);
-    let mut normaliser = ObsNormaliser::identity(n_in);
     let (mut collect_s, mut train_s) = (0.0, 0.0);
     let (mut round_losses, mut round_success) = (Vec::new(), Vec::new());
     let total_epochs = cfg.beta.len() * cfg.epochs_per_round;
@@ -297,7 +309,7 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
             data.act.extend(r.act.iter().map(|a| a.clamp(-cfg.target_clip, cfg.target_clip)));
         }
         let inputs = with_features(features, &data.obs);
-        if round == 0 {
+        if round == 0 && cfg.init.is_none() {
             stats.update(&inputs);
             normaliser = stats.normaliser();
         }
@@ -386,6 +398,28 @@ pub fn stats_from_normaliser(n: &ObsNormaliser, count: f64) -> RunningStats {
         mean: n.mean().iter().map(|&m| m as f64).collect(),
         m2: n.var().iter().map(|&v| v as f64 * count).collect(),
     }
+}
+
+/// The network and normaliser of the policy at `path`, which must compute `features`
+/// and have the head `head` (its log-std range and variance floor).
+fn initial_policy(path: &Path, features: Features, head: &HeadConfig) -> Result<(Mlp, ObsNormaliser)> {
+    let (policy, _) = pgcem_worker::policy::load_policy(path)
+        .with_context(|| format!("loading the initial policy {}", path.display()))?;
+    anyhow::ensure!(
+        policy.features() == features,
+        "the initial policy {} computes the features {:?}, the config names {:?}",
+        path.display(),
+        policy.features(),
+        features
+    );
+    anyhow::ensure!(
+        policy.head() == head,
+        "the initial policy {} has the head {:?}, the config {:?}",
+        path.display(),
+        policy.head(),
+        head
+    );
+    Ok((policy.mlp().clone(), policy.normaliser().clone()))
 }
 
 /// Zeroes the log-std half of the last layer's kernel and sets its bias to `raw`,

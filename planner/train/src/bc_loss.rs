@@ -6,6 +6,11 @@
 //!
 //! * [`BcLoss::Mse`]: `mean (tanh(m) - y)^2`, the mean head alone; the log-std head
 //!   keeps its constant initial value (its gradient is zero).
+//! * [`BcLoss::LogStdNll`]: the same NLL, but only the log-std head's own weights
+//!   (the last layer's log-std columns and bias) learn; the mean and the shared
+//!   hidden layers keep their values bit for bit. Started from a trained prior
+//!   (`BcConfig::init`), it gives that prior a state-dependent Sigma_pi(x) without
+//!   changing its actions.
 //! * [`BcLoss::GaussianNll`] (heteroscedastic cloning): the negative log-likelihood of
 //!   the expert's label `y` under `N(mu_pi(x), Sigma_pi(x))`, per action dimension
 //!   `0.5 ((y - mu)^2 / Sigma + ln Sigma)` (constant dropped), fitted jointly in both
@@ -34,6 +39,8 @@ pub enum BcLoss {
     Mse,
     /// Gaussian negative log-likelihood of Sigma_pi(x): mean and log-std heads jointly.
     GaussianNll,
+    /// The same NLL fitted by the log-std head's own weights alone.
+    LogStdNll,
 }
 
 /// Rows per parallel gradient chunk (fixed, so results do not depend on the thread count).
@@ -95,6 +102,10 @@ pub fn loss_and_grad(mlp: &Mlp, loss: BcLoss, head: &HeadConfig, x: &[f32], y: &
                                 (l, dm, 0.0)
                             }
                             BcLoss::GaussianNll => nll_element(head, m, raw, label),
+                            BcLoss::LogStdNll => {
+                                let (l, _, draw) = nll_element(head, m, raw, label);
+                                (l, 0.0, draw)
+                            }
                         };
                         total += l;
                         g_out[r * a2 + k] = dm * scale;
@@ -113,7 +124,24 @@ pub fn loss_and_grad(mlp: &Mlp, loss: BcLoss, head: &HeadConfig, x: &[f32], y: &
         total += l;
         grad.iter_mut().zip(&g).for_each(|(a, b)| *a += b);
     }
+    if loss == BcLoss::LogStdNll {
+        keep_log_std_head_only(mlp, &mut grad);
+    }
     (total * scale as f64, grad)
+}
+
+/// Zeroes every gradient entry but the last layer's log-std outputs' (kernel
+/// columns `ACTION_DIM..2 ACTION_DIM` and their biases), so Adam moves nothing else.
+fn keep_log_std_head_only(mlp: &Mlp, grad: &mut [f32]) {
+    let last = mlp.num_layers() - 1;
+    let (n_in, n_out) = mlp.layer_dims(last);
+    let (kr, br) = (mlp.kernel_range(last), mlp.bias_range(last));
+    let mut keep = vec![false; grad.len()];
+    for k in 0..n_in {
+        keep[kr.start + k * n_out + ACTION_DIM..kr.start + (k + 1) * n_out].fill(true);
+    }
+    keep[br.start + ACTION_DIM..br.end].fill(true);
+    grad.iter_mut().zip(keep).filter(|(_, k)| !k).for_each(|(g, _)| *g = 0.0);
 }
 
 #[cfg(test)]
@@ -199,6 +227,35 @@ mod tests {
         assert!(worst_fd_error(&mlp, &grad, mse_of) < 2e-2);
         let last = mlp.bias_range(mlp.num_layers() - 1);
         assert!(grad[last.start + ACTION_DIM..last.end].iter().all(|&g| g == 0.0));
+    }
+
+    #[test]
+    fn the_log_std_nll_moves_only_the_log_std_head_and_agrees_with_the_full_nll_there() {
+        let head = HeadConfig::new(ACTION_DIM);
+        let (mlp, x, y, _) = setup(5);
+        let (l_full, g_full) = loss_and_grad(&mlp, BcLoss::GaussianNll, &head, &x, &y);
+        let (l_head, g_head) = loss_and_grad(&mlp, BcLoss::LogStdNll, &head, &x, &y);
+        assert_eq!(l_full, l_head, "the same loss");
+        let last = mlp.num_layers() - 1;
+        let (n_in, n_out) = mlp.layer_dims(last);
+        let (kr, br) = (mlp.kernel_range(last), mlp.bias_range(last));
+        let in_head = |i: usize| {
+            (br.start + ACTION_DIM..br.end).contains(&i)
+                || (kr.contains(&i) && (i - kr.start) % n_out >= ACTION_DIM)
+        };
+        let mut head_entries = 0;
+        for (i, (&a, &b)) in g_full.iter().zip(&g_head).enumerate() {
+            if in_head(i) {
+                // The log-std outputs' own weights get the full NLL's gradient (the mean's
+                // dL/dm does not reach them).
+                assert!((a - b).abs() <= 1e-6 * a.abs().max(1.0), "param {i}: {a} vs {b}");
+                head_entries += 1;
+            } else {
+                assert_eq!(b, 0.0, "param {i} outside the log-std head moved");
+            }
+        }
+        assert_eq!(head_entries, (n_in + 1) * ACTION_DIM);
+        assert!(g_head.iter().any(|&g| g != 0.0));
     }
 
     #[test]
