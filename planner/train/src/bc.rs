@@ -635,6 +635,50 @@ mod tests {
     /// A tiny run: the file loads as the prior and the clone's actions on unseen expert
     /// episodes are much closer to the expert's than a zero policy's.
     #[test]
+    fn a_log_std_fit_from_a_prior_keeps_every_other_weight_and_the_normaliser() {
+        // A tiny first prior, then its log-std head fitted by the NLL.
+        let first = BcConfig {
+            episode_steps: 60,
+            episodes_per_round: 4,
+            beta: vec![0.0],
+            epochs_per_round: 2,
+            minibatch: 64,
+            policy_hidden: vec![16, 16],
+            eval_episodes: 1,
+            features: Features::PushRelative,
+            ..BcConfig::default()
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b) = (dir.path().join("a.safetensors"), dir.path().join("b.safetensors"));
+        behaviour_clone(&first, &a).unwrap();
+        let second = BcConfig {
+            beta: vec![0.5],
+            epochs_per_round: 3,
+            seed: 9,
+            loss: BcLoss::LogStdNll,
+            init: Some(a.clone()),
+            ..first.clone()
+        };
+        behaviour_clone(&second, &b).unwrap();
+        let (pa, pb) = (load_prior(&a).unwrap(), load_prior(&b).unwrap());
+        assert_eq!(pa.normaliser(), pb.normaliser(), "the normaliser is kept");
+        let mlp = pa.mlp();
+        let last = mlp.num_layers() - 1;
+        let (n_out, kr, br) = (mlp.layer_dims(last).1, mlp.kernel_range(last), mlp.bias_range(last));
+        let in_log_std_head = |i: usize| {
+            (br.start + ACTION_DIM..br.end).contains(&i)
+                || (kr.contains(&i) && (i - kr.start) % n_out >= ACTION_DIM)
+        };
+        let (wa, wb) = (mlp.params(), pb.mlp().params());
+        assert!((0..wa.len()).filter(|&i| !in_log_std_head(i)).all(|i| wa[i].to_bits() == wb[i].to_bits()));
+        assert!((0..wa.len()).filter(|&i| in_log_std_head(i)).any(|i| wa[i] != wb[i]), "the head learned");
+        // A prior with other features is refused.
+        let other = BcConfig { features: Features::None, ..second };
+        let err = behaviour_clone(&other, &dir.path().join("c.safetensors")).unwrap_err();
+        assert!(format!("{err:#}").contains("computes the features"), "{err:#}");
+    }
+
+    #[test]
     fn bc_small_run_fits_the_expert_and_writes_a_prior() {
         let cfg = BcConfig {
             episode_steps: 150,
