@@ -57,15 +57,6 @@ impl DomainRollouts {
         Self { models: DomainCache::new(nominal, CACHED_DOMAIN_MODELS), policy, engine, outcomes: Vec::new() }
     }
 
-    pub fn state_len(&self) -> usize {
-        self.models.nominal().state_len()
-    }
-
-    /// Checksum of the loaded prior, if any.
-    pub fn policy_checksum(&self) -> Option<u64> {
-        self.policy.as_ref().map(|p| p.checksum())
-    }
-
     /// Evaluates `batch` in its domain `domain` into `out` (J, C and the divergence
     /// count; the caller times it and names the process).
     pub fn compute(

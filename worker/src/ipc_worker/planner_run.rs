@@ -22,6 +22,7 @@ use crate::rollout::RolloutEngine;
 use crate::task::PushModel;
 
 /// A prior and the file it came from.
+#[derive(Clone)]
 struct LoadedPrior {
     prior: Arc<dyn Prior>,
     path: PathBuf,
@@ -75,7 +76,7 @@ impl PlannerRun {
             return Ok(None);
         }
         if let Some(p) = &self.prior {
-            return Ok(Some(LoadedPrior { prior: p.prior.clone(), path: p.path.clone() }));
+            return Ok(Some(p.clone()));
         }
         if run.policy_path.is_empty() {
             return Err("the planner plans with a prior but did not say where it is".into());
