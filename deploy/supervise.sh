@@ -1,16 +1,22 @@
 #!/usr/bin/env bash
 # Runs one distributed pgcem episode: D rollout workers plus the planner, each a
-# separate process talking over iceoryx2 shared memory.
+# separate process talking over iceoryx2 shared memory (or Zenoh on loopback TCP).
 #
 #   deploy/supervise.sh --domains D [--workers-per-domain W] [--run-id ID] [--threads N]
-#                       [--ready-timeout S] -- <pgcem episode arguments>
+#                       [--ready-timeout S] [--transport iceoryx2|zenoh] [--port P]
+#                       -- <pgcem episode arguments>
+#
+# --transport zenoh: the planner listens on tcp/127.0.0.1:P (default 7447) and the
+# workers connect to it, the one-host rehearsal of a run across hosts
+# (deploy/cluster.sh runs the workers on other hosts).
 #
 # The planner is the one source of the run: the workers take the object and the
 # prior from its handshake (give --object and --policy to the planner, after --)
 # and refuse it if their compiled model or prior would differ. --domains,
 # --workers-per-domain and --run-id may also be given after -- (the same value twice
-# is fine; two different values are refused); --backend iceoryx2 after -- is
-# accepted, another backend refused. With W > 1 workers per domain (sample sharding)
+# is fine; two different values are refused); --backend iceoryx2 (zenoh with
+# --transport zenoh) after -- is accepted, another backend refused, and so are
+# --listen/--connect (the supervisor sets the endpoint). With W > 1 workers per domain (sample sharding)
 # each worker rolls out one contiguous shard of the samples; the results are the same.
 #
 # 0. checks the planner's arguments (pgcem episode --check ...): a bad argument or
@@ -19,8 +25,8 @@
 #    --threads N --ready-file <tmp>/ready-<slot>   (N defaults to max(1, cores / (D W)));
 # 2. waits until every worker wrote its ready file (fails if one exits first or
 #    S seconds, default 120, pass);
-# 3. starts the planner: pgcem episode --backend iceoryx2 --run-id ID --domains D
-#    --workers-per-domain W <args>;
+# 3. starts the planner: pgcem episode --backend iceoryx2|zenoh --run-id ID --domains D
+#    --workers-per-domain W [--listen tcp/127.0.0.1:P] <args>;
 # 4. forwards Ctrl-C / SIGTERM as SIGTERM: to the planner once it runs (it ends at
 #    its next control step and finishes its log; the workers then exit on their own,
 #    and are killed after 5 s if not; a second signal makes the planner exit at once),
@@ -39,7 +45,7 @@
 set -u
 
 usage() {
-    sed -n '2,38p' "$0" | sed 's/^# \{0,1\}//'
+    sed -n '2,44p' "$0" | sed 's/^# \{0,1\}//'
     exit "${1:-64}"
 }
 
@@ -53,6 +59,8 @@ shards=""
 run_id=""
 threads=""
 ready_timeout=120
+transport=iceoryx2
+port=7447
 while [ $# -gt 0 ]; do
     case "$1" in
         --domains) [ $# -ge 2 ] || die "--domains needs a value"; domains=$2; shift 2 ;;
@@ -62,6 +70,8 @@ while [ $# -gt 0 ]; do
             die "${1%%=*} is the planner's option: give it after -- (the workers take the object and the prior from the planner)" ;;
         --threads) [ $# -ge 2 ] || die "--threads needs a value"; threads=$2; shift 2 ;;
         --ready-timeout) [ $# -ge 2 ] || die "--ready-timeout needs a value"; ready_timeout=$2; shift 2 ;;
+        --transport) [ $# -ge 2 ] || die "--transport needs a value"; transport=$2; shift 2 ;;
+        --port) [ $# -ge 2 ] || die "--port needs a value"; port=$2; shift 2 ;;
         -h|--help) usage 0 ;;
         --) shift; break ;;
         *) die "unknown option $1 (planner arguments go after --)" ;;
@@ -77,11 +87,13 @@ while [ $# -gt 0 ]; do
             [ $# -ge 2 ] || die "$1 after -- needs a value"; key=${1#--}; value=$2; shift 2 ;;
         --backend=*|--run-id=*|--domains=*|--workers-per-domain=*)
             key=${1%%=*}; key=${key#--}; value=${1#*=}; shift ;;
+        --listen|--connect|--listen=*|--connect=*)
+            die "${1%%=*} after --: the supervisor sets the planner's endpoint (--transport zenoh --port P)" ;;
         *) planner_args+=("$1"); shift; continue ;;
     esac
     case "$key" in
         backend)
-            [ "$value" = iceoryx2 ] || die "--backend $value after --: the supervisor runs the planner on the iceoryx2 backend (run pgcem episode yourself for another)" ;;
+            [ "$value" = "$transport" ] || die "--backend $value after --: the supervisor runs the planner on the $transport backend (--transport iceoryx2|zenoh; run pgcem episode yourself for another)" ;;
         run-id)
             if [ -z "$run_id" ]; then run_id=$value
             elif [ "$value" != "$run_id" ]; then die "--run-id $value after -- differs from the supervisor's --run-id $run_id"; fi ;;
@@ -108,14 +120,22 @@ if [ -z "$threads" ]; then
     threads=$(( cores / workers )); [ "$threads" -ge 1 ] || threads=1
 fi
 [[ "$threads" =~ ^[0-9]+$ ]] || die "--threads must be an integer"
+case "$transport" in
+    iceoryx2) endpoint_args=(); worker_transport_args=() ;;
+    zenoh)
+        [[ "$port" =~ ^[0-9]+$ ]] && [ "$port" -ge 1 ] && [ "$port" -le 65535 ] || die "--port must be in 1..65535 (got '$port')"
+        endpoint_args=(--listen "tcp/127.0.0.1:$port")
+        worker_transport_args=(--transport zenoh --connect "tcp/127.0.0.1:$port") ;;
+    *) die "--transport must be iceoryx2 or zenoh (got '$transport')" ;;
+esac
 
 bin_dir=${PGCEM_BIN_DIR:-target/release}
 worker_exe="$bin_dir/pgcem-worker"
 planner_exe="$bin_dir/pgcem"
 [ -x "$worker_exe" ] || die "$worker_exe not found (build it or set PGCEM_BIN_DIR)"
 [ -x "$planner_exe" ] || die "$planner_exe not found (build it or set PGCEM_BIN_DIR)"
-planner_cmd=("$planner_exe" episode --backend iceoryx2 --run-id "$run_id" --domains "$domains"
-             --workers-per-domain "$shards" "${planner_args[@]}")
+planner_cmd=("$planner_exe" episode --backend "$transport" --run-id "$run_id" --domains "$domains"
+             --workers-per-domain "$shards" "${endpoint_args[@]}" "${planner_args[@]}")
 
 # 0. the planner's arguments, before anything starts
 if ! "${planner_cmd[@]}" --check >/dev/null; then
@@ -204,10 +224,10 @@ for (( slot = 0; slot < workers; slot++ )); do
     shard_args=()
     [ "$shards" -gt 1 ] && shard_args=(--shard $(( slot % shards )) --shards "$shards")
     "${launcher[@]}" "$worker_exe" --run-id "$run_id" --domain $(( slot / shards )) "${shard_args[@]}" \
-        --threads "$threads" --ready-file "$state_dir/ready-$slot" &
+        "${worker_transport_args[@]}" --threads "$threads" --ready-file "$state_dir/ready-$slot" &
     worker_pids+=($!)
 done
-log "started $workers workers (pids ${worker_pids[*]})"
+log "started $workers workers over $transport (pids ${worker_pids[*]})"
 
 # 2. readiness
 deadline=$(( SECONDS + ready_timeout ))

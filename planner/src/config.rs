@@ -86,8 +86,10 @@ named_enum! {
     BackendKind, "backend" {
         /// Rayon threads inside the planner process.
         InProcess => "in-process",
-        /// One worker process per domain over iceoryx2 shared memory.
+        /// One worker process per domain over iceoryx2 shared memory (this host).
         Iceoryx2 => "iceoryx2",
+        /// One worker process per domain over Zenoh (workers on any host).
+        Zenoh => "zenoh",
     }
 }
 
@@ -251,9 +253,18 @@ pub struct RuntimeSection {
     /// How long the planner waits for a worker's answer to one batch.
     pub worker_deadline_ms: u64,
     pub on_worker_loss: WorkerLossPolicy,
-    /// W, worker processes per domain (iceoryx2 backend): each rolls out one
-    /// contiguous shard of the N samples; the results are the unsharded ones.
+    /// W, worker processes per domain (iceoryx2 and zenoh backends): each rolls out
+    /// one contiguous shard of the N samples; the results are the unsharded ones.
     pub workers_per_domain: usize,
+    /// Zenoh backend: endpoints the planner listens on; workers `--connect` to them.
+    pub zenoh_listen: Vec<String>,
+    /// Zenoh backend: endpoints the planner connects to (a Zenoh router, or workers
+    /// that listen).
+    pub zenoh_connect: Vec<String>,
+    /// Zenoh backend: a Zenoh config file (JSON5: routers, TLS, scouting) to start
+    /// from instead of pgcem's defaults (peer mode, no multicast scouting).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub zenoh_config: Option<std::path::PathBuf>,
 }
 
 impl Default for RuntimeSection {
@@ -263,6 +274,9 @@ impl Default for RuntimeSection {
             worker_deadline_ms: 2000,
             on_worker_loss: WorkerLossPolicy::Continue,
             workers_per_domain: 1,
+            zenoh_listen: vec![format!("tcp/0.0.0.0:{}", pgcem_zenoh::DEFAULT_PORT)],
+            zenoh_connect: Vec::new(),
+            zenoh_config: None,
         }
     }
 }
@@ -458,6 +472,23 @@ impl PlannerConfig {
             w,
             &format!("each worker needs at least one of the {} samples (planner.n_samples)", p.n_samples),
         )?;
+        if self.runtime.backend == BackendKind::Zenoh {
+            let rt = &self.runtime;
+            check(
+                !rt.zenoh_listen.is_empty() || !rt.zenoh_connect.is_empty() || rt.zenoh_config.is_some(),
+                "runtime.zenoh_listen",
+                "[]",
+                "the zenoh backend needs an endpoint: runtime.zenoh_listen, runtime.zenoh_connect or runtime.zenoh_config",
+            )?;
+            for (field, endpoints) in
+                [("runtime.zenoh_listen", &rt.zenoh_listen), ("runtime.zenoh_connect", &rt.zenoh_connect)]
+            {
+                for e in endpoints {
+                    let reason = pgcem_zenoh::check_endpoint(e).err().map(|m| m.to_string());
+                    check(reason.is_none(), field, e, reason.as_deref().unwrap_or_default())?;
+                }
+            }
+        }
         Ok(())
     }
 

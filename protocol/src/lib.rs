@@ -13,6 +13,7 @@ use iceoryx2::prelude::ZeroCopySend;
 pub use batch::{shard_range, Batch, DomainResult};
 
 pub mod batch;
+pub mod frame;
 pub mod ipc;
 pub mod lifecycle;
 pub mod transport;
@@ -28,7 +29,17 @@ pub const MAX_DOMAINS: usize = 16;
 ///
 /// Scales are relative to the nominal object of the loaded scene.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize, ZeroCopySend)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    serde::Serialize,
+    serde::Deserialize,
+    ZeroCopySend,
+    bytemuck::Pod,
+    bytemuck::Zeroable,
+)]
 pub struct DomainParams {
     /// Object mass multiplier; the inertia is scaled by the same factor.
     pub mass_scale: f64,
@@ -49,7 +60,17 @@ impl Default for DomainParams {
 
 /// Axis-aligned workspace box for the object centre, used by Eq. (20).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize, ZeroCopySend)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    serde::Serialize,
+    serde::Deserialize,
+    ZeroCopySend,
+    bytemuck::Pod,
+    bytemuck::Zeroable,
+)]
 pub struct Workspace {
     pub x_min: f64,
     pub x_max: f64,
@@ -61,7 +82,17 @@ pub struct Workspace {
 /// the KL weight of Eq. (12), the terminal-cost weight and the workspace of Eq. (20).
 /// The planner's config is the single source; it travels with every batch.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize, ZeroCopySend)]
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    PartialEq,
+    serde::Serialize,
+    serde::Deserialize,
+    ZeroCopySend,
+    bytemuck::Pod,
+    bytemuck::Zeroable,
+)]
 pub struct CostParams {
     /// w_p: weight on the squared planar object-to-target distance.
     pub w_pos: f64,

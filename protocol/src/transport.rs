@@ -1,8 +1,9 @@
-//! The planner's view of a transport: what the distributed backend needs from the
-//! wire, and nothing more. [`crate::ipc::IceoryxPlanner`] implements it over
-//! iceoryx2 shared memory; another transport (sockets, a multi-host relay) only
-//! has to implement [`PlannerTransport`] to reuse the planner-side logic
-//! (deadlines, stale results, lost workers) unchanged.
+//! Each side's view of a transport: what the distributed backend and the worker
+//! loop need from the wire, and nothing more. [`crate::ipc`] implements both over
+//! iceoryx2 shared memory (one host); the `pgcem-zenoh` crate over Zenoh (any
+//! hosts). A transport only has to implement [`PlannerTransport`] and
+//! [`WorkerTransport`] to reuse the planner-side logic (handshake, deadlines, stale
+//! results, lost workers) and the worker loop unchanged.
 
 use std::time::Duration;
 
@@ -51,4 +52,67 @@ pub trait PlannerTransport {
     /// Presence of the workers of domains `0..domains`, index = domain. Resources
     /// left behind by dead workers are cleaned up on the way.
     fn presence(&mut self, domains: usize) -> Result<Vec<Presence>, TransportError>;
+}
+
+impl<T: PlannerTransport + ?Sized> PlannerTransport for Box<T> {
+    fn name(&self) -> &'static str {
+        (**self).name()
+    }
+
+    fn publish(&mut self, header: &PlanHeader, samples: &[f32]) -> Result<(), TransportError> {
+        (**self).publish(header, samples)
+    }
+
+    fn wait_and_drain(
+        &mut self,
+        timeout: Duration,
+        on_result: &mut dyn FnMut(&ResultHeader, &[f64]),
+    ) -> Result<usize, TransportError> {
+        (**self).wait_and_drain(timeout, on_result)
+    }
+
+    fn presence(&mut self, domains: usize) -> Result<Vec<Presence>, TransportError> {
+        (**self).presence(domains)
+    }
+}
+
+/// Why [`WorkerTransport::wait`] returned.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Wake {
+    /// The planner sent something: call [`WorkerTransport::receive_plan`].
+    Notified,
+    /// Nothing arrived within the timeout.
+    Timeout,
+    /// SIGINT or SIGTERM was received (when the endpoint handles termination
+    /// requests). Other signals that interrupt the wait read as [`Wake::Timeout`].
+    Terminate,
+}
+
+/// A received plan message: its header and its payload (controls or residuals).
+pub trait PlanMessage {
+    fn header(&self) -> &PlanHeader;
+    fn payload(&self) -> &[f32];
+}
+
+/// What the worker loop needs from a transport (one endpoint per worker slot).
+pub trait WorkerTransport {
+    /// A received plan (in shared memory for iceoryx2, owned bytes for Zenoh).
+    type Plan: PlanMessage;
+
+    /// Short name for logs ("iceoryx2", ...).
+    fn name(&self) -> &'static str;
+
+    /// Blocks until the planner sends something, `timeout` passes or a termination
+    /// signal arrives.
+    fn wait(&self, timeout: Duration) -> Result<Wake, TransportError>;
+
+    /// The next queued plan message, if any.
+    fn receive_plan(&self) -> Result<Option<Self::Plan>, TransportError>;
+
+    /// Publishes a result message with payload `costs ++ violations` and wakes the planner.
+    fn publish(&self, header: &ResultHeader, costs: &[f64], violations: &[f64])
+        -> Result<(), TransportError>;
+
+    /// Whether the planner of the run is there.
+    fn planner_presence(&self) -> Result<Presence, TransportError>;
 }

@@ -142,7 +142,7 @@ pub struct RunDescription {
 
 /// Header of every plan message (planner -> workers).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[type_name("pgcem::PlanHeader")]
 pub struct PlanHeader {
     /// [`PROTOCOL_VERSION`] of the sender; always the first field.
@@ -381,7 +381,7 @@ impl PlanHeader {
 
 /// Header of every result message (worker -> planner).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, ZeroCopySend, bytemuck::Pod, bytemuck::Zeroable)]
 #[type_name("pgcem::ResultHeader")]
 pub struct ResultHeader {
     /// [`PROTOCOL_VERSION`] of the sender; always the first field.

@@ -165,6 +165,11 @@ pub fn worker_pids(log: &str) -> Vec<u32> {
     rest.split(')').next().unwrap().split_whitespace().map(|p| p.parse().unwrap()).collect()
 }
 
+/// A TCP port on loopback that was free a moment ago (for Zenoh endpoints).
+pub fn free_tcp_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("a free port").port()
+}
+
 /// Sends `signal` (e.g. "-KILL") to `pid`.
 pub fn signal(signal: &str, pid: u32) {
     let ok = Command::new("kill").args([signal, &pid.to_string()]).status().unwrap().success();

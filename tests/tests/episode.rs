@@ -1,5 +1,6 @@
 //! Full closed-loop episodes with the real binaries: `pgcem episode` and D
-//! `pgcem-worker` processes under `deploy/supervise.sh`.
+//! `pgcem-worker` processes under `deploy/supervise.sh`, over iceoryx2 and over
+//! Zenoh on loopback TCP.
 //!
 //! The binaries come from [`pgcem_e2e::release_bin`] (built on first use). The
 //! controller is `cem` unless a test names another (`pg-cem` uses the shipped prior).
@@ -14,7 +15,17 @@ use pgcem_planner::summary::EpisodeSummary;
 use pgcem_protocol::ipc::{run_files, RunId};
 use pgcem_worker::assets::default_policy_path;
 
+use pgcem_e2e::harness::free_tcp_port;
 use pgcem_e2e::{release_bin as bin, release_dir, repo_root as repo};
+
+/// The supervisor's arguments for a transport: none for iceoryx2, `--transport
+/// zenoh --port <free port>` for Zenoh.
+fn transport_args(transport: &str) -> Vec<String> {
+    match transport {
+        "iceoryx2" => Vec::new(),
+        other => vec!["--transport".into(), other.into(), "--port".into(), free_tcp_port().to_string()],
+    }
+}
 
 fn episode_args(out: &Path, duration: &str) -> Vec<String> {
     controller_episode_args("cem", out, duration)
@@ -41,16 +52,18 @@ fn controller_episode_args(controller: &str, out: &Path, duration: &str) -> Vec<
 }
 
 fn supervise(run: &RunId, domains: &str, planner_args: &[String]) -> Command {
-    supervise_with(run, domains, "1", "1", planner_args)
+    supervise_with(run, domains, "1", "1", &[], planner_args)
 }
 
-/// `deploy/supervise.sh` with `shards` workers per domain and `threads` rollout
-/// threads per worker. The workers take the object and the prior from the planner.
+/// `deploy/supervise.sh` with `shards` workers per domain, `threads` rollout
+/// threads per worker and the supervisor arguments `extra` (e.g. the transport).
+/// The workers take the object and the prior from the planner.
 fn supervise_with(
     run: &RunId,
     domains: &str,
     shards: &str,
     threads: &str,
+    extra: &[String],
     planner_args: &[String],
 ) -> Command {
     bin("pgcem");
@@ -58,7 +71,9 @@ fn supervise_with(
     let mut c = Command::new("bash");
     c.arg(repo().join("deploy/supervise.sh"))
         .args(["--domains", domains, "--workers-per-domain", shards, "--run-id", run.as_str()])
-        .args(["--threads", threads, "--"])
+        .args(["--threads", threads])
+        .args(extra)
+        .arg("--")
         .args(planner_args)
         .env("PGCEM_BIN_DIR", release_dir());
     c
@@ -99,11 +114,17 @@ fn an_episode_through_the_supervisor_writes_a_summary_and_a_readable_mcap() {
 /// Fields of a `/plan/step` record that measure time or name processes.
 const TIMING_FIELDS: [&str; 4] = ["domain_compute_ms", "domain_worker_pid", "ipc_ms", "plan_ms"];
 
-/// Runs `controller` for 0.2 s on 2 domains twice, through the supervisor with
-/// `shards` workers per domain of `ipc_threads` rollout threads each and in process
-/// with `local_threads`, and checks the two episodes are the same: every step, every
-/// non-timing field.
-fn same_episode_on_both_backends(controller: &str, shards: &str, ipc_threads: &str, local_threads: &str) {
+/// Runs `controller` for 0.2 s on 2 domains twice, through the supervisor over
+/// `transport` with `shards` workers per domain of `ipc_threads` rollout threads each
+/// and in process with `local_threads`, and checks the two episodes are the same:
+/// every step, every non-timing field.
+fn same_episode_on_both_backends(
+    transport: &str,
+    controller: &str,
+    shards: &str,
+    ipc_threads: &str,
+    local_threads: &str,
+) {
     let a = tempfile::tempdir().unwrap();
     let b = tempfile::tempdir().unwrap();
     let run = RunId::unique();
@@ -118,7 +139,9 @@ fn same_episode_on_both_backends(controller: &str, shards: &str, ipc_threads: &s
         }
         v
     };
-    let ipc = supervise_with(&run, "2", shards, ipc_threads, &args(a.path())).output().unwrap();
+    let ipc = supervise_with(&run, "2", shards, ipc_threads, &transport_args(transport), &args(a.path()))
+        .output()
+        .unwrap();
     assert!(ipc.status.success(), "{}", String::from_utf8_lossy(&ipc.stderr));
     let local = Command::new(bin("pgcem"))
         .arg("episode")
@@ -129,7 +152,7 @@ fn same_episode_on_both_backends(controller: &str, shards: &str, ipc_threads: &s
     assert!(local.status.success(), "{}", String::from_utf8_lossy(&local.stderr));
     let (sa, sb) = (read_summary(a.path()), read_summary(b.path()));
     assert_eq!((sa.controller.as_str(), sb.controller.as_str()), (controller, controller));
-    assert_eq!((sa.backend.as_str(), sb.backend.as_str()), ("iceoryx2", "in-process"));
+    assert_eq!((sa.backend.as_str(), sb.backend.as_str()), (transport, "in-process"));
     // Same seed, same samples, same per-sample costs: the same trajectory, bit for bit.
     assert_eq!(sa.plan_steps, 10);
     assert_eq!(sa.plan_steps, sb.plan_steps);
@@ -163,24 +186,34 @@ fn same_episode_on_both_backends(controller: &str, shards: &str, ipc_threads: &s
 
 #[test]
 fn in_process_and_iceoryx2_backends_give_the_same_episode() {
-    same_episode_on_both_backends("cem", "1", "1", "1");
+    same_episode_on_both_backends("iceoryx2", "cem", "1", "1", "1");
 }
 
 #[test]
 fn pg_cem_gives_the_same_episode_on_both_backends_and_any_thread_count() {
     // With a prior the rollouts batch the prior per thread: 2 threads per worker
     // against 1 in process.
-    same_episode_on_both_backends("pg-cem", "1", "2", "1");
+    same_episode_on_both_backends("iceoryx2", "pg-cem", "1", "2", "1");
+}
+
+#[test]
+fn pg_cem_gives_the_same_episode_over_zenoh_as_in_process() {
+    // Workers and planner in separate processes on loopback TCP, two workers per
+    // domain: the same bits as the in-process (and so the iceoryx2) episode.
+    same_episode_on_both_backends("zenoh", "pg-cem", "2", "1", "2");
 }
 
 #[test]
 fn pg_cem_gives_the_same_episode_with_the_samples_sharded_over_two_workers_per_domain() {
-    same_episode_on_both_backends("pg-cem", "2", "1", "2");
+    same_episode_on_both_backends("iceoryx2", "pg-cem", "2", "1", "2");
 }
 
-/// Starts a 2-domain episode, SIGKILLs worker 1 once planning is under way, and
-/// returns (exit status, stderr, output folder).
-fn episode_with_a_killed_worker(strict: bool) -> (std::process::ExitStatus, String, tempfile::TempDir) {
+/// Starts a 2-domain episode over `transport`, SIGKILLs worker 1 once planning is
+/// under way, and returns (exit status, stderr, output folder).
+fn episode_with_a_killed_worker(
+    transport: &str,
+    strict: bool,
+) -> (std::process::ExitStatus, String, tempfile::TempDir) {
     let out = tempfile::tempdir().unwrap();
     let run = RunId::unique();
     let mut args = episode_args(out.path(), "2.0");
@@ -189,8 +222,11 @@ fn episode_with_a_killed_worker(strict: bool) -> (std::process::ExitStatus, Stri
         std::fs::write(&cfg, "[runtime]\non_worker_loss = \"stop\"\nworker_deadline_ms = 2000\n").unwrap();
         args.extend(["--config".to_string(), cfg.display().to_string()]);
     }
-    let mut child =
-        supervise(&run, "2", &args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let mut child = supervise_with(&run, "2", "1", "1", &transport_args(transport), &args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     let mut err = BufReader::new(child.stderr.take().unwrap());
     let mut log = String::new();
     let mut pids: Vec<u32> = Vec::new();
@@ -205,7 +241,7 @@ fn episode_with_a_killed_worker(strict: bool) -> (std::process::ExitStatus, Stri
                 .map(|p| p.parse().unwrap())
                 .collect();
         }
-        if line.contains("all iceoryx2 workers are ready") {
+        if line.contains("all workers are ready") {
             break;
         }
         line.clear();
@@ -226,7 +262,18 @@ fn episode_with_a_killed_worker(strict: bool) -> (std::process::ExitStatus, Stri
 
 #[test]
 fn a_killed_worker_is_dropped_and_the_episode_finishes_on_the_other_domain() {
-    let (status, log, out) = episode_with_a_killed_worker(false);
+    a_killed_worker_is_dropped("iceoryx2");
+}
+
+#[test]
+fn a_killed_remote_worker_is_dropped_over_zenoh_and_the_episode_finishes() {
+    // Zenoh's liveliness token of the SIGKILLed worker goes with its TCP link.
+    let log = a_killed_worker_is_dropped("zenoh");
+    assert!(log.contains("worker process") && log.contains("died"), "{log}");
+}
+
+fn a_killed_worker_is_dropped(transport: &str) -> String {
+    let (status, log, out) = episode_with_a_killed_worker(transport, false);
     assert!(status.success(), "{log}");
     let s = read_summary(out.path());
     assert_eq!(s.lost_domains, vec![1], "{log}");
@@ -235,11 +282,12 @@ fn a_killed_worker_is_dropped_and_the_episode_finishes_on_the_other_domain() {
     let steps = read_topic(out.path().join("plan.mcap"), Some("/plan/step")).unwrap();
     assert_eq!(steps.len(), 100);
     assert_eq!(steps.last().unwrap().json["domain_cost_mean"].as_array().unwrap().len(), 1);
+    log
 }
 
 #[test]
 fn with_the_strict_switch_a_killed_worker_stops_the_episode_with_a_clear_error() {
-    let (status, log, out) = episode_with_a_killed_worker(true);
+    let (status, log, out) = episode_with_a_killed_worker("iceoryx2", true);
     assert!(!status.success(), "{log}");
     assert!(log.contains("worker of domain 1 is gone"), "{log}");
     // what was planned before the loss is still readable

@@ -42,10 +42,21 @@ pub struct EpisodeArgs {
     /// nominal | average | cvar | worst-case | exp-weight (overrides the config).
     #[arg(long)]
     pub risk: Option<RiskKind>,
-    /// in-process | iceoryx2 (overrides the config).
+    /// in-process | iceoryx2 | zenoh (overrides the config).
     #[arg(long)]
     pub backend: Option<BackendKind>,
-    /// W: iceoryx2 worker processes per domain, each rolling out one shard of the
+    /// Zenoh backend: an endpoint to listen on for workers, e.g. tcp/0.0.0.0:7447
+    /// (repeatable; replaces runtime.zenoh_listen).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Zenoh backend: an endpoint to connect to, e.g. a Zenoh router's
+    /// tcp/ROUTER:7447 (repeatable; replaces runtime.zenoh_connect).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Zenoh backend: a Zenoh config file (JSON5) to start from (runtime.zenoh_config).
+    #[arg(long, value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
+    /// W: worker processes per domain, each rolling out one shard of the
     /// samples (overrides runtime.workers_per_domain; the results do not change).
     #[arg(long)]
     pub workers_per_domain: Option<usize>,
@@ -67,7 +78,8 @@ pub struct EpisodeArgs {
     /// Rollout threads for the in-process backend (0: all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// Run id shared with the workers (iceoryx2 backend).
+    /// Run id shared with the workers started elsewhere (iceoryx2 and zenoh backends);
+    /// without one the planner starts its own workers.
     #[arg(long)]
     pub run_id: Option<String>,
     /// Draw targets near the workspace boundary (the constraint experiment).
@@ -95,6 +107,22 @@ pub fn apply_episode_overrides(cfg: &mut PlannerConfig, a: &EpisodeArgs) -> Resu
     }
     if let Some(w) = a.workers_per_domain {
         cfg.runtime.workers_per_domain = w;
+    }
+    let zenoh_flags = !a.listen.is_empty() || !a.connect.is_empty() || a.zenoh_config.is_some();
+    if zenoh_flags && cfg.runtime.backend != BackendKind::Zenoh {
+        anyhow::bail!(
+            "--listen, --connect and --zenoh-config are settings of the zenoh backend; add --backend zenoh \
+             (the backend is {})",
+            cfg.runtime.backend
+        );
+    }
+    if !a.listen.is_empty() || !a.connect.is_empty() {
+        // Either flag names the endpoints in full: the config's defaults do not add to them.
+        cfg.runtime.zenoh_listen = a.listen.clone();
+        cfg.runtime.zenoh_connect = a.connect.clone();
+    }
+    if let Some(file) = &a.zenoh_config {
+        cfg.runtime.zenoh_config = Some(file.clone());
     }
     if let Some(s) = a.seed {
         cfg.episode.seed = s;
@@ -193,11 +221,13 @@ pub fn make_backend(
     prior: Option<Arc<dyn Prior>>,
 ) -> Result<Box<dyn RolloutBackend>> {
     match cfg.runtime.backend {
-        pgcem_planner::config::BackendKind::InProcess => Ok(Box::new(
+        BackendKind::InProcess => Ok(Box::new(
             InProcessBackend::new(nominal.clone(), prior, a.threads).map_err(|e| anyhow::anyhow!("{e}"))?,
         )),
-        pgcem_planner::config::BackendKind::Iceoryx2 => {
-            use pgcem_planner::backend::ipc::{describe_run, sibling_worker_exe, IpcBackend, IpcOptions};
+        BackendKind::Iceoryx2 | BackendKind::Zenoh => {
+            use pgcem_planner::backend::ipc::{
+                describe_run, sibling_worker_exe, IpcBackend, IpcOptions, TransportChoice, ZenohOptions,
+            };
             let prior_path = a.policy.clone().unwrap_or_else(default_policy_path);
             let mut run = describe_run(nominal, prior.as_deref().map(|p| (p, prior_path.as_path())))
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -206,6 +236,14 @@ pub fn make_backend(
                 deadline_s: cfg.runtime.worker_deadline_ms as f64 / 1000.0,
                 on_worker_loss: cfg.runtime.on_worker_loss,
                 run,
+                transport: match cfg.runtime.backend {
+                    BackendKind::Zenoh => TransportChoice::Zenoh(ZenohOptions {
+                        listen: cfg.runtime.zenoh_listen.clone(),
+                        connect: cfg.runtime.zenoh_connect.clone(),
+                        config_file: cfg.runtime.zenoh_config.clone(),
+                    }),
+                    _ => TransportChoice::Iceoryx2,
+                },
                 ..IpcOptions::default()
             };
             let d = cfg.randomization.domains;

@@ -50,9 +50,21 @@ enum Command {
     PriorSpread(prior_spread::PriorSpreadArgs),
 }
 
+/// Info lines on stderr; Zenoh's own crates (session ids, "reached at" lines) only
+/// from warnings up.
+fn init_logging() {
+    use tracing_subscriber::filter::{LevelFilter, Targets};
+    use tracing_subscriber::prelude::*;
+    let filter = Targets::new().with_default(LevelFilter::INFO).with_target("zenoh", LevelFilter::WARN);
+    tracing_subscriber::registry()
+        .with(tracing_subscriber::fmt::layer().with_writer(std::io::stderr).with_target(false))
+        .with(filter)
+        .init();
+}
+
 fn main() -> ExitCode {
     pgcem_protocol::lifecycle::end_quietly_on_closed_pipe();
-    tracing_subscriber::fmt().with_writer(std::io::stderr).with_target(false).init();
+    init_logging();
     let cli = Cli::parse();
     if let Err(e) = pgcem_protocol::lifecycle::die_with_parent() {
         eprintln!("error: {e}");

@@ -1,6 +1,8 @@
-//! The distributed rollout backend over iceoryx2 shared memory.
+//! The distributed rollout backend: worker processes over iceoryx2 shared memory
+//! (one host, zero copy) or over Zenoh (any hosts, [`pgcem_zenoh`]); the same
+//! handshake, deadlines and loss handling either way ([`DistributedBackend`]).
 //!
-//! The planner publishes each batch once (zero-copy, [`pgcem_protocol::wire`]);
+//! The planner publishes each batch once ([`pgcem_protocol::wire`]);
 //! the worker of domain d (`pgcem-worker --run-id R --domain d`) evaluates the
 //! whole batch in theta_d and publishes per-sample J and C; the planner gathers
 //! the D results on a WaitSet with a deadline.
@@ -46,7 +48,9 @@ use std::path::Path;
 use std::time::Duration;
 
 use pgcem_protocol::ipc::{quiet_iceoryx2_logs, remove_run_files, IceoryxPlanner};
+use pgcem_protocol::transport::PlannerTransport;
 pub use pgcem_protocol::wire::RunDescription;
+pub use pgcem_zenoh::ZenohOptions;
 
 use crate::backend::{BackendError, Batch, BatchResult, RolloutBackend};
 use spawn::Children;
@@ -72,6 +76,46 @@ pub struct IpcOptions {
     /// sent in the handshake. Not a config key.
     #[serde(skip)]
     pub run: RunDescription,
+    /// How the planner reaches its workers. Not a config key (`runtime.backend`).
+    #[serde(skip)]
+    pub transport: TransportChoice,
+}
+
+/// The transport of a distributed backend.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub enum TransportChoice {
+    /// iceoryx2 shared memory: the workers are on this host.
+    #[default]
+    Iceoryx2,
+    /// Zenoh: the workers may be on any host that reaches these endpoints.
+    Zenoh(ZenohOptions),
+}
+
+impl TransportChoice {
+    /// The worker arguments that reach this planner, for workers it starts itself:
+    /// none for iceoryx2; over Zenoh, `--transport zenoh` and a `--connect` to each
+    /// of the planner's `listen` endpoints on loopback (or to its own `connect`
+    /// endpoints, e.g. a router, when it listens on none).
+    pub fn local_worker_args(&self) -> Vec<String> {
+        match self {
+            TransportChoice::Iceoryx2 => Vec::new(),
+            TransportChoice::Zenoh(z) => {
+                let mut args = vec!["--transport".to_string(), "zenoh".to_string()];
+                let targets: Vec<String> = if z.listen.is_empty() {
+                    z.connect.clone()
+                } else {
+                    z.listen.iter().map(|e| pgcem_zenoh::on_loopback(e)).collect()
+                };
+                for t in targets {
+                    args.extend(["--connect".to_string(), t]);
+                }
+                if let Some(file) = &z.config_file {
+                    args.extend(["--zenoh-config".to_string(), file.display().to_string()]);
+                }
+                args
+            }
+        }
+    }
 }
 
 impl Default for IpcOptions {
@@ -83,6 +127,7 @@ impl Default for IpcOptions {
             on_worker_loss: WorkerLossPolicy::Continue,
             shutdown_grace_s: 3.0,
             run: RunDescription::default(),
+            transport: TransportChoice::Iceoryx2,
         }
     }
 }
@@ -111,10 +156,12 @@ impl IpcOptions {
 /// (larger batches still work: the pool grows).
 const EXPECTED_BATCH_LEN: usize = 128 * 32 * pgcem_protocol::ACTION_DIM;
 
-/// The iceoryx2 [`RolloutBackend`]; see the module documentation.
+/// The distributed [`RolloutBackend`] (iceoryx2 or Zenoh); see the module documentation.
 pub struct IpcBackend {
     /// `None` only while dropping.
-    inner: Option<DistributedBackend<IceoryxPlanner>>,
+    inner: Option<DistributedBackend<Box<dyn PlannerTransport>>>,
+    /// Whether the run has shared-memory files to remove (iceoryx2).
+    shared_memory: bool,
     run: RunId,
     /// Workers this backend started (empty when connected to external ones).
     children: Children,
@@ -165,12 +212,23 @@ pub fn describe_run(
     })
 }
 
-fn open_planner(run: &RunId) -> Result<IceoryxPlanner, BackendError> {
-    quiet_iceoryx2_logs();
-    IceoryxPlanner::open(run, EXPECTED_BATCH_LEN).map_err(|e| match e {
-        pgcem_protocol::ipc::IpcError::Incompatible { .. } => BackendError::Protocol(e.to_string()),
-        other => BackendError::Other(other.to_string()),
-    })
+fn open_planner(run: &RunId, transport: &TransportChoice) -> Result<Box<dyn PlannerTransport>, BackendError> {
+    match transport {
+        TransportChoice::Iceoryx2 => {
+            quiet_iceoryx2_logs();
+            let planner = IceoryxPlanner::open(run, EXPECTED_BATCH_LEN).map_err(|e| match e {
+                pgcem_protocol::ipc::IpcError::Incompatible { .. } => BackendError::Protocol(e.to_string()),
+                other => BackendError::Other(other.to_string()),
+            })?;
+            Ok(Box::new(planner))
+        }
+        TransportChoice::Zenoh(options) => {
+            let planner = pgcem_zenoh::ZenohPlanner::open(run, options)
+                .map_err(|e| BackendError::Other(e.to_string()))?;
+            tracing::info!(run = %run, "zenoh planner session: {}", options.describe());
+            Ok(Box::new(planner))
+        }
+    }
 }
 
 impl IpcBackend {
@@ -179,10 +237,15 @@ impl IpcBackend {
     pub fn connect(run: &RunId, domains: usize, options: &IpcOptions) -> Result<Self, BackendError> {
         let gather = options.gather_options()?;
         let ready_timeout = positive_seconds("ready_timeout_s", options.ready_timeout_s)?;
-        let transport = open_planner(run)?;
+        let transport = open_planner(run, &options.transport)?;
         let inner =
             DistributedBackend::connect(transport, run.as_str(), domains, gather, ready_timeout, || Ok(()))?;
-        Ok(Self { inner: Some(inner), run: run.clone(), children: Children::none() })
+        Ok(Self {
+            inner: Some(inner),
+            shared_memory: options.transport == TransportChoice::Iceoryx2,
+            run: run.clone(),
+            children: Children::none(),
+        })
     }
 
     /// Starts `domains` workers `worker_exe --run-id <fresh id> --domain <d> <worker_args...>`
@@ -199,28 +262,33 @@ impl IpcBackend {
         let ready_timeout = positive_seconds("ready_timeout_s", options.ready_timeout_s)?;
         let grace = positive_seconds("shutdown_grace_s", options.shutdown_grace_s)?;
         let run = RunId::unique();
-        let transport = open_planner(&run)?;
+        let transport = open_planner(&run, &options.transport)?;
         let shards = options.run.shards_per_domain.max(1) as usize;
-        let mut children = Children::spawn(worker_exe, worker_args, &run, domains, shards, grace)?;
+        let mut args = options.transport.local_worker_args();
+        args.extend(worker_args.iter().cloned());
+        let mut children = Children::spawn(worker_exe, &args, &run, domains, shards, grace)?;
+        let shared_memory = options.transport == TransportChoice::Iceoryx2;
         let connected =
             DistributedBackend::connect(transport, run.as_str(), domains, gather, ready_timeout, || {
                 children.check_alive()
             });
         match connected {
-            Ok(inner) => Ok(Self { inner: Some(inner), run, children }),
+            Ok(inner) => Ok(Self { inner: Some(inner), shared_memory, run, children }),
             Err(e) => {
                 children.kill_all();
-                let _ = remove_run_files(&run);
+                if shared_memory {
+                    let _ = remove_run_files(&run);
+                }
                 Err(e)
             }
         }
     }
 
-    fn inner(&self) -> &DistributedBackend<IceoryxPlanner> {
+    fn inner(&self) -> &DistributedBackend<Box<dyn PlannerTransport>> {
         self.inner.as_ref().expect("present until drop")
     }
 
-    fn inner_mut(&mut self) -> &mut DistributedBackend<IceoryxPlanner> {
+    fn inner_mut(&mut self) -> &mut DistributedBackend<Box<dyn PlannerTransport>> {
         self.inner.as_mut().expect("present until drop")
     }
 
@@ -260,7 +328,7 @@ impl IpcBackend {
 
 impl RolloutBackend for IpcBackend {
     fn name(&self) -> &'static str {
-        "iceoryx2"
+        self.inner().name()
     }
 
     fn evaluate(&mut self, batch: &Batch<'_>) -> Result<BatchResult, BackendError> {
@@ -279,7 +347,7 @@ impl Drop for IpcBackend {
             let spawned = !self.children.is_empty();
             self.children.stop();
             drop(inner);
-            if spawned {
+            if spawned && self.shared_memory {
                 if let Err(e) = remove_run_files(&self.run) {
                     tracing::warn!("could not remove the shared-memory files of run {}: {e}", self.run);
                 }

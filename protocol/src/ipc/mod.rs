@@ -22,8 +22,9 @@
 mod planner;
 mod worker;
 
+pub use crate::transport::Wake;
 pub use planner::IceoryxPlanner;
-pub use worker::{IceoryxWorker, PlanSample, Wake};
+pub use worker::{IceoryxWorker, PlanSample};
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};

@@ -14,26 +14,13 @@ use super::{
     create_listener, create_node, create_notifier, open_event_service, open_plan_service,
     open_result_service, run_presence, worker_node_name, IpcError, LastOneOut, RunId,
 };
-use crate::transport::Presence;
+use crate::transport::{PlanMessage, Presence, TransportError, Wake, WorkerTransport};
 use crate::wire::{PlanHeader, ResultHeader};
 use crate::MAX_DOMAINS;
 
 /// A received plan, still in shared memory: read the header with
 /// `sample.user_header()` and the controls with `sample.payload()` (zero copy).
 pub type PlanSample = Sample<ipc::Service, [f32], PlanHeader>;
-
-/// Why [`IceoryxWorker::wait`] returned.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Wake {
-    /// The planner sent something: call [`IceoryxWorker::receive_plan`].
-    Notified,
-    /// Nothing arrived within the timeout.
-    Timeout,
-    /// SIGINT or SIGTERM was received (only with
-    /// [`SignalHandlingMode::HandleTerminationRequests`]). Other signals that
-    /// interrupt the wait (SIGCONT after SIGSTOP, ...) read as [`Wake::Timeout`].
-    Terminate,
-}
 
 /// The worker side of a run for one domain.
 pub struct IceoryxWorker {
@@ -170,5 +157,45 @@ impl IceoryxWorker {
     /// Whether the planner of the run is there (dead planners are cleaned up).
     pub fn planner_presence(&self) -> Result<Presence, IpcError> {
         Ok(run_presence(&self.node, 0)?.planner)
+    }
+}
+
+impl PlanMessage for PlanSample {
+    fn header(&self) -> &PlanHeader {
+        self.user_header()
+    }
+
+    fn payload(&self) -> &[f32] {
+        // the inherent method (inherent methods win over this trait method)
+        Sample::<ipc::Service, [f32], PlanHeader>::payload(self)
+    }
+}
+
+impl WorkerTransport for IceoryxWorker {
+    type Plan = PlanSample;
+
+    fn name(&self) -> &'static str {
+        "iceoryx2"
+    }
+
+    fn wait(&self, timeout: Duration) -> Result<Wake, TransportError> {
+        Ok(IceoryxWorker::wait(self, timeout)?)
+    }
+
+    fn receive_plan(&self) -> Result<Option<PlanSample>, TransportError> {
+        Ok(IceoryxWorker::receive_plan(self)?)
+    }
+
+    fn publish(
+        &self,
+        header: &ResultHeader,
+        costs: &[f64],
+        violations: &[f64],
+    ) -> Result<(), TransportError> {
+        Ok(IceoryxWorker::publish(self, header, costs, violations)?)
+    }
+
+    fn planner_presence(&self) -> Result<Presence, TransportError> {
+        Ok(IceoryxWorker::planner_presence(self)?)
     }
 }

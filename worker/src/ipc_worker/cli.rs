@@ -9,7 +9,19 @@ use std::time::Duration;
 use iceoryx2::prelude::SignalHandlingMode;
 use pgcem_protocol::ipc::RunId;
 
-use super::{WorkerError, WorkerExit, WorkerOptions};
+use pgcem_zenoh::ZenohOptions;
+
+use super::{WorkerError, WorkerExit, WorkerOptions, WorkerTransportChoice};
+
+/// The transports a worker can reach its planner through.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum TransportKind {
+    /// Shared memory: the planner is on this host.
+    #[default]
+    Iceoryx2,
+    /// Zenoh over TCP: the planner is wherever --connect points.
+    Zenoh,
+}
 
 /// Exit code for bad options (EX_USAGE).
 pub const EXIT_USAGE: u8 = 64;
@@ -41,6 +53,21 @@ pub struct WorkerArgs {
     /// that keeps it elsewhere; its checksum must still be the planner's.
     #[arg(long)]
     pub policy: Option<PathBuf>,
+    /// How to reach the planner: iceoryx2 (shared memory, same host) or zenoh (any host).
+    #[arg(long, value_enum, default_value_t = TransportKind::Iceoryx2)]
+    pub transport: TransportKind,
+    /// With --transport zenoh: an endpoint to connect to, e.g. tcp/PLANNER-HOST:7447
+    /// (the planner's --listen) or a Zenoh router's; repeatable.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// With --transport zenoh: an endpoint to listen on as well (e.g. for a planner
+    /// that connects to its workers); repeatable.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// With --transport zenoh: a Zenoh config file (JSON5: routers, TLS, scouting)
+    /// to start from; --connect/--listen are added to it.
+    #[arg(long, value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
     /// Rollout threads (0: all cores; with D workers on one machine give each about cores / D).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
@@ -75,6 +102,7 @@ impl WorkerArgs {
         Ok(WorkerOptions {
             run,
             domain: self.domain,
+            transport: self.transport_choice()?,
             shard: self.shard,
             shards: self.shards,
             planner_timeout,
@@ -90,7 +118,33 @@ impl WorkerArgs {
         self.checked().map(|_| ())
     }
 
+    fn transport_choice(&self) -> Result<WorkerTransportChoice, Failure> {
+        let zenoh_only = !self.connect.is_empty() || !self.listen.is_empty() || self.zenoh_config.is_some();
+        match self.transport {
+            TransportKind::Iceoryx2 if zenoh_only => {
+                Err(Failure::Usage("--connect, --listen and --zenoh-config need --transport zenoh".into()))
+            }
+            TransportKind::Iceoryx2 => Ok(WorkerTransportChoice::Iceoryx2),
+            TransportKind::Zenoh => {
+                let options = ZenohOptions {
+                    listen: self.listen.clone(),
+                    connect: self.connect.clone(),
+                    config_file: self.zenoh_config.clone(),
+                };
+                if options.listen.is_empty() && options.connect.is_empty() && options.config_file.is_none() {
+                    return Err(Failure::Usage(format!(
+                        "--transport zenoh needs --connect tcp/PLANNER-HOST:{} (or --listen, or --zenoh-config)",
+                        pgcem_zenoh::DEFAULT_PORT
+                    )));
+                }
+                options.config().map_err(|e| Failure::Usage(e.to_string()))?;
+                Ok(WorkerTransportChoice::Zenoh(options))
+            }
+        }
+    }
+
     fn checked(&self) -> Result<(RunId, Duration, Duration), Failure> {
+        self.transport_choice()?;
         let run = RunId::parse(&self.run_id).map_err(|e| Failure::Usage(e.to_string()))?;
         if self.domain >= pgcem_protocol::MAX_DOMAINS {
             return Err(Failure::Usage(format!(
@@ -203,5 +257,41 @@ mod tests {
             .contains("0..shards"));
         assert!(usage_error(&["--run-id", "r", "--domain", "4", "--shard", "0", "--shards", "4"])
             .contains("worker slot 16"));
+        assert!(usage_error(&["--run-id", "r", "--domain", "0", "--connect", "tcp/h:7447"])
+            .contains("need --transport zenoh"));
+        assert!(
+            usage_error(&["--run-id", "r", "--domain", "0", "--transport", "zenoh"]).contains("--connect")
+        );
+        assert!(usage_error(&[
+            "--run-id",
+            "r",
+            "--domain",
+            "0",
+            "--transport",
+            "zenoh",
+            "--connect",
+            "h:7447"
+        ])
+        .contains("<protocol>/<address>"));
+    }
+
+    #[test]
+    fn zenoh_options_reach_the_serve_options() {
+        let a = parse(&[
+            "--run-id",
+            "r1",
+            "--domain",
+            "0",
+            "--transport",
+            "zenoh",
+            "--connect",
+            "tcp/10.0.0.2:7447",
+        ]);
+        let expected = ZenohOptions { connect: vec!["tcp/10.0.0.2:7447".into()], ..Default::default() };
+        assert_eq!(a.options().unwrap().transport, WorkerTransportChoice::Zenoh(expected));
+        assert_eq!(
+            parse(&["--run-id", "r1", "--domain", "0"]).options().unwrap().transport,
+            WorkerTransportChoice::Iceoryx2
+        );
     }
 }

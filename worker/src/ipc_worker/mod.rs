@@ -1,4 +1,5 @@
-//! The worker process's main loop over the iceoryx2 transport, generic over the
+//! The worker process's main loop, the same over either transport (iceoryx2 on the
+//! planner's host, Zenoh anywhere: [`WorkerTransport`]) and generic over the
 //! computation so tests can run it with a fake one
 //! ([`crate::domain_rollouts::DomainRollouts`] is the real one).
 //!
@@ -21,15 +22,27 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::SignalHandlingMode;
-use pgcem_protocol::ipc::{IceoryxWorker, IpcError, PlanSample, RunId, Wake};
-use pgcem_protocol::transport::Presence;
+use pgcem_protocol::ipc::{IceoryxWorker, IpcError, RunId};
+use pgcem_protocol::transport::{PlanMessage, Presence, TransportError, Wake, WorkerTransport};
 use pgcem_protocol::wire::{
     check_engine, check_version, FailureCode, PlanHeader, PlanKind, ResultHeader, RunDescription, WireError,
     WorkerIdentity,
 };
 use pgcem_protocol::{Batch, DomainResult};
 
+use pgcem_zenoh::{ZenohError, ZenohOptions, ZenohWorker};
+
 use crate::domain_rollouts::ComputeError;
+
+/// Which transport a worker reaches its planner through.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub enum WorkerTransportChoice {
+    /// Shared memory on the planner's host (the default).
+    #[default]
+    Iceoryx2,
+    /// Zenoh sessions: the planner may be on another host.
+    Zenoh(ZenohOptions),
+}
 
 /// What a worker is set up with, once [`DomainServer::prepare`] accepted the run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -63,6 +76,8 @@ pub trait DomainServer {
 pub struct WorkerOptions {
     pub run: RunId,
     pub domain: usize,
+    /// How the worker reaches its planner.
+    pub transport: WorkerTransportChoice,
     /// This worker's shard k of its domain's samples, and W, the shards per domain
     /// (0 and 1 without sharding); its endpoint is worker slot `domain * W + k`.
     pub shard: usize,
@@ -96,6 +111,10 @@ const REFUSAL_LINGER: std::time::Duration = std::time::Duration::from_secs(1);
 pub enum WorkerError {
     #[error(transparent)]
     Ipc(#[from] IpcError),
+    #[error(transparent)]
+    Zenoh(#[from] ZenohError),
+    #[error(transparent)]
+    Transport(#[from] TransportError),
     #[error("refusing the planner: {0}")]
     Protocol(#[from] WireError),
     #[error("refusing the planner's run: {0}")]
@@ -109,8 +128,24 @@ pub enum WorkerError {
 /// Serves batches for one domain until the planner says stop, goes away, or a
 /// termination signal arrives.
 pub fn serve(options: &WorkerOptions, server: &mut impl DomainServer) -> Result<WorkerExit, WorkerError> {
-    let endpoint =
-        IceoryxWorker::open(&options.run, options.domain * options.shards + options.shard, options.signals)?;
+    let slot = options.domain * options.shards + options.shard;
+    match &options.transport {
+        WorkerTransportChoice::Iceoryx2 => {
+            serve_on(&IceoryxWorker::open(&options.run, slot, options.signals)?, options, server)
+        }
+        WorkerTransportChoice::Zenoh(zenoh) => {
+            let handle_signals = options.signals == SignalHandlingMode::HandleTerminationRequests;
+            serve_on(&ZenohWorker::open(&options.run, slot, zenoh, handle_signals)?, options, server)
+        }
+    }
+}
+
+/// [`serve`] on an open endpoint.
+pub fn serve_on<T: WorkerTransport>(
+    endpoint: &T,
+    options: &WorkerOptions,
+    server: &mut impl DomainServer,
+) -> Result<WorkerExit, WorkerError> {
     // State length, model hash and prior checksum stay 0 until the run is set up.
     let mut who = WorkerIdentity {
         domain: options.domain as u32,
@@ -150,10 +185,10 @@ pub fn serve(options: &WorkerOptions, server: &mut impl DomainServer) -> Result<
             Wake::Notified => {}
         }
         // Drain the queue: answer Hellos, keep only the newest batch.
-        let mut newest: Option<PlanSample> = None;
+        let mut newest: Option<T::Plan> = None;
         while let Some(sample) = endpoint.receive_plan()? {
             planner_seen = true;
-            let header = sample.user_header();
+            let header = sample.header();
             let hello = header.plan_kind() == Ok(PlanKind::Hello);
             let compatible = check_version(header.version, "worker", "planner").and_then(|()| {
                 if hello {
@@ -163,7 +198,7 @@ pub fn serve(options: &WorkerOptions, server: &mut impl DomainServer) -> Result<
                 }
             });
             if let Err(e) = compatible {
-                refuse(&endpoint, &who, None, &e.to_string());
+                refuse(endpoint, &who, None, &e.to_string());
                 return Err(WorkerError::Protocol(e));
             }
             let ours = match bound {
@@ -198,7 +233,7 @@ pub fn serve(options: &WorkerOptions, server: &mut impl DomainServer) -> Result<
                                 setup = Some(s);
                             }
                             Err(reason) => {
-                                refuse(&endpoint, &who, Some(header), &reason);
+                                refuse(endpoint, &who, Some(header), &reason);
                                 return Err(WorkerError::Refused(reason));
                             }
                         }
@@ -219,7 +254,7 @@ pub fn serve(options: &WorkerOptions, server: &mut impl DomainServer) -> Result<
                 Some(s) => evaluate(&who, options.domain, s, &sample, server, &mut out),
                 None => Err(ResultHeader::failure(
                     &who,
-                    Some(sample.user_header()),
+                    Some(sample.header()),
                     FailureCode::Protocol,
                     "a batch before the handshake: this worker has no run yet",
                 )),
@@ -248,9 +283,10 @@ fn check_shards(run: &RunDescription, options: &WorkerOptions) -> Result<(), Str
 }
 
 /// Sends a refusal (best effort: the planner may not be able to read it either),
-/// then stays a moment: the sample lives in this process's shared memory, and the
-/// planner must read it before the memory goes away with us.
-fn refuse(endpoint: &IceoryxWorker, who: &WorkerIdentity, plan: Option<&PlanHeader>, reason: &str) {
+/// then stays a moment: over iceoryx2 the sample lives in this process's shared
+/// memory, over Zenoh it is still in flight, and the planner must read it before
+/// it goes away with us.
+fn refuse(endpoint: &impl WorkerTransport, who: &WorkerIdentity, plan: Option<&PlanHeader>, reason: &str) {
     let refusal = ResultHeader::failure(who, plan, FailureCode::Protocol, reason);
     let _ = endpoint.publish(&refusal, &[], &[]);
     std::thread::sleep(REFUSAL_LINGER);
@@ -264,11 +300,11 @@ fn evaluate(
     who: &WorkerIdentity,
     domain: usize,
     setup: &WorkerSetup,
-    sample: &PlanSample,
+    sample: &impl PlanMessage,
     server: &mut impl DomainServer,
     out: &mut DomainResult,
 ) -> Result<ResultHeader, ResultHeader> {
-    let header: &PlanHeader = sample.user_header();
+    let header: &PlanHeader = sample.header();
     let refuse =
         |code: FailureCode, message: String| ResultHeader::failure(who, Some(header), code, &message);
     header.check_batch(sample.payload().len()).map_err(|e| refuse(FailureCode::Protocol, e.to_string()))?;

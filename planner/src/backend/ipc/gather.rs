@@ -83,8 +83,9 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         let shards = options.run.shards_per_domain.max(1) as usize;
         if domains == 0 || domains * shards > pgcem_protocol::MAX_DOMAINS {
             return Err(BackendError::Other(format!(
-                "{domains} domains x {shards} workers per domain requested; the iceoryx2 backend supports at \
+                "{domains} domains x {shards} workers per domain requested; the {} backend supports at \
                  most {} workers",
+                transport.name(),
                 pgcem_protocol::MAX_DOMAINS
             )));
         }
@@ -136,7 +137,7 @@ impl<T: PlannerTransport> DistributedBackend<T> {
             check_children()?;
         }
         let workers = pids.into_iter().map(|pid| WorkerSlot { pid: pid.unwrap_or(0), gone: None }).collect();
-        tracing::info!(run_id, domains, "all iceoryx2 workers are ready");
+        tracing::info!(run_id, domains, transport = transport.name(), "all workers are ready");
         Ok(Self {
             transport,
             run_id: run_id.to_owned(),
@@ -216,8 +217,9 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         let domains = self.domains();
         if batch.domains.len() != domains {
             return Err(BackendError::Other(format!(
-                "the batch has {} domains, but the iceoryx2 backend runs {domains} workers",
-                batch.domains.len()
+                "the batch has {} domains, but the {} backend runs {domains} workers",
+                batch.domains.len(),
+                self.transport.name()
             )));
         }
         let batch_id = self.next_batch_id;

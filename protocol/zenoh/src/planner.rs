@@ -1,0 +1,160 @@
+//! The planner's Zenoh endpoint.
+
+use std::time::Duration;
+
+use pgcem_protocol::frame;
+use pgcem_protocol::ipc::RunId;
+use pgcem_protocol::transport::{PlannerTransport, Presence, TransportError};
+use pgcem_protocol::wire::{PlanHeader, ResultHeader};
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::qos::CongestionControl;
+use zenoh::sample::{Sample, SampleKind};
+use zenoh::Wait;
+
+use crate::slots::Slots;
+use crate::{key, parse_worker_key, ZenohError, ZenohOptions};
+
+/// The planner side of a run over Zenoh: publishes plan frames, gathers result
+/// frames, follows the workers' liveliness tokens.
+pub struct ZenohPlanner {
+    run: RunId,
+    plan_publisher: Publisher<'static>,
+    results: Subscriber<FifoChannelHandler<Sample>>,
+    workers: Slots,
+    _liveliness: Subscriber<()>,
+    _byes: Subscriber<()>,
+    _token: LivelinessToken,
+    bytes: Vec<u8>,
+    warned_bad_frame: bool,
+    // Declared last: closed after every entity above is undeclared.
+    _session: zenoh::Session,
+}
+
+impl ZenohPlanner {
+    /// Opens a session with `options` and joins `run` as its planner.
+    pub fn open(run: &RunId, options: &ZenohOptions) -> Result<Self, ZenohError> {
+        let session = options.open()?;
+        let plan_publisher = session
+            .declare_publisher(key(run, "plan"))
+            .congestion_control(CongestionControl::Block)
+            .express(true)
+            .wait()
+            .map_err(|e| ZenohError::zenoh("declaring the plan publisher", e))?;
+        let results = session
+            .declare_subscriber(key(run, "result/*"))
+            .wait()
+            .map_err(|e| ZenohError::zenoh("declaring the result subscriber", e))?;
+        let workers = Slots::default();
+        let seen = workers.clone();
+        let liveliness = session
+            .liveliness()
+            .declare_subscriber(key(run, "alive/*/*"))
+            .history(true)
+            .callback(move |sample: Sample| {
+                if let Some((slot, pid)) = parse_worker_key(sample.key_expr().as_str()) {
+                    match sample.kind() {
+                        SampleKind::Put => seen.token_put(slot, pid),
+                        SampleKind::Delete => seen.token_deleted(slot, pid),
+                    }
+                }
+            })
+            .wait()
+            .map_err(|e| ZenohError::zenoh("subscribing to the workers' liveliness", e))?;
+        let said_bye = workers.clone();
+        let byes = session
+            .declare_subscriber(key(run, "bye/*/*"))
+            .callback(move |sample: Sample| {
+                if let Some((slot, pid)) = parse_worker_key(sample.key_expr().as_str()) {
+                    said_bye.bye(slot, pid);
+                }
+            })
+            .wait()
+            .map_err(|e| ZenohError::zenoh("subscribing to the workers' exits", e))?;
+        let token = session
+            .liveliness()
+            .declare_token(key(run, &format!("alive/planner/{}", std::process::id())))
+            .wait()
+            .map_err(|e| ZenohError::zenoh("declaring the planner's liveliness token", e))?;
+        Ok(Self {
+            run: run.clone(),
+            plan_publisher,
+            results,
+            workers,
+            _liveliness: liveliness,
+            _byes: byes,
+            _token: token,
+            bytes: Vec::new(),
+            warned_bad_frame: false,
+            _session: session,
+        })
+    }
+
+    pub fn run_id(&self) -> &RunId {
+        &self.run
+    }
+
+    fn deliver(&mut self, sample: &Sample, on_result: &mut dyn FnMut(&ResultHeader, &[f64])) -> bool {
+        let bytes = sample.payload().to_bytes();
+        match frame::decode_result(&bytes) {
+            Ok(result) => {
+                on_result(&result.header, &result.values);
+                true
+            }
+            Err(e) => {
+                if !self.warned_bad_frame {
+                    eprintln!("pgcem: ignoring an unreadable message on {}: {e}", sample.key_expr());
+                    self.warned_bad_frame = true;
+                }
+                false
+            }
+        }
+    }
+
+    fn drain(&mut self, on_result: &mut dyn FnMut(&ResultHeader, &[f64])) -> Result<usize, TransportError> {
+        let mut delivered = 0;
+        while let Some(sample) =
+            self.results.try_recv().map_err(|e| ZenohError::zenoh("receiving a result", e))?
+        {
+            delivered += self.deliver(&sample, on_result) as usize;
+        }
+        Ok(delivered)
+    }
+}
+
+impl PlannerTransport for ZenohPlanner {
+    fn name(&self) -> &'static str {
+        "zenoh"
+    }
+
+    fn publish(&mut self, header: &PlanHeader, samples: &[f32]) -> Result<(), TransportError> {
+        frame::encode_plan(header, samples, &mut self.bytes);
+        self.plan_publisher
+            .put(self.bytes.as_slice())
+            .wait()
+            .map_err(|e| ZenohError::zenoh("publishing a plan", e).into())
+    }
+
+    fn wait_and_drain(
+        &mut self,
+        timeout: Duration,
+        on_result: &mut dyn FnMut(&ResultHeader, &[f64]),
+    ) -> Result<usize, TransportError> {
+        let delivered = self.drain(on_result)?;
+        if delivered > 0 {
+            return Ok(delivered);
+        }
+        match self.results.recv_timeout(timeout).map_err(|e| ZenohError::zenoh("waiting for results", e))? {
+            Some(sample) => {
+                let first = self.deliver(&sample, on_result) as usize;
+                Ok(first + self.drain(on_result)?)
+            }
+            None => Ok(0),
+        }
+    }
+
+    fn presence(&mut self, slots: usize) -> Result<Vec<Presence>, TransportError> {
+        Ok((0..slots).map(|s| self.workers.presence(s)).collect())
+    }
+}

@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Issue 20, item 3: the Sigma-source x eta ablation of Policy-guided CEM
+# (configs/suites/sigma-ablation.toml). Resumable: re-running it skips the episodes
+# already in runs/sigma-ablation/<source>/episodes.jsonl. Run it niced in the
+# background:  nohup nice -n 19 bash results/policy/sigma-ablation/run.sh > runs/sigma-ablation.log 2>&1 &
+#   EPISODES=15 (per object cell; two objects -> 30 per variant)
+set -euo pipefail
+cd "$(dirname "$0")/../../.."
+episodes=${EPISODES:-15}
+declare -A prior=(
+  [constant]=assets/policy/push_prism.safetensors
+  [logstd-head]=results/policy/bc-v3-logstd/logstd-s2.safetensors
+  [ppo]=results/policy/ppo-v3-anchored/policy.safetensors
+)
+for eta in eta0.01 eta0 eta0.1; do
+  for source in constant logstd-head ppo; do
+    cells="pg-cem:prism:nominal:d1:nominal+$eta,pg-cem:cube:nominal:d1:nominal+$eta"
+    echo "== $(date -u +%FT%TZ) $source $eta (rev $(git rev-parse --short HEAD))"
+    ${PGCEM:-./target/release/pgcem} eval --suite configs/suites/sigma-ablation.toml --out "runs/sigma-ablation/$source" \
+      --policy "${prior[$source]}" --episodes "$episodes" --jobs 2 --cells "$cells"
+  done
+done
