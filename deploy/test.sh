@@ -35,10 +35,14 @@ if [ -z "${PGCEM_SKIP_MUJOCO4:-}" ]; then
   # The end-to-end tests run target/release/{pgcem,pgcem-worker}: build them on MuJoCo 4 first.
   cargo build --release --workspace --bins --features pgcem-worker/mujoco4
   ./target/release/pgcem --version
-  # The engine-dependent tests: physics, rollouts, determinism, policy, and every
-  # end-to-end test (episodes, IPC, faults, replay) with MuJoCo 4 binaries.
+  # The engine-dependent tests: physics, rollouts, determinism, policy, and the
+  # end-to-end tests whose numbers come from the engine (episodes over iceoryx2 and
+  # Zenoh, physics across processes, the handshake's model check, replay) with
+  # MuJoCo 4 binaries. Fault handling, the supervisors and the transports' own tests
+  # do not depend on the engine: they ran above.
   cargo test --release -p pgcem-worker --features pgcem-worker/mujoco4
-  cargo test --release -p pgcem-e2e --features pgcem-worker/mujoco4 -- --test-threads=1
+  cargo test --release -p pgcem-e2e --features pgcem-worker/mujoco4 \
+      --test episode --test ipc_physics --test run_description --test replay -- --test-threads=1
   # Leave the default engine's binaries in target/release (nothing to compile: only relinked).
   cargo build --release --workspace --bins
   echo "test: the MuJoCo 4.1 build and tests took $((SECONDS - start)) s" >&2

@@ -282,12 +282,25 @@ fn a_killed_worker_is_dropped(transport: &str) -> String {
     let steps = read_topic(out.path().join("plan.mcap"), Some("/plan/step")).unwrap();
     assert_eq!(steps.len(), 100);
     assert_eq!(steps.last().unwrap().json["domain_cost_mean"].as_array().unwrap().len(), 1);
+    // The loss is found by the liveness poll, within one batch deadline (2 s): no plan
+    // step waited that long.
+    let slowest = steps.iter().map(|s| s.json["plan_ms"].as_f64().unwrap()).fold(0.0, f64::max);
+    assert!(slowest < 2000.0, "a plan step took {slowest} ms: the loss waited for the deadline\n{log}");
     log
 }
 
 #[test]
 fn with_the_strict_switch_a_killed_worker_stops_the_episode_with_a_clear_error() {
-    let (status, log, out) = episode_with_a_killed_worker("iceoryx2", true);
+    a_killed_worker_stops_a_strict_episode("iceoryx2");
+}
+
+#[test]
+fn with_the_strict_switch_a_killed_zenoh_worker_stops_the_episode_with_a_clear_error() {
+    a_killed_worker_stops_a_strict_episode("zenoh");
+}
+
+fn a_killed_worker_stops_a_strict_episode(transport: &str) {
+    let (status, log, out) = episode_with_a_killed_worker(transport, true);
     assert!(!status.success(), "{log}");
     assert!(log.contains("worker of domain 1 is gone"), "{log}");
     // what was planned before the loss is still readable

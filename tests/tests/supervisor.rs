@@ -164,6 +164,14 @@ fn the_supervisors_own_flags_after_the_separator_are_taken_or_refused() {
         ),
         (&["--domains", "1", "--run-id", "a1"], &["--run-id", "b2"], "--run-id b2 after -- differs"),
         (&["--domains", "1"], &["--backend", "in-process"], "runs the planner on the iceoryx2 backend"),
+        (&["--domains", "1"], &["--backend", "zenoh"], "runs the planner on the iceoryx2 backend"),
+        (
+            &["--domains", "1", "--transport", "zenoh"],
+            &["--listen", "tcp/0.0.0.0:9"],
+            "sets the planner's endpoint",
+        ),
+        (&["--domains", "1", "--transport", "tcp"], &[], "--transport must be iceoryx2 or zenoh"),
+        (&["--domains", "1", "--transport", "zenoh", "--port", "0"], &[], "--port must be in 1..65535"),
     ] {
         let (code, _, stderr) = supervise_output(sup, planner);
         assert_eq!(code, Some(64), "{sup:?} -- {planner:?}: {stderr}");

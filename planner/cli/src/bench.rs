@@ -66,6 +66,10 @@ pub struct BenchIpcArgs {
     pub repeats: usize,
     #[arg(long, default_value = "prism")]
     pub object: String,
+    /// Transports to measure (comma-separated: iceoryx2, zenoh; Zenoh on loopback TCP),
+    /// each against the in-process backend of the same run.
+    #[arg(long, value_delimiter = ',', default_value = "iceoryx2")]
+    pub transports: Vec<String>,
     #[arg(long)]
     pub json: bool,
 }
@@ -177,19 +181,38 @@ pub fn policy(a: &BenchPolicyArgs) -> Result<()> {
 
 /// `pgcem bench-ipc`.
 pub fn ipc(a: &BenchIpcArgs) -> Result<()> {
+    use pgcem_planner::backend::ipc::{TransportChoice, ZenohOptions};
     let pm = scene(&a.object)?;
+    let mut transports = Vec::new();
+    for name in &a.transports {
+        transports.push(match name.as_str() {
+            "iceoryx2" => TransportChoice::Iceoryx2,
+            "zenoh" => {
+                let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+                TransportChoice::Zenoh(ZenohOptions {
+                    listen: vec![format!("tcp/127.0.0.1:{port}")],
+                    ..Default::default()
+                })
+            }
+            other => anyhow::bail!("--transports: unknown transport {other:?} (iceoryx2, zenoh)"),
+        });
+    }
     for &d in &a.domains {
-        let r = pgcem_eval::scaling::bench_ipc(pm.clone(), a.n, a.horizon, d, a.repeats)?;
-        if a.json {
-            println!(
-                "{}",
-                serde_json::json!({"domains": d, "n": a.n, "horizon": a.horizon, "repeats": r.repeats,
-                    "in_process_median_s": r.in_process_median_s, "ipc_median_s": r.ipc_median_s,
-                    "step_time_overhead_pct": r.step_time_overhead_pct, "ipc_overhead_pct": r.ipc_overhead_pct})
-            );
-        } else {
-            println!("D={d} N={} T={}: {r}", a.n, a.horizon);
+        for transport in &transports {
+            let r = pgcem_eval::scaling::bench_ipc(pm.clone(), a.n, a.horizon, d, a.repeats, transport)?;
+            print_ipc_report(a, d, &r);
         }
     }
     Ok(())
+}
+
+fn print_ipc_report(a: &BenchIpcArgs, d: usize, r: &pgcem_planner::backend::ipc::BenchReport) {
+    if a.json {
+        let line = serde_json::json!({"transport": r.transport, "domains": d, "n": a.n, "horizon": a.horizon,
+            "repeats": r.repeats, "in_process_median_s": r.in_process_median_s, "ipc_median_s": r.ipc_median_s,
+            "step_time_overhead_pct": r.step_time_overhead_pct, "transport_pct": r.ipc_overhead_pct});
+        println!("{line}");
+    } else {
+        println!("D={d} N={} T={}: {r}", a.n, a.horizon);
+    }
 }

@@ -15,7 +15,9 @@ use pgcem_worker::task::{PushModel, SUBSTEPS};
 
 use pgcem_planner::backend::in_process::InProcessBackend;
 use pgcem_planner::backend::ipc::bench::{compare_backends, fixed_plan_step, BenchReport};
-use pgcem_planner::backend::ipc::{describe_run, sibling_worker_exe, IpcBackend, IpcOptions};
+use pgcem_planner::backend::ipc::{
+    describe_run, sibling_worker_exe, IpcBackend, IpcOptions, TransportChoice,
+};
 use pgcem_planner::backend::{Batch, RolloutBackend};
 use pgcem_planner::config::PlannerConfig;
 
@@ -59,10 +61,12 @@ fn threads_per_worker(d: usize) -> usize {
     (rayon::current_num_threads() / d).max(1)
 }
 
-/// D workers for `pm`'s object (no prior), each on its share of the cores.
-fn spawn_ipc(pm: &PushModel, d: usize) -> Result<IpcBackend> {
+/// D workers for `pm`'s object (no prior), each on its share of the cores, over
+/// `transport`.
+fn spawn_ipc(pm: &PushModel, d: usize, transport: &TransportChoice) -> Result<IpcBackend> {
     let args = vec!["--threads".into(), threads_per_worker(d).to_string()];
-    let options = IpcOptions { run: describe_run(pm, None)?, ..IpcOptions::default() };
+    let options =
+        IpcOptions { run: describe_run(pm, None)?, transport: transport.clone(), ..IpcOptions::default() };
     IpcBackend::spawn_workers(&sibling_worker_exe()?, &args, d, &options).map_err(|e| anyhow::anyhow!("{e}"))
 }
 
@@ -73,11 +77,12 @@ pub fn bench_ipc(
     horizon: usize,
     d: usize,
     repeats: usize,
+    transport: &TransportChoice,
 ) -> Result<BenchReport> {
     let work = BenchBatch::new(pm.clone(), n, horizon, d);
     // In-process rolls the D domains one after the other on all cores; the IPC
     // workers run them side by side on cores / D threads each: the same core count.
-    let mut ipc = spawn_ipc(&pm, d)?;
+    let mut ipc = spawn_ipc(&pm, d, transport)?;
     let mut local = InProcessBackend::new(pm, None, 0).map_err(|e| anyhow::anyhow!("{e}"))?;
     compare_backends(&mut local, &mut ipc, repeats, fixed_plan_step(work.batch(), 1))
         .map_err(|e| anyhow::anyhow!("{e}"))
@@ -143,7 +148,7 @@ pub fn scaling_study(
     let mut rows = Vec::new();
     let bar = indicatif::ProgressBar::new((domains.len() * samples.len() * 2) as u64);
     for &d in domains {
-        let mut ipc = spawn_ipc(&pm, d)?;
+        let mut ipc = spawn_ipc(&pm, d, &TransportChoice::Iceoryx2)?;
         let mut local = InProcessBackend::new(pm.clone(), None, 0).map_err(|e| anyhow::anyhow!("{e}"))?;
         for &n in samples {
             let work = BenchBatch::new(pm.clone(), n, horizon, d);

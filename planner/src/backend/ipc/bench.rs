@@ -1,5 +1,5 @@
-//! `pgcem bench-ipc`: plan-step time with the iceoryx2 backend against the
-//! in-process backend for the same work, in one run.
+//! `pgcem bench-ipc`: plan-step time with a distributed backend (iceoryx2 or Zenoh)
+//! against the in-process backend for the same work, in one run.
 
 use std::time::Instant;
 
@@ -9,10 +9,12 @@ use crate::backend::{BackendError, Batch, RolloutBackend};
 /// Result of [`compare_backends`]; all times in seconds.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BenchReport {
+    /// The distributed backend's transport ("iceoryx2", "zenoh").
+    pub transport: &'static str,
     pub repeats: usize,
     /// Plan-step time of every repeat, in-process backend.
     pub in_process_s: Vec<f64>,
-    /// Plan-step time of every repeat, iceoryx2 backend.
+    /// Plan-step time of every repeat, distributed backend.
     pub ipc_s: Vec<f64>,
     pub in_process_median_s: f64,
     pub ipc_median_s: f64,
@@ -29,10 +31,11 @@ impl std::fmt::Display for BenchReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "plan step (median of {}): in-process {:.3} ms, iceoryx2 {:.3} ms ({:+.2} %); \
-             IPC overhead {:.3} % of the plan-step time",
+            "plan step (median of {}): in-process {:.3} ms, {} {:.3} ms ({:+.2} %); \
+             transport overhead {:.3} % of the plan-step time",
             self.repeats,
             1e3 * self.in_process_median_s,
+            self.transport,
             1e3 * self.ipc_median_s,
             self.step_time_overhead_pct,
             self.ipc_overhead_pct
@@ -73,6 +76,7 @@ where
     let ipc_median_s = pgcem_worker::stats::median(&ipc_s);
     let ipc_total: f64 = ipc_s.iter().sum();
     Ok(BenchReport {
+        transport: ipc.name(),
         repeats,
         step_time_overhead_pct: 100.0 * (ipc_median_s - in_process_median_s) / in_process_median_s,
         ipc_overhead_pct: 100.0 * ipc.timing().overhead_fraction(ipc_total),
