@@ -12,10 +12,14 @@
 # present before or created meanwhile, do not count.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# Seconds since the start at the end of each phase: CI's budget is 25 minutes in all.
+phase() { echo "test.sh: $1 after ${SECONDS} s" >&2; }
 bash deploy/setup.sh
 cargo fmt --all -- --check
 cargo build --release --workspace --bins
+phase "setup and build"
 cargo clippy --release --workspace --all-targets -- -D warnings
+phase "clippy"
 
 export PGCEM_RUN_TAG="t$$-"
 shm_files() {
@@ -25,9 +29,11 @@ shm_files() {
 }
 before=$(shm_files)
 cargo test --release --workspace --exclude pgcem-e2e
+phase "workspace tests"
 # End-to-end tests one at a time: each runs several processes with worker
 # deadlines, which two at once on a loaded 2-core machine can miss.
 cargo test --release -p pgcem-e2e -- --test-threads=1
+phase "end-to-end tests"
 
 if [ -z "${PGCEM_SKIP_MUJOCO4:-}" ]; then
   start=$SECONDS
@@ -36,16 +42,19 @@ if [ -z "${PGCEM_SKIP_MUJOCO4:-}" ]; then
   cargo build --release --workspace --bins --features pgcem-worker/mujoco4
   ./target/release/pgcem --version
   # The engine-dependent tests: physics, rollouts, determinism, policy, and the
-  # end-to-end tests whose numbers come from the engine (episodes over iceoryx2 and
-  # Zenoh, physics across processes, the handshake's model check, replay) with
-  # MuJoCo 4 binaries. Fault handling, the supervisors and the transports' own tests
-  # do not depend on the engine: they ran above.
+  # end-to-end tests whose numbers come from the engine (episodes across processes
+  # equal to in-process ones, physics across processes, the handshake's model check,
+  # replay) with MuJoCo 4 binaries. Fault handling, the supervisors and the
+  # transports (Zenoh included) do not depend on the engine: they ran above.
   cargo test --release -p pgcem-worker --features pgcem-worker/mujoco4
   cargo test --release -p pgcem-e2e --features pgcem-worker/mujoco4 \
-      --test episode --test ipc_physics --test run_description --test replay -- --test-threads=1
+      --test ipc_physics --test run_description --test replay -- --test-threads=1
+  cargo test --release -p pgcem-e2e --features pgcem-worker/mujoco4 --test episode -- --test-threads=1 \
+      same_episode writes_a_summary --skip zenoh
   # Leave the default engine's binaries in target/release (nothing to compile: only relinked).
   cargo build --release --workspace --bins
   echo "test: the MuJoCo 4.1 build and tests took $((SECONDS - start)) s" >&2
+  phase "MuJoCo 4.1 part"
 fi
 
 after=$(shm_files)

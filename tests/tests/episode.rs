@@ -217,11 +217,16 @@ fn episode_with_a_killed_worker(
     let out = tempfile::tempdir().unwrap();
     let run = RunId::unique();
     let mut args = episode_args(out.path(), "2.0");
-    if strict {
-        let cfg = out.path().join("strict.toml");
-        std::fs::write(&cfg, "[runtime]\non_worker_loss = \"stop\"\nworker_deadline_ms = 2000\n").unwrap();
-        args.extend(["--config".to_string(), cfg.display().to_string()]);
-    }
+    let cfg = out.path().join("runtime.toml");
+    // Strict: stop at the loss. Otherwise a batch deadline (60 s) far beyond any plan
+    // step, so only the liveness check can find the loss in time.
+    let runtime = if strict {
+        "on_worker_loss = \"stop\"\nworker_deadline_ms = 2000"
+    } else {
+        "worker_deadline_ms = 60000"
+    };
+    std::fs::write(&cfg, format!("[runtime]\n{runtime}\n")).unwrap();
+    args.extend(["--config".to_string(), cfg.display().to_string()]);
     let mut child = supervise_with(&run, "2", "1", "1", &transport_args(transport), &args)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -282,10 +287,11 @@ fn a_killed_worker_is_dropped(transport: &str) -> String {
     let steps = read_topic(out.path().join("plan.mcap"), Some("/plan/step")).unwrap();
     assert_eq!(steps.len(), 100);
     assert_eq!(steps.last().unwrap().json["domain_cost_mean"].as_array().unwrap().len(), 1);
-    // The loss is found by the liveness poll, within one batch deadline (2 s): no plan
-    // step waited that long.
+    // The loss is found by the liveness check (the worker's shared memory node, or its
+    // Zenoh token, is gone), not by the 60 s batch deadline: no plan step waited for it.
     let slowest = steps.iter().map(|s| s.json["plan_ms"].as_f64().unwrap()).fold(0.0, f64::max);
-    assert!(slowest < 2000.0, "a plan step took {slowest} ms: the loss waited for the deadline\n{log}");
+    assert!(slowest < 30_000.0, "a plan step took {slowest} ms: the loss waited for the deadline\n{log}");
+    assert!(!log.contains("missed the deadline"), "{log}");
     log
 }
 
