@@ -32,11 +32,23 @@ pub fn episode(args: &[&str]) -> Command {
 
 /// `deploy/supervise.sh --domains D --run-id R --threads 1 -- <planner args>` on the release binaries.
 pub fn supervise(run: &RunId, domains: usize, planner_args: &[&str]) -> Command {
+    supervise_over(run, domains, &[], planner_args)
+}
+
+/// [`supervise`] with extra supervisor arguments (e.g. `--transport zenoh --port P`).
+pub fn supervise_over(
+    run: &RunId,
+    domains: usize,
+    supervisor_args: &[String],
+    planner_args: &[&str],
+) -> Command {
     bin("pgcem");
     bin("pgcem-worker");
     let mut c = Command::new("bash");
     c.arg(repo().join("deploy/supervise.sh"))
-        .args(["--domains", &domains.to_string(), "--run-id", run.as_str(), "--threads", "1", "--"])
+        .args(["--domains", &domains.to_string(), "--run-id", run.as_str(), "--threads", "1"])
+        .args(supervisor_args)
+        .arg("--")
         .args(planner_args)
         .env("PGCEM_BIN_DIR", repo().join("target/release"));
     c

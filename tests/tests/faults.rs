@@ -152,11 +152,21 @@ struct Outcome {
 /// A 2-domain episode under the supervisor; once 3 steps are logged the fault
 /// is injected. Checks that every process of the run is gone and no file is left.
 fn episode_with(fault: Fault, duration: &str) -> Outcome {
+    episode_over(&[], fault, duration)
+}
+
+/// [`episode_with`] over Zenoh on loopback TCP.
+fn zenoh_episode_with(fault: Fault, duration: &str) -> Outcome {
+    let transport = ["--transport", "zenoh", "--port", &free_tcp_port().to_string()].map(String::from);
+    episode_over(&transport, fault, duration)
+}
+
+fn episode_over(supervisor_args: &[String], fault: Fault, duration: &str) -> Outcome {
     let out = tempfile::tempdir().unwrap();
     let cfg = small_config(out.path(), "");
     let run = RunId::unique();
     let args = cem_args(&cfg, duration, out.path());
-    let sup = Running::start(supervise(&run, 2, &strs(&args)));
+    let sup = Running::start(supervise_over(&run, 2, supervisor_args, &strs(&args)));
     wait_for_steps(&out.path().join("plan.mcap"), 3, LONG, &sup);
     let children = children_of(sup.pid());
     let workers = worker_pids(&sup.log());
@@ -193,7 +203,16 @@ fn a_killed_worker_is_lost_and_the_episode_finishes_on_the_other_domain() {
 // defect 6
 #[test]
 fn a_stopped_worker_that_comes_back_is_reported_as_missed_steps_not_lost() {
-    let o = episode_with(Fault::StopWorker, "1.5");
+    a_stopped_worker_comes_back(episode_with(Fault::StopWorker, "1.5"));
+}
+
+#[test]
+fn a_stopped_zenoh_worker_that_comes_back_is_reported_as_missed_steps_not_lost() {
+    // The planner's plans to the stopped worker are dropped, never block the planner.
+    a_stopped_worker_comes_back(zenoh_episode_with(Fault::StopWorker, "1.5"));
+}
+
+fn a_stopped_worker_comes_back(o: Outcome) {
     assert_eq!(o.code, Some(0), "{}", o.log);
     let s = summary_json(o.out.path());
     assert_eq!(s["lost_domains"], serde_json::json!([]), "domain 0 came back: {}", o.log);
@@ -206,7 +225,16 @@ fn a_stopped_worker_that_comes_back_is_reported_as_missed_steps_not_lost() {
 
 #[test]
 fn a_killed_planner_ends_the_run_and_its_workers() {
-    let o = episode_with(Fault::KillPlanner, "30");
+    a_killed_planner_ends_its_workers(episode_with(Fault::KillPlanner, "30"));
+}
+
+#[test]
+fn a_killed_planner_ends_its_zenoh_workers() {
+    // Its liveliness token goes with its TCP links.
+    a_killed_planner_ends_its_workers(zenoh_episode_with(Fault::KillPlanner, "30"));
+}
+
+fn a_killed_planner_ends_its_workers(o: Outcome) {
     assert_eq!(o.code, Some(137), "{}", o.log);
     assert!(o.log.contains("exiting (planner is gone)"), "{}", o.log);
     assert!(!o.out.path().join("summary.json").exists());

@@ -11,7 +11,9 @@
 //! | `pgcem/<run>/alive/worker-<slot>/<pid>` | liveliness token of a worker           | |
 //! | `pgcem/<run>/bye/worker-<slot>/<pid>`   | a worker's clean exit, just before it leaves | worker -> planner |
 //!
-//! A worker slot is `domain * W + shard`, as over iceoryx2. Inside a run, the
+//! A worker slot is `domain * W + shard`, as over iceoryx2. Plans are published
+//! with congestion control `Drop` (a worker that stops reading never stalls the
+//! planner; it only misses batches), results with `Block`. Inside a run, the
 //! planner's random run nonce (in every header) keeps two planners that share a
 //! run id by mistake apart, as over iceoryx2.
 //!

@@ -36,9 +36,12 @@ impl ZenohPlanner {
     /// Opens a session with `options` and joins `run` as its planner.
     pub fn open(run: &RunId, options: &ZenohOptions) -> Result<Self, ZenohError> {
         let session = options.open()?;
+        // Drop, not Block: a worker that stops reading (SIGSTOP, a stalled host) must
+        // not stall the planner; it needs only the newest plan anyway, and a batch it
+        // misses is a missed deadline, as over iceoryx2.
         let plan_publisher = session
             .declare_publisher(key(run, "plan"))
-            .congestion_control(CongestionControl::Block)
+            .congestion_control(CongestionControl::Drop)
             .express(true)
             .wait()
             .map_err(|e| ZenohError::zenoh("declaring the plan publisher", e))?;
