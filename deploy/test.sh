@@ -46,11 +46,15 @@ if [ -z "${PGCEM_SKIP_MUJOCO4:-}" ]; then
   # equal to in-process ones, physics across processes, the handshake's model check,
   # replay) with MuJoCo 4 binaries. Fault handling, the supervisors and the
   # transports (Zenoh included) do not depend on the engine: they ran above.
-  cargo test --release -p pgcem-worker --features pgcem-worker/mujoco4
-  cargo test --release -p pgcem-e2e --features pgcem-worker/mujoco4 \
-      --test ipc_physics --test run_description --test replay -- --test-threads=1
-  cargo test --release -p pgcem-e2e --features pgcem-worker/mujoco4 --test episode -- --test-threads=1 \
-      same_episode writes_a_summary --skip zenoh
+  # One package selection (worker + e2e) for both commands: cargo then resolves the
+  # dependencies' features as for the workspace and reuses their build; the worker
+  # alone would resolve them differently and rebuild every dependency.
+  mj4=(--release -p pgcem-worker -p pgcem-e2e --features pgcem-worker/mujoco4)
+  worker_tests=()
+  for f in worker/tests/*.rs; do worker_tests+=(--test "$(basename "$f" .rs)"); done
+  cargo test "${mj4[@]}" --lib "${worker_tests[@]}"
+  cargo test "${mj4[@]}" --test ipc_physics --test run_description --test replay -- --test-threads=1
+  cargo test "${mj4[@]}" --test episode -- --test-threads=1 same_episode writes_a_summary --skip zenoh
   # Leave the default engine's binaries in target/release (nothing to compile: only relinked).
   cargo build --release --workspace --bins
   echo "test: the MuJoCo 4.1 build and tests took $((SECONDS - start)) s" >&2
