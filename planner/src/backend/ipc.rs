@@ -5,7 +5,7 @@
 //! The planner publishes each batch once ([`pgcem_protocol::wire`]);
 //! the worker of domain d (`pgcem-worker --run-id R --domain d`) evaluates the
 //! whole batch in theta_d and publishes per-sample J and C; the planner gathers
-//! the D results on a WaitSet with a deadline.
+//! the D results with a deadline.
 //!
 //! # Two ways to get workers
 //! * **Connect** to workers started by someone else (`deploy/supervise.sh`, or by
@@ -21,8 +21,8 @@
 //!
 //! # Lost workers
 //! While waiting, the backend checks every `liveness_poll_s` (and at the
-//! deadline) which pending workers still exist (`Node::list`, which also sees a
-//! SIGKILLed process and cleans up after it). A dead or exited worker is gone for
+//! deadline) which pending workers still exist (iceoryx2's `Node::list`, which also sees a
+//! SIGKILLed process and cleans up after it; Zenoh's liveliness tokens). A dead or exited worker is gone for
 //! good; a live one past the deadline only misses that batch (its late answer is
 //! dropped as stale). `on_worker_loss = "continue"` (default) logs a warning
 //! and returns the surviving domains with the lost ones in [`BatchResult::lost`];
@@ -50,6 +50,7 @@ use std::time::Duration;
 use pgcem_protocol::ipc::{quiet_iceoryx2_logs, remove_run_files, IceoryxPlanner};
 use pgcem_protocol::transport::PlannerTransport;
 pub use pgcem_protocol::wire::RunDescription;
+pub use pgcem_worker::ipc_worker::TransportChoice;
 pub use pgcem_zenoh::ZenohOptions;
 
 use crate::backend::{BackendError, Batch, BatchResult, RolloutBackend};
@@ -79,43 +80,6 @@ pub struct IpcOptions {
     /// How the planner reaches its workers. Not a config key (`runtime.backend`).
     #[serde(skip)]
     pub transport: TransportChoice,
-}
-
-/// The transport of a distributed backend.
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
-pub enum TransportChoice {
-    /// iceoryx2 shared memory: the workers are on this host.
-    #[default]
-    Iceoryx2,
-    /// Zenoh: the workers may be on any host that reaches these endpoints.
-    Zenoh(ZenohOptions),
-}
-
-impl TransportChoice {
-    /// The worker arguments that reach this planner, for workers it starts itself:
-    /// none for iceoryx2; over Zenoh, `--transport zenoh` and a `--connect` to each
-    /// of the planner's `listen` endpoints on loopback (or to its own `connect`
-    /// endpoints, e.g. a router, when it listens on none).
-    pub fn local_worker_args(&self) -> Vec<String> {
-        match self {
-            TransportChoice::Iceoryx2 => Vec::new(),
-            TransportChoice::Zenoh(z) => {
-                let mut args = vec!["--transport".to_string(), "zenoh".to_string()];
-                let targets: Vec<String> = if z.listen.is_empty() {
-                    z.connect.clone()
-                } else {
-                    z.listen.iter().map(|e| pgcem_zenoh::on_loopback(e)).collect()
-                };
-                for t in targets {
-                    args.extend(["--connect".to_string(), t]);
-                }
-                if let Some(file) = &z.config_file {
-                    args.extend(["--zenoh-config".to_string(), file.display().to_string()]);
-                }
-                args
-            }
-        }
-    }
 }
 
 impl Default for IpcOptions {

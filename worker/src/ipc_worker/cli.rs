@@ -11,7 +11,7 @@ use pgcem_protocol::ipc::RunId;
 
 use pgcem_zenoh::ZenohOptions;
 
-use super::{WorkerError, WorkerExit, WorkerOptions, WorkerTransportChoice};
+use super::{TransportChoice, WorkerError, WorkerExit, WorkerOptions};
 
 /// The transports a worker can reach its planner through.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -118,13 +118,13 @@ impl WorkerArgs {
         self.checked().map(|_| ())
     }
 
-    fn transport_choice(&self) -> Result<WorkerTransportChoice, Failure> {
+    fn transport_choice(&self) -> Result<TransportChoice, Failure> {
         let zenoh_only = !self.connect.is_empty() || !self.listen.is_empty() || self.zenoh_config.is_some();
         match self.transport {
             TransportKind::Iceoryx2 if zenoh_only => {
                 Err(Failure::Usage("--connect, --listen and --zenoh-config need --transport zenoh".into()))
             }
-            TransportKind::Iceoryx2 => Ok(WorkerTransportChoice::Iceoryx2),
+            TransportKind::Iceoryx2 => Ok(TransportChoice::Iceoryx2),
             TransportKind::Zenoh => {
                 let options = ZenohOptions {
                     listen: self.listen.clone(),
@@ -138,7 +138,7 @@ impl WorkerArgs {
                     )));
                 }
                 options.config().map_err(|e| Failure::Usage(e.to_string()))?;
-                Ok(WorkerTransportChoice::Zenoh(options))
+                Ok(TransportChoice::Zenoh(options))
             }
         }
     }
@@ -276,6 +276,21 @@ mod tests {
     }
 
     #[test]
+    fn a_zenoh_planner_hands_the_workers_it_starts_a_loopback_endpoint() {
+        let planner = TransportChoice::Zenoh(ZenohOptions {
+            listen: vec!["tcp/0.0.0.0:7447".into()],
+            ..Default::default()
+        });
+        let extra = planner.local_worker_args();
+        assert_eq!(extra, ["--transport", "zenoh", "--connect", "tcp/127.0.0.1:7447"]);
+        let mut args = vec!["--run-id", "r1", "--domain", "0"];
+        args.extend(extra.iter().map(String::as_str));
+        let expected = ZenohOptions { connect: vec!["tcp/127.0.0.1:7447".into()], ..Default::default() };
+        assert_eq!(parse(&args).options().unwrap().transport, TransportChoice::Zenoh(expected));
+        assert!(TransportChoice::Iceoryx2.local_worker_args().is_empty());
+    }
+
+    #[test]
     fn zenoh_options_reach_the_serve_options() {
         let a = parse(&[
             "--run-id",
@@ -288,10 +303,10 @@ mod tests {
             "tcp/10.0.0.2:7447",
         ]);
         let expected = ZenohOptions { connect: vec!["tcp/10.0.0.2:7447".into()], ..Default::default() };
-        assert_eq!(a.options().unwrap().transport, WorkerTransportChoice::Zenoh(expected));
+        assert_eq!(a.options().unwrap().transport, TransportChoice::Zenoh(expected));
         assert_eq!(
             parse(&["--run-id", "r1", "--domain", "0"]).options().unwrap().transport,
-            WorkerTransportChoice::Iceoryx2
+            TransportChoice::Iceoryx2
         );
     }
 }

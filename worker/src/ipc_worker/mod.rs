@@ -34,14 +34,37 @@ use pgcem_zenoh::{ZenohError, ZenohOptions, ZenohWorker};
 
 use crate::domain_rollouts::ComputeError;
 
-/// Which transport a worker reaches its planner through.
+/// Which transport a planner and its workers talk over.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
-pub enum WorkerTransportChoice {
-    /// Shared memory on the planner's host (the default).
+pub enum TransportChoice {
+    /// iceoryx2 shared memory: planner and workers on one host (the default).
     #[default]
     Iceoryx2,
-    /// Zenoh sessions: the planner may be on another host.
+    /// Zenoh sessions with these endpoints: the workers may be on any host.
     Zenoh(ZenohOptions),
+}
+
+impl TransportChoice {
+    /// The worker arguments that reach a planner with this transport, for workers it
+    /// starts itself: none for iceoryx2; over Zenoh, `--transport zenoh` and a
+    /// `--connect` to each of the planner's `listen` endpoints on loopback (or to its
+    /// own `connect` endpoints, e.g. a router, when it listens on none).
+    pub fn local_worker_args(&self) -> Vec<String> {
+        let TransportChoice::Zenoh(z) = self else { return Vec::new() };
+        let mut args = vec!["--transport".to_string(), "zenoh".to_string()];
+        let targets: Vec<String> = if z.listen.is_empty() {
+            z.connect.clone()
+        } else {
+            z.listen.iter().map(|e| pgcem_zenoh::on_loopback(e)).collect()
+        };
+        for t in targets {
+            args.extend(["--connect".to_string(), t]);
+        }
+        if let Some(file) = &z.config_file {
+            args.extend(["--zenoh-config".to_string(), file.display().to_string()]);
+        }
+        args
+    }
 }
 
 /// What a worker is set up with, once [`DomainServer::prepare`] accepted the run.
@@ -77,7 +100,7 @@ pub struct WorkerOptions {
     pub run: RunId,
     pub domain: usize,
     /// How the worker reaches its planner.
-    pub transport: WorkerTransportChoice,
+    pub transport: TransportChoice,
     /// This worker's shard k of its domain's samples, and W, the shards per domain
     /// (0 and 1 without sharding); its endpoint is worker slot `domain * W + k`.
     pub shard: usize,
@@ -130,10 +153,10 @@ pub enum WorkerError {
 pub fn serve(options: &WorkerOptions, server: &mut impl DomainServer) -> Result<WorkerExit, WorkerError> {
     let slot = options.domain * options.shards + options.shard;
     match &options.transport {
-        WorkerTransportChoice::Iceoryx2 => {
+        TransportChoice::Iceoryx2 => {
             serve_on(&IceoryxWorker::open(&options.run, slot, options.signals)?, options, server)
         }
-        WorkerTransportChoice::Zenoh(zenoh) => {
+        TransportChoice::Zenoh(zenoh) => {
             let handle_signals = options.signals == SignalHandlingMode::HandleTerminationRequests;
             serve_on(&ZenohWorker::open(&options.run, slot, zenoh, handle_signals)?, options, server)
         }
