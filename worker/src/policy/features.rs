@@ -15,7 +15,8 @@ use std::str::FromStr;
 use nalgebra::{Rotation2, Vector3};
 
 /// Which features are appended to the observation. In config files and reports
-/// it is its name: `"none"` or `"push-relative-14"` (an unknown name is a parse error).
+/// it is its name: `"none"`, `"push-relative-14"` or `"push-relative-13"` (an unknown
+/// name is a parse error).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(try_from = "String", into = "String")]
 pub enum Features {
@@ -24,6 +25,9 @@ pub enum Features {
     None,
     /// [`push_relative`]'s 14 numbers after the 48-D push observation.
     PushRelative,
+    /// The first 13 of them: the object-frame geometry without the scripted
+    /// expert's own steering term (feature 13), to measure what that term is worth.
+    PushRelativeNoSteering,
 }
 
 /// Number of numbers [`push_relative`] writes.
@@ -35,6 +39,7 @@ impl Features {
         match self {
             Features::None => 0,
             Features::PushRelative => PUSH_RELATIVE_DIM,
+            Features::PushRelativeNoSteering => PUSH_RELATIVE_DIM - 1,
         }
     }
 
@@ -42,7 +47,9 @@ impl Features {
     pub fn obs_dim(self) -> Option<usize> {
         match self {
             Features::None => None,
-            Features::PushRelative => Some(crate::task::observation::OBS_DIM),
+            Features::PushRelative | Features::PushRelativeNoSteering => {
+                Some(crate::task::observation::OBS_DIM)
+            }
         }
     }
 
@@ -51,6 +58,7 @@ impl Features {
         match self {
             Features::None => "none",
             Features::PushRelative => "push-relative-14",
+            Features::PushRelativeNoSteering => "push-relative-13",
         }
     }
 
@@ -69,6 +77,11 @@ impl Features {
             match self {
                 Features::None => {}
                 Features::PushRelative => push_relative(o, &mut x[obs_dim..]),
+                Features::PushRelativeNoSteering => {
+                    let mut all = [0f32; PUSH_RELATIVE_DIM];
+                    push_relative(o, &mut all);
+                    x[obs_dim..].copy_from_slice(&all[..PUSH_RELATIVE_DIM - 1]);
+                }
             }
         }
     }
@@ -99,7 +112,10 @@ impl FromStr for Features {
         match s {
             "none" => Ok(Features::None),
             "push-relative-14" => Ok(Features::PushRelative),
-            other => Err(format!("unknown policy features '{other}' (known: none, push-relative-14)")),
+            "push-relative-13" => Ok(Features::PushRelativeNoSteering),
+            other => Err(format!(
+                "unknown policy features '{other}' (known: none, push-relative-14, push-relative-13)"
+            )),
         }
     }
 }
@@ -192,6 +208,18 @@ mod tests {
         for (k, (&got, &w)) in f.iter().zip(&want).enumerate() {
             assert!((got as f64 - w).abs() < 1e-5, "feature {k}: got {got}, want {w}");
         }
+    }
+
+    #[test]
+    fn without_steering_the_features_are_the_first_13() {
+        let x =
+            obs([0.5, 0.1, 0.05], 90f64.to_radians(), [0.7, 0.1, 0.05], 120f64.to_radians(), [0.4, 0.1, 0.1]);
+        let (mut all, mut short) = (vec![0f32; OBS_DIM + 14], vec![0f32; OBS_DIM + 13]);
+        Features::PushRelative.expand(&x, OBS_DIM, &mut all);
+        Features::PushRelativeNoSteering.expand(&x, OBS_DIM, &mut short);
+        assert_eq!(short[..], all[..OBS_DIM + 13]);
+        assert_eq!("push-relative-13".parse::<Features>(), Ok(Features::PushRelativeNoSteering));
+        assert_eq!(Features::PushRelativeNoSteering.extra_dim(), 13);
     }
 
     #[test]
