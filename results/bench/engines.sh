@@ -5,7 +5,9 @@
 #     and with the policy prior (costs included) - on 2.2.2 (euler-bias), on 4.1 with the same
 #     physics (euler-bias: like for like) and with Playground's (implicitfast-gravcomp);
 #   * MuJoCo 4.1's Python `rollout` module on the same compiled model and start state
-#     (results/bench/rollout_peer.py; 1 thread and all threads).
+#     (results/bench/rollout_peer.py; 1 thread and all threads), and, for implicitfast-gravcomp,
+#     the same module replaying the plan step's own physics steps (`--replay`: the torques pgcem
+#     applied; it must end in pgcem's final states bit for bit).
 # Prints medians and the ratios; the plan step is D = 1, N x T control steps with the prior and
 # costs (N = 96, T = 25: 9,600 physics steps) against the Python rollout of the same steps.
 #
@@ -50,6 +52,11 @@ for r in $(seq 1 "$repeats"); do
     if [ "$engine" = 4.1 ]; then
       "$py" results/bench/rollout_peer.py "$tmp/$label" --n "$n" --steps "$steps" \
         --threads "1,$threads" --repeats 1 >>"$tmp/$label.peer.jsonl"
+      # The plan step's own physics steps (same trajectories), where the peer can replay them.
+      if [ "$physics" = implicitfast-gravcomp ]; then
+        "$py" results/bench/rollout_peer.py "$tmp/$label" --replay --threads "$threads" --repeats 1 \
+          >>"$tmp/$label.replay.jsonl"
+      fi
     fi
   done
 done
@@ -78,6 +85,14 @@ for label in ["2.2.2-euler-bias", "4.1-euler-bias", "4.1-implicitfast-gravcomp"]
         r["peer_engine"] = prow[0]["engine"]
         r["py1"] = med(prow, lambda x: x["threads"]["1"]["steps_per_s"])
         r["pyn"] = med(prow, lambda x: x["threads"][threads]["steps_per_s"])
+    # The plan step's peer: the replay of its own physics steps where there is one (the same
+    # trajectories, checked bit for bit), else the raw benchmark's constant controls.
+    replay = tmp / f"{label}.replay.jsonl"
+    if replay.exists():
+        prow = load(replay)
+        r["same_states"] = all(x["same_final_states"] for x in prow)
+    if peer.exists():
+        r["peer_kind"] = "replay" if replay.exists() else "constant"
         r["py_ms"] = med(prow, lambda x: x["threads"][threads]["batch_ms"])
         # The same repeat's two runs are seconds apart: their ratio shares the machine's state.
         r["paired"] = sorted(
@@ -100,14 +115,20 @@ for label, r in res.items():
     print(f"  pgcem engine / raw, {label:26} {r['eng'] / r['rawn']:.3f}   with the prior {r['engp'] / r['rawn']:.3f}")
 for label in ["4.1-euler-bias", "4.1-implicitfast-gravcomp"]:
     r = res[label]
-    print(f"  {label}: pgcem raw / Python rollout, 1 thread {r['raw1'] / r['py1']:.2f}; "
-          f"pgcem engine / Python rollout, all threads {r['eng'] / r['pyn']:.2f}")
-print(f"\nplan step, D = 1 ({steps} physics steps, prior and costs included) against the Python rollout of the same steps, {threads} threads")
+    print(f"  {label}: raw mj_step / Python rollout (same constant controls), 1 thread {r['raw1'] / r['py1']:.2f}; "
+          f"all threads {r['rawn'] / r['pyn']:.2f}")
+print(f"\nplan step, D = 1 ({steps} physics steps, prior and costs included) against the Python rollout, {threads} threads")
+print("  (replay: the peer runs the plan step's own physics steps, the torques pgcem applied, and must end in")
+print("   the same states bit for bit; constant: the raw benchmark's controls, other trajectories - the")
+print("   rollout module cannot replay the environment's per-step bias compensation of euler-bias)")
 for label, r in res.items():
     ms = steps / r["engp"] * 1e3
     line = f"  {label:28} pgcem {ms:8.2f} ms"
     if "py_ms" in r:
-        line += f"   Python rollout {r['py_ms']:8.2f} ms   ratio pgcem / Python {ms / r['py_ms']:.2f}"
+        kind = r["peer_kind"]
+        if kind == "replay":
+            kind += ", same final states" if r["same_states"] else ", FINAL STATES DIFFER"
+        line += f"   Python rollout ({kind}) {r['py_ms']:8.2f} ms   ratio pgcem / Python {ms / r['py_ms']:.2f}"
         p = r["paired"]
         line += f"\n  {'':28} per repeat (paired): median ratio {statistics.median(p):.2f}, range {p[0]:.2f}-{p[-1]:.2f}"
     print(line)

@@ -12,6 +12,7 @@ use serde::Serialize;
 use crate::mujoco::{Data, Model};
 use crate::policy::Prior;
 use crate::rollout::{RolloutEngine, RolloutError};
+use crate::task::control::control_step;
 use crate::task::{state, PushModel, SUBSTEPS};
 use pgcem_protocol::{CostParams, ACTION_DIM};
 
@@ -36,12 +37,13 @@ pub struct RolloutBench {
     pub ratio: f64,
     /// engine with policy / raw on the same cores.
     pub ratio_with_policy: Option<f64>,
+    /// The with-policy batch's own physics alone: the actions it applied replayed through the
+    /// control step (same trajectories, no prior, observations or costs), on all `threads`.
+    pub policy_physics_steps_per_s: Option<f64>,
+    /// engine with policy / its own physics replayed: 1 minus pgcem's share outside the physics.
+    pub ratio_with_policy_to_its_physics: Option<f64>,
 }
 
-/// Raw `mj_step` throughput: `n` rollouts of `steps` physics steps from `x0`, each
-/// restored first, with the state's controls and (with manual compensation) the
-/// arm's gravity load of x0 applied as a constant force (so the arm stays up and
-/// the contact load is the engine's), on `threads` threads.
 /// The start of one raw rollout: `x0` restored, derived quantities computed and,
 /// with manual compensation, the arm's gravity load of x0 as a constant applied force.
 fn raw_start(pm: &PushModel, d: &mut Data, x0: &[f64]) {
@@ -55,31 +57,79 @@ fn raw_start(pm: &PushModel, d: &mut Data, x0: &[f64]) {
     }
 }
 
-fn raw_steps_per_s(
+/// One `mjData` per thread, each used once so that its memory is paged in before any
+/// clock starts (a fresh mjData's first steps also pay for its page faults).
+fn warm_datas(pm: &PushModel, x0: &[f64], threads: usize) -> Vec<Data> {
+    (0..threads.max(1))
+        .map(|_| {
+            let mut d = Data::new(&pm.model);
+            raw_start(pm, &mut d, x0);
+            d.step(&pm.model);
+            d
+        })
+        .collect()
+}
+
+/// Runs `work(d, i)` for every sample i in 0..n on one thread per `datas` entry, each
+/// with its own mjData, the samples handed out one at a time (as a thread pool with
+/// small chunks does); returns the elapsed seconds.
+fn timed_samples(datas: &mut [Data], n: usize, work: impl Fn(&mut Data, usize) + Sync) -> f64 {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let next = AtomicUsize::new(0);
+    let (next, work) = (&next, &work);
+    let t0 = Instant::now();
+    std::thread::scope(|s| {
+        for d in datas.iter_mut() {
+            s.spawn(move || loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                if i >= n {
+                    break;
+                }
+                work(d, i);
+            });
+        }
+    });
+    t0.elapsed().as_secs_f64()
+}
+
+/// Raw `mj_step` throughput: `n` rollouts of `steps` physics steps from `x0`, each
+/// restored first, with the state's controls and (with manual compensation) the
+/// arm's gravity load of x0 applied as a constant force (so the arm stays up and
+/// the contact load is the engine's), on one thread per entry of `datas`.
+fn raw_steps_per_s(pm: &PushModel, x0: &[f64], n: usize, steps: usize, datas: &mut [Data]) -> f64 {
+    let secs = timed_samples(datas, n, |d, _| {
+        raw_start(pm, d, x0);
+        for _ in 0..steps {
+            d.step(&pm.model);
+        }
+    });
+    (n * steps) as f64 / secs
+}
+
+/// Replays recorded actions (n x horizon x 7, from [`RolloutEngine::rollout_recorded`])
+/// from `x0` through the control step alone, on one thread per entry of `datas`: the
+/// physics of a batch, the same trajectories, without its prior, observations and costs.
+fn replay_steps_per_s(
     pm: &PushModel,
     x0: &[f64],
-    n: usize,
-    steps: usize,
-    threads: usize,
-) -> Result<f64, RolloutError> {
-    use rayon::prelude::*;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| RolloutError::Pool(e.to_string()))?;
-    let t0 = Instant::now();
-    pool.install(|| {
-        (0..n).into_par_iter().for_each_init(
-            || Data::new(&pm.model),
-            |d, _| {
-                raw_start(pm, d, x0);
-                for _ in 0..steps {
-                    d.step(&pm.model);
-                }
-            },
-        )
+    applied: &[f64],
+    horizon: usize,
+    datas: &mut [Data],
+) -> f64 {
+    let seq_len = horizon * ACTION_DIM;
+    let n = applied.len() / seq_len;
+    let secs = timed_samples(datas, n, |d, i| {
+        state::restore(&pm.model, d, x0);
+        for u in applied[i * seq_len..(i + 1) * seq_len].chunks_exact(ACTION_DIM) {
+            control_step(pm, d, u.try_into().expect("chunks of ACTION_DIM"));
+        }
     });
-    Ok((n * steps) as f64 / t0.elapsed().as_secs_f64())
+    (n * horizon * SUBSTEPS) as f64 / secs
+}
+
+/// The benchmark's control sequences (residuals when a prior is given): n x horizon x 7.
+pub fn bench_controls(n: usize, horizon: usize) -> Vec<f32> {
+    (0..n * horizon * ACTION_DIM).map(|k| 0.3 * ((k as f32) * 0.618).sin()).collect()
 }
 
 /// Measures raw and engine throughput for `n` samples of `horizon` control steps
@@ -97,15 +147,15 @@ pub fn bench_rollout(
     let engine = RolloutEngine::new(threads)?;
     let threads = engine.threads();
     let steps = horizon * SUBSTEPS;
-    let controls: Vec<f32> =
-        (0..n * horizon * ACTION_DIM).map(|k| 0.3 * ((k as f32) * 0.618).sin()).collect();
-    let mut out = Vec::new();
-    // warm-up: page in the model and the data pool
-    engine.rollout(&pm, x0, &controls, n, horizon, prior, cost, &mut out)?;
-    let (mut raw1, mut rawn, mut eng, mut engp) = (vec![], vec![], vec![], vec![]);
+    let controls = bench_controls(n, horizon);
+    let (mut out, mut applied) = (Vec::new(), Vec::new());
+    // warm-up: page in the model and the data pool; record the with-prior batch's actions
+    engine.rollout_recorded(&pm, x0, &controls, n, horizon, prior, cost, &mut out, &mut applied)?;
+    let mut datas = warm_datas(&pm, x0, threads);
+    let (mut raw1, mut rawn, mut eng, mut engp, mut phys) = (vec![], vec![], vec![], vec![], vec![]);
     for _ in 0..repeats.max(1) {
-        raw1.push(raw_steps_per_s(&pm, x0, n, steps, 1)?);
-        rawn.push(raw_steps_per_s(&pm, x0, n, steps, threads)?);
+        raw1.push(raw_steps_per_s(&pm, x0, n, steps, &mut datas[..1]));
+        rawn.push(raw_steps_per_s(&pm, x0, n, steps, &mut datas));
         let t0 = Instant::now();
         engine.rollout(&pm, x0, &controls, n, horizon, None, cost, &mut out)?;
         eng.push((n * steps) as f64 / t0.elapsed().as_secs_f64());
@@ -113,11 +163,15 @@ pub fn bench_rollout(
             let t0 = Instant::now();
             engine.rollout(&pm, x0, &controls, n, horizon, Some(p), cost, &mut out)?;
             engp.push((n * steps) as f64 / t0.elapsed().as_secs_f64());
+            phys.push(replay_steps_per_s(&pm, x0, &applied, horizon, &mut datas));
         }
     }
     let raw_all = crate::stats::median(&rawn);
     let engine_sps = crate::stats::median(&eng);
     let with_policy = prior.map(|_| crate::stats::median(&engp));
+    let policy_physics = prior.map(|_| crate::stats::median(&phys));
+    // Paired per repeat (the two runs are a moment apart), then the median.
+    let paired: Vec<f64> = engp.iter().zip(&phys).map(|(e, p)| e / p).collect();
     Ok(RolloutBench {
         engine: crate::engine_of(pm.physics),
         n_samples: n,
@@ -130,6 +184,8 @@ pub fn bench_rollout(
         engine_with_policy_steps_per_s: with_policy,
         ratio: engine_sps / raw_all,
         ratio_with_policy: with_policy.map(|w| w / raw_all),
+        policy_physics_steps_per_s: policy_physics,
+        ratio_with_policy_to_its_physics: prior.map(|_| crate::stats::median(&paired)),
     })
 }
 
@@ -192,4 +248,100 @@ pub fn read_state(path: &Path, model: &Model) -> Result<Vec<f64>, String> {
         ));
     }
     Ok(peer.x)
+}
+
+/// What [`export_replay`] writes to `replay.json`: the physics steps of one batch of
+/// the engine's with-prior benchmark, for a peer to run exactly the same steps.
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
+pub struct ReplayInfo {
+    pub engine: String,
+    pub n: usize,
+    /// Physics steps per rollout (control steps x substeps).
+    pub steps: usize,
+    pub nu: usize,
+    pub nq: usize,
+    pub nv: usize,
+    /// True with the environment's qfrc_bias compensation (euler-bias): the peer cannot
+    /// reproduce it from controls alone, so its replay is not the same physics.
+    pub manual_compensation: bool,
+    /// `ctrl` of every physics step: n x steps x nu little-endian f64.
+    pub ctrl_file: String,
+    /// qpos then qvel of every rollout's final state: n x (nq + nv) little-endian f64.
+    pub final_file: String,
+}
+
+fn write_f64s(path: &Path, values: &[f64]) -> Result<(), String> {
+    let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+    std::fs::write(path, bytes).map_err(|e| format!("cannot write {}: {e}", path.display()))
+}
+
+/// Writes `dir/replay.json` ([`ReplayInfo`]), the torques of every physics step of one
+/// with-prior batch of [`bench_rollout`] (same controls, prior and costs) and the final
+/// states those steps reach (each rollout simulated once more on its own), so that a
+/// peer can run the same physics steps and check that it ends in the same states.
+#[allow(clippy::too_many_arguments)]
+pub fn export_replay(
+    pm: Arc<PushModel>,
+    x0: &[f64],
+    n: usize,
+    horizon: usize,
+    threads: usize,
+    prior: &dyn Prior,
+    cost: &CostParams,
+    dir: &Path,
+) -> Result<(), String> {
+    use crate::task::control::action_to_torque;
+    use crate::task::sim::PushSim;
+    let engine = RolloutEngine::new(threads).map_err(|e| e.to_string())?;
+    let (mut out, mut applied) = (Vec::new(), Vec::new());
+    engine
+        .rollout_recorded(
+            &pm,
+            x0,
+            &bench_controls(n, horizon),
+            n,
+            horizon,
+            Some(prior),
+            cost,
+            &mut out,
+            &mut applied,
+        )
+        .map_err(|e| e.to_string())?;
+    if out.iter().any(|o| o.diverged) {
+        return Err("a benchmark rollout diverged; nothing to replay".into());
+    }
+    let (nu, nq, nv) = (pm.model.nu(), pm.model.nq(), pm.model.nv());
+    let mut ctrl = Vec::with_capacity(n * horizon * SUBSTEPS * nu);
+    let mut finals = Vec::with_capacity(n * (nq + nv));
+    let mut sim = PushSim::new(pm.clone());
+    for u_seq in applied.chunks_exact(horizon * ACTION_DIM) {
+        sim.restore(x0);
+        for u in u_seq.chunks_exact(ACTION_DIM) {
+            let u: [f64; ACTION_DIM] = u.try_into().expect("chunks of ACTION_DIM");
+            let tau = action_to_torque(&u);
+            for _ in 0..SUBSTEPS {
+                ctrl.extend_from_slice(&tau);
+            }
+            sim.step(&u);
+        }
+        finals.extend_from_slice(sim.data.qpos());
+        finals.extend_from_slice(sim.data.qvel());
+    }
+    let info = ReplayInfo {
+        engine: crate::engine_of(pm.physics),
+        n,
+        steps: horizon * SUBSTEPS,
+        nu,
+        nq,
+        nv,
+        manual_compensation: pm.physics.manual_compensation(),
+        ctrl_file: "replay_ctrl.f64".into(),
+        final_file: "replay_final.f64".into(),
+    };
+    std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    write_f64s(&dir.join(&info.ctrl_file), &ctrl)?;
+    write_f64s(&dir.join(&info.final_file), &finals)?;
+    let path = dir.join("replay.json");
+    let text = serde_json::to_string_pretty(&info).map_err(|e| e.to_string())?;
+    std::fs::write(&path, text + "\n").map_err(|e| format!("cannot write {}: {e}", path.display()))
 }

@@ -94,6 +94,44 @@ impl RolloutEngine {
         cost: &CostParams,
         out: &mut Vec<SampleOutcome>,
     ) -> Result<(), RolloutError> {
+        self.rollout_into(pm, x0, samples, n, horizon, prior, cost, out, None)
+    }
+
+    /// [`RolloutEngine::rollout`] that also records the applied actions
+    /// u_t = clip(mu_pi(x_t) + du_t, -1, 1) into `applied` (n x horizon x 7,
+    /// sample-major; a diverged sample's entries after its divergence stay 0), e.g.
+    /// for a peer engine to replay exactly the same physics steps.
+    #[allow(clippy::too_many_arguments)]
+    pub fn rollout_recorded(
+        &self,
+        pm: &PushModel,
+        x0: &[f64],
+        samples: &[f32],
+        n: usize,
+        horizon: usize,
+        prior: Option<&dyn Prior>,
+        cost: &CostParams,
+        out: &mut Vec<SampleOutcome>,
+        applied: &mut Vec<f64>,
+    ) -> Result<(), RolloutError> {
+        applied.clear();
+        applied.resize(n * horizon * ACTION_DIM, 0.0);
+        self.rollout_into(pm, x0, samples, n, horizon, prior, cost, out, Some(applied))
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn rollout_into(
+        &self,
+        pm: &PushModel,
+        x0: &[f64],
+        samples: &[f32],
+        n: usize,
+        horizon: usize,
+        prior: Option<&dyn Prior>,
+        cost: &CostParams,
+        out: &mut Vec<SampleOutcome>,
+        applied: Option<&mut [f64]>,
+    ) -> Result<(), RolloutError> {
         if x0.len() != pm.state_len() {
             return Err(RolloutError::Shape(format!(
                 "x0 has {} values, the model's state has {}",
@@ -122,14 +160,21 @@ impl RolloutEngine {
         // a task steps a chunk of samples in lockstep so the prior sees a batch.
         let chunk = if prior.is_some() { n.div_ceil(self.threads()).max(1) } else { 1 };
         let step_len = horizon * ACTION_DIM;
+        let work = |outs: &mut [SampleOutcome], ctrls: &[f32], applied: Option<&mut [f64]>| {
+            let mut d = self.take_data(pm);
+            let mut task = ChunkRollout::new(pm, x0, outs.len(), prior.is_some());
+            task.run(pm, &mut d, ctrls, horizon, prior, cost, outs, applied);
+            self.give_data(d);
+        };
         self.pool.install(|| {
             use rayon::prelude::*;
-            out.par_chunks_mut(chunk).zip(samples.par_chunks(chunk * step_len)).for_each(|(outs, ctrls)| {
-                let mut d = self.take_data(pm);
-                let mut task = ChunkRollout::new(pm, x0, outs.len(), prior.is_some());
-                task.run(pm, &mut d, ctrls, horizon, prior, cost, outs);
-                self.give_data(d);
-            });
+            let tasks = out.par_chunks_mut(chunk).zip(samples.par_chunks(chunk * step_len));
+            match applied {
+                Some(a) => {
+                    tasks.zip(a.par_chunks_mut(chunk * step_len)).for_each(|((o, c), a)| work(o, c, Some(a)))
+                }
+                None => tasks.for_each(|(o, c)| work(o, c, None)),
+            }
         });
         Ok(())
     }
@@ -179,6 +224,7 @@ impl ChunkRollout {
         prior: Option<&dyn Prior>,
         cost: &CostParams,
         outs: &mut [SampleOutcome],
+        mut applied: Option<&mut [f64]>,
     ) {
         let m = &pm.model;
         let len = outs.len();
@@ -231,6 +277,9 @@ impl ChunkRollout {
                     continue;
                 }
                 self.last[i] = u;
+                if let Some(a) = applied.as_deref_mut() {
+                    a[(i * horizon + t) * ACTION_DIM..(i * horizon + t + 1) * ACTION_DIM].copy_from_slice(&u);
+                }
                 d.kinematics(m);
                 let p = PoseState::read(pm, d);
                 outs[i].violation += constraint(&p, &cost.workspace).max(0.0);

@@ -395,6 +395,8 @@ struct Direct {
     kl: f64,
     violation: f64,
     final_state: Vec<f64>,
+    /// The actions u_t applied, horizon x 7.
+    applied: Vec<f64>,
 }
 
 fn simulate_directly(
@@ -407,8 +409,13 @@ fn simulate_directly(
     let mut sim = PushSim::new(pm.clone());
     sim.restore(x0);
     let horizon = du.len() / 7;
-    let mut d =
-        Direct { state_cost: stage_cost(&sim.poses(), c), kl: 0.0, violation: 0.0, final_state: vec![] };
+    let mut d = Direct {
+        state_cost: stage_cost(&sim.poses(), c),
+        kl: 0.0,
+        violation: 0.0,
+        final_state: vec![],
+        applied: vec![],
+    };
     for t in 0..horizon {
         let r = &du[t * 7..(t + 1) * 7];
         let (mut mean, mut inv_var) = ([0f32; 7], [0f32; 7]);
@@ -420,6 +427,7 @@ fn simulate_directly(
         let u: [f64; 7] = std::array::from_fn(|k| (f64::from(mean[k]) + f64::from(r[k])).clamp(-1.0, 1.0));
         d.kl += c.eta * (0..7).map(|k| f64::from(r[k]).powi(2) * f64::from(inv_var[k])).sum::<f64>();
         assert!(sim.step(&u), "the direct simulation diverged at step {t}");
+        d.applied.extend_from_slice(&u);
         let p = sim.poses();
         d.violation += constraint(&p, &c.workspace);
         let weight = if t + 1 < horizon { 1.0 } else { c.terminal_weight };
@@ -561,12 +569,15 @@ fn every_sample_of_a_prior_batch_matches_its_own_direct_simulation() {
     let direct: Vec<Direct> =
         (0..n).map(|i| simulate_directly(&pm, &x0, seq(i), Some(&ObsPrior), &c)).collect();
     for threads in [1, 2] {
-        let mut out = Vec::new();
+        let (mut out, mut applied) = (Vec::new(), Vec::new());
         RolloutEngine::new(threads)
             .unwrap()
-            .rollout(&pm, &x0, &controls, n, horizon, Some(&ObsPrior), &c, &mut out)
+            .rollout_recorded(&pm, &x0, &controls, n, horizon, Some(&ObsPrior), &c, &mut out, &mut applied)
             .unwrap();
         assert_eq!(out.len(), n);
+        // The recorded actions are the ones each direct simulation applied, bit for bit.
+        let direct_applied: Vec<f64> = direct.iter().flat_map(|d| d.applied.iter().copied()).collect();
+        assert_eq!(applied, direct_applied, "{threads} threads: recorded actions");
         for (i, (o, d)) in out.iter().zip(&direct).enumerate() {
             let want = d.state_cost + d.kl;
             assert!(close(o.cost, want), "{threads} threads, sample {i}: J {} vs direct {want}", o.cost);
@@ -702,4 +713,69 @@ fn euler_stays_stable_while_the_gripper_presses_the_object() {
         pm.object_rest_z
     );
     assert!(sim.data.qvel().iter().all(|v| v.abs() < 5.0), "velocities blew up: {:?}", sim.data.qvel());
+}
+
+#[test]
+fn the_exported_replay_reproduces_the_batch_final_states_step_by_step() {
+    // `pgcem bench-rollout --export` hands a peer engine the torques of every physics step
+    // of one with-prior batch and the final states they reach. A plain loop that sets ctrl
+    // and steps (with the scene's own compensation) must end there bit for bit. pgcem calls
+    // mj_kinematics after every control step (for the costs and the observation); on MuJoCo
+    // 2.2.2 that renormalises the free joint's quaternion in qpos, so the loop does it too.
+    // Without it - as MuJoCo 4's Python `rollout` runs - the states must still match with
+    // implicitfast + gravcomp, the physics the peer replays (results/bench/engines.sh).
+    use pgcem_worker::bench::{export_replay, ReplayInfo};
+    for physics in physics_modes() {
+        let pm = model_with(ObjectSpec::Prism, physics);
+        let x0 = pushing_state(&pm);
+        let (n, horizon) = (3, 5);
+        let dir = std::env::temp_dir().join(format!("pgcem-replay-{}-{physics}", std::process::id()));
+        export_replay(pm.clone(), &x0, n, horizon, 2, &ObsPrior, &cost_params(), &dir).unwrap();
+        let info: ReplayInfo =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("replay.json")).unwrap()).unwrap();
+        assert_eq!((info.n, info.steps, info.nu), (n, horizon * 4, pm.model.nu()));
+        assert_eq!(info.manual_compensation, physics.manual_compensation());
+        let f64s = |name: &str| -> Vec<f64> {
+            std::fs::read(dir.join(name))
+                .unwrap()
+                .chunks_exact(8)
+                .map(|b| f64::from_le_bytes(b.try_into().unwrap()))
+                .collect()
+        };
+        let (ctrl, finals) = (f64s(&info.ctrl_file), f64s(&info.final_file));
+        std::fs::remove_dir_all(&dir).ok();
+        let (nu, nq, nv) = (info.nu, info.nq, info.nv);
+        assert_eq!(ctrl.len(), n * info.steps * nu);
+        assert_eq!(finals.len(), n * (nq + nv));
+        let m = &pm.model;
+        let replay = |i: usize, kinematics_every_control_step: bool| -> Vec<f64> {
+            let mut d = pgcem_worker::mujoco::Data::new(m);
+            pgcem_worker::task::state::restore(m, &mut d, &x0);
+            for k in 0..info.steps {
+                let at = (i * info.steps + k) * nu;
+                d.ctrl_mut().copy_from_slice(&ctrl[at..at + nu]);
+                d.step1(m);
+                if info.manual_compensation {
+                    for &dof in &pm.arm_dof {
+                        let bias = d.qfrc_bias()[dof];
+                        d.qfrc_applied_mut()[dof] = bias;
+                    }
+                }
+                d.step2(m);
+                if kinematics_every_control_step && (k + 1) % 4 == 0 {
+                    d.kinematics(m);
+                }
+            }
+            [d.qpos(), d.qvel()].concat()
+        };
+        for i in 0..n {
+            let want = &finals[i * (nq + nv)..(i + 1) * (nq + nv)];
+            assert_eq!(replay(i, true), want, "{physics}, sample {i}");
+            if physics == Physics::ImplicitGravcomp {
+                assert_eq!(replay(i, false), want, "{physics}, sample {i}, plain mj_step loop");
+            }
+        }
+        // the samples went different ways (the check is not vacuous)
+        assert_ne!(finals[..nq], finals[nq + nv..2 * nq + nv]);
+    }
 }

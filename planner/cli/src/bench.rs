@@ -36,7 +36,9 @@ pub struct BenchRolloutArgs {
     /// Start from the flat state of this state.json (written by --export) instead of the scripted push.
     #[arg(long)]
     pub state: Option<PathBuf>,
-    /// Also write DIR/model.mjb and DIR/state.json for a peer engine (results/bench/engines.sh).
+    /// Also write DIR/model.mjb and DIR/state.json for a peer engine, and DIR/replay.json with the
+    /// torques of every physics step of one with-prior batch and the final states they reach, so the
+    /// peer can run exactly the same steps (results/bench/engines.sh).
     #[arg(long)]
     pub export: Option<PathBuf>,
 }
@@ -103,11 +105,22 @@ pub fn rollout(a: &BenchRolloutArgs) -> Result<()> {
         Some(path) => pgcem_worker::bench::read_state(path, &pm.model).map_err(anyhow::Error::msg)?,
         None => pgcem_worker::task::scripted::pushing_state(pm.clone()),
     };
-    if let Some(dir) = &a.export {
-        pgcem_worker::bench::export_peer_input(&pm, &x0, dir).map_err(anyhow::Error::msg)?;
-    }
     let cost = PlannerConfig::default().cost_params();
     let (prior, kind) = bench_prior(a.policy.as_deref())?;
+    if let Some(dir) = &a.export {
+        pgcem_worker::bench::export_peer_input(&pm, &x0, dir).map_err(anyhow::Error::msg)?;
+        pgcem_worker::bench::export_replay(
+            pm.clone(),
+            &x0,
+            a.n,
+            a.horizon,
+            a.threads,
+            prior.as_ref(),
+            &cost,
+            dir,
+        )
+        .map_err(anyhow::Error::msg)?;
+    }
     let r = pgcem_worker::bench::bench_rollout(
         pm,
         &x0,
@@ -139,6 +152,12 @@ pub fn rollout(a: &BenchRolloutArgs) -> Result<()> {
         );
         if let (Some(w), Some(rw)) = (r.engine_with_policy_steps_per_s, r.ratio_with_policy) {
             println!("  engine, with policy ({kind}) {:>8.0} steps/s   ratio {:.3}", w, rw);
+        }
+        if let (Some(p), Some(rp)) = (r.policy_physics_steps_per_s, r.ratio_with_policy_to_its_physics) {
+            println!(
+                "  its physics alone (replayed) {:>10.0} steps/s   with policy / its physics {:.3}",
+                p, rp
+            );
         }
     }
     Ok(())
