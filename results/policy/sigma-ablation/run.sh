@@ -4,9 +4,13 @@
 # already in runs/sigma-ablation/<source>/episodes.jsonl. Run it niced in the
 # background:  nohup nice -n 19 bash results/policy/sigma-ablation/run.sh > runs/sigma-ablation.log 2>&1 &
 #   EPISODES=15 (per object cell; two objects -> 30 per variant)
+#   OUT_ROOT=runs/sigma-ablation (one folder per Sigma source below it)
+#   PGCEM=./target/release/pgcem (e.g. a MuJoCo 4 build; PGCEM_PHYSICS=euler-bias picks the
+#   default engine's physics on it - the engine is recorded with every episode)
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 episodes=${EPISODES:-15}
+out_root=${OUT_ROOT:-runs/sigma-ablation}
 declare -A prior=(
   [constant]=assets/policy/push_prism.safetensors
   [logstd-head]=results/policy/bc-v3-logstd/logstd-s2.safetensors
@@ -15,8 +19,8 @@ declare -A prior=(
 for eta in eta0.01 eta0 eta0.1; do
   for source in constant logstd-head ppo; do
     cells="pg-cem:prism:nominal:d1:nominal+$eta,pg-cem:cube:nominal:d1:nominal+$eta"
-    echo "== $(date -u +%FT%TZ) $source $eta (rev $(git rev-parse --short HEAD))"
-    ${PGCEM:-./target/release/pgcem} eval --suite configs/suites/sigma-ablation.toml --out "runs/sigma-ablation/$source" \
+    echo "== $(date -u +%FT%TZ) $source $eta (rev $(git rev-parse --short HEAD), $(${PGCEM:-./target/release/pgcem} --version))"
+    ${PGCEM:-./target/release/pgcem} eval --suite configs/suites/sigma-ablation.toml --out "$out_root/$source" \
       --policy "${prior[$source]}" --episodes "$episodes" --jobs 2 --cells "$cells"
   done
 done
