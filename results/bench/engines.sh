@@ -78,6 +78,9 @@ for label in ["2.2.2-euler-bias", "4.1-euler-bias", "4.1-implicitfast-gravcomp"]
         "rawn": med(rows, lambda x: x["raw_steps_per_s_all_cores"]),
         "eng": med(rows, lambda x: x["engine_steps_per_s"]),
         "engp": med(rows, lambda x: x["engine_with_policy_steps_per_s"]),
+        # the with-prior batch's own physics replayed in pgcem, and the paired ratio
+        "phys": med(rows, lambda x: x["policy_physics_steps_per_s"]),
+        "own": med(rows, lambda x: x["ratio_with_policy_to_its_physics"]),
     }
     peer = tmp / f"{label}.peer.jsonl"
     if peer.exists():
@@ -117,6 +120,11 @@ for label in ["4.1-euler-bias", "4.1-implicitfast-gravcomp"]:
     r = res[label]
     print(f"  {label}: raw mj_step / Python rollout (same constant controls), 1 thread {r['raw1'] / r['py1']:.2f}; "
           f"all threads {r['rawn'] / r['pyn']:.2f}")
+print(f"\nplan step, D = 1 ({steps} physics steps, prior and costs included) against its own physics steps alone")
+print("  (the actions it applied, replayed in pgcem through the control step: no prior, observations or costs)")
+for label, r in res.items():
+    print(f"  {label:28} plan step {steps / r['engp'] * 1e3:8.2f} ms   its physics {steps / r['phys'] * 1e3:8.2f} ms"
+          f"   paired speed ratio plan / physics {r['own']:.3f}")
 print(f"\nplan step, D = 1 ({steps} physics steps, prior and costs included) against the Python rollout, {threads} threads")
 print("  (replay: the peer runs the plan step's own physics steps, the torques pgcem applied, and must end in")
 print("   the same states bit for bit; constant: the raw benchmark's controls, other trajectories - the")

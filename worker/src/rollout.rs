@@ -45,10 +45,17 @@ pub enum RolloutError {
     Pool(String),
 }
 
+/// With a prior, the samples are split into about this many tasks per thread: rollouts
+/// differ in cost (contacts), and smaller tasks let idle threads take the rest (as
+/// MuJoCo's own `rollout` does with its small chunks). The prior's cost per row does
+/// not depend on the batch size (`cargo run --release -p pgcem-worker --example mlp_speed`).
+pub const TASKS_PER_THREAD: usize = 4;
+
 /// A rollout engine with its own thread pool and a pool of reusable `mjData`.
 pub struct RolloutEngine {
     pool: rayon::ThreadPool,
     datas: Mutex<Vec<Data>>,
+    tasks_per_thread: usize,
 }
 
 impl RolloutEngine {
@@ -59,7 +66,14 @@ impl RolloutEngine {
             .thread_name(|i| format!("pgcem-rollout-{i}"))
             .build()
             .map_err(|e| RolloutError::Pool(e.to_string()))?;
-        Ok(RolloutEngine { pool, datas: Mutex::new(Vec::new()) })
+        Ok(RolloutEngine { pool, datas: Mutex::new(Vec::new()), tasks_per_thread: TASKS_PER_THREAD })
+    }
+
+    /// Sets how many tasks per thread a batch with a prior is split into (at least 1;
+    /// default [`TASKS_PER_THREAD`]). Results do not depend on it.
+    pub fn with_tasks_per_thread(mut self, tasks: usize) -> RolloutEngine {
+        self.tasks_per_thread = tasks.max(1);
+        self
     }
 
     /// Number of rollout threads.
@@ -158,7 +172,8 @@ impl RolloutEngine {
         }
         // Without a prior every sample runs start to finish on its own; with one,
         // a task steps a chunk of samples in lockstep so the prior sees a batch.
-        let chunk = if prior.is_some() { n.div_ceil(self.threads()).max(1) } else { 1 };
+        let chunk =
+            if prior.is_some() { n.div_ceil(self.threads() * self.tasks_per_thread).max(1) } else { 1 };
         let step_len = horizon * ACTION_DIM;
         let work = |outs: &mut [SampleOutcome], ctrls: &[f32], applied: Option<&mut [f64]>| {
             let mut d = self.take_data(pm);

@@ -527,24 +527,32 @@ fn results_are_identical_for_one_two_and_three_threads() {
 }
 
 fn results_are_identical_for_one_two_and_three_threads_with(pm: Arc<PushModel>) {
-    // With a prior, a task steps a chunk of ceil(N / threads) samples in lockstep:
-    // an odd N splits 13 / 7+6 / 5+5+3.
+    // With a prior, a task steps a chunk of ceil(N / (threads x tasks per thread))
+    // samples in lockstep: with one task per thread an odd N splits 13 / 7+6 / 5+5+3,
+    // with the default four 4+4+4+1 / 2+...+1 / 2+...+1.
     let x0 = pushing_state(&pm);
     let (n, horizon) = (13, 8);
     let controls: Vec<f32> = (0..n * horizon * 7).map(|k| ((k as f32) * 0.731).sin()).collect();
     let c = cost_params();
     for prior in [None, Some(&ObsPrior as &dyn Prior)] {
-        let run = |threads| {
+        let run = |threads, tasks| {
             let mut out = Vec::new();
             RolloutEngine::new(threads)
                 .unwrap()
+                .with_tasks_per_thread(tasks)
                 .rollout(&pm, &x0, &controls, n, horizon, prior, &c, &mut out)
                 .unwrap();
             out
         };
-        let one = run(1);
-        assert_eq!(bits(&one), bits(&run(2)), "prior: {}", prior.is_some());
-        assert_eq!(bits(&one), bits(&run(3)), "prior: {}", prior.is_some());
+        let one = run(1, 1);
+        for (threads, tasks) in [(2, 1), (3, 1), (1, 4), (2, 4), (3, 4)] {
+            assert_eq!(
+                bits(&one),
+                bits(&run(threads, tasks)),
+                "prior: {}, {threads} x {tasks}",
+                prior.is_some()
+            );
+        }
         // samples differ from each other (the test is not vacuous)
         assert!(one.iter().any(|o| o.cost != one[0].cost));
     }
@@ -552,9 +560,10 @@ fn results_are_identical_for_one_two_and_three_threads_with(pm: Arc<PushModel>) 
 
 #[test]
 fn every_sample_of_a_prior_batch_matches_its_own_direct_simulation() {
-    // The prior-batched path (one chunk of 5 samples on one thread, 3 + 2 on two)
-    // against each sample simulated alone: catches a mixed-up row of the
-    // observation, mean, Sigma^-1, state or control buffers.
+    // The prior-batched path (one task per thread: one chunk of 5 samples on one
+    // thread, 3 + 2 on two; the default split: 2 + 2 + 1, and chunks of 1) against each
+    // sample simulated alone: catches a mixed-up row of the observation, mean,
+    // Sigma^-1, state or control buffers.
     let pm = model(ObjectSpec::Prism);
     let x0 = pushing_state(&pm);
     let (n, horizon) = (5, 6);
@@ -568,20 +577,25 @@ fn every_sample_of_a_prior_batch_matches_its_own_direct_simulation() {
     let seq = |i: usize| &controls[i * horizon * 7..(i + 1) * horizon * 7];
     let direct: Vec<Direct> =
         (0..n).map(|i| simulate_directly(&pm, &x0, seq(i), Some(&ObsPrior), &c)).collect();
-    for threads in [1, 2] {
+    for (threads, tasks) in [(1, 1), (2, 1), (1, 4), (2, 4)] {
         let (mut out, mut applied) = (Vec::new(), Vec::new());
         RolloutEngine::new(threads)
             .unwrap()
+            .with_tasks_per_thread(tasks)
             .rollout_recorded(&pm, &x0, &controls, n, horizon, Some(&ObsPrior), &c, &mut out, &mut applied)
             .unwrap();
         assert_eq!(out.len(), n);
         // The recorded actions are the ones each direct simulation applied, bit for bit.
         let direct_applied: Vec<f64> = direct.iter().flat_map(|d| d.applied.iter().copied()).collect();
-        assert_eq!(applied, direct_applied, "{threads} threads: recorded actions");
+        assert_eq!(applied, direct_applied, "{threads} threads x {tasks}: recorded actions");
         for (i, (o, d)) in out.iter().zip(&direct).enumerate() {
             let want = d.state_cost + d.kl;
-            assert!(close(o.cost, want), "{threads} threads, sample {i}: J {} vs direct {want}", o.cost);
-            assert_eq!(o.violation, d.violation, "{threads} threads, sample {i}");
+            assert!(
+                close(o.cost, want),
+                "{threads} threads x {tasks}, sample {i}: J {} vs direct {want}",
+                o.cost
+            );
+            assert_eq!(o.violation, d.violation, "{threads} threads x {tasks}, sample {i}");
             assert!(!o.diverged);
         }
     }
