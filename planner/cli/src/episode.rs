@@ -16,7 +16,7 @@ use pgcem_planner::episode::{run_episode, EpisodeSetup};
 use pgcem_planner::summary::EpisodeSummary;
 use pgcem_worker::assets::{default_policy_path, ObjectSpec};
 use pgcem_worker::policy::Prior;
-use pgcem_worker::task::sampling::TargetSampling;
+use pgcem_worker::task::sampling::{BoundaryBand, TargetSampling};
 use pgcem_worker::task::PushModel;
 
 use crate::common::{load_config, load_policy_opt, stop_on_signal};
@@ -166,7 +166,7 @@ pub fn run(a: &EpisodeArgs) -> Result<()> {
         ))
     });
     let target_sampling = if a.near_boundary {
-        TargetSampling::NearBoundary { workspace: cfg.cost_params().workspace, inside: 0.05, outside: 0.02 }
+        BoundaryBand::NEAR.sampling(cfg.cost_params().workspace)
     } else {
         TargetSampling::Standard
     };

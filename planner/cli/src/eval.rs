@@ -12,7 +12,7 @@ use pgcem_planner::config::{ControllerKind, PlannerConfig};
 use pgcem_planner::episode::{run_episode, EpisodeSetup};
 use pgcem_worker::assets::default_policy_path;
 use pgcem_worker::policy::Prior;
-use pgcem_worker::task::sampling::TargetSampling;
+use pgcem_worker::task::sampling::{BoundaryBand, TargetSampling};
 use pgcem_worker::task::PushModel;
 
 use crate::common::{load_policy_opt, stop_on_signal};
@@ -62,11 +62,10 @@ pub fn run_spec_episode(
     let nominal = Arc::new(PushModel::load(&object).with_context(|| format!("loading the {object} scene"))?);
     let target_sampling = match spec.target_sampling {
         pgcem_eval::suite::TargetSampling::Default => TargetSampling::Standard,
-        pgcem_eval::suite::TargetSampling::NearBoundary => TargetSampling::NearBoundary {
-            workspace: spec.workspace.unwrap_or(cfg.cost_params().workspace),
-            inside: 0.05,
-            outside: 0.02,
-        },
+        pgcem_eval::suite::TargetSampling::NearBoundary => spec
+            .boundary_band
+            .unwrap_or(BoundaryBand::NEAR)
+            .sampling(spec.workspace.unwrap_or(cfg.cost_params().workspace)),
     };
     let setup = EpisodeSetup {
         config: cfg,

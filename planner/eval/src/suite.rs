@@ -13,6 +13,7 @@
 //! duration_s = 15.0                    # optional episode length override
 //! target_sampling = "default"          # or "near-boundary"
 //! # [workspace] x_min = .. x_max = .. y_min = .. y_max = ..   (Eq. (20) box, optional)
+//! # [boundary_band] inside_m = 0.05 outside_m = 0.15  (near-boundary targets; default 0.05 / 0.02)
 //!
 //! [report]
 //! group_by = "object"                  # "none" | "object" | "condition": one table per group
@@ -39,6 +40,7 @@ use pgcem_planner::condition::Condition;
 use pgcem_planner::config::{ControllerKind, RiskKind};
 use pgcem_protocol::Workspace;
 use pgcem_worker::assets::ObjectSpec;
+use pgcem_worker::task::sampling::BoundaryBand;
 use serde::{Deserialize, Serialize};
 
 /// Episodes per cell when the suite does not say (the paper's 100).
@@ -156,6 +158,9 @@ pub struct Suite {
     pub duration_s: Option<f64>,
     pub target_sampling: TargetSampling,
     pub workspace: Option<Workspace>,
+    /// Near-boundary targets' band; `None`: [`BoundaryBand::NEAR`].
+    #[serde(default)]
+    pub boundary_band: Option<BoundaryBand>,
     pub report: ReportSpec,
     pub cells: Vec<Cell>,
 }
@@ -176,6 +181,9 @@ pub struct EpisodeSpec {
     pub target_sampling: TargetSampling,
     /// Workspace of Eq. (20) for this suite, replacing the planner config's.
     pub workspace: Option<Workspace>,
+    /// Near-boundary targets' band; `None`: [`BoundaryBand::NEAR`].
+    #[serde(default)]
+    pub boundary_band: Option<BoundaryBand>,
     /// [`episode_seed`]`(suite seed, episode_index)`.
     pub seed: u64,
     pub episode_index: u64,
@@ -276,6 +284,7 @@ struct SuiteFile {
     #[serde(default)]
     target_sampling: TargetSampling,
     workspace: Option<Workspace>,
+    boundary_band: Option<BoundaryBand>,
     #[serde(default)]
     report: ReportSpec,
     cells: Vec<CellTemplate>,
@@ -324,6 +333,12 @@ impl Suite {
         if file.target_sampling == TargetSampling::NearBoundary && file.workspace.is_none() {
             return Err(invalid("target_sampling = \"near-boundary\" needs a [workspace]".into()));
         }
+        if let Some(band) = &file.boundary_band {
+            if file.target_sampling != TargetSampling::NearBoundary {
+                return Err(invalid("[boundary_band] needs target_sampling = \"near-boundary\"".into()));
+            }
+            band.check().map_err(invalid)?;
+        }
         if file.report.plots.contains(&PlotKind::Workspace) && file.workspace.is_none() {
             return Err(invalid("the workspace plot needs a [workspace]".into()));
         }
@@ -359,6 +374,7 @@ impl Suite {
             duration_s: file.duration_s,
             target_sampling: file.target_sampling,
             workspace: file.workspace,
+            boundary_band: file.boundary_band,
             report: file.report,
             cells,
         })
@@ -383,6 +399,7 @@ impl Suite {
             planner_config: self.planner_config.clone(),
             target_sampling: self.target_sampling,
             workspace: self.workspace,
+            boundary_band: self.boundary_band,
             seed: episode_seed(self.seed, episode_index),
             episode_index,
             duration_s: duration_s.or(self.duration_s),

@@ -123,6 +123,13 @@ fn eval_suite_files_load() {
     let constraints = Suite::load(suites_dir().join("constraints.toml")).unwrap();
     assert_eq!(constraints.target_sampling, TargetSampling::NearBoundary);
     assert!(constraints.workspace.is_some() && constraints.report.violation_row);
+    assert_eq!(constraints.boundary_band, None, "the near-boundary suite keeps the default band");
+    let wide = Suite::load(suites_dir().join("constraints-wide.toml")).unwrap();
+    assert_eq!(wide.target_sampling, TargetSampling::NearBoundary);
+    let band = wide.boundary_band.expect("a band");
+    assert!(band.outside_m >= 0.10 && band.outside_m > band.inside_m, "{band:?}");
+    let spec = wide.episode_spec(&wide.cells[0], 0, None);
+    assert_eq!(spec.boundary_band, Some(band));
     let robustness = Suite::load(suites_dir().join("robustness.toml")).unwrap();
     assert!(robustness.cells.iter().all(|c| c.domains == 1 && c.condition != Condition::Nominal));
 }
@@ -150,6 +157,12 @@ fn eval_suite_expands_lists_and_rejects_bad_cells() {
         ("[[cells]]\ncontroller = [\"cem\", \"pg-cem\"]\nlabel = \"same\"", "label"),
         ("target_sampling = \"near-boundary\"\n[[cells]]\ncontroller = \"cem\"", "workspace"),
         ("episodes = 0\n[[cells]]\ncontroller = \"cem\"", "episodes"),
+        ("[boundary_band]\ninside_m = 0.05\noutside_m = 0.15\n[[cells]]\ncontroller = \"cem\"", "near-boundary"),
+        (
+            "target_sampling = \"near-boundary\"\n[workspace]\nx_min = 0.3\nx_max = 0.7\ny_min = -0.2\ny_max = 0.2\n\
+             [boundary_band]\ninside_m = -0.01\noutside_m = 0.15\n[[cells]]\ncontroller = \"cem\"",
+            "boundary band",
+        ),
         ("cells = []", "no [[cells]]"),
     ];
     for (text, needle) in bad {

@@ -30,6 +30,37 @@ pub enum TargetSampling {
     NearBoundary { workspace: Workspace, inside: f64, outside: f64 },
 }
 
+/// Where near-boundary targets lie across an edge of the workspace (m): from `inside_m`
+/// inside to `outside_m` outside it, uniformly.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoundaryBand {
+    pub inside_m: f64,
+    pub outside_m: f64,
+}
+
+impl BoundaryBand {
+    /// The band of the near-boundary constraint suite (Fig. 7): 5 cm inside to 2 cm outside.
+    pub const NEAR: BoundaryBand = BoundaryBand { inside_m: 0.05, outside_m: 0.02 };
+
+    /// Checks that both widths are finite, non-negative and not both zero.
+    pub fn check(&self) -> Result<(), String> {
+        let ok = |v: f64| v.is_finite() && v >= 0.0;
+        if !ok(self.inside_m) || !ok(self.outside_m) || self.inside_m + self.outside_m <= 0.0 {
+            return Err(format!(
+                "boundary band inside_m = {}, outside_m = {}: both must be finite and >= 0, not both 0",
+                self.inside_m, self.outside_m
+            ));
+        }
+        Ok(())
+    }
+
+    /// Near-boundary target sampling of `workspace` with this band.
+    pub fn sampling(&self, workspace: Workspace) -> TargetSampling {
+        TargetSampling::NearBoundary { workspace, inside: self.inside_m, outside: self.outside_m }
+    }
+}
+
 /// Quaternion (w x y z) of a rotation by `yaw` about the world z axis.
 pub fn yaw_quat(yaw: f64) -> [f64; 4] {
     [(0.5 * yaw).cos(), 0.0, 0.0, (0.5 * yaw).sin()]
@@ -61,4 +92,41 @@ pub fn sample_episode<R: Rng>(rng: &mut R, mode: &TargetSampling) -> EpisodeInit
         }
     };
     EpisodeInit { object: [x, y, yaw], target: [tx, ty, target_yaw] }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// Signed distance (m) of a point outside the box's nearest edge (negative: inside).
+    fn outside_by(w: &Workspace, x: f64, y: f64) -> f64 {
+        let d = [x - w.x_max, w.x_min - x, y - w.y_max, w.y_min - y];
+        d.into_iter().fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    #[test]
+    fn near_boundary_targets_fill_their_band_across_the_far_and_side_edges() {
+        let w = Workspace { x_min: 0.35, x_max: 0.70, y_min: -0.25, y_max: 0.25 };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for band in [BoundaryBand::NEAR, BoundaryBand { inside_m: 0.05, outside_m: 0.12 }] {
+            let mode = band.sampling(w);
+            let targets: Vec<[f64; 3]> = (0..4000).map(|_| sample_episode(&mut rng, &mode).target).collect();
+            let d: Vec<f64> = targets.iter().map(|t| outside_by(&w, t[0], t[1])).collect();
+            assert!(
+                d.iter().all(|&v| v >= -band.inside_m - 1e-12 && v <= band.outside_m + 1e-12),
+                "{band:?}"
+            );
+            // uniform across the band: the share outside is outside / (inside + outside)
+            let share = d.iter().filter(|&&v| v > 0.0).count() as f64 / d.len() as f64;
+            let want = band.outside_m / (band.inside_m + band.outside_m);
+            assert!((share - want).abs() < 0.03, "{band:?}: {share} outside, expected {want}");
+            // and the near edge (x_min, under the robot) is never used
+            assert!(targets.iter().all(|t| t[0] >= w.x_min + 0.2 * (w.x_max - w.x_min) - 1e-12));
+        }
+        assert!(BoundaryBand { inside_m: -0.01, outside_m: 0.1 }.check().is_err());
+        assert!(BoundaryBand { inside_m: 0.0, outside_m: 0.0 }.check().is_err());
+        assert!(BoundaryBand { inside_m: 0.0, outside_m: f64::NAN }.check().is_err());
+        assert!(BoundaryBand::NEAR.check().is_ok());
+    }
 }
