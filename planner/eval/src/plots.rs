@@ -34,6 +34,16 @@ fn draw_err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> PlotError + '_ {
     }
 }
 
+/// Smallest text size of the figures (px). plotters rasterises each glyph into a box that
+/// starts at its origin, so a glyph with a negative left bearing loses its left columns: in
+/// DejaVu Sans below 15 px that is the whole stem of a 'j' ("joint" drew as ",oint").
+pub const MIN_TEXT_PX: u32 = 15;
+
+/// The legend's text style (see [`MIN_TEXT_PX`]).
+pub fn legend_font() -> FontDesc<'static> {
+    FontDesc::new(FontFamily::SansSerif, MIN_TEXT_PX as f64, FontStyle::Normal)
+}
+
 /// The series legend every figure draws: upper right, on a light box.
 fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
     chart: &mut ChartContext<'a, DB, CT>,
@@ -44,6 +54,7 @@ where
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::UpperRight)
+        .label_font(legend_font())
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .draw()
@@ -377,4 +388,38 @@ pub fn prior_spread(path: &Path, p: &PriorSpread<'_>) -> Result<(), PlotError> {
         draw_legend(&mut chart).map_err(&e)?;
     }
     root.present().map_err(&e)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Dark pixels of "j" drawn at `size` px in rows [top, top + 0.6 size): the dot and the
+    /// upper stem, above the baseline (the hook lies below it).
+    fn upper_ink_of_j(size: u32) -> usize {
+        let (w, h) = (40u32, 40u32);
+        let mut buf = vec![255u8; (w * h * 3) as usize];
+        {
+            let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+            let font = FontDesc::new(FontFamily::SansSerif, size as f64, FontStyle::Normal);
+            root.draw(&Text::new("j", (10, 5), font)).unwrap();
+            root.present().unwrap();
+        }
+        let rows = 5..5 + (0.6 * size as f64) as u32;
+        rows.flat_map(|y| (0..w).map(move |x| (x, y)))
+            .filter(|&(x, y)| buf[((y * w + x) * 3) as usize] < 128)
+            .count()
+    }
+
+    #[test]
+    fn the_smallest_text_size_draws_the_whole_of_a_j() {
+        if FontDesc::new(FontFamily::SansSerif, 15.0, FontStyle::Normal).box_size("j").is_err() {
+            eprintln!("no sans-serif font on this machine: nothing to check");
+            return;
+        }
+        // Under MIN_TEXT_PX plotters clipped the stem of a 'j' ("joint" drew as ",oint").
+        for size in [MIN_TEXT_PX, MIN_TEXT_PX + 3] {
+            assert!(upper_ink_of_j(size) >= 3, "the 'j' at {size} px lost its stem");
+        }
+    }
 }

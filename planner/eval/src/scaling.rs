@@ -217,7 +217,12 @@ fn plot(rows: &[ScalingRow], path: &Path) -> Result<()> {
                 pts.iter().map(|r| Circle::new((r.domains as f64, pick(r)), 3, color.filled())),
             )?;
         }
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+        chart
+            .configure_series_labels()
+            .label_font(crate::plots::legend_font())
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
     }
     root.present().with_context(|| format!("writing {}", path.display()))?;
     Ok(())
