@@ -11,7 +11,7 @@ use serde::Serialize;
 
 use crate::mujoco::{Data, Model};
 use crate::policy::Prior;
-use crate::rollout::{RolloutEngine, RolloutError};
+use crate::rollout::{Batch, RolloutEngine, RolloutError};
 use crate::task::control::control_step;
 use crate::task::{state, PushModel, SUBSTEPS};
 use pgcem_protocol::{CostParams, ACTION_DIM};
@@ -150,7 +150,8 @@ pub fn bench_rollout(
     let controls = bench_controls(n, horizon);
     let (mut out, mut applied) = (Vec::new(), Vec::new());
     // warm-up: page in the model and the data pool; record the with-prior batch's actions
-    engine.rollout_recorded(&pm, x0, &controls, n, horizon, prior, cost, &mut out, &mut applied)?;
+    let batch = Batch { x0, samples: &controls, n, horizon, prior, cost };
+    engine.rollout_recorded(&pm, &batch, &mut out, &mut applied)?;
     let mut datas = warm_datas(&pm, x0, threads);
     let (mut raw1, mut rawn, mut eng, mut engp, mut phys) = (vec![], vec![], vec![], vec![], vec![]);
     for _ in 0..repeats.max(1) {
@@ -294,15 +295,11 @@ pub fn export_replay(
     use crate::task::sim::PushSim;
     let engine = RolloutEngine::new(threads).map_err(|e| e.to_string())?;
     let (mut out, mut applied) = (Vec::new(), Vec::new());
+    let controls = bench_controls(n, horizon);
     engine
         .rollout_recorded(
             &pm,
-            x0,
-            &bench_controls(n, horizon),
-            n,
-            horizon,
-            Some(prior),
-            cost,
+            &Batch { x0, samples: &controls, n, horizon, prior: Some(prior), cost },
             &mut out,
             &mut applied,
         )

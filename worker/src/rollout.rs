@@ -26,6 +26,19 @@ use crate::task::observation::{observe, OBS_DIM};
 use crate::task::{state, PushModel};
 use pgcem_protocol::{CostParams, ACTION_DIM};
 
+/// One batch of rollouts: `n` control sequences of `horizon` steps (`samples`: n x
+/// horizon x 7, sample-major) from `x0`; with `prior`, the samples are residuals
+/// added to mu_pi(x_t).
+#[derive(Clone, Copy)]
+pub struct Batch<'a> {
+    pub x0: &'a [f64],
+    pub samples: &'a [f32],
+    pub n: usize,
+    pub horizon: usize,
+    pub prior: Option<&'a dyn Prior>,
+    pub cost: &'a CostParams,
+}
+
 /// Result of one rollout.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SampleOutcome {
@@ -108,44 +121,33 @@ impl RolloutEngine {
         cost: &CostParams,
         out: &mut Vec<SampleOutcome>,
     ) -> Result<(), RolloutError> {
-        self.rollout_into(pm, x0, samples, n, horizon, prior, cost, out, None)
+        self.run_batch(pm, &Batch { x0, samples, n, horizon, prior, cost }, out, None)
     }
 
-    /// [`RolloutEngine::rollout`] that also records the applied actions
+    /// [`RolloutEngine::rollout`] of `batch` that also records the applied actions
     /// u_t = clip(mu_pi(x_t) + du_t, -1, 1) into `applied` (n x horizon x 7,
     /// sample-major; a diverged sample's entries after its divergence stay 0), e.g.
     /// for a peer engine to replay exactly the same physics steps.
-    #[allow(clippy::too_many_arguments)]
     pub fn rollout_recorded(
         &self,
         pm: &PushModel,
-        x0: &[f64],
-        samples: &[f32],
-        n: usize,
-        horizon: usize,
-        prior: Option<&dyn Prior>,
-        cost: &CostParams,
+        batch: &Batch,
         out: &mut Vec<SampleOutcome>,
         applied: &mut Vec<f64>,
     ) -> Result<(), RolloutError> {
         applied.clear();
-        applied.resize(n * horizon * ACTION_DIM, 0.0);
-        self.rollout_into(pm, x0, samples, n, horizon, prior, cost, out, Some(applied))
+        applied.resize(batch.n * batch.horizon * ACTION_DIM, 0.0);
+        self.run_batch(pm, batch, out, Some(applied))
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn rollout_into(
+    fn run_batch(
         &self,
         pm: &PushModel,
-        x0: &[f64],
-        samples: &[f32],
-        n: usize,
-        horizon: usize,
-        prior: Option<&dyn Prior>,
-        cost: &CostParams,
+        batch: &Batch,
         out: &mut Vec<SampleOutcome>,
         applied: Option<&mut [f64]>,
     ) -> Result<(), RolloutError> {
+        let Batch { x0, samples, n, horizon, prior, cost } = *batch;
         if x0.len() != pm.state_len() {
             return Err(RolloutError::Shape(format!(
                 "x0 has {} values, the model's state has {}",

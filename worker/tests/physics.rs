@@ -6,7 +6,7 @@ use std::sync::Arc;
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::mujoco::{MjError, Model};
 use pgcem_worker::policy::Prior;
-use pgcem_worker::rollout::{RolloutEngine, SampleOutcome};
+use pgcem_worker::rollout::{Batch, RolloutEngine, SampleOutcome};
 use pgcem_worker::task::cost::{
     approach_point, constraint, is_success, kl_penalty, orientation_error, position_error, stage_cost,
     PoseState,
@@ -582,7 +582,12 @@ fn every_sample_of_a_prior_batch_matches_its_own_direct_simulation() {
         RolloutEngine::new(threads)
             .unwrap()
             .with_tasks_per_thread(tasks)
-            .rollout_recorded(&pm, &x0, &controls, n, horizon, Some(&ObsPrior), &c, &mut out, &mut applied)
+            .rollout_recorded(
+                &pm,
+                &Batch { x0: &x0, samples: &controls, n, horizon, prior: Some(&ObsPrior), cost: &c },
+                &mut out,
+                &mut applied,
+            )
             .unwrap();
         assert_eq!(out.len(), n);
         // The recorded actions are the ones each direct simulation applied, bit for bit.
