@@ -15,9 +15,14 @@ declare -A prior=(
   [constant]=assets/policy/push_prism.safetensors
   [logstd-head]=results/policy/bc-v3-logstd/logstd-s2.safetensors
   [ppo]=results/policy/ppo-v3-anchored/policy.safetensors
+  # The shipping candidate (issue 20): PPO of the clone without the steering feature;
+  # run at Table I's eta only, as the PG-CEM check of that prior.
+  [ppo-nosteer]=results/policy/ppo-nosteer/policy-19.4M.safetensors
 )
 for eta in eta0.01 eta0 eta0.1; do
-  for source in constant logstd-head ppo; do
+  sources=(constant logstd-head ppo)
+  [ "$eta" = eta0.01 ] && sources+=(ppo-nosteer)
+  for source in "${sources[@]}"; do
     cells="pg-cem:prism:nominal:d1:nominal+$eta,pg-cem:cube:nominal:d1:nominal+$eta"
     echo "== $(date -u +%FT%TZ) $source $eta (rev $(git rev-parse --short HEAD), $(${PGCEM:-./target/release/pgcem} --version))"
     ${PGCEM:-./target/release/pgcem} eval --suite configs/suites/sigma-ablation.toml --out "$out_root/$source" \
