@@ -126,7 +126,7 @@ impl RolloutEngine {
 
     /// [`RolloutEngine::rollout`] of `batch` that also records the applied actions
     /// u_t = clip(mu_pi(x_t) + du_t, -1, 1) into `applied` (n x horizon x 7,
-    /// sample-major; a diverged sample's entries after its divergence stay 0), e.g.
+    /// sample-major; a diverged sample's entries stay 0 from its diverging step on), e.g.
     /// for a peer engine to replay exactly the same physics steps.
     pub fn rollout_recorded(
         &self,
