@@ -9,6 +9,7 @@ bash deploy/setup.sh
 cargo build --release --bins
 run_id="main-$(date +%Y%m%d-%H%M%S)-$$"
 out="runs/$run_id"
-policy=assets/policy/push_prism.safetensors
+# The prior is the shipped default (assets/policy/push_prism.safetensors) unless "$@" names
+# another with --policy.
 bash deploy/supervise.sh --domains 2 --run-id "$run_id" -- \
-  --config configs/default.toml --controller pg-cem --risk average --object prism --policy "$policy" --out "$out" "$@"
+  --config configs/default.toml --controller pg-cem --risk average --object prism --out "$out" "$@"

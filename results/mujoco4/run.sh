@@ -10,7 +10,7 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 seed="${1:-0}"
 shift || true
-policy=assets/policy/push_prism.safetensors
+policy=assets/policy/push_prism_bc3.safetensors
 bash deploy/setup.sh --mujoco4
 bins="$(mktemp -d)"
 trap 'rm -rf "$bins"' EXIT

@@ -546,3 +546,24 @@ fn output_to_a_closed_pipe_ends_the_process_quietly() {
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert_eq!(output.status.signal(), Some(libc::SIGPIPE), "{stderr}");
 }
+
+#[test]
+fn prior_spread_writes_its_figure_into_a_folder_it_creates() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let (status, log) =
+        run_to_end(episode(&["--controller", "policy", "--duration", "0.1", "--out", &s(&out)]));
+    assert!(status.success(), "{log}");
+    let figure = dir.path().join("not").join("yet").join("spread.png");
+    let output = Command::new(bin("pgcem"))
+        .arg("prior-spread")
+        .arg(out.join("plan.mcap"))
+        .arg("--out")
+        .arg(&figure)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "{stdout}{}", String::from_utf8_lossy(&output.stderr));
+    assert!(stdout.contains("coefficient of variation"), "{stdout}");
+    assert!(std::fs::metadata(&figure).unwrap().len() > 0, "no figure at {}", figure.display());
+}

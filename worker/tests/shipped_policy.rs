@@ -44,10 +44,12 @@ fn fixed_observations() -> Vec<Vec<f32>> {
 /// The engine the golden files were recorded on: their observations come from its physics.
 const REFERENCE_ENGINE: &str = "MuJoCo 2.2.2 (euler-bias)";
 
-/// Every policy file shipped in `assets/policy/`: the default prior, the first prior
-/// that the committed experiments pin (see `configs/suites/*.toml`) and the second,
-/// which `results/policy/eval-v2*` and `pgcem-v2` used.
-const SHIPPED: [&str; 3] = ["push_prism", "push_prism_bc1", "push_prism_bc2"];
+/// Every policy file shipped in `assets/policy/`: the default prior (PPO-trained,
+/// docs/prior.md), the first prior that the committed experiments pin (see
+/// `configs/suites/*.toml`), the second, which `results/policy/eval-v2*` and `pgcem-v2`
+/// used, and the third, the behaviour clone that was the default before the PPO prior
+/// (`results/policy/eval-v3*`, `pgcem-v3`, the Sigma ablation's constant source).
+const SHIPPED: [&str; 4] = ["push_prism", "push_prism_bc1", "push_prism_bc2", "push_prism_bc3"];
 
 #[test]
 fn the_shipped_policy_is_the_default_prior() {
@@ -124,7 +126,8 @@ fn the_shipped_policies_reproduce_their_recorded_outputs() {
 /// evaluated in f64 from the documented format: features, normaliser, swish MLP
 /// (kernel `[n_in, n_out]`, row-major), head and tanh-squashed moments.
 struct F64Policy {
-    features: bool,
+    /// How many of the documented push-relative features the file appends (0, 13 or 14).
+    features: usize,
     /// (kernel, bias) per layer, with the layer's (n_in, n_out).
     layers: Vec<(Vec<f64>, Vec<f64>, usize, usize)>,
     norm_mean: Vec<f64>,
@@ -161,8 +164,10 @@ impl F64Policy {
             })
             .collect();
         let features = match meta.get("features").and_then(|f| f.as_str()) {
-            None | Some("none") => false,
-            Some("push-relative-14") => true,
+            None | Some("none") => 0,
+            Some("push-relative-14") => 14,
+            // the same without the last one (the scripted expert's steering term)
+            Some("push-relative-13") => 13,
             Some(other) => panic!("features {other}"),
         };
         F64Policy {
@@ -181,9 +186,8 @@ impl F64Policy {
     /// (mu_pi, diagonal of Sigma_pi^-1) of one observation.
     fn eval(&self, obs: &[f32]) -> (Vec<f64>, Vec<f64>) {
         let mut x: Vec<f64> = obs.iter().map(|&v| f64::from(v)).collect();
-        if self.features {
-            x.extend(push_relative_f64(&x));
-        }
+        let extra = push_relative_f64(&x);
+        x.extend(&extra[..self.features]);
         let (std_min, clip) = (self.num("obs_std_min"), self.num("obs_clip"));
         for (i, v) in x.iter_mut().enumerate() {
             *v = ((*v - self.norm_mean[i]) / self.norm_var[i].sqrt().max(std_min)).clamp(-clip, clip);

@@ -73,6 +73,9 @@ pub fn run(a: &PriorSpreadArgs) -> Result<()> {
         pre_squash: if pre.len() == steps.len() { &pre } else { &[] },
         contact: &contact,
     };
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
     pgcem_eval::plots::prior_spread(&out, &spread)?;
     println!("plot: {}", out.display());
     Ok(())

@@ -46,9 +46,10 @@ fn warm_config(features: Features) -> PpoConfig {
 #[test]
 fn a_warm_start_with_features_trains_and_stays_a_prior_with_those_features() {
     let shipped = load_prior(&default_policy_path()).unwrap();
-    assert_eq!(shipped.features(), Features::PushRelative, "the shipped prior is expected to use features");
+    let features = shipped.features();
+    assert_ne!(features, Features::None, "the shipped prior is expected to use features");
     let dir = tempfile::tempdir().unwrap();
-    let r = train(&mut push_env(), &warm_config(Features::PushRelative), dir.path(), false).unwrap();
+    let r = train(&mut push_env(), &warm_config(features), dir.path(), false).unwrap();
     // frozen policy: the update saw exactly the rollout's probabilities, so it fed the
     // network the same feature-carrying, normalised inputs as the rollout did
     assert_eq!(r.curve.len(), 2);
@@ -56,7 +57,7 @@ fn a_warm_start_with_features_trains_and_stays_a_prior_with_those_features() {
         assert!(row.approx_kl == 0.0 && row.clip_frac == 0.0, "iteration {}: {row:?}", row.iteration);
     }
     let tuned = load_prior(&r.policy_path).unwrap();
-    assert_eq!(tuned.features(), Features::PushRelative);
+    assert_eq!(tuned.features(), features);
     assert_eq!(tuned.obs_dim(), OBS_DIM);
     assert_eq!(tuned.mlp().params(), shipped.mlp().params());
     // same outputs on 48-D observations, up to the normaliser's drift (64 new samples
@@ -85,9 +86,9 @@ fn a_warm_start_with_features_trains_and_stays_a_prior_with_those_features() {
     let e =
         format!("{:#}", train(&mut push_env(), &warm_config(Features::None), dir.path(), true).unwrap_err());
     assert!(
-        e.contains(
-            "checkpoint policy computes input features 'push-relative-14', this run is configured for 'none'"
-        ),
+        e.contains(&format!(
+            "checkpoint policy computes input features '{features}', this run is configured for 'none'"
+        )),
         "{e}"
     );
 }
@@ -100,13 +101,14 @@ fn refusal<E: pgcem_train::VecEnv>(mut env: E, cfg: &PpoConfig) -> String {
 
 #[test]
 fn mismatched_feature_settings_are_refused() {
-    // a warm start with features into a run without them
+    // a warm start with features (the shipped prior's) into a run without them
+    let features = load_prior(&default_policy_path()).unwrap().features();
     let e = refusal(push_env(), &warm_config(Features::None));
     assert!(
-        e.contains("computes input features 'push-relative-14', this run is configured for 'none'"),
+        e.contains(&format!("computes input features '{features}', this run is configured for 'none'")),
         "{e}"
     );
-    assert!(e.contains("features = \"push-relative-14\""), "{e}");
+    assert!(e.contains(&format!("features = \"{features}\"")), "{e}");
     // an unknown feature set in a config file
     let e = toml::from_str::<PpoConfig>("features = \"push-relative-7\"").unwrap_err().to_string();
     assert!(e.contains("unknown policy features 'push-relative-7'"), "{e}");

@@ -12,20 +12,28 @@ cd "$(dirname "$0")/../../.."
 episodes=${EPISODES:-15}
 out_root=${OUT_ROOT:-runs/sigma-ablation}
 declare -A prior=(
-  [constant]=assets/policy/push_prism.safetensors
+  [constant]=assets/policy/push_prism_bc3.safetensors
   [logstd-head]=results/policy/bc-v3-logstd/logstd-s2.safetensors
   [ppo]=results/policy/ppo-v3-anchored/policy.safetensors
-  # The shipping candidate (issue 20): PPO of the clone without the steering feature;
-  # run at Table I's eta only, as the PG-CEM check of that prior.
+  # PPO of the clone without the steering feature (issue 20 items 1 and 4), the RL-trained
+  # shipping candidate; added after the first three sources.
   [ppo-nosteer]=results/policy/ppo-nosteer/policy-19.4M.safetensors
+  # The log-std head shifted by +2.414, so that the KL weight of Eq. (12) (the per-step mean of
+  # Sigma_pi^-1) has the constant head's median along a PG-CEM episode
+  # (../bc-v3-logstd-shifted/): the learned shape at the constant's strength.
+  [logstd-shifted]=results/policy/bc-v3-logstd-shifted/logstd-s2-shift2.41.safetensors
 )
-for eta in eta0.01 eta0 eta0.1; do
-  sources=(constant logstd-head ppo)
-  [ "$eta" = eta0.01 ] && sources+=(ppo-nosteer)
-  for source in "${sources[@]}"; do
-    cells="pg-cem:prism:nominal:d1:nominal+$eta,pg-cem:cube:nominal:d1:nominal+$eta"
-    echo "== $(date -u +%FT%TZ) $source $eta (rev $(git rev-parse --short HEAD), $(${PGCEM:-./target/release/pgcem} --version))"
-    ${PGCEM:-./target/release/pgcem} eval --suite configs/suites/sigma-ablation.toml --out "$out_root/$source" \
-      --policy "${prior[$source]}" --episodes "$episodes" --jobs 2 --cells "$cells"
-  done
+# (source eta) in the order they run: the 3 x 3 design first, then the later sources.
+variants=(
+  "constant eta0.01" "logstd-head eta0.01" "ppo eta0.01" "ppo-nosteer eta0.01"
+  "constant eta0" "logstd-head eta0" "ppo eta0"
+  "constant eta0.1" "logstd-head eta0.1" "ppo eta0.1"
+  "logstd-shifted eta0.01" "ppo-nosteer eta0" "ppo-nosteer eta0.1"
+)
+for v in "${variants[@]}"; do
+  read -r source eta <<< "$v"
+  cells="pg-cem:prism:nominal:d1:nominal+$eta,pg-cem:cube:nominal:d1:nominal+$eta"
+  echo "== $(date -u +%FT%TZ) $source $eta (rev $(git rev-parse --short HEAD), $(${PGCEM:-./target/release/pgcem} --version))"
+  ${PGCEM:-./target/release/pgcem} eval --suite configs/suites/sigma-ablation.toml --out "$out_root/$source" \
+    --policy "${prior[$source]}" --episodes "$episodes" --jobs 2 --cells "$cells"
 done
