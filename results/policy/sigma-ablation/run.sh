@@ -22,13 +22,16 @@ declare -A prior=(
   # Sigma_pi^-1) has the constant head's median along a PG-CEM episode
   # (../bc-v3-logstd-shifted/): the learned shape at the constant's strength.
   [logstd-shifted]=results/policy/bc-v3-logstd-shifted/logstd-s2-shift2.41.safetensors
+  # The same construction on the clone without the steering feature (issue 20 item 4;
+  # ../bc-v3-nosteer-logstd/).
+  [nosteer-logstd-shifted]=results/policy/bc-v3-nosteer-logstd/logstd-s2-shifted.safetensors
 )
 # (source eta) in the order they run: the 3 x 3 design first, then the later sources.
 variants=(
   "constant eta0.01" "logstd-head eta0.01" "ppo eta0.01" "ppo-nosteer eta0.01"
   "constant eta0" "logstd-head eta0" "ppo eta0"
   "constant eta0.1" "logstd-head eta0.1" "ppo eta0.1"
-  "logstd-shifted eta0.01" "ppo-nosteer eta0" "ppo-nosteer eta0.1"
+  "logstd-shifted eta0.01" "nosteer-logstd-shifted eta0.01" "ppo-nosteer eta0" "ppo-nosteer eta0.1"
 )
 for v in "${variants[@]}"; do
   read -r source eta <<< "$v"
