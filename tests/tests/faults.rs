@@ -4,7 +4,7 @@
 //! code, the message, the outputs and that no shared-memory file of its run is
 //! left. Episodes are sub-second with N = 16, T = 5 (`harness::small_config`).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
@@ -521,19 +521,25 @@ fn bad_config_and_policy_files_are_refused_with_one_line_naming_the_file() {
     assert_one_error_line(&log, &[&s(&policy)]);
 }
 
+/// The log (`plan.mcap`) of a 0.1 s episode of the prior alone, written under `dir`.
+fn short_policy_episode_log(dir: &Path) -> PathBuf {
+    let out = dir.join("out");
+    let (status, log) =
+        run_to_end(episode(&["--controller", "policy", "--duration", "0.1", "--out", &s(&out)]));
+    assert!(status.success(), "{log}");
+    out.join("plan.mcap")
+}
+
 #[test]
 fn output_to_a_closed_pipe_ends_the_process_quietly() {
     use std::os::unix::process::ExitStatusExt;
     use std::process::Stdio;
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("out");
-    let (status, log) =
-        run_to_end(episode(&["--controller", "policy", "--duration", "0.1", "--out", &s(&out)]));
-    assert!(status.success(), "{log}");
+    let log = short_policy_episode_log(dir.path());
     // The reading end of its stdout is closed before it prints anything.
     let mut child = Command::new(bin("pgcem"))
         .arg("prior-spread")
-        .arg(out.join("plan.mcap"))
+        .arg(log)
         .arg("--out")
         .arg(dir.path().join("spread.png"))
         .stdout(Stdio::piped())
@@ -550,18 +556,10 @@ fn output_to_a_closed_pipe_ends_the_process_quietly() {
 #[test]
 fn prior_spread_writes_its_figure_into_a_folder_it_creates() {
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("out");
-    let (status, log) =
-        run_to_end(episode(&["--controller", "policy", "--duration", "0.1", "--out", &s(&out)]));
-    assert!(status.success(), "{log}");
+    let log = short_policy_episode_log(dir.path());
     let figure = dir.path().join("not").join("yet").join("spread.png");
-    let output = Command::new(bin("pgcem"))
-        .arg("prior-spread")
-        .arg(out.join("plan.mcap"))
-        .arg("--out")
-        .arg(&figure)
-        .output()
-        .unwrap();
+    let output =
+        Command::new(bin("pgcem")).arg("prior-spread").arg(log).arg("--out").arg(&figure).output().unwrap();
     let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(output.status.success(), "{stdout}{}", String::from_utf8_lossy(&output.stderr));
     assert!(stdout.contains("coefficient of variation"), "{stdout}");
