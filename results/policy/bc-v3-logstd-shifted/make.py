@@ -1,12 +1,12 @@
 #!/usr/bin/env python3
-"""The log-std head of ../bc-v3-logstd/ shifted by a constant: log_std'(x) = log_std(x) + c.
+"""A policy file's log-std head shifted by a constant: log_std'(x) = log_std(x) + c.
 
     python3 results/policy/bc-v3-logstd-shifted/make.py IN.safetensors OUT.safetensors C
 
 The policy file documents log_std = log_std_min + (log_std_max - log_std_min) * sigmoid(raw)
 (its `action_scaling` metadata); moving both bounds by C moves log_std by exactly C in every
 state, so the weights stay as they are and only the metadata changes. The mean head is untouched:
-the prior's actions are the shipped clone's, bit for bit. Only the Sigma_pi of Eq. (12) changes
+the prior's actions are the input file's, bit for bit. Only the Sigma_pi of Eq. (12) changes
 scale, keeping its learned state dependence."""
 import json, struct, sys
 

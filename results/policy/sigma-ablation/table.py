@@ -96,5 +96,6 @@ def paired(cells, variants, reference_of, title):
         p_text = f"{p:.3f}" if p >= 0.001 else "< 0.001"
         print(f"| {source} | {eta[3:]} | {ref_key[0]}, eta {ref_key[1][3:]} | {len(pairs)} | {b} | {c} | {p_text} |")
 
+
 if __name__ == "__main__":
     main()
