@@ -4,15 +4,10 @@
 Each FOLDER is a `pgcem eval --suite configs/suites/prior-selection.toml` output; the table gives
 successes, the Wilson 95 % interval and the success rate by the rotation the episode asks for
 (target yaw - initial yaw, which the task draws from U[0, 45 deg])."""
-import json, math, sys
+import json, math, os, sys
 
-
-def wilson(k, n, z=1.96):
-    p = k / n
-    d = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / d
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return c - h, c + h
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+from stats import wilson  # noqa: E402
 
 
 def main():

@@ -473,6 +473,11 @@ fn eval_every_suite_cell_resolves_to_a_valid_planner_config() {
             assert_eq!(cfg.randomization.domains, cell.domains);
             assert_eq!(cfg.randomization.risk, cell.risk);
             assert_eq!(cfg.episode.duration_s, 3.0);
+            // an object file is named relative to the repository root, where suites are run
+            if let pgcem_worker::assets::ObjectSpec::Path(p) = &cell.object {
+                let file = suites_dir().join("../..").join(p);
+                assert!(file.is_file(), "{} / {}: no object file {}", suite.name, cell.id, file.display());
+            }
             if let Some(w) = suite.workspace {
                 assert_eq!(
                     [

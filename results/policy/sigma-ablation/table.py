@@ -12,21 +12,13 @@ same state under every source and eta, so two more tables pair the variants epis
 with the constant source at Table I's eta (REFERENCE: the shipped prior until this ablation) and with the same
 source at eta = 0 (no KL term): the episodes only one of the two solves, and the exact two-sided
 McNemar (sign) test on them."""
-import json, math, os, statistics, sys
+import json, os, statistics, sys
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-from selection_table import wilson  # noqa: E402
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
+from stats import fmt_p, mcnemar_p, wilson  # noqa: E402
 
 ETAS = ["eta0", "eta0.01", "eta0.1"]
 REFERENCE = ("constant", "eta0.01")
-
-
-def mcnemar_p(b, c):
-    """Exact two-sided McNemar p-value for b and c discordant pairs (binomial, p = 1/2)."""
-    n, k = b + c, min(b, c)
-    if n == 0:
-        return 1.0
-    return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2**n)
 
 
 def rate(eps):
@@ -92,9 +84,8 @@ def paired(cells, variants, reference_of, title):
         pairs = [(v, ref[k]) for k, v in cells[(source, eta)].items() if k in ref]
         b = sum(v["success"] and not r["success"] for v, r in pairs)
         c = sum(r["success"] and not v["success"] for v, r in pairs)
-        p = mcnemar_p(b, c)
-        p_text = f"{p:.3f}" if p >= 0.001 else "< 0.001"
-        print(f"| {source} | {eta[3:]} | {ref_key[0]}, eta {ref_key[1][3:]} | {len(pairs)} | {b} | {c} | {p_text} |")
+        print(f"| {source} | {eta[3:]} | {ref_key[0]}, eta {ref_key[1][3:]} | {len(pairs)} | {b} | {c} "
+              f"| {fmt_p(mcnemar_p(b, c))} |")
 
 
 if __name__ == "__main__":
