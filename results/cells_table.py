@@ -74,7 +74,7 @@ def pair_rows(cells, pairs):
         only_b = sum(y["success"] and not x["success"] for x, y in both)
         lo, hi = newcombe_diff(ka, n, kb, n)
         print(f"| {a} | {b} | {n} | {ka / n:.0%} | {kb / n:.0%} | {only_a} | {only_b} "
-              f"| {fmt_p(mcnemar_p(only_a, only_b))} | {ka / n - kb / n:+.0%} [{lo:+.0%}, {hi:+.0%}] |")
+              f"| {fmt_p(mcnemar_p(only_a, only_b))} | {ka / n - kb / n:+.1%} [{lo:+.1%}, {hi:+.1%}] |")
 
 
 def band_rows(cells, ws):
