@@ -14,7 +14,7 @@ folder's suite.json), for the constraint suites."""
 import argparse, json, os, statistics, sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from stats import fmt_p, mcnemar_p, newcombe_diff, wilson  # noqa: E402
+from stats import fmt_p, mcnemar_p, newcombe_diff, rate  # noqa: E402
 
 # Target distance beyond the box (m): inside, within the 5 cm success tolerance, beyond it.
 BANDS = [(-1.0, 0.0, "inside the box"), (0.0, 0.05, "0-5 cm outside"), (0.05, 1.0, "> 5 cm outside")]
@@ -31,14 +31,6 @@ def load(folders):
                 e = json.loads(line)
                 cells.setdefault(e["cell"], {}).setdefault(e["episode_index"], e)
     return cells
-
-
-def rate(eps):
-    k, n = sum(e["success"] for e in eps), len(eps)
-    if n == 0:
-        return "-"
-    lo, hi = wilson(k, n)
-    return f"{k}/{n} = {k / n:.0%} [{lo:.0%}-{hi:.0%}]"
 
 
 def outside_by(ws, x, y):

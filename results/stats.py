@@ -16,6 +16,15 @@ def wilson(k, n, z=1.96):
     return max(0.0, c - h), min(1.0, c + h)
 
 
+def rate(episodes):
+    """'k/n = p% [lo%-hi%]' (Wilson 95 %) for episode records with a `success` field; '-' for none."""
+    k, n = sum(e["success"] for e in episodes), len(episodes)
+    if n == 0:
+        return "-"
+    lo, hi = wilson(k, n)
+    return f"{k}/{n} = {k / n:.0%} [{lo:.0%}-{hi:.0%}]"
+
+
 def newcombe_diff(k1, n1, k2, n2):
     """Newcombe's hybrid-score 95 % interval (method 10) of p1 - p2 for independent samples."""
     p1, p2 = k1 / n1, k2 / n2

@@ -15,18 +15,10 @@ McNemar (sign) test on them."""
 import json, os, statistics, sys
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", ".."))
-from stats import fmt_p, mcnemar_p, wilson  # noqa: E402
+from stats import fmt_p, mcnemar_p, rate  # noqa: E402
 
 ETAS = ["eta0", "eta0.01", "eta0.1"]
 REFERENCE = ("constant", "eta0.01")
-
-
-def rate(eps):
-    k, n = sum(e["success"] for e in eps), len(eps)
-    if n == 0:
-        return "-"
-    lo, hi = wilson(k, n)
-    return f"{k}/{n} = {k / n:.0%} [{lo:.0%}-{hi:.0%}]"
 
 
 def median(eps, key, scale=1.0):
