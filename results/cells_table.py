@@ -1,10 +1,11 @@
 #!/usr/bin/env python3
 """Per-cell success with intervals, and cell-against-cell comparisons, from `pgcem eval` folders.
 
-    python3 results/cells_table.py FOLDER [FOLDER...] [--pair CELL_A=CELL_B ...] [--by-band]
+    python3 results/cells_table.py [TAG=]FOLDER [...] [--pair CELL_A=CELL_B ...] [--by-band]
 
 Reads every FOLDER/episodes.jsonl (a cell's episode seen in two folders counts once, the first
-folder winning, as in `pgcem report`). Prints, per cell: episodes, successes with the Wilson 95 %
+folder winning, as in `pgcem report`). A folder given as TAG=FOLDER names its cells TAG/CELL, so the
+same cell run twice (e.g. with two priors, `pgcem eval --policy`) can be compared. Prints, per cell: episodes, successes with the Wilson 95 %
 interval, medians of the final errors, the median share of violating steps and the episodes with
 any violation (Eq. (20)). `--pair A=B` compares two cells on the episodes both ran (same index, so
 the same start state): the episodes only one solves, the exact two-sided McNemar p, and Newcombe's
@@ -22,14 +23,16 @@ BANDS = [(-1.0, 0.0, "inside the box"), (0.0, 0.05, "0-5 cm outside"), (0.05, 1.
 
 def load(folders):
     cells = {}
-    for folder in folders:
+    for arg in folders:
+        tag, _, folder = arg.rpartition("=")
         path = os.path.join(folder, "episodes.jsonl")
         if not os.path.exists(path):
             sys.exit(f"{path} does not exist: give `pgcem eval --out` folders")
         for line in open(path):
             if line.strip():
                 e = json.loads(line)
-                cells.setdefault(e["cell"], {}).setdefault(e["episode_index"], e)
+                cell = f"{tag}/{e['cell']}" if tag else e["cell"]
+                cells.setdefault(cell, {}).setdefault(e["episode_index"], e)
     return cells
 
 
@@ -94,7 +97,7 @@ def main():
     if args.pair:
         pair_rows(cells, [tuple(p.split("=", 1)) for p in args.pair])
     if args.by_band:
-        ws = json.load(open(os.path.join(args.folders[0], "suite.json")))["workspace"]
+        ws = json.load(open(os.path.join(args.folders[0].rpartition("=")[2], "suite.json")))["workspace"]
         if ws is None:
             sys.exit("--by-band needs a suite with a [workspace]")
         band_rows(cells, ws)
