@@ -4,10 +4,10 @@
     python3 results/cells_table.py [TAG=]FOLDER [...] [--pair CELL_A=CELL_B ...] [--by-band]
 
 Reads every FOLDER/episodes.jsonl (a cell's episode seen in two folders counts once, the first
-folder winning, as in `pgcem report`). A folder given as TAG=FOLDER names its cells TAG/CELL, so the
-same cell run twice (e.g. with two priors, `pgcem eval --policy`) can be compared. Prints, per cell: episodes, successes with the Wilson 95 %
-interval, medians of the final errors, the median share of violating steps and the episodes with
-any violation (Eq. (20)). `--pair A=B` compares two cells on the episodes both ran (same index, so
+folder winning, as in `pgcem report`). A folder given as TAG=FOLDER names its cells TAG/CELL, so
+the same cell run twice (e.g. with two priors, `pgcem eval --policy`) can be compared. Prints, per
+cell: episodes, successes with the Wilson 95 % interval, medians of the final errors, the median
+share of violating steps and the episodes with any violation (Eq. (20)). `--pair A=B` compares two cells on the episodes both ran (same index, so
 the same start state): the episodes only one solves, the exact two-sided McNemar p, and Newcombe's
 unpaired 95 % interval of the difference of the two rates. `--by-band` splits success and
 violations by how far the episode's target lies outside the suite's workspace box (the first
