@@ -84,7 +84,7 @@ fn quiet(episodes: Option<u64>, shard: Option<Shard>) -> RunOptions {
 fn eval_suite_files_load() {
     let expect = [
         ("performance", 3, 1),
-        ("geometry", 6, 2),
+        ("geometry", 8, 2), // 3 planners x 2 objects, plus the T-block at 1.0 s for CEM and PG-CEM
         ("robustness", 15, 5),
         ("domain-randomization", 25, 5),
         ("constraints", 3, 1),
