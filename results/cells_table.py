@@ -7,11 +7,11 @@ Reads every FOLDER/episodes.jsonl (a cell's episode seen in two folders counts o
 folder winning, as in `pgcem report`). A folder given as TAG=FOLDER names its cells TAG/CELL, so
 the same cell run twice (e.g. with two priors, `pgcem eval --policy`) can be compared. Prints, per
 cell: episodes, successes with the Wilson 95 % interval, medians of the final errors, the median
-share of violating steps and the episodes with any violation (Eq. (20)). `--pair A=B` compares two cells on the episodes both ran (same index, so
-the same start state): the episodes only one solves, the exact two-sided McNemar p, and Newcombe's
-unpaired 95 % interval of the difference of the two rates. `--by-band` splits success and
-violations by how far the episode's target lies outside the suite's workspace box (the first
-folder's suite.json), for the constraint suites."""
+share of violating steps and the episodes with any violation (Eq. (20)). `--pair A=B` compares two
+cells on the episodes both ran (same index, so the same start state): the episodes only one solves,
+the exact two-sided McNemar p, and Newcombe's unpaired 95 % interval of the difference of the two
+rates. `--by-band` splits success and violations by how far the episode's target lies outside the
+suite's workspace box (the first folder's suite.json), for the constraint suites."""
 import argparse, json, os, statistics, sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))

@@ -1,9 +1,15 @@
 #!/bin/bash
 # Fig. 5 with the shipped prior: policy cells at 100, then the ten planner cells at 30.
 # Run from anywhere; it works in the repository root. Resumes: finished episodes are skipped.
+# PGCEM names the binary: a MuJoCo 4 build (`cargo build --release --workspace --bins --features
+# pgcem-worker/mujoco4`); the committed episodes ran with the build of 35807a6.
+set -euo pipefail
 cd "$(dirname "$0")/../.."
 export PGCEM_PHYSICS=euler-bias
-B=/work/bin-m4-35807a6/pgcem
+B=${PGCEM:-target/release/pgcem}
+# The committed episodes are MuJoCo 4.1: refuse to resume them on another engine.
+"$B" --version | grep -q "MuJoCo 4.1" || { echo "run.sh: $B is not a MuJoCo 4.1 build; set PGCEM" >&2; exit 1; }
+mkdir -p runs
 P=assets/policy/push_prism.safetensors
 S=configs/suites/robustness.toml
 date -u +"policy start %FT%TZ" >> runs/robustness-shipped.times
