@@ -6,13 +6,8 @@
 # Run from anywhere; it works in the repository root. Resumes: finished episodes are skipped.
 # PGCEM names the binary: a MuJoCo 4 build (`cargo build --release --workspace --bins --features
 # pgcem-worker/mujoco4`).
-set -euo pipefail
-cd "$(dirname "$0")/../.."
-export PGCEM_PHYSICS=euler-bias
-B=${PGCEM:-target/release/pgcem}
-# The nominal column is MuJoCo 4.1: refuse to run these on another engine.
-"$B" --version | grep -q "MuJoCo 4.1" || { echo "run.sh: $B is not a MuJoCo 4.1 build; set PGCEM" >&2; exit 1; }
-mkdir -p runs
+# The episodes are MuJoCo 4.1: the sourced file refuses a binary of another engine.
+source "$(dirname "$0")/../mujoco4-eval-env.sh"
 P=assets/policy/push_prism.safetensors
 S=configs/suites/domain-randomization.toml
 T=runs/domain-randomization-shipped.times
