@@ -4,13 +4,15 @@
 
 For every line of NEW_RUN_FOLDER/episodes.jsonl, finds the committed line of the same
 (cell, episode_index) (the first folder that has it wins, as in `pgcem report`) and prints the
-keys whose values differ, leaving out the timing fields; `[]` means the per-episode numbers are
-reproduced exactly.
+keys whose values differ, leaving out the timing fields and the suite's name (the same episode can
+be re-run inside another suite that has the cell: same seed, same cell, another name), which it
+reports apart; `[]` means the per-episode numbers are reproduced exactly.
 """
 import json
 import sys
 
 TIMING = {"plan_ms_median", "plan_ms_p99", "ipc_overhead_pct", "wall_s"}
+LABELS = {"suite"}
 
 
 def records(folder):
@@ -27,10 +29,11 @@ def main(new_folder, committed_folders):
     missing = [(a["cell"], a["episode_index"]) for a in new if (a["cell"], a["episode_index"]) not in committed]
     if missing:
         sys.exit(f"not in the committed folders: {missing}")
-    differing = sorted(
-        {k for a in new for k in a if k not in TIMING and a[k] != committed[(a["cell"], a["episode_index"])].get(k)}
-    )
-    print(f"{len(new)} episodes, {sum(a['success'] for a in new)} successes; differing keys: {differing}")
+    changed = {k for a in new for k in a if a[k] != committed[(a["cell"], a["episode_index"])].get(k)}
+    differing = sorted(changed - TIMING - LABELS)
+    labels = sorted(changed & LABELS)
+    note = f" (labels that differ: {labels})" if labels else ""
+    print(f"{len(new)} episodes, {sum(a['success'] for a in new)} successes; differing keys: {differing}{note}")
 
 
 if __name__ == "__main__":
