@@ -11,6 +11,10 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 D=results/domain-randomization-shipped
 B=${PGCEM:-target/release/pgcem}
+for f in runs/domain-randomization-shipped runs/dr-shipped-nominal-check; do
+  # Never replace the committed episodes with nothing (a fresh checkout has no runs/).
+  [ -s $f/episodes.jsonl ] || { echo "$0: $f/episodes.jsonl is missing; nothing was changed" >&2; exit 1; }
+done
 rm -rf $D/run $D/nominal-check $D/nominal
 cp -r runs/domain-randomization-shipped $D/run
 cp -r runs/dr-shipped-nominal-check $D/nominal-check
