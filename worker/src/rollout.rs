@@ -1,6 +1,6 @@
 //! The parallel rollout engine: N control sequences from one state x0 in one
-//! physics domain, on a rayon pool, with one `mjData` per worker task sharing
-//! the domain's read-only model (as in MuJoCo MPC).
+//! physics domain, on a rayon pool, with one `mjData` per sample in flight sharing
+//! the domain's read-only model (as in MuJoCo MPC), reused across batches.
 //!
 //! For each sample i it returns (Algorithm 1 line 8 / Algorithm 2 line 9)
 //!
@@ -18,9 +18,9 @@
 
 use std::sync::Mutex;
 
-use crate::mujoco::Data;
+use crate::mujoco::{Data, KINEMATICS_WRITES_QPOS};
 use crate::policy::Prior;
-use crate::task::control::control_step;
+use crate::task::control::control_step_after_step1;
 use crate::task::cost::{constraint, kl_penalty, stage_cost, terminal_cost, PoseState};
 use crate::task::observation::{observe, OBS_DIM};
 use crate::task::{state, PushModel};
@@ -60,9 +60,16 @@ pub enum RolloutError {
 
 /// With a prior, the samples are split into about this many tasks per thread: rollouts
 /// differ in cost (contacts), and smaller tasks let idle threads take the rest (as
-/// MuJoCo's own `rollout` does with its small chunks). The prior's cost per row does
-/// not depend on the batch size (`cargo run --release -p pgcem-worker --example mlp_speed`).
+/// MuJoCo's own `rollout` does with its small chunks). The prior's cost per row hardly
+/// falls beyond a batch of about 4 rows (`cargo run --release -p pgcem-worker --example
+/// mlp_speed -- --batch 4`).
 pub const TASKS_PER_THREAD: usize = 4;
+
+/// With a prior, at most this many samples per task. Each sample of a task keeps its own
+/// `mjData` (about 190 KB for the push scene) through the horizon; a few of them fit a
+/// core's L2 cache next to the model, and the prior's cost per row no longer falls
+/// beyond a batch of about 4 rows (`mlp_speed`).
+pub const MAX_SAMPLES_PER_TASK: usize = 16;
 
 /// A rollout engine with its own thread pool and a pool of reusable `mjData`.
 pub struct RolloutEngine {
@@ -94,16 +101,19 @@ impl RolloutEngine {
         self.pool.current_num_threads()
     }
 
-    fn take_data(&self, pm: &PushModel) -> Data {
-        let reused = self.datas.lock().unwrap_or_else(|e| e.into_inner()).pop();
-        match reused {
-            Some(d) if d.qpos().len() == pm.model.nq() && d.qvel().len() == pm.model.nv() => d,
-            _ => Data::new(&pm.model),
-        }
+    /// `len` `mjData` for `pm` from the pool (new ones where it runs short).
+    fn take_datas(&self, pm: &PushModel, len: usize) -> Vec<Data> {
+        let mut pool = self.datas.lock().unwrap_or_else(|e| e.into_inner());
+        (0..len)
+            .map(|_| match pool.pop() {
+                Some(d) if d.qpos().len() == pm.model.nq() && d.qvel().len() == pm.model.nv() => d,
+                _ => Data::new(&pm.model),
+            })
+            .collect()
     }
 
-    fn give_data(&self, d: Data) {
-        self.datas.lock().unwrap_or_else(|e| e.into_inner()).push(d);
+    fn give_datas(&self, datas: Vec<Data>) {
+        self.datas.lock().unwrap_or_else(|e| e.into_inner()).extend(datas);
     }
 
     /// Rolls out `n` control sequences of `horizon` steps (`samples`: n x horizon x 7,
@@ -174,14 +184,17 @@ impl RolloutEngine {
         }
         // Without a prior every sample runs start to finish on its own; with one,
         // a task steps a chunk of samples in lockstep so the prior sees a batch.
-        let chunk =
-            if prior.is_some() { n.div_ceil(self.threads() * self.tasks_per_thread).max(1) } else { 1 };
+        let chunk = if prior.is_some() {
+            n.div_ceil(self.threads() * self.tasks_per_thread).clamp(1, MAX_SAMPLES_PER_TASK)
+        } else {
+            1
+        };
         let step_len = horizon * ACTION_DIM;
         let work = |outs: &mut [SampleOutcome], ctrls: &[f32], applied: Option<&mut [f64]>| {
-            let mut d = self.take_data(pm);
+            let mut datas = self.take_datas(pm, outs.len());
             let mut task = ChunkRollout::new(pm, x0, outs.len(), prior.is_some());
-            task.run(pm, &mut d, ctrls, horizon, prior, cost, outs, applied);
-            self.give_data(d);
+            task.run(pm, &mut datas, x0, ctrls, horizon, prior, cost, outs, applied);
+            self.give_datas(datas);
         };
         self.pool.install(|| {
             use rayon::prelude::*;
@@ -197,11 +210,13 @@ impl RolloutEngine {
     }
 }
 
-/// Per-task scratch for stepping a chunk of samples in lockstep.
+/// Per-task scratch for stepping a chunk of samples in lockstep, one `mjData` each.
+///
+/// A sample's `mjData` is never restored between its control steps: after each one,
+/// `mj_step1` at the state reached gives the body poses for its costs and observation
+/// and is also the first half of its next physics step (no separate `mj_kinematics`,
+/// no state copies).
 struct ChunkRollout {
-    /// Flat states of the chunk's samples between control steps.
-    states: Vec<f64>,
-    state_len: usize,
     /// Last action of each sample (part of its state and observation).
     last: Vec<[f64; ACTION_DIM]>,
     obs: Vec<f32>,
@@ -212,17 +227,10 @@ struct ChunkRollout {
 
 impl ChunkRollout {
     fn new(pm: &PushModel, x0: &[f64], len: usize, with_prior: bool) -> ChunkRollout {
-        let state_len = x0.len();
-        let mut states = Vec::with_capacity(len * state_len);
-        for _ in 0..len {
-            states.extend_from_slice(x0);
-        }
         let nprior = if with_prior { len } else { 0 };
         let mut last0 = [0.0; ACTION_DIM];
         last0.copy_from_slice(&x0[state::last_action_offset(&pm.model)..]);
         ChunkRollout {
-            states,
-            state_len,
             last: vec![last0; len],
             obs: vec![0.0; nprior * OBS_DIM],
             mean: vec![0.0; nprior * ACTION_DIM],
@@ -231,11 +239,13 @@ impl ChunkRollout {
         }
     }
 
+    /// Rolls out the chunk's samples from `x0`, sample `i` in `datas[i]`.
     #[allow(clippy::too_many_arguments)]
     fn run(
         &mut self,
         pm: &PushModel,
-        d: &mut Data,
+        datas: &mut [Data],
+        x0: &[f64],
         ctrls: &[f32],
         horizon: usize,
         prior: Option<&dyn Prior>,
@@ -245,35 +255,30 @@ impl ChunkRollout {
     ) {
         let m = &pm.model;
         let len = outs.len();
-        let sl = self.state_len;
-        // x_0: identical for all samples; compute its poses and observation once.
-        state::restore(m, d, &self.states[..sl]);
-        d.kinematics(m);
-        let p0 = PoseState::read(pm, d);
+        for d in datas.iter_mut() {
+            state::restore(m, d, x0);
+            d.step1(m);
+        }
+        // x_0: identical for all samples; its cost and observation once.
+        let p0 = PoseState::read(pm, &datas[0]);
         let l0 = stage_cost(&p0, cost);
         for o in outs.iter_mut() {
             o.cost = l0;
         }
         if prior.is_some() {
             let mut ob = [0f32; OBS_DIM];
-            observe(pm, d, &self.last[0], &mut ob);
+            observe(pm, &datas[0], &self.last[0], &mut ob);
             for i in 0..len {
                 self.obs[i * OBS_DIM..(i + 1) * OBS_DIM].copy_from_slice(&ob);
             }
         }
-        // `d` holds sample `current`'s state; with chunks of one it never changes.
-        let mut current: Option<usize> = Some(0);
         for t in 0..horizon {
             if let Some(p) = prior {
                 p.eval_batch(&self.obs, len, &mut self.mean, &mut self.inv_var);
             }
-            for i in 0..len {
+            for (i, d) in datas.iter_mut().enumerate() {
                 if !self.alive[i] {
                     continue;
-                }
-                if current != Some(i) {
-                    self.last[i] = state::restore(m, d, &self.states[i * sl..(i + 1) * sl]);
-                    current = Some(i);
                 }
                 let c = &ctrls[(i * horizon + t) * ACTION_DIM..(i * horizon + t + 1) * ACTION_DIM];
                 let mut u = [0.0; ACTION_DIM];
@@ -287,17 +292,27 @@ impl ChunkRollout {
                     outs[i].cost +=
                         kl_penalty(cost.eta, &du, &self.inv_var[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
                 }
-                if !control_step(pm, d, &u) {
+                if !control_step_after_step1(pm, d, &u) {
                     self.alive[i] = false;
                     outs[i] = SampleOutcome { cost: f64::INFINITY, violation: f64::INFINITY, diverged: true };
-                    current = None;
                     continue;
                 }
                 self.last[i] = u;
                 if let Some(a) = applied.as_deref_mut() {
                     a[(i * horizon + t) * ACTION_DIM..(i * horizon + t + 1) * ACTION_DIM].copy_from_slice(&u);
                 }
-                d.kinematics(m);
+                // The poses of x_{t+1}: from the next physics step's first half, or
+                // after the last control step from the kinematics alone. Where the
+                // kinematics writes into qpos (2.2.2), it also runs before `mj_step1`
+                // as in the plant, which computes its poses after each control step.
+                if t + 1 < horizon {
+                    if KINEMATICS_WRITES_QPOS {
+                        d.kinematics(m);
+                    }
+                    d.step1(m);
+                } else {
+                    d.kinematics(m);
+                }
                 let p = PoseState::read(pm, d);
                 outs[i].violation += constraint(&p, &cost.workspace).max(0.0);
                 if t + 1 < horizon {
@@ -305,12 +320,11 @@ impl ChunkRollout {
                 } else {
                     outs[i].cost += terminal_cost(&p, cost);
                 }
-                // (After the last step both are unused; they are kept unconditional so the
+                // (After the last step it is unused; it is kept unconditional so the
                 // loop has no branch that only saves time.)
                 if prior.is_some() {
                     observe(pm, d, &self.last[i], &mut self.obs[i * OBS_DIM..(i + 1) * OBS_DIM]);
                 }
-                state::capture(m, d, &self.last[i], &mut self.states[i * sl..(i + 1) * sl]);
             }
         }
         for o in outs.iter_mut() {

@@ -738,11 +738,12 @@ fn euler_stays_stable_while_the_gripper_presses_the_object() {
 fn the_exported_replay_reproduces_the_batch_final_states_step_by_step() {
     // `pgcem bench-rollout --export` hands a peer engine the torques of every physics step
     // of one with-prior batch and the final states they reach. A plain loop that sets ctrl
-    // and steps (with the scene's own compensation) must end there bit for bit. pgcem calls
-    // mj_kinematics after every control step (for the costs and the observation); on MuJoCo
-    // 2.2.2 that renormalises the free joint's quaternion in qpos, so the loop does it too.
-    // Without it - as MuJoCo 4's Python `rollout` runs - the states must still match with
-    // implicitfast + gravcomp, the physics the peer replays (results/bench/engines.sh).
+    // and steps (with the scene's own compensation) must end there bit for bit. On MuJoCo
+    // 2.2.2 pgcem calls mj_kinematics after every control step (for the costs and the
+    // observation), which renormalises the free joint's quaternion in qpos, so the loop does
+    // it too. On 4.1 the rollout engine takes the poses from the next step's mj_step1, and a
+    // plain loop - as MuJoCo 4's Python `rollout` runs - must match with implicitfast +
+    // gravcomp, the physics the peer replays (results/bench/engines.sh).
     use pgcem_worker::bench::{export_replay, ReplayInfo};
     for physics in physics_modes() {
         let pm = model_with(ObjectSpec::Prism, physics);

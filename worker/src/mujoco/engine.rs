@@ -41,6 +41,11 @@ mod imp {
     pub const INSTALL_HINT: &str = "install Debian's libmujoco-dev 2.2.2 (bash deploy/setup.sh)";
     /// Whether [`SceneEdits`] (implicitfast, body gravcomp) are available: MuJoCo 2.2.2 has neither.
     pub const SCENE_EDITS: bool = false;
+    /// Whether `mj_kinematics` writes back into `qpos`: 2.2.2 renormalises a free
+    /// joint's quaternion there, and a second renormalisation (the next `mj_step1`'s)
+    /// can change its last bits, so whether kinematics ran between two steps is part of
+    /// the trajectory.
+    pub const KINEMATICS_WRITES_QPOS: bool = true;
 
     pub const OBJ_BODY: c_int = ffi::mjtObj__mjOBJ_BODY as c_int;
     pub const OBJ_JOINT: c_int = ffi::mjtObj__mjOBJ_JOINT as c_int;
@@ -103,6 +108,10 @@ mod imp {
     pub const INSTALL_HINT: &str =
         "this build links MuJoCo 4.1.0 from PyPI's mujoco-core wheel (bash deploy/setup.sh --mujoco4)";
     pub const SCENE_EDITS: bool = true;
+    /// 4.1's `mj_kinematics` leaves `qpos` as it is (a plain `mj_step` loop and one
+    /// with kinematics after every control step end in the same bits:
+    /// `worker/tests/physics.rs`).
+    pub const KINEMATICS_WRITES_QPOS: bool = false;
 
     pub const OBJ_BODY: c_int = ffi::mjtObj_mjOBJ_BODY as c_int;
     pub const OBJ_JOINT: c_int = ffi::mjtObj_mjOBJ_JOINT as c_int;

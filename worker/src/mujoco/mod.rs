@@ -43,7 +43,7 @@ pub enum MjError {
     Unsupported { what: String },
 }
 
-pub use engine::REQUIRED_VERSION;
+pub use engine::{KINEMATICS_WRITES_QPOS, REQUIRED_VERSION};
 
 static INIT: Once = Once::new();
 

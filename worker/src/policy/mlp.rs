@@ -13,8 +13,8 @@
 //! differently), no buffer is allocated once the [`Workspace`] has grown to the
 //! largest batch, and there is no thread pool or kernel launch overhead. For speed
 //! the kernels are re-laid out once into column panels (kept with the [`Mlp`], redone
-//! after [`Mlp::params_mut`]) and the layer is compiled a second time for AVX2,
-//! picked at run time; `cargo run --release -p pgcem-worker --example mlp_speed`
+//! after [`Mlp::params_mut`]) and the layer is compiled again for AVX2 and for
+//! AVX-512F, the widest the CPU has picked at run time; `cargo run --release -p pgcem-worker --example mlp_speed`
 //! times one forward pass of the shipped architecture. The forward pass is checked against an independent f64 implementation
 //! ([`forward_f64_reference`]) in the tests; the backward pass against finite
 //! differences of the same reference in `pgcem_train`.
@@ -273,12 +273,19 @@ struct Dense<'a> {
 /// One layer of [`Mlp::forward`] into `z`: [`dense_rows`], then, for a hidden layer
 /// (`sig` given), swish in place with the sigmoids kept in `sig`.
 ///
-/// On x86-64 CPUs with AVX2 (checked at run time, once per process) the same code is
-/// compiled for 256-bit vectors ([`layer_avx2`]); elsewhere for the baseline SSE2.
-/// Both do the same IEEE operations in the same order: separate multiply and add (no
-/// fused multiply-add, which rounds once instead of twice), so the bits do not depend
-/// on which path ran, on which machine, or on the batch split.
+/// On x86-64 CPUs with AVX-512F or AVX2 (checked at run time; the check is cached) the
+/// same code is compiled for 512-bit ([`layer_avx512`]) or 256-bit vectors
+/// ([`layer_avx2`]); elsewhere for the baseline SSE2. All do the same IEEE operations
+/// in the same order: separate multiply and add (no fused multiply-add, which rounds
+/// once instead of twice), so the bits do not depend on which path ran, on which
+/// machine, or on the batch split.
 fn layer(d: &Dense<'_>, z: &mut [f32], sig: Option<&mut [f32]>) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F (checked just above), all `layer_avx512` requires.
+        unsafe { layer_avx512(d, z, sig) };
+        return;
+    }
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2 (checked just above), all `layer_avx2` requires.
@@ -296,6 +303,17 @@ fn layer(d: &Dense<'_>, z: &mut [f32], sig: Option<&mut [f32]>) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn layer_avx2(d: &Dense<'_>, z: &mut [f32], sig: Option<&mut [f32]>) {
+    layer_portable(d, z, sig);
+}
+
+/// [`layer_portable`] compiled with AVX-512F enabled (512-bit vectors: one register
+/// holds a whole 16-column block of a row).
+///
+/// # Safety
+/// The CPU must support AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn layer_avx512(d: &Dense<'_>, z: &mut [f32], sig: Option<&mut [f32]>) {
     layer_portable(d, z, sig);
 }
 
@@ -579,18 +597,32 @@ mod tests {
     }
 
     #[test]
-    fn the_portable_and_the_vector_layer_give_the_same_bits() {
+    fn every_compiled_layer_gives_the_portable_bits() {
         let mut rng = ChaCha8Rng::seed_from_u64(12);
         let (n_in, n_out, batch) = (21, 45, 7);
         let mlp = Mlp::init(&[n_in, n_out], 1.0, &mut rng).unwrap();
         let packed = mlp.pack_kernels();
         let x: Vec<f32> = (0..batch * n_in).map(|_| rng.random_range(-3.0f32..3.0)).collect();
-        let (mut z1, mut s1) = (vec![0.0; batch * n_out], vec![0.0; batch * n_out]);
-        let (mut z2, mut s2) = (z1.clone(), s1.clone());
         let d = Dense { kernel: &packed, bias: mlp.bias(0), x: &x, batch, n_in, n_out };
-        layer(&d, &mut z1, Some(&mut s1));
-        layer_portable(&d, &mut z2, Some(&mut s2));
-        assert_eq!((z1, s1), (z2, s2));
+        let run = |f: &dyn Fn(&mut [f32], &mut [f32])| {
+            let (mut z, mut s) = (vec![0.0; batch * n_out], vec![0.0; batch * n_out]);
+            f(&mut z, &mut s);
+            (z, s)
+        };
+        let portable = run(&|z, s| layer_portable(&d, z, Some(s)));
+        assert_eq!(run(&|z, s| layer(&d, z, Some(s))), portable, "the dispatched layer");
+        #[cfg(target_arch = "x86_64")]
+        {
+            // Each vector path this CPU can run (a host without one cannot check it).
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2.
+                assert_eq!(run(&|z, s| unsafe { layer_avx2(&d, z, Some(s)) }), portable, "AVX2");
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F.
+                assert_eq!(run(&|z, s| unsafe { layer_avx512(&d, z, Some(s)) }), portable, "AVX-512F");
+            }
+        }
     }
 
     #[test]

@@ -41,12 +41,29 @@ pub fn clip_action(action: &mut [f64; ACTION_DIM]) {
 /// the gravity compensation of the scene's physics. Returns `false` if the simulation diverged (MuJoCo
 /// flagged a bad qpos/qvel/qacc and reset itself, or the state went non-finite).
 pub fn control_step(pm: &PushModel, d: &mut Data, action: &[f64; ACTION_DIM]) -> bool {
+    d.ctrl_mut().copy_from_slice(&action_to_torque(action));
+    d.step1(&pm.model);
+    substeps_after_step1(pm, d)
+}
+
+/// [`control_step`] when `mj_step1` has already run at the current state (body poses,
+/// bias forces, ...): the rollout engine runs it after each control step for the costs
+/// and the observation of the state reached, so the next control step starts here.
+/// `mj_step1` does not read `ctrl`, so the bits are [`control_step`]'s (checked in
+/// `worker/tests/physics.rs` against the plant, which steps with [`control_step`]).
+pub fn control_step_after_step1(pm: &PushModel, d: &mut Data, action: &[f64; ACTION_DIM]) -> bool {
+    d.ctrl_mut().copy_from_slice(&action_to_torque(action));
+    substeps_after_step1(pm, d)
+}
+
+/// The physics steps of a control step, the first one's `mj_step1` already done.
+fn substeps_after_step1(pm: &PushModel, d: &mut Data) -> bool {
     let m = &pm.model;
-    let tau = action_to_torque(action);
-    d.ctrl_mut().copy_from_slice(&tau);
     let manual = pm.physics.manual_compensation();
-    for _ in 0..SUBSTEPS {
-        d.step1(m);
+    for sub in 0..SUBSTEPS {
+        if sub > 0 {
+            d.step1(m);
+        }
         if manual {
             for &dof in &pm.arm_dof {
                 let bias = d.qfrc_bias()[dof];
