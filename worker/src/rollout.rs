@@ -58,24 +58,19 @@ pub enum RolloutError {
     Pool(String),
 }
 
-/// With a prior, the samples are split into about this many tasks per thread: rollouts
-/// differ in cost (contacts), and smaller tasks let idle threads take the rest (as
-/// MuJoCo's own `rollout` does with its small chunks). The prior's cost per row hardly
-/// falls beyond a batch of about 4 rows (`cargo run --release -p pgcem-worker --example
-/// mlp_speed -- --batch 4`).
-pub const TASKS_PER_THREAD: usize = 4;
-
-/// With a prior, at most this many samples per task. Each sample of a task keeps its own
-/// `mjData` (about 190 KB for the push scene) through the horizon; a few of them fit a
-/// core's L2 cache next to the model, and the prior's cost per row no longer falls
-/// beyond a batch of about 4 rows (`mlp_speed`).
-pub const MAX_SAMPLES_PER_TASK: usize = 16;
+/// With a prior, a task steps this many samples in lockstep, so that the prior sees a
+/// batch of this many rows per time step. Its cost per row hardly falls beyond about
+/// 8 rows (`cargo run --release -p pgcem-worker --example mlp_speed -- --batch 8`); small
+/// tasks let an idle thread take the rest of a batch whose rollouts differ in cost
+/// (contacts), as MuJoCo's own `rollout` does with its small chunks, and each sample of a
+/// task keeps its own `mjData` (about 190 KB for the push scene) through the horizon.
+pub const SAMPLES_PER_TASK: usize = 8;
 
 /// A rollout engine with its own thread pool and a pool of reusable `mjData`.
 pub struct RolloutEngine {
     pool: rayon::ThreadPool,
     datas: Mutex<Vec<Data>>,
-    tasks_per_thread: usize,
+    samples_per_task: usize,
 }
 
 impl RolloutEngine {
@@ -86,13 +81,13 @@ impl RolloutEngine {
             .thread_name(|i| format!("pgcem-rollout-{i}"))
             .build()
             .map_err(|e| RolloutError::Pool(e.to_string()))?;
-        Ok(RolloutEngine { pool, datas: Mutex::new(Vec::new()), tasks_per_thread: TASKS_PER_THREAD })
+        Ok(RolloutEngine { pool, datas: Mutex::new(Vec::new()), samples_per_task: SAMPLES_PER_TASK })
     }
 
-    /// Sets how many tasks per thread a batch with a prior is split into (at least 1;
-    /// default [`TASKS_PER_THREAD`]). Results do not depend on it.
-    pub fn with_tasks_per_thread(mut self, tasks: usize) -> RolloutEngine {
-        self.tasks_per_thread = tasks.max(1);
+    /// Sets how many samples a task steps in lockstep when there is a prior (at least 1;
+    /// default [`SAMPLES_PER_TASK`]). Results do not depend on it.
+    pub fn with_samples_per_task(mut self, samples: usize) -> RolloutEngine {
+        self.samples_per_task = samples.max(1);
         self
     }
 
@@ -184,11 +179,7 @@ impl RolloutEngine {
         }
         // Without a prior every sample runs start to finish on its own; with one,
         // a task steps a chunk of samples in lockstep so the prior sees a batch.
-        let chunk = if prior.is_some() {
-            n.div_ceil(self.threads() * self.tasks_per_thread).clamp(1, MAX_SAMPLES_PER_TASK)
-        } else {
-            1
-        };
+        let chunk = if prior.is_some() { self.samples_per_task } else { 1 };
         let step_len = horizon * ACTION_DIM;
         let work = |outs: &mut [SampleOutcome], ctrls: &[f32], applied: Option<&mut [f64]>| {
             let mut datas = self.take_datas(pm, outs.len());

@@ -527,29 +527,29 @@ fn results_are_identical_for_one_two_and_three_threads() {
 }
 
 fn results_are_identical_for_one_two_and_three_threads_with(pm: Arc<PushModel>) {
-    // With a prior, a task steps a chunk of ceil(N / (threads x tasks per thread))
-    // samples in lockstep: with one task per thread an odd N splits 13 / 7+6 / 5+5+3,
-    // with the default four 4+4+4+1 / 2+...+1 / 2+...+1.
+    // With a prior, a task steps a chunk of samples in lockstep: N = 13 splits into one
+    // chunk of 13, 8 + 5 (the default), 5 + 5 + 3, 4 + 4 + 4 + 1 or chunks of 1, on 1-3
+    // threads.
     let x0 = pushing_state(&pm);
     let (n, horizon) = (13, 8);
     let controls: Vec<f32> = (0..n * horizon * 7).map(|k| ((k as f32) * 0.731).sin()).collect();
     let c = cost_params();
     for prior in [None, Some(&ObsPrior as &dyn Prior)] {
-        let run = |threads, tasks| {
+        let run = |threads, samples_per_task| {
             let mut out = Vec::new();
             RolloutEngine::new(threads)
                 .unwrap()
-                .with_tasks_per_thread(tasks)
+                .with_samples_per_task(samples_per_task)
                 .rollout(&pm, &x0, &controls, n, horizon, prior, &c, &mut out)
                 .unwrap();
             out
         };
-        let one = run(1, 1);
-        for (threads, tasks) in [(2, 1), (3, 1), (1, 4), (2, 4), (3, 4)] {
+        let one = run(1, 13);
+        for (threads, per_task) in [(2, 13), (1, 8), (2, 8), (3, 5), (2, 4), (3, 1)] {
             assert_eq!(
                 bits(&one),
-                bits(&run(threads, tasks)),
-                "prior: {}, {threads} x {tasks}",
+                bits(&run(threads, per_task)),
+                "prior: {}, {threads} threads, {per_task} samples per task",
                 prior.is_some()
             );
         }
@@ -560,10 +560,9 @@ fn results_are_identical_for_one_two_and_three_threads_with(pm: Arc<PushModel>) 
 
 #[test]
 fn every_sample_of_a_prior_batch_matches_its_own_direct_simulation() {
-    // The prior-batched path (one task per thread: one chunk of 5 samples on one
-    // thread, 3 + 2 on two; the default split: 2 + 2 + 1, and chunks of 1) against each
-    // sample simulated alone: catches a mixed-up row of the observation, mean,
-    // Sigma^-1, state or control buffers.
+    // The prior-batched path (one chunk of 5 samples, 3 + 2, 2 + 2 + 1 and chunks of 1,
+    // on one and two threads) against each sample simulated alone: catches a mixed-up
+    // row of the observation, mean, Sigma^-1, state, control or mjData buffers.
     let pm = model(ObjectSpec::Prism);
     let x0 = pushing_state(&pm);
     let (n, horizon) = (5, 6);
@@ -577,11 +576,11 @@ fn every_sample_of_a_prior_batch_matches_its_own_direct_simulation() {
     let seq = |i: usize| &controls[i * horizon * 7..(i + 1) * horizon * 7];
     let direct: Vec<Direct> =
         (0..n).map(|i| simulate_directly(&pm, &x0, seq(i), Some(&ObsPrior), &c)).collect();
-    for (threads, tasks) in [(1, 1), (2, 1), (1, 4), (2, 4)] {
+    for (threads, per_task) in [(1, 5), (2, 3), (1, 2), (2, 1)] {
         let (mut out, mut applied) = (Vec::new(), Vec::new());
         RolloutEngine::new(threads)
             .unwrap()
-            .with_tasks_per_thread(tasks)
+            .with_samples_per_task(per_task)
             .rollout_recorded(
                 &pm,
                 &Batch { x0: &x0, samples: &controls, n, horizon, prior: Some(&ObsPrior), cost: &c },
@@ -592,15 +591,15 @@ fn every_sample_of_a_prior_batch_matches_its_own_direct_simulation() {
         assert_eq!(out.len(), n);
         // The recorded actions are the ones each direct simulation applied, bit for bit.
         let direct_applied: Vec<f64> = direct.iter().flat_map(|d| d.applied.iter().copied()).collect();
-        assert_eq!(applied, direct_applied, "{threads} threads x {tasks}: recorded actions");
+        assert_eq!(applied, direct_applied, "{threads} threads, {per_task} per task: recorded actions");
         for (i, (o, d)) in out.iter().zip(&direct).enumerate() {
             let want = d.state_cost + d.kl;
             assert!(
                 close(o.cost, want),
-                "{threads} threads x {tasks}, sample {i}: J {} vs direct {want}",
+                "{threads} threads, {per_task} per task, sample {i}: J {} vs direct {want}",
                 o.cost
             );
-            assert_eq!(o.violation, d.violation, "{threads} threads x {tasks}, sample {i}");
+            assert_eq!(o.violation, d.violation, "{threads} threads, {per_task} per task, sample {i}");
             assert!(!o.diverged);
         }
     }

@@ -314,12 +314,18 @@ unsafe fn layer_avx2(d: &Dense<'_>, z: &mut [f32], sig: Option<&mut [f32]>) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn layer_avx512(d: &Dense<'_>, z: &mut [f32], sig: Option<&mut [f32]>) {
-    layer_portable(d, z, sig);
+    layer_body::<true>(d, z, sig);
 }
 
 #[inline(always)]
 fn layer_portable(d: &Dense<'_>, z: &mut [f32], sig: Option<&mut [f32]>) {
-    dense_rows(d.kernel, d.bias, d.x, z, d.batch, d.n_in, d.n_out);
+    layer_body::<false>(d, z, sig);
+}
+
+/// The layer; with `PAIRS`, [`dense_rows`] takes 16-column blocks two at a time.
+#[inline(always)]
+fn layer_body<const PAIRS: bool>(d: &Dense<'_>, z: &mut [f32], sig: Option<&mut [f32]>) {
+    dense_rows::<PAIRS>(d.kernel, d.bias, d.x, z, d.batch, d.n_in, d.n_out);
     if let Some(sig) = sig {
         for (a, s) in z.iter_mut().zip(sig.iter_mut()) {
             let v = *a;
@@ -331,13 +337,14 @@ fn layer_portable(d: &Dense<'_>, z: &mut [f32], sig: Option<&mut [f32]>) {
 
 /// One dense layer for `batch` rows: `z[r, j] = b[j] + sum_k x[r, k] W[k, j]`, each
 /// sum accumulated in increasing `k`, with `W` given as the panels of [`pack_kernel`].
-/// Columns go in blocks of 16 (then 8, 4, 1), and within one column block rows in
+/// Columns go in blocks of 16 (then 8, 4, 1; with `PAIRS`, for 512-bit registers, two
+/// 16-blocks at a time while 32 columns are left), and within one column block rows in
 /// blocks of 4, so that the block's panel stays in the L1 cache across the batch and
 /// enough independent accumulators are in flight. Blocking only groups independent
 /// sums, it never changes the order inside one, so every output is bit-identical
 /// whatever the batch size or the row's position in it.
 #[inline(always)]
-fn dense_rows(
+fn dense_rows<const PAIRS: bool>(
     packed: &[f32],
     bias: &[f32],
     x: &[f32],
@@ -351,6 +358,10 @@ fn dense_rows(
     // The same blocks as `for_column_blocks`, spelled out: a closure would not be
     // compiled with the caller's AVX2.
     let (mut j0, mut panels) = (0, packed);
+    while PAIRS && j0 + 32 <= n_out {
+        panels = dense_cols_pair::<16>(panels, bias, x, z, batch, n_in, n_out, j0);
+        j0 += 32;
+    }
     while j0 + 16 <= n_out {
         panels = dense_cols::<16>(panels, bias, x, z, batch, n_in, n_out, j0);
         j0 += 16;
@@ -397,6 +408,64 @@ fn dense_cols<'p, const W: usize>(
         r += 1;
     }
     rest
+}
+
+/// [`dense_cols`] for the two column blocks `j0..j0 + W` and `j0 + W..j0 + 2W` at
+/// once (twice the independent sums in flight, for wide vector registers).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn dense_cols_pair<'p, const W: usize>(
+    panels: &'p [f32],
+    bias: &[f32],
+    x: &[f32],
+    z: &mut [f32],
+    batch: usize,
+    n_in: usize,
+    n_out: usize,
+    j0: usize,
+) -> &'p [f32] {
+    let (pa, rest) = panels.split_at(n_in * W);
+    let (pb, rest) = rest.split_at(n_in * W);
+    let ba: &[f32; W] = bias[j0..j0 + W].try_into().expect("bias block of width W");
+    let bb: &[f32; W] = bias[j0 + W..j0 + 2 * W].try_into().expect("bias block of width W");
+    let mut r = 0;
+    while r + 4 <= batch {
+        let (a, b) = dense_block_pair::<4, W>(pa, pb, ba, bb, &x[r * n_in..(r + 4) * n_in], n_in);
+        store_block(&a, z, n_out, r, j0);
+        store_block(&b, z, n_out, r, j0 + W);
+        r += 4;
+    }
+    while r < batch {
+        let (a, b) = dense_block_pair::<1, W>(pa, pb, ba, bb, &x[r * n_in..(r + 1) * n_in], n_in);
+        store_block(&a, z, n_out, r, j0);
+        store_block(&b, z, n_out, r, j0 + W);
+        r += 1;
+    }
+    rest
+}
+
+/// [`dense_block`] of two panels at once, each sum in the same order.
+#[inline(always)]
+fn dense_block_pair<const R: usize, const W: usize>(
+    pa: &[f32],
+    pb: &[f32],
+    ba: &[f32; W],
+    bb: &[f32; W],
+    x: &[f32],
+    n_in: usize,
+) -> ([[f32; W]; R], [[f32; W]; R]) {
+    let (mut acc_a, mut acc_b) = ([*ba; R], [*bb; R]);
+    let rows: [&[f32]; R] = std::array::from_fn(|r| &x[r * n_in..(r + 1) * n_in]);
+    for (k, (wa, wb)) in pa.chunks_exact(W).zip(pb.chunks_exact(W)).enumerate() {
+        for ((a, b), row) in acc_a.iter_mut().zip(acc_b.iter_mut()).zip(&rows) {
+            let xk = unsafe { *row.get_unchecked(k) };
+            for i in 0..W {
+                a[i] += wa[i] * xk;
+                b[i] += wb[i] * xk;
+            }
+        }
+    }
+    (acc_a, acc_b)
 }
 
 /// `R` rows (`x`, `R x n_in`) times one `n_in x W` panel plus the bias block `b`, in
@@ -578,7 +647,8 @@ mod tests {
 
     #[test]
     fn forward_is_bitwise_the_naive_loop_for_every_block_shape_and_batch() {
-        // 37 and 29 outputs use every column block (16 + 16 + 4 + 1, 16 + 8 + 4 + 1);
+        // 37 and 29 outputs use every column block (16 + 16 + 4 + 1, or with AVX-512 a
+        // pair of 16 + 4 + 1; 16 + 8 + 4 + 1);
         // batches 1..=9 every row block and remainder.
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         let mut mlp = Mlp::init(&[13, 37, 29, 5], 1.0, &mut rng).unwrap();
