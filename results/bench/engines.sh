@@ -13,7 +13,8 @@
 #
 #   bash results/bench/engines.sh | tee results/bench/engines.txt      (on a quiet machine)
 #   REPEATS=1 N=4 HORIZON=2 bash results/bench/engines.sh              (a quick check that it runs)
-# Also: THREADS (default: nproc), KEEP=DIR (keep the raw JSON of every run there).
+# Also: THREADS (default: nproc), KEEP=DIR (keep the raw JSON of every run there; several such
+# folders pooled: python3 results/bench/paired_ci.py DIR...).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 repeats="${REPEATS:-7}"
@@ -142,3 +143,5 @@ for label, r in res.items():
     print(line)
 print(f"\n{a['engine']} | {b['engine']} | {g['engine']} | peer: {b.get('peer_engine')}")
 EOF
+# The paired ratio against the replaying peer with its interval (pool several KEEP folders the same way).
+python3 results/bench/paired_ci.py "$tmp"
