@@ -359,32 +359,33 @@ fn dense_rows<const PAIRS: bool>(
     // compiled with the caller's AVX2.
     let (mut j0, mut panels) = (0, packed);
     while PAIRS && j0 + 32 <= n_out {
-        panels = dense_cols_pair::<16>(panels, bias, x, z, batch, n_in, n_out, j0);
+        panels = dense_cols::<2, 16>(panels, bias, x, z, batch, n_in, n_out, j0);
         j0 += 32;
     }
     while j0 + 16 <= n_out {
-        panels = dense_cols::<16>(panels, bias, x, z, batch, n_in, n_out, j0);
+        panels = dense_cols::<1, 16>(panels, bias, x, z, batch, n_in, n_out, j0);
         j0 += 16;
     }
     while j0 + 8 <= n_out {
-        panels = dense_cols::<8>(panels, bias, x, z, batch, n_in, n_out, j0);
+        panels = dense_cols::<1, 8>(panels, bias, x, z, batch, n_in, n_out, j0);
         j0 += 8;
     }
     while j0 + 4 <= n_out {
-        panels = dense_cols::<4>(panels, bias, x, z, batch, n_in, n_out, j0);
+        panels = dense_cols::<1, 4>(panels, bias, x, z, batch, n_in, n_out, j0);
         j0 += 4;
     }
     while j0 < n_out {
-        panels = dense_cols::<1>(panels, bias, x, z, batch, n_in, n_out, j0);
+        panels = dense_cols::<1, 1>(panels, bias, x, z, batch, n_in, n_out, j0);
         j0 += 1;
     }
 }
 
-/// Columns `j0..j0 + W` of [`dense_rows`] for every row, from their `n_in x W` panel
-/// at the front of `panels`; returns the panels after it.
+/// Columns `j0..j0 + P * W` of [`dense_rows`] for every row, from the `P` consecutive
+/// `n_in x W` panels at the front of `panels`; returns the panels after them. `P` = 2
+/// puts twice the independent sums in flight, for wide vector registers.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn dense_cols<'p, const W: usize>(
+fn dense_cols<'p, const P: usize, const W: usize>(
     panels: &'p [f32],
     bias: &[f32],
     x: &[f32],
@@ -394,96 +395,53 @@ fn dense_cols<'p, const W: usize>(
     n_out: usize,
     j0: usize,
 ) -> &'p [f32] {
-    let (panel, rest) = panels.split_at(n_in * W);
-    let b: &[f32; W] = bias[j0..j0 + W].try_into().expect("bias block of width W");
+    let (block, rest) = panels.split_at(P * n_in * W);
+    let panel: [&[f32]; P] = std::array::from_fn(|p| &block[p * n_in * W..(p + 1) * n_in * W]);
+    let b: [[f32; W]; P] = std::array::from_fn(|p| {
+        bias[j0 + p * W..j0 + (p + 1) * W].try_into().expect("bias block of width W")
+    });
     let mut r = 0;
     while r + 4 <= batch {
-        let acc = dense_block::<4, W>(panel, b, &x[r * n_in..(r + 4) * n_in], n_in);
-        store_block(&acc, z, n_out, r, j0);
-        r += 4;
-    }
-    while r < batch {
-        let acc = dense_block::<1, W>(panel, b, &x[r * n_in..(r + 1) * n_in], n_in);
-        store_block(&acc, z, n_out, r, j0);
-        r += 1;
-    }
-    rest
-}
-
-/// [`dense_cols`] for the two column blocks `j0..j0 + W` and `j0 + W..j0 + 2W` at
-/// once (twice the independent sums in flight, for wide vector registers).
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn dense_cols_pair<'p, const W: usize>(
-    panels: &'p [f32],
-    bias: &[f32],
-    x: &[f32],
-    z: &mut [f32],
-    batch: usize,
-    n_in: usize,
-    n_out: usize,
-    j0: usize,
-) -> &'p [f32] {
-    let (pa, rest) = panels.split_at(n_in * W);
-    let (pb, rest) = rest.split_at(n_in * W);
-    let ba: &[f32; W] = bias[j0..j0 + W].try_into().expect("bias block of width W");
-    let bb: &[f32; W] = bias[j0 + W..j0 + 2 * W].try_into().expect("bias block of width W");
-    let mut r = 0;
-    while r + 4 <= batch {
-        let (a, b) = dense_block_pair::<4, W>(pa, pb, ba, bb, &x[r * n_in..(r + 4) * n_in], n_in);
-        store_block(&a, z, n_out, r, j0);
-        store_block(&b, z, n_out, r, j0 + W);
-        r += 4;
-    }
-    while r < batch {
-        let (a, b) = dense_block_pair::<1, W>(pa, pb, ba, bb, &x[r * n_in..(r + 1) * n_in], n_in);
-        store_block(&a, z, n_out, r, j0);
-        store_block(&b, z, n_out, r, j0 + W);
-        r += 1;
-    }
-    rest
-}
-
-/// [`dense_block`] of two panels at once, each sum in the same order.
-#[inline(always)]
-fn dense_block_pair<const R: usize, const W: usize>(
-    pa: &[f32],
-    pb: &[f32],
-    ba: &[f32; W],
-    bb: &[f32; W],
-    x: &[f32],
-    n_in: usize,
-) -> ([[f32; W]; R], [[f32; W]; R]) {
-    let (mut acc_a, mut acc_b) = ([*ba; R], [*bb; R]);
-    let rows: [&[f32]; R] = std::array::from_fn(|r| &x[r * n_in..(r + 1) * n_in]);
-    for (k, (wa, wb)) in pa.chunks_exact(W).zip(pb.chunks_exact(W)).enumerate() {
-        for ((a, b), row) in acc_a.iter_mut().zip(acc_b.iter_mut()).zip(&rows) {
-            let xk = unsafe { *row.get_unchecked(k) };
-            for i in 0..W {
-                a[i] += wa[i] * xk;
-                b[i] += wb[i] * xk;
-            }
+        let acc = dense_block::<P, 4, W>(&panel, &b, &x[r * n_in..(r + 4) * n_in], n_in);
+        for (p, a) in acc.iter().enumerate() {
+            store_block(a, z, n_out, r, j0 + p * W);
         }
+        r += 4;
     }
-    (acc_a, acc_b)
+    while r < batch {
+        let acc = dense_block::<P, 1, W>(&panel, &b, &x[r * n_in..(r + 1) * n_in], n_in);
+        for (p, a) in acc.iter().enumerate() {
+            store_block(a, z, n_out, r, j0 + p * W);
+        }
+        r += 1;
+    }
+    rest
 }
 
-/// `R` rows (`x`, `R x n_in`) times one `n_in x W` panel plus the bias block `b`, in
-/// fixed-size accumulators (`R x W` of them in registers).
+/// `R` rows (`x`, `R x n_in`) times `P` panels of `n_in x W` plus their bias blocks
+/// `b`, in fixed-size accumulators (`P x R x W` of them in registers), each sum in
+/// increasing `k`.
 #[inline(always)]
-fn dense_block<const R: usize, const W: usize>(
-    panel: &[f32],
-    b: &[f32; W],
+#[allow(clippy::needless_range_loop)] // index loops over the fixed sizes: unrolled into registers
+fn dense_block<const P: usize, const R: usize, const W: usize>(
+    panels: &[&[f32]; P],
+    b: &[[f32; W]; P],
     x: &[f32],
     n_in: usize,
-) -> [[f32; W]; R] {
-    let mut acc = [*b; R];
-    let rows: [&[f32]; R] = std::array::from_fn(|r| &x[r * n_in..(r + 1) * n_in]);
-    for (k, w) in panel.chunks_exact(W).enumerate() {
-        for (a, row) in acc.iter_mut().zip(&rows) {
-            let xk = unsafe { *row.get_unchecked(k) };
-            for i in 0..W {
-                a[i] += w[i] * xk;
+) -> [[[f32; W]; R]; P] {
+    assert!(panels.iter().all(|p| p.len() == n_in * W) && x.len() == R * n_in);
+    let mut acc: [[[f32; W]; R]; P] = std::array::from_fn(|p| [b[p]; R]);
+    for k in 0..n_in {
+        // SAFETY: k < n_in and each panel holds n_in x W floats (asserted above), so
+        // W floats from k * W are in bounds, as is x[r * n_in + k] for r < R.
+        let w: [&[f32; W]; P] =
+            std::array::from_fn(|p| unsafe { &*(panels[p].as_ptr().add(k * W) as *const [f32; W]) });
+        for r in 0..R {
+            let xk = unsafe { *x.get_unchecked(r * n_in + k) };
+            for p in 0..P {
+                for i in 0..W {
+                    acc[p][r][i] += w[p][i] * xk;
+                }
             }
         }
     }
