@@ -14,8 +14,8 @@
 //! largest batch, and there is no thread pool or kernel launch overhead. For speed
 //! the kernels are re-laid out once into column panels (kept with the [`Mlp`], redone
 //! after [`Mlp::params_mut`]) and the layer is compiled again for AVX2 and for
-//! AVX-512F, the widest the CPU has picked at run time; `cargo run --release -p pgcem-worker --example mlp_speed`
-//! times one forward pass of the shipped architecture. The forward pass is checked against an independent f64 implementation
+//! AVX-512F (the widest the CPU has is picked at run time); `cargo run --release -p
+//! pgcem-worker --example mlp_speed` times one forward pass of the shipped architecture. The forward pass is checked against an independent f64 implementation
 //! ([`forward_f64_reference`]) in the tests; the backward pass against finite
 //! differences of the same reference in `pgcem_train`.
 //!
