@@ -324,7 +324,7 @@ impl PushExpert {
     /// * holding: within the goal tolerances, or within the re-engage tolerances
     ///   with the gripper near the holding point;
     /// * the push: a rotating push while the gripper sits on one that is not
-    ///   finished, else the one [`PushExpert::plan`] would choose;
+    ///   finished, else the one `PushExpert::plan` would choose;
     /// * the phase, from the gripper against that push's line: low and behind the
     ///   object on the line -> contact; over the pre-contact point -> descend; low
     ///   elsewhere -> lift; high elsewhere -> approach.
