@@ -63,7 +63,8 @@ pub enum RolloutError {
 /// 8 rows (`cargo run --release -p pgcem-worker --example mlp_speed -- --batch 8`); small
 /// tasks let an idle thread take the rest of a batch whose rollouts differ in cost
 /// (contacts), as MuJoCo's own `rollout` does with its small chunks, and each sample of a
-/// task keeps its own `mjData` (about 190 KB for the push scene) through the horizon.
+/// task keeps its own `mjData` through the horizon, so a batch holds at most threads x
+/// this many.
 pub const SAMPLES_PER_TASK: usize = 8;
 
 /// A rollout engine with its own thread pool and a pool of reusable `mjData`.
@@ -183,7 +184,7 @@ impl RolloutEngine {
         let step_len = horizon * ACTION_DIM;
         let work = |outs: &mut [SampleOutcome], ctrls: &[f32], applied: Option<&mut [f64]>| {
             let mut datas = self.take_datas(pm, outs.len());
-            let mut task = ChunkRollout::new(pm, x0, outs.len(), prior.is_some());
+            let mut task = ChunkRollout::new(outs.len(), prior.is_some());
             task.run(pm, &mut datas, x0, ctrls, horizon, prior, cost, outs, applied);
             self.give_datas(datas);
         };
@@ -217,12 +218,10 @@ struct ChunkRollout {
 }
 
 impl ChunkRollout {
-    fn new(pm: &PushModel, x0: &[f64], len: usize, with_prior: bool) -> ChunkRollout {
+    fn new(len: usize, with_prior: bool) -> ChunkRollout {
         let nprior = if with_prior { len } else { 0 };
-        let mut last0 = [0.0; ACTION_DIM];
-        last0.copy_from_slice(&x0[state::last_action_offset(&pm.model)..]);
         ChunkRollout {
-            last: vec![last0; len],
+            last: vec![[0.0; ACTION_DIM]; len],
             obs: vec![0.0; nprior * OBS_DIM],
             mean: vec![0.0; nprior * ACTION_DIM],
             inv_var: vec![0.0; nprior * ACTION_DIM],
@@ -246,8 +245,8 @@ impl ChunkRollout {
     ) {
         let m = &pm.model;
         let len = outs.len();
-        for d in datas.iter_mut() {
-            state::restore(m, d, x0);
+        for (d, last) in datas.iter_mut().zip(self.last.iter_mut()) {
+            *last = state::restore(m, d, x0);
             d.step1(m);
         }
         // x_0: identical for all samples; its cost and observation once.
@@ -296,21 +295,16 @@ impl ChunkRollout {
                 // after the last control step from the kinematics alone. Where the
                 // kinematics writes into qpos (2.2.2), it also runs before `mj_step1`
                 // as in the plant, which computes its poses after each control step.
-                if t + 1 < horizon {
-                    if KINEMATICS_WRITES_QPOS {
-                        d.kinematics(m);
-                    }
-                    d.step1(m);
-                } else {
+                let terminal = t + 1 == horizon;
+                if terminal || KINEMATICS_WRITES_QPOS {
                     d.kinematics(m);
+                }
+                if !terminal {
+                    d.step1(m);
                 }
                 let p = PoseState::read(pm, d);
                 outs[i].violation += constraint(&p, &cost.workspace).max(0.0);
-                if t + 1 < horizon {
-                    outs[i].cost += stage_cost(&p, cost);
-                } else {
-                    outs[i].cost += terminal_cost(&p, cost);
-                }
+                outs[i].cost += if terminal { terminal_cost(&p, cost) } else { stage_cost(&p, cost) };
                 // (After the last step it is unused; it is kept unconditional so the
                 // loop has no branch that only saves time.)
                 if prior.is_some() {

@@ -15,11 +15,6 @@ pub fn state_len(m: &Model) -> usize {
     1 + m.nq() + 2 * m.nv() + m.na() + m.nu() + 7 * m.nmocap() + ACTION_DIM
 }
 
-/// Offset of `last_action` in the flat state.
-pub fn last_action_offset(m: &Model) -> usize {
-    state_len(m) - ACTION_DIM
-}
-
 /// Copies the state of `d` (with the task's last action) into `out`.
 pub fn capture(m: &Model, d: &Data, last_action: &[f64; ACTION_DIM], out: &mut [f64]) {
     assert_eq!(out.len(), state_len(m), "state buffer has the wrong length");
