@@ -8,7 +8,7 @@
 #
 # --transport zenoh: the planner listens on tcp/127.0.0.1:P (default 7447) and the
 # workers connect to it, the one-host rehearsal of a run across hosts
-# (deploy/cluster.sh runs the workers on other hosts).
+# (deploy/cluster.py runs the workers on other hosts).
 #
 # The planner is the one source of the run: the workers take the object and the
 # prior from its handshake (give --object and --policy to the planner, after --)
