@@ -435,10 +435,16 @@ impl PlannerConfig {
         scale_range("randomization.friction_range", r.friction_range)?;
 
         let bytes = self.plan_buffer_bytes();
+        // Blame the horizon when N is no larger than the default: then T is what grew.
+        let (field, value) = if p.n_samples <= PlannerSection::default().n_samples {
+            ("planner.horizon_s", p.horizon_s.to_string())
+        } else {
+            ("planner.n_samples", p.n_samples.to_string())
+        };
         check(
             bytes <= PLAN_BUFFER_BUDGET_BYTES,
-            "planner.n_samples",
-            p.n_samples,
+            field,
+            value,
             &format!(
                 "the buffers of one plan step would need {bytes} bytes (N x T x 7 f32 samples, \
                  and per domain N costs and violations), above the budget of {PLAN_BUFFER_BUDGET_BYTES} bytes; \

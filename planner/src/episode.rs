@@ -2,7 +2,7 @@
 //! plant, plan with the chosen controller on a rollout backend, apply u0, step
 //! the plant; record the paper's metrics, log every plan step to MCAP.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
@@ -29,6 +29,7 @@ use crate::config::PlannerConfig;
 use crate::controller::{build_controller, EvaluatedBatch, PlanContext, PlanStats};
 use crate::foxglove::SceneDrawer;
 use crate::mcap_log::{McapLogger, ReplayRecord, SamplesRecord, SetupRecord, StepRecord};
+use crate::out_dir::OutDir;
 use crate::summary::EpisodeSummary;
 use pgcem_worker::atomic_write::write_atomic;
 
@@ -40,8 +41,9 @@ pub struct EpisodeSetup {
     pub condition: Condition,
     pub seed: u64,
     pub target_sampling: TargetSampling,
-    /// Folder for `summary.json` and `plan.mcap`; `None` writes nothing.
-    pub out_dir: Option<PathBuf>,
+    /// Folder for `summary.json` and `plan.mcap`, locked for this run
+    /// ([`OutDir::lock`]); `None` writes nothing.
+    pub out_dir: Option<Arc<OutDir>>,
     pub log_samples: bool,
     /// Raised from outside (a signal handler): the episode ends at its next
     /// control step with an error and no summary.
@@ -58,6 +60,26 @@ pub fn episode_init(seed: u64, sampling: &TargetSampling) -> EpisodeInit {
     sample_episode(&mut rng, sampling)
 }
 
+/// Where an episode stands after one control step, for a live display
+/// ([`run_episode_with_progress`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepProgress {
+    /// Control steps done (1 after the first).
+    pub done: u64,
+    /// Control steps of the whole episode.
+    pub steps: u64,
+    /// Plant time (s).
+    pub t_s: f64,
+    /// Position error of the object now (m).
+    pub pos_err_m: f64,
+    /// Orientation error of the object now (deg).
+    pub ori_err_deg: f64,
+    /// The time of the first success, if there was one.
+    pub first_success_s: Option<f64>,
+    /// Wall time of this step's plan (s).
+    pub plan_s: f64,
+}
+
 /// Runs one episode on `backend`. `nominal` is the planner's scene; the plant is
 /// a copy perturbed by `setup.condition`.
 pub fn run_episode(
@@ -65,6 +87,17 @@ pub fn run_episode(
     nominal: &Arc<PushModel>,
     prior: Option<Arc<dyn Prior>>,
     backend: &mut dyn RolloutBackend,
+) -> Result<EpisodeSummary> {
+    run_episode_with_progress(setup, nominal, prior, backend, &mut |_| {})
+}
+
+/// [`run_episode`], calling `progress` after every control step.
+pub fn run_episode_with_progress(
+    setup: &EpisodeSetup,
+    nominal: &Arc<PushModel>,
+    prior: Option<Arc<dyn Prior>>,
+    backend: &mut dyn RolloutBackend,
+    progress: &mut dyn FnMut(&StepProgress),
 ) -> Result<EpisodeSummary> {
     let cfg = &setup.config;
     let cost: CostParams = cfg.cost_params();
@@ -79,7 +112,7 @@ pub fn run_episode(
     let init = episode_init(setup.seed, &setup.target_sampling);
     plant.reset(&init);
     let mut log = match &setup.out_dir {
-        Some(dir) => Some(EpisodeLog::open(dir, setup, nominal, prior.as_deref(), backend)?),
+        Some(dir) => Some(EpisodeLog::open(dir.path(), setup, nominal, prior.as_deref(), backend)?),
         None => None,
     };
 
@@ -114,7 +147,17 @@ pub fn run_episode(
         if !plant.step(&action) {
             bail!("the plant simulation diverged at t = {:.2} s", plant.time());
         }
-        let violation = metrics.stepped(&plant.poses(), &cost, plant.time());
+        let poses = plant.poses();
+        let violation = metrics.stepped(&poses, &cost, plant.time());
+        progress(&StepProgress {
+            done: step + 1,
+            steps,
+            t_s: plant.time(),
+            pos_err_m: position_error(&poses),
+            ori_err_deg: orientation_error(&poses.obj_quat, &poses.target_quat).to_degrees(),
+            first_success_s: metrics.first_success,
+            plan_s: timing.plan_s,
+        });
         if let Some(log) = log.as_mut() {
             let replay = ReplayRecord {
                 step,
@@ -136,7 +179,7 @@ pub fn run_episode(
         log.finish(&summary)?;
     }
     if let Some(dir) = &setup.out_dir {
-        let path = dir.join("summary.json");
+        let path = dir.path().join("summary.json");
         write_atomic(&path, (serde_json::to_string_pretty(&summary)? + "\n").as_bytes())
             .with_context(|| format!("writing {}", path.display()))?;
     }

@@ -523,6 +523,12 @@ pub fn read_log(path: impl AsRef<Path>, topic: Option<&str>) -> Result<LogRead, 
     let path = path.as_ref();
     let read_err = |reason: String| McapLogError::Read { path: path.to_path_buf(), reason };
     let bytes = std::fs::read(path).map_err(|e| read_err(e.to_string()))?;
+    if bytes.is_empty() {
+        return Err(read_err("the file is empty (a run that ended before its first record?)".into()));
+    }
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Err(read_err("not an MCAP file (it does not start with the MCAP magic bytes)".into()));
+    }
     // Only whole records reach the mcap reader: a record with a cut body or a
     // placeholder length (a writer that died inside a chunk) would make it fail or panic.
     let whole = whole_records_len(&bytes);

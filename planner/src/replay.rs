@@ -33,7 +33,7 @@ pub enum ReplayError {
     Read(#[from] McapLogError),
     #[error("{path} lacks {what}, which replay needs (logs written before replay support do not have it)")]
     Missing { path: PathBuf, what: String },
-    #[error("{path} has no plan step {step} (it holds steps 0..{have})")]
+    #[error("{path} has no plan step {step} ({})", held_steps(.have))]
     NoStep { path: PathBuf, step: u64, have: u64 },
     #[error("{path}: a {topic} message is malformed: {reason}")]
     Malformed { path: PathBuf, topic: &'static str, reason: String },
@@ -48,6 +48,15 @@ pub enum ReplayError {
     MissedDomains { step: u64, domains: Vec<usize> },
     #[error("cannot replay: {0}")]
     Setup(String),
+}
+
+/// "it holds steps 0 to 4" for a log of `have` = 5 plan steps.
+fn held_steps(have: &u64) -> String {
+    match *have {
+        0 => "it holds no plan step".into(),
+        1 => "it holds step 0 only".into(),
+        n => format!("it holds steps 0 to {}", n - 1),
+    }
 }
 
 /// The result of a replay.
@@ -172,7 +181,7 @@ pub fn replay_step(
         return Err(missing(&format!("the prior action mu_pi(x0) of plan step {step}")));
     }
     if let Some(warm) = &record.warm_start {
-        controller.restore_warm_start(warm).map_err(ReplayError::Setup)?;
+        controller.restore_warm_start(warm).map_err(|e| ReplayError::Setup(e.to_string()))?;
     } else if controller.warm_start().is_some() {
         return Err(missing(&format!("the warm-start distribution of plan step {step}")));
     }

@@ -11,6 +11,7 @@ use pgcem_planner::backend::{BackendError, Batch, BatchResult, RolloutBackend};
 use pgcem_planner::condition::Condition;
 use pgcem_planner::config::PlannerConfig;
 use pgcem_planner::episode::{run_episode, EpisodeSetup};
+use pgcem_planner::out_dir::OutDir;
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::task::sampling::TargetSampling;
 use pgcem_worker::task::PushModel;
@@ -53,7 +54,7 @@ fn episode(cancel: Option<Arc<AtomicBool>>) -> String {
         condition: Condition::Nominal,
         seed: 4,
         target_sampling: TargetSampling::Standard,
-        out_dir: Some(dir.path().to_path_buf()),
+        out_dir: Some(Arc::new(OutDir::lock(dir.path()).unwrap())),
         log_samples: false,
         cancel: cancel.clone(),
     };

@@ -10,6 +10,7 @@ use pgcem_planner::config::PlannerConfig;
 use pgcem_planner::episode::{run_episode, EpisodeSetup};
 use pgcem_planner::foxglove::PLANNED_PATH_ID;
 use pgcem_planner::mcap_log::{read_topic, TOPIC_ENTITIES, TOPIC_SAMPLES, TOPIC_STEP};
+use pgcem_planner::out_dir::OutDir;
 use pgcem_worker::assets::{default_policy_path, ObjectSpec};
 use pgcem_worker::policy::{load_prior, Prior};
 use pgcem_worker::task::sampling::TargetSampling;
@@ -41,7 +42,7 @@ fn the_log_draws_every_geom_and_the_samples_of_every_step() {
         condition: Condition::Nominal,
         seed: 4,
         target_sampling: TargetSampling::Standard,
-        out_dir: Some(dir.path().to_path_buf()),
+        out_dir: Some(Arc::new(OutDir::lock(dir.path()).unwrap())),
         log_samples: true,
         cancel: None,
     };

@@ -194,13 +194,27 @@ fn cem_reaches_the_target_and_stays() {
     assert!(end < 0.01 * first, "best cost {first} -> {end}");
 }
 
+/// A PD prior that aims 15 cm short of the target: alone it comes to rest at 0.35.
+fn prior_pd_short(x: &[f64; 2]) -> [f32; ACTION_DIM] {
+    let mut u = [0.0; ACTION_DIM];
+    u[0] = (4.0 * (TARGET - 0.15 - x[0]) - 2.0 * x[1]).clamp(-1.0, 1.0) as f32;
+    u
+}
+
 #[test]
-fn pg_cem_with_a_good_prior_and_small_eta_reaches_the_target() {
-    let cfg = config(ControllerKind::PgCem);
-    let mut backend = ToyBackend::new(Toy::new(), prior_pd);
-    let t = run(&cfg, 2, &mut backend, 200).unwrap();
+fn pg_cem_with_small_eta_corrects_a_prior_that_fails_alone() {
+    // The prior alone (the policy controller) stops 15 cm short of the target...
+    let mut backend = ToyBackend::new(Toy::new(), prior_pd_short);
+    let alone = run(&config(ControllerKind::Policy), 2, &mut backend, 200).unwrap();
+    let end = alone.states.last().unwrap()[0];
+    assert!((end - (TARGET - 0.15)).abs() < 0.01, "the prior alone ends at {end}");
+    // ...PG-CEM at Table I's eta = 0.01 reaches it: only its residuals can get it there
+    // (at rest at the target the prior pushes back with -0.6, the residual holds +0.6).
+    let t = run(&config(ControllerKind::PgCem), 2, &mut backend, 200).unwrap();
     let last = t.states.last().unwrap();
     assert!((last[0] - TARGET).abs() < 0.03, "final position {last:?}");
+    let (_, _, force) = deviation_from_prior(&t);
+    assert!(force > 0.3, "mean force residual {force}: PG-CEM did not push beyond its prior");
 }
 
 /// Over steps 20..: (largest |u - mu_pi| of any coordinate, mean |u - mu_pi| over

@@ -7,7 +7,8 @@
 
 use std::ops::Range;
 
-use crate::{CostParams, DomainParams};
+use crate::dims::ACTION_DIM;
+use crate::params::{CostParams, DomainParams};
 
 /// N control sequences to roll out from x0 in D physics domains.
 #[derive(Clone, Copy, Debug)]
@@ -52,7 +53,7 @@ pub struct DomainResult {
 impl<'a> Batch<'a> {
     /// The same batch restricted to the samples `range` (their controls and count).
     pub fn shard(&self, range: Range<usize>) -> Batch<'a> {
-        let per_sample = self.horizon * crate::ACTION_DIM;
+        let per_sample = self.horizon * ACTION_DIM;
         Batch {
             samples: &self.samples[range.start * per_sample..range.end * per_sample],
             n_samples: range.len(),
@@ -94,7 +95,7 @@ mod tests {
 
     #[test]
     fn a_shard_of_a_batch_holds_its_samples_controls() {
-        let samples: Vec<f32> = (0..5 * 2 * crate::ACTION_DIM).map(|v| v as f32).collect();
+        let samples: Vec<f32> = (0..5 * 2 * ACTION_DIM).map(|v| v as f32).collect();
         let batch = Batch {
             step: 1,
             iteration: 0,

@@ -25,8 +25,7 @@ compile_error!(
 
 use serde::{Deserialize, Serialize};
 
-use crate::wire::{PlanHeader, ResultHeader};
-use crate::PROTOCOL_VERSION;
+use crate::wire::{PlanHeader, ResultHeader, PROTOCOL_VERSION};
 
 /// First bytes of every frame.
 pub const FRAME_MAGIC: [u8; 4] = *b"PGCM";
@@ -196,7 +195,7 @@ mod tests {
         };
         h.x0[0] = -0.125;
         h.x0[5] = f64::from_bits(0x7ff0_0000_0000_0001); // a NaN payload survives bit for bit
-        let samples: Vec<f32> = (0..2 * 3 * crate::ACTION_DIM).map(|i| i as f32 * 0.5 - 3.0).collect();
+        let samples: Vec<f32> = (0..2 * 3 * crate::dims::ACTION_DIM).map(|i| i as f32 * 0.5 - 3.0).collect();
         (h, samples)
     }
 

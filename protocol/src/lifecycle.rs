@@ -54,3 +54,13 @@ pub fn end_quietly_on_closed_pipe() {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }
+
+/// Ignores SIGXFSZ, whose default action kills a process that writes past its
+/// file-size limit (`ulimit -f`) without a word; ignored, the write fails with
+/// EFBIG ("File too large") and the command reports it as its one-line error.
+pub fn report_file_size_limit_as_an_error() {
+    // SAFETY: setting a signal's disposition to SIG_IGN has no preconditions.
+    unsafe {
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+    }
+}

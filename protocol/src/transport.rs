@@ -18,6 +18,10 @@ pub enum Presence {
     Dead { pid: u32 },
     /// No endpoint of this worker exists (never started, or exited cleanly).
     Absent,
+    /// Its endpoint went while the asking process itself was paused (SIGSTOP, a
+    /// debugger, a swapping host), so the peer's session lease ran out during our
+    /// silence, not its own: it is given time to come back before it counts as dead.
+    Rejoining { pid: u32 },
 }
 
 /// Errors of a transport.

@@ -35,7 +35,13 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::{Batch, CostParams, DomainParams, ACTION_DIM, MAX_DOMAINS, PROTOCOL_VERSION};
+use crate::batch::Batch;
+use crate::dims::{ACTION_DIM, MAX_DOMAINS};
+use crate::params::{CostParams, DomainParams};
+
+/// Version of the planner <-> worker protocol. Bump it whenever a wire type
+/// changes layout or meaning; peers with different versions refuse each other.
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// Largest flat simulation state (x0) a batch can carry.
 pub const MAX_STATE_LEN: usize = 256;
@@ -624,7 +630,7 @@ mod tests {
             eta: 0.01,
             terminal_weight: 10.0,
             approach_offset: 0.05,
-            workspace: crate::Workspace { x_min: -1.0, x_max: 1.0, y_min: -0.5, y_max: 0.5 },
+            workspace: crate::params::Workspace { x_min: -1.0, x_max: 1.0, y_min: -0.5, y_max: 0.5 },
         }
     }
 

@@ -114,3 +114,71 @@ fn a_cluster_file_whose_hosts_do_not_add_up_is_refused_before_anything_starts() 
         "{err}"
     );
 }
+
+/// `deploy/cluster.py FILE` with `PGCEM_BIN_DIR=bin_dir`: (exit code, stderr).
+fn cluster_with_bin_dir(file: &Path, bin_dir: &Path) -> (Option<i32>, String) {
+    let out = Command::new("python3")
+        .arg(repo().join("deploy/cluster.py"))
+        .arg(file)
+        .env("PGCEM_BIN_DIR", bin_dir)
+        .output()
+        .unwrap();
+    (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+#[test]
+fn broken_cluster_files_and_paths_are_refused_with_one_line_each() {
+    bin("pgcem");
+    bin("pgcem-worker");
+    let dir = tempfile::tempdir().unwrap();
+    let o = dir.path().join("o");
+    let host = |extra: &str| {
+        format!(
+            "[[hosts]]\nname = \"a\"\nssh = \"local\"\nworkers = 1\n{extra}\n\
+             [[hosts]]\nname = \"b\"\nssh = \"local\"\nworkers = 1\n"
+        )
+    };
+    let missing = dir.path().join("no-such-folder");
+    let cases: Vec<(String, std::path::PathBuf, Vec<String>)> = vec![
+        // a local host whose bin folder does not exist
+        (host("bin = \"no/such/bin\""), release_dir(), vec!["host a".into(), "pgcem-worker".into()]),
+        // a local host whose checkout does not exist
+        (
+            host(&format!("repo = \"{}\"", missing.display())),
+            release_dir(),
+            vec!["host a".into(), missing.display().to_string()],
+        ),
+        // a wrong PGCEM_BIN_DIR
+        (host(""), missing.clone(), vec!["PGCEM_BIN_DIR".into(), missing.display().to_string()]),
+        // workers that are no number
+        (
+            host("").replacen("workers = 1", "workers = \"one\"", 1),
+            release_dir(),
+            vec!["workers".into(), "\"one\"".into()],
+        ),
+    ];
+    for (i, (hosts, bin_dir, needles)) in cases.iter().enumerate() {
+        let sub = dir.path().join(format!("case{i}"));
+        std::fs::create_dir(&sub).unwrap();
+        let file = cluster_file(&sub, hosts, &o, free_tcp_port());
+        let (code, err) = cluster_with_bin_dir(&file, bin_dir);
+        one_cluster_error(code, &err, needles);
+    }
+    // domains = "two"
+    let file = cluster_file(dir.path(), TWO_LOCAL_HOSTS, &o, 7447);
+    let text = std::fs::read_to_string(&file).unwrap().replace("domains = 2", "domains = \"two\"");
+    std::fs::write(&file, text).unwrap();
+    let (code, err) = cluster_with_bin_dir(&file, &release_dir());
+    one_cluster_error(code, &err, &["planner.domains".into(), "\"two\"".into()]);
+    assert!(!o.exists(), "nothing ran");
+}
+
+fn one_cluster_error(code: Option<i32>, err: &str, needles: &[String]) {
+    let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 1, "one line, not a traceback:\n{err}");
+    assert!(lines[0].starts_with("cluster.py: error: "), "{err}");
+    for n in needles {
+        assert!(lines[0].contains(n.as_str()), "{n:?} missing from: {err}");
+    }
+    assert_eq!(code, Some(64), "{err}");
+}

@@ -565,3 +565,374 @@ fn prior_spread_writes_its_figure_into_a_folder_it_creates() {
     assert!(stdout.contains("coefficient of variation"), "{stdout}");
     assert!(std::fs::metadata(&figure).unwrap().len() > 0, "no figure at {}", figure.display());
 }
+
+// ---- issue 43, defect 2: a signal while the planner waits for its workers ----
+
+/// A planner of `run` with `transport_args` and no worker; once it waits for its
+/// workers (`waiting` says when) one SIGTERM must end it at once: exit 1, one
+/// `interrupted` line, no summary, no process and no shared-memory file left.
+fn a_signal_while_waiting_for_workers_ends_the_planner(
+    run: &RunId,
+    transport_args: &[&str],
+    waiting: impl Fn(&Running) -> bool,
+) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("D");
+    let mut args = vec!["--controller", "cem", "--run-id", run.as_str(), "--domains", "1"];
+    args.extend(transport_args.iter().copied());
+    let out_s = s(&out);
+    args.extend(["--duration", "0.2", "--out", &out_s]);
+    let planner = Running::start(episode(&args));
+    let t0 = std::time::Instant::now();
+    while !waiting(&planner) {
+        if t0.elapsed() > LONG {
+            fail_and_kill(
+                &[planner.pid()],
+                Some(run),
+                format!("the planner never waited: {}", planner.log()),
+            );
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    signal("-TERM", planner.pid());
+    // "At once": well before the 60 s ready timeout, however loaded the machine.
+    if !wait_gone(&[planner.pid()], Duration::from_secs(15)).is_empty() {
+        fail_and_kill(
+            &[planner.pid()],
+            Some(run),
+            format!("the planner still waits for its workers 15 s after SIGTERM:\n{}", planner.log()),
+        );
+    }
+    let (status, log) = planner.finish();
+    assert_eq!(status.code(), Some(1), "{log}");
+    let errors: Vec<&str> = log.lines().filter(|l| l.starts_with("error: ")).collect();
+    assert_eq!(errors.len(), 1, "{log}");
+    assert!(errors[0].contains("interrupted while waiting for the workers"), "{log}");
+    assert!(!out.join("summary.json").exists(), "{log}");
+    assert_no_run_files(run);
+}
+
+#[test]
+fn sigterm_while_waiting_for_iceoryx2_workers_ends_the_planner_at_once_and_leaves_no_files() {
+    let run = RunId::unique();
+    let probe = run.clone();
+    a_signal_while_waiting_for_workers_ends_the_planner(&run, &["--backend", "iceoryx2"], move |_| {
+        !pgcem_protocol::ipc::run_files(&probe).is_empty()
+    });
+}
+
+#[test]
+fn sigterm_while_waiting_for_zenoh_workers_ends_the_planner_at_once() {
+    let run = RunId::unique();
+    let listen = format!("tcp/127.0.0.1:{}", free_tcp_port());
+    a_signal_while_waiting_for_workers_ends_the_planner(
+        &run,
+        &["--backend", "zenoh", "--listen", &listen],
+        |p| p.log().contains("zenoh planner session"),
+    );
+}
+
+// ---- issue 43, defect 4: two runs into one --out folder ----
+
+#[test]
+fn a_second_run_on_a_folder_in_use_is_refused_and_the_first_run_keeps_its_outputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = small_config(dir.path(), "");
+    let out = dir.path().join("same");
+    let run = |seed: &str, duration: &str| {
+        episode(&[
+            "--controller",
+            "cem",
+            "--config",
+            &s(&cfg),
+            "--seed",
+            seed,
+            "--duration",
+            duration,
+            "--out",
+            &s(&out),
+        ])
+    };
+    let first = Running::start(run("1", "3"));
+    wait_for_steps(&out.join("plan.mcap"), 3, LONG, &first);
+    let (st, log) = run_to_end(run("2", "1"));
+    let first_alive = is_running(first.pid());
+    let (first_st, first_log) = first.finish();
+    assert_eq!(st.code(), Some(1), "the second run must be refused: {log}");
+    assert_one_error_line(&log, &[&s(&out), "in use by another run"]);
+    assert!(first_alive, "the refusal came while the first run was still running: {first_log}");
+    assert!(first_st.success(), "{first_log}");
+    // The folder holds the first run's outputs only, complete.
+    let summary = summary_json(&out);
+    assert_eq!(summary["seed"], 1, "{summary}");
+    assert_eq!(summary["plan_steps"], 150);
+    assert_eq!(logged_steps(&out.join("plan.mcap")), 150, "the first run's log is whole");
+    assert!(!out.join(pgcem_planner::out_dir::LOCK_FILE).exists(), "the lock is gone with its run");
+    // Once no run holds it, a new run takes the folder over.
+    let (st, log) = run_to_end(run("2", "0.1"));
+    assert!(st.success(), "{log}");
+    assert_eq!(summary_json(&out)["seed"], 2);
+    assert_eq!(logged_steps(&out.join("plan.mcap")), 5);
+}
+
+// ---- issue 43, defect 6: a file-size limit ----
+
+#[test]
+fn a_file_size_limit_is_reported_as_the_write_error_not_a_silent_death() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = small_config(dir.path(), "");
+    let out = dir.path().join("out");
+    // No `trap '' XFSZ`: the process itself must not die of SIGXFSZ.
+    let script = format!(
+        "ulimit -f 16; exec {} episode --controller cem --config {} --duration 2 --out {}",
+        s(&bin("pgcem")),
+        s(&cfg),
+        s(&out)
+    );
+    let (status, log) = run_to_end({
+        let mut c = Command::new("bash");
+        c.args(["-c", &script]);
+        c
+    });
+    assert_eq!(status.code(), Some(1), "killed by a signal? {status:?}: {log}");
+    assert_one_error_line(&log, &["plan.mcap", "File too large"]);
+    assert!(logged_steps(&out.join("plan.mcap")) >= 2, "the log reads up to its last complete step");
+}
+
+// ---- issue 43, defect 7: messages that say what is wrong ----
+
+#[test]
+fn replay_of_a_file_that_is_not_a_log_or_a_step_past_its_end_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = small_config(dir.path(), "");
+    let out = dir.path().join("out");
+    let (st, log) = run_to_end(episode(&[
+        "--controller",
+        "cem",
+        "--config",
+        &s(&cfg),
+        "--duration",
+        "0.1",
+        "--out",
+        &s(&out),
+    ]));
+    assert!(st.success(), "{log}");
+    let empty = dir.path().join("empty.mcap");
+    std::fs::write(&empty, b"").unwrap();
+    let replay = |file: &Path, step: &str| {
+        let mut c = Command::new(bin("pgcem"));
+        c.arg("replay").arg(file).args(["--step", step]);
+        run_to_end(c)
+    };
+    for (file, why) in [(out.join("summary.json"), "not an MCAP file"), (empty.clone(), "empty")] {
+        let (st, log) = replay(&file, "0");
+        assert_eq!(st.code(), Some(1), "{log}");
+        assert_one_error_line(&log, &[&s(&file), why]);
+        assert!(!log.contains("lacks"), "{log}");
+    }
+    // 0.1 s: plan steps 0 to 4.
+    let (st, log) = replay(&out.join("plan.mcap"), "5");
+    assert_eq!(st.code(), Some(1), "{log}");
+    assert_one_error_line(&log, &["has no plan step 5", "steps 0 to 4"]);
+}
+
+#[test]
+fn a_horizon_beyond_the_memory_budget_is_blamed_on_the_horizon() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("long.toml");
+    std::fs::write(&cfg, "[planner]\nhorizon_s = 10000\n").unwrap();
+    let (st, log) = run_to_end(episode(&[
+        "--controller",
+        "cem",
+        "--config",
+        &s(&cfg),
+        "--duration",
+        "0.1",
+        "--out",
+        &s(&dir.path().join("out")),
+    ]));
+    assert_eq!(st.code(), Some(1), "{log}");
+    assert_one_error_line(&log, &["planner.horizon_s = 10000", "bytes"]);
+    assert!(!log.contains("planner.n_samples = "), "N is the default, not the problem: {log}");
+}
+
+// ---- issue 43, defects 3 and 1: Zenoh sockets and a paused planner ----
+
+/// The TCP sockets process `pid` listens on, as `address:port` (from its
+/// `/proc/PID/fd` socket inodes and `/proc/net/tcp{,6}`).
+fn listening_tcp_sockets(pid: u32) -> Vec<String> {
+    let inodes: Vec<String> = std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .map(|fds| {
+            fds.flatten()
+                .filter_map(|fd| std::fs::read_link(fd.path()).ok())
+                .filter_map(|l| {
+                    let l = l.to_string_lossy().into_owned();
+                    l.strip_prefix("socket:[").and_then(|r| r.strip_suffix(']')).map(str::to_owned)
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let mut out = Vec::new();
+    for table in ["/proc/net/tcp", "/proc/net/tcp6"] {
+        let Ok(text) = std::fs::read_to_string(table) else { continue };
+        for line in text.lines().skip(1) {
+            let f: Vec<&str> = line.split_whitespace().collect();
+            // local_address st ... inode: fields 1, 3 and 9; 0A is LISTEN.
+            if f.len() > 9 && f[3] == "0A" && inodes.iter().any(|i| i == f[9]) {
+                let (addr, port) = f[1].split_once(':').unwrap();
+                let port = u16::from_str_radix(port, 16).unwrap();
+                let addr = match addr.len() {
+                    8 => {
+                        let v = u32::from_str_radix(addr, 16).unwrap();
+                        std::net::Ipv4Addr::from(v.to_le_bytes()).to_string()
+                    }
+                    _ => format!("[{addr}]"),
+                };
+                out.push(format!("{addr}:{port}"));
+            }
+        }
+    }
+    out
+}
+
+/// `pgcem-worker --transport zenoh --connect tcp/127.0.0.1:PORT --run-id R --domain D`.
+fn zenoh_worker(run: &RunId, port: u16, domain: usize) -> Command {
+    let mut c = Command::new(bin("pgcem-worker"));
+    c.args(["--transport", "zenoh", "--connect", &format!("tcp/127.0.0.1:{port}")]).args([
+        "--run-id",
+        run.as_str(),
+        "--domain",
+        &domain.to_string(),
+        "--threads",
+        "1",
+    ]);
+    c
+}
+
+/// `pgcem episode --backend zenoh --listen tcp/127.0.0.1:PORT --run-id R --domains D <args>`.
+fn zenoh_planner(run: &RunId, port: u16, domains: usize, args: &[String]) -> Command {
+    let listen = format!("tcp/127.0.0.1:{port}");
+    let d = domains.to_string();
+    let mut all = vec!["--backend", "zenoh", "--listen", &listen, "--run-id", run.as_str(), "--domains", &d];
+    all.extend(args.iter().map(String::as_str));
+    episode(&all)
+}
+
+#[test]
+fn a_zenoh_worker_listens_on_no_socket_and_the_planner_only_on_its_listen_endpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = small_config(dir.path(), "");
+    let out = dir.path().join("out");
+    let (run, port) = (RunId::unique(), free_tcp_port());
+    let planner = Running::start(zenoh_planner(&run, port, 1, &cem_args(&cfg, "30", &out)));
+    let worker = Running::start(zenoh_worker(&run, port, 0));
+    let pids = [planner.pid(), worker.pid()];
+    wait_for_steps(&out.join("plan.mcap"), 3, LONG, &planner);
+    let (worker_sockets, planner_sockets) =
+        (listening_tcp_sockets(worker.pid()), listening_tcp_sockets(planner.pid()));
+    signal("-TERM", planner.pid());
+    let left = wait_gone(&pids, Duration::from_secs(30));
+    if !left.is_empty() {
+        fail_and_kill(&pids, None, format!("left running: {left:?}\n{}", planner.log()));
+    }
+    let (_, wlog) = worker.finish();
+    let (_, plog) = planner.finish();
+    assert_eq!(worker_sockets, Vec::<String>::new(), "the worker was given no --listen\n{wlog}");
+    assert_eq!(planner_sockets, vec![format!("127.0.0.1:{port}")], "only --listen\n{plog}");
+}
+
+#[test]
+fn a_zenoh_planner_paused_longer_than_the_lease_finishes_its_episode_as_in_process() {
+    let dir = tempfile::tempdir().unwrap();
+    // A deadline no loaded machine misses: any missed step would change the episode.
+    let cfg = dir.path().join("pause.toml");
+    std::fs::write(
+        &cfg,
+        "[planner]\nn_samples = 16\nn_elites = 4\nhorizon_s = 0.1\n\n[runtime]\nworker_deadline_ms = 5000\n",
+    )
+    .unwrap();
+    let (zenoh_out, local_out) = (dir.path().join("zenoh"), dir.path().join("local"));
+    let (run, port) = (RunId::unique(), free_tcp_port());
+    let planner = Running::start(zenoh_planner(&run, port, 2, &cem_args(&cfg, "2", &zenoh_out)));
+    let workers = [Running::start(zenoh_worker(&run, port, 0)), Running::start(zenoh_worker(&run, port, 1))];
+    let mut pids = vec![planner.pid()];
+    pids.extend(workers.iter().map(Running::pid));
+    wait_for_steps(&zenoh_out.join("plan.mcap"), 3, LONG, &planner);
+    // Longer than Zenoh's default session lease of 10 s.
+    signal("-STOP", planner.pid());
+    std::thread::sleep(Duration::from_secs(11));
+    signal("-CONT", planner.pid());
+    let left = wait_gone(&pids, Duration::from_secs(120));
+    if !left.is_empty() {
+        fail_and_kill(&pids, None, format!("left running: {left:?}\n{}", planner.log()));
+    }
+    let (status, log) = planner.finish();
+    let worker_logs: Vec<String> = workers.into_iter().map(|w| w.finish().1).collect();
+    assert_eq!(status.code(), Some(0), "{log}\nworkers:\n{worker_logs:?}");
+    let zenoh = summary_json(&zenoh_out);
+    assert_eq!(zenoh["lost_domains"], serde_json::json!([]), "{log}");
+    assert_eq!(zenoh["missed_steps"], serde_json::json!([0, 0]), "{log}");
+
+    let local_args = cem_args(&cfg, "2", &local_out);
+    let mut local = strs(&local_args);
+    local.extend(["--domains", "2", "--backend", "in-process", "--threads", "1"]);
+    let (st, llog) = run_to_end(episode(&local));
+    assert!(st.success(), "{llog}");
+    let in_process = summary_json(&local_out);
+    assert_eq!(zenoh["total_cost"], in_process["total_cost"], "{log}");
+    assert_eq!(controls(&zenoh_out.join("plan.mcap")), controls(&local_out.join("plan.mcap")));
+}
+
+// ---- issue 43, smaller: binaries away from the checkout they were built in ----
+
+fn copy_tree(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap().flatten() {
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_tree(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), &target).unwrap();
+        }
+    }
+}
+
+#[test]
+fn binaries_copied_beside_an_assets_folder_run_from_any_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let home = dir.path().join("pgcem");
+    std::fs::create_dir_all(home.join("bin")).unwrap();
+    for name in ["pgcem", "pgcem-worker"] {
+        std::fs::copy(bin(name), home.join("bin").join(name)).unwrap();
+    }
+    copy_tree(&repo().join("assets"), &home.join("assets"));
+    let cwd = dir.path().join("elsewhere");
+    std::fs::create_dir(&cwd).unwrap();
+    let episode_in = |extra_env: Option<&Path>| {
+        let mut c = Command::new(home.join("bin/pgcem"));
+        c.current_dir(&cwd).env_remove("PGCEM_ASSETS").env_remove("PGCEM_HOME").args([
+            "episode",
+            "--controller",
+            "pg-cem",
+            "--duration",
+            "0.1",
+            "--out",
+            "out",
+        ]);
+        if let Some(h) = extra_env {
+            c.env("PGCEM_HOME", h);
+        }
+        run_to_end(c)
+    };
+    // The copy's own assets (and prior) are found from the executable's location.
+    let (st, log) = episode_in(None);
+    assert!(st.success(), "{log}");
+    assert_eq!(summary_json(&cwd.join("out"))["plan_steps"], 5, "{log}");
+    // A PGCEM_HOME without assets: one line saying where they were looked for.
+    let empty = dir.path().join("empty-home");
+    std::fs::create_dir(&empty).unwrap();
+    let (st, log) = episode_in(Some(&empty));
+    assert_eq!(st.code(), Some(1), "{log}");
+    assert_one_error_line(&log, &[&s(&empty.join("assets")), "PGCEM_HOME"]);
+}

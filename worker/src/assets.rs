@@ -70,13 +70,34 @@ impl fmt::Display for ObjectSpec {
     }
 }
 
-/// The assets folder: `$PGCEM_ASSETS` if set, else the repository's `assets/`.
+/// The assets folder, the first of: `$PGCEM_ASSETS`; `$PGCEM_HOME/assets`; the
+/// `assets/` of the nearest folder above the running executable that has one
+/// (`target/release/pgcem` in a checkout, or a copy of `bin/` and `assets/` on
+/// another host); the checkout the binary was built in, if it is still there.
+/// Without any, `$PGCEM_HOME/assets` or `assets/` beside the executable's folder,
+/// so that the error names a place to put them.
 pub fn assets_dir() -> PathBuf {
     if let Some(dir) = std::env::var_os("PGCEM_ASSETS") {
         return PathBuf::from(dir);
     }
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("assets")
+    if let Some(home) = std::env::var_os("PGCEM_HOME") {
+        return PathBuf::from(home).join("assets");
+    }
+    let exe = std::env::current_exe().ok().and_then(|e| e.canonicalize().ok());
+    let holds_assets = |dir: &Path| dir.join("assets").join(SCENE_MARKER).is_file();
+    if let Some(found) = exe.as_deref().and_then(|e| e.ancestors().skip(1).find(|d| holds_assets(d))) {
+        return found.join("assets");
+    }
+    let built_in = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    if holds_assets(&built_in) {
+        return built_in.join("assets");
+    }
+    let beside = exe.as_deref().and_then(Path::parent).and_then(Path::parent).unwrap_or(Path::new("."));
+    beside.join("assets")
 }
+
+/// A file every assets folder holds: how [`assets_dir`] recognises one.
+const SCENE_MARKER: &str = "push_prism.xml";
 
 /// The scene file of a shipped object.
 pub fn builtin_scene(object: &ObjectSpec) -> Option<PathBuf> {

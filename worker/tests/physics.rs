@@ -301,6 +301,7 @@ fn mass_and_friction_scaling_change_the_response() {
     assert!((heavy.model.body_mass()[b] - 2.0 * nominal.model.body_mass()[b]).abs() < 1e-12);
     assert!((heavy.model.body_inertia()[3 * b] - 2.0 * nominal.model.body_inertia()[3 * b]).abs() < 1e-12);
     // mj_setConst recomputed the derived subtree mass of the object's body.
+    // SAFETY: b < nbody (the object's body), and body_subtreemass holds nbody values of the live model.
     let subtree = |pm: &PushModel| unsafe { *pm.model.raw().body_subtreemass.add(b) };
     assert!(
         (subtree(&heavy) - 2.0 * subtree(&nominal)).abs() < 1e-9,
@@ -439,6 +440,11 @@ fn simulate_directly(
 
 /// A realistic pushing state: the gripper driven behind the prism and into contact.
 fn pushing_state(pm: &Arc<PushModel>) -> Vec<f64> {
+    pushing_sim(pm).state()
+}
+
+/// The simulation that reaches [`pushing_state`].
+fn pushing_sim(pm: &Arc<PushModel>) -> PushSim {
     let mut sim = PushSim::new(pm.clone());
     sim.reset(&push_init());
     let g = PusherGains::default();
@@ -447,7 +453,7 @@ fn pushing_state(pm: &Arc<PushModel>) -> Vec<f64> {
         let a = action_toward(&mut sim, p_des, &g);
         sim.step(&a);
     }
-    sim.state()
+    sim
 }
 
 fn close(a: f64, b: f64) -> bool {
@@ -484,9 +490,11 @@ fn restored_rollout_reproduces_direct_simulation(pm: Arc<PushModel>) {
     assert_eq!(out[0].violation, horizon as f64, "the object is outside the workspace at x_1..x_T");
     assert_eq!(direct.violation, horizon as f64);
     assert!(!out[0].diverged);
-    // and the direct simulation from the restored state ends where the plant does
-    let mut plant = PushSim::new(pm.clone());
-    plant.restore(&x0);
+    // The direct simulation restored x0; the simulation that produced x0, going on with
+    // the same controls without a restore, ends in the same state: x0 holds everything
+    // the dynamics read, so the rollout above started where the plant stood.
+    let mut plant = pushing_sim(&pm);
+    assert_eq!(plant.state(), x0);
     for t in 0..horizon {
         let u: [f64; 7] = std::array::from_fn(|k| controls[t * 7 + k] as f64);
         plant.step(&u);

@@ -7,12 +7,13 @@ use anyhow::{Context, Result};
 use clap::Args;
 
 use pgcem_eval::metrics::Band;
-use pgcem_eval::plots::TraceSeries;
+use pgcem_eval::plots::{PlotError, Tolerances, TraceSeries};
 use pgcem_planner::backend::in_process::InProcessBackend;
 use pgcem_planner::backend::RolloutBackend;
 use pgcem_planner::condition::Condition;
 use pgcem_planner::config::{BackendKind, ControllerKind, PlannerConfig, RiskKind};
-use pgcem_planner::episode::{run_episode, EpisodeSetup};
+use pgcem_planner::episode::{run_episode_with_progress, EpisodeSetup};
+use pgcem_planner::out_dir::OutDir;
 use pgcem_planner::summary::EpisodeSummary;
 use pgcem_worker::assets::{default_policy_path, ObjectSpec};
 use pgcem_worker::policy::Prior;
@@ -20,6 +21,7 @@ use pgcem_worker::task::sampling::{BoundaryBand, TargetSampling};
 use pgcem_worker::task::PushModel;
 
 use crate::common::{load_config, load_policy_opt, stop_on_signal};
+use crate::progress::EpisodeProgress;
 
 /// Arguments of `pgcem episode` (a contract: scripts depend on these names).
 #[derive(Args, Debug, Clone)]
@@ -108,6 +110,12 @@ pub fn apply_episode_overrides(cfg: &mut PlannerConfig, a: &EpisodeArgs) -> Resu
     if let Some(w) = a.workers_per_domain {
         cfg.runtime.workers_per_domain = w;
     }
+    if a.workers_per_domain.is_some_and(|w| w > 1) && cfg.runtime.backend == BackendKind::InProcess {
+        anyhow::bail!(
+            "--workers-per-domain shares each domain's samples among worker processes, and the in-process \
+             backend has none; add --backend iceoryx2 (or zenoh), or use --threads for in-process threads"
+        );
+    }
     let zenoh_flags = !a.listen.is_empty() || !a.connect.is_empty() || a.zenoh_config.is_some();
     if zenoh_flags && cfg.runtime.backend != BackendKind::Zenoh {
         anyhow::bail!(
@@ -170,21 +178,26 @@ pub fn run(a: &EpisodeArgs) -> Result<()> {
     } else {
         TargetSampling::Standard
     };
+    // Before anything is started or removed: a folder another live run writes is refused.
+    let out_dir = Arc::new(OutDir::lock(&out)?);
     let setup = EpisodeSetup {
         config: cfg.clone(),
         object,
         condition,
         seed,
         target_sampling,
-        out_dir: Some(out.clone()),
+        out_dir: Some(out_dir),
         log_samples: a.log_samples,
         cancel: Some(stop_on_signal(
             "interrupt: ending the episode at the next control step and finishing plan.mcap (again to exit at once)",
             "second interrupt: exiting; plan.mcap is readable up to its last flushed step",
         )?),
     };
-    let mut backend = make_backend(&cfg, a, &nominal, prior.clone())?;
-    let s = run_episode(&setup, &nominal, prior, backend.as_mut())?;
+    let mut backend = make_backend(&cfg, a, &nominal, prior.clone(), setup.cancel.clone())?;
+    let steps = (cfg.episode.duration_s / pgcem_worker::task::CONTROL_DT).round() as u64;
+    let mut progress = EpisodeProgress::on_stderr(steps);
+    let s =
+        run_episode_with_progress(&setup, &nominal, prior, backend.as_mut(), &mut |p| progress.update(p))?;
     println!(
         "{} on {} ({}, D={}, {}): success={} final pos err {:.3} m, ori err {:.1} deg, total cost {:.1}, plan step median {:.1} ms (p99 {:.1}), overhead {:.2}%",
         s.controller,
@@ -208,7 +221,11 @@ pub fn run(a: &EpisodeArgs) -> Result<()> {
     let plot = out.join("errors.png");
     match plot_errors(&s, &plot) {
         Ok(()) => println!("plot:    {}", plot.display()),
-        Err(e) => tracing::warn!("no error plot: {e}"),
+        // No font is a property of the machine, not a lost output: say so and go on.
+        Err(e @ PlotError::NoFont { .. }) => tracing::warn!("no error plot: {e}"),
+        Err(e) => {
+            return Err(e).context("the episode ran and its log and summary are written, but not its plot")
+        }
     }
     Ok(())
 }
@@ -219,6 +236,7 @@ pub fn make_backend(
     a: &EpisodeArgs,
     nominal: &Arc<PushModel>,
     prior: Option<Arc<dyn Prior>>,
+    cancel: Option<Arc<std::sync::atomic::AtomicBool>>,
 ) -> Result<Box<dyn RolloutBackend>> {
     match cfg.runtime.backend {
         BackendKind::InProcess => Ok(Box::new(
@@ -226,7 +244,8 @@ pub fn make_backend(
         )),
         BackendKind::Iceoryx2 | BackendKind::Zenoh => {
             use pgcem_planner::backend::ipc::{
-                describe_run, sibling_worker_exe, IpcBackend, IpcOptions, TransportChoice, ZenohOptions,
+                describe_run, sibling_worker_exe, CancelFlag, IpcBackend, IpcOptions, TransportChoice,
+                ZenohOptions,
             };
             let prior_path = a.policy.clone().unwrap_or_else(default_policy_path);
             let mut run = describe_run(nominal, prior.as_deref().map(|p| (p, prior_path.as_path())))
@@ -244,6 +263,7 @@ pub fn make_backend(
                     }),
                     _ => TransportChoice::Iceoryx2,
                 },
+                cancel: CancelFlag(cancel),
                 ..IpcOptions::default()
             };
             let d = cfg.randomization.domains;
@@ -266,16 +286,16 @@ pub fn make_backend(
 
 /// The episode's position and orientation error against time (the single-episode
 /// version of Fig. 2).
-fn plot_errors(s: &EpisodeSummary, path: &Path) -> Result<()> {
+fn plot_errors(s: &EpisodeSummary, path: &Path) -> Result<(), PlotError> {
     let trace = |v: &[f64]| Band { mean: v.to_vec(), std: vec![0.0; v.len()] };
     let series = TraceSeries {
         label: format!("{} (seed {})", s.controller, s.seed),
         dt_s: s.trace_dt_s,
         pos: trace(&s.pos_err_trace),
         ori: trace(&s.ori_err_trace),
+        first_success_s: s.time_to_success_s,
     };
     let title =
         format!("{} pushing the {} ({}), success = {}", s.controller, s.object, s.condition, s.success);
-    pgcem_eval::plots::error_traces(path, &title, &[series])?;
-    Ok(())
+    pgcem_eval::plots::error_traces(path, &title, &[series], &Tolerances::PUSH)
 }

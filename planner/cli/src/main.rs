@@ -7,6 +7,7 @@ mod common;
 mod episode;
 mod eval;
 mod prior_spread;
+mod progress;
 mod replay;
 mod report;
 mod scaling;
@@ -64,6 +65,7 @@ fn init_logging() {
 
 fn main() -> ExitCode {
     pgcem_protocol::lifecycle::end_quietly_on_closed_pipe();
+    pgcem_protocol::lifecycle::report_file_size_limit_as_an_error();
     init_logging();
     let cli = Cli::parse();
     if let Err(e) = pgcem_protocol::lifecycle::die_with_parent() {

@@ -6,6 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use pgcem_protocol::Workspace;
+use pgcem_worker::task::cost::{SUCCESS_ORI_DEG, SUCCESS_POS_M};
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
@@ -30,6 +31,35 @@ fn draw_err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> PlotError + '_ {
             PlotError::NoFont { path: path.into(), reason }
         } else {
             PlotError::Draw { path: path.into(), reason }
+        }
+    }
+}
+
+/// Draws a figure into a hidden sibling of `path` and renames it into place once it
+/// is whole, so `path` is either the complete figure or absent (a full disk never
+/// leaves a 0-byte PNG). The partial file keeps the `.png` extension plotters
+/// picks the format from.
+fn write_atomically(path: &Path, draw: impl FnOnce(&Path) -> Result<(), PlotError>) -> Result<(), PlotError> {
+    let name = path.file_name().map_or_else(|| "figure.png".into(), |n| n.to_string_lossy().into_owned());
+    let partial = path.with_file_name(format!(".{name}.partial.png"));
+    let outcome = draw(&partial).map_err(|e| e.at(path)).and_then(|()| {
+        std::fs::rename(&partial, path).map_err(|e| PlotError::Draw {
+            path: path.into(),
+            reason: format!("cannot move it into place: {e}"),
+        })
+    });
+    if outcome.is_err() {
+        let _ = std::fs::remove_file(&partial);
+    }
+    outcome
+}
+
+impl PlotError {
+    /// The same error, naming `path` (the figure) instead of its partial file.
+    fn at(self, path: &Path) -> Self {
+        match self {
+            PlotError::NoFont { reason, .. } => PlotError::NoFont { path: path.into(), reason },
+            PlotError::Draw { reason, .. } => PlotError::Draw { path: path.into(), reason },
         }
     }
 }
@@ -92,6 +122,15 @@ pub struct BarSeries {
 
 /// Grouped success-rate bars (%) with Wilson 95% whiskers (Figs. 4-6).
 pub fn success_bars(
+    path: &Path,
+    title: &str,
+    groups: &[String],
+    series: &[BarSeries],
+) -> Result<(), PlotError> {
+    write_atomically(path, |tmp| draw_success_bars(tmp, title, groups, series))
+}
+
+fn draw_success_bars(
     path: &Path,
     title: &str,
     groups: &[String],
@@ -179,11 +218,44 @@ pub struct TraceSeries {
     pub pos: Band,
     /// Orientation error (deg).
     pub ori: Band,
+    /// The time the series first met the success test (one episode), marked with a
+    /// vertical line; `None`: not marked (never succeeded, or a mean over episodes).
+    pub first_success_s: Option<f64>,
+}
+
+/// The success test's tolerances, drawn as dashed horizontal lines on the two
+/// panels of [`error_traces`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tolerances {
+    /// Position error below which an episode can succeed (m).
+    pub pos_m: f64,
+    /// Orientation error below which an episode can succeed (deg).
+    pub ori_deg: f64,
+}
+
+impl Tolerances {
+    /// The paper's success test for the push task: 0.05 m and 15 deg.
+    pub const PUSH: Self = Self { pos_m: SUCCESS_POS_M, ori_deg: SUCCESS_ORI_DEG };
 }
 
 /// Two panels: mean position error and mean orientation error against time,
-/// each with a one-standard-deviation band per series (Fig. 2).
-pub fn error_traces(path: &Path, title: &str, series: &[TraceSeries]) -> Result<(), PlotError> {
+/// each with a one-standard-deviation band per series (Fig. 2), the success
+/// tolerances as dashed lines and each series' first success as a dotted vertical line.
+pub fn error_traces(
+    path: &Path,
+    title: &str,
+    series: &[TraceSeries],
+    tolerances: &Tolerances,
+) -> Result<(), PlotError> {
+    write_atomically(path, |tmp| draw_error_traces(tmp, title, series, tolerances))
+}
+
+fn draw_error_traces(
+    path: &Path,
+    title: &str,
+    series: &[TraceSeries],
+    tolerances: &Tolerances,
+) -> Result<(), PlotError> {
     check_fonts(path)?;
     let e = draw_err(path);
     let root = BitMapBackend::new(path, (1280, 500)).into_drawing_area();
@@ -191,11 +263,11 @@ pub fn error_traces(path: &Path, title: &str, series: &[TraceSeries]) -> Result<
     let root = root.titled(title, ("sans-serif", 22)).map_err(&e)?;
     let panels = root.split_evenly((1, 2));
     type BandOf = fn(&TraceSeries) -> &Band;
-    let panel_specs: [(&str, &str, BandOf); 2] = [
-        ("(a) Position error", "Position error [m]", |s| &s.pos),
-        ("(b) Orientation error", "Orientation error [deg]", |s| &s.ori),
+    let panel_specs: [(&str, &str, BandOf, f64, &str); 2] = [
+        ("(a) Position error", "Position error [m]", |s| &s.pos, tolerances.pos_m, "m"),
+        ("(b) Orientation error", "Orientation error [deg]", |s| &s.ori, tolerances.ori_deg, "deg"),
     ];
-    for (area, (caption, y_desc, band_of)) in panels.iter().zip(panel_specs) {
+    for (area, (caption, y_desc, band_of, tol, unit)) in panels.iter().zip(panel_specs) {
         let t_max =
             series.iter().map(|s| s.dt_s * s.pos.mean.len().saturating_sub(1) as f64).fold(0.0, f64::max);
         let y_max = series
@@ -205,7 +277,7 @@ pub fn error_traces(path: &Path, title: &str, series: &[TraceSeries]) -> Result<
                 b.mean.iter().zip(&b.std).map(|(m, sd)| m + sd)
             })
             .filter(|v| v.is_finite())
-            .fold(0.0, f64::max);
+            .fold(tol, f64::max);
         let mut chart = ChartBuilder::on(area)
             .caption(caption, ("sans-serif", 18))
             .margin(12)
@@ -236,6 +308,23 @@ pub fn error_traces(path: &Path, title: &str, series: &[TraceSeries]) -> Result<
                 .label(ser.label.as_str())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
         }
+        let grey = RGBColor(90, 90, 90);
+        let t_end = t_max.max(1e-3);
+        chart
+            .draw_series(DashedLineSeries::new([(0.0, tol), (t_end, tol)], 8, 5, grey.stroke_width(2)))
+            .map_err(&e)?
+            .label(format!("success tolerance ({tol} {unit})"))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], grey.stroke_width(2)));
+        let top = 1.05 * y_max;
+        for (s, ser) in series.iter().enumerate() {
+            let Some(t) = ser.first_success_s else { continue };
+            let c = colour(s);
+            chart
+                .draw_series(DashedLineSeries::new([(t, 0.0), (t, top)], 3, 4, c.stroke_width(2)))
+                .map_err(&e)?
+                .label(format!("first success at {t:.2} s"))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+        }
         draw_legend(&mut chart).map_err(&e)?;
     }
     root.present().map_err(&e)
@@ -244,6 +333,16 @@ pub fn error_traces(path: &Path, title: &str, series: &[TraceSeries]) -> Result<
 /// Top-down view of the constraint experiment (Fig. 7): the workspace boundary
 /// of Eq. (20) in blue, initial object positions in grey, targets in green.
 pub fn workspace_plot(
+    path: &Path,
+    title: &str,
+    workspace: &Workspace,
+    initial: &[[f64; 2]],
+    targets: &[[f64; 2]],
+) -> Result<(), PlotError> {
+    write_atomically(path, |tmp| draw_workspace_plot(tmp, title, workspace, initial, targets))
+}
+
+fn draw_workspace_plot(
     path: &Path,
     title: &str,
     workspace: &Workspace,
@@ -338,6 +437,10 @@ pub struct PriorSpread<'a> {
 
 /// Draws a [`PriorSpread`] into `path`.
 pub fn prior_spread(path: &Path, p: &PriorSpread<'_>) -> Result<(), PlotError> {
+    write_atomically(path, |tmp| draw_prior_spread(tmp, p))
+}
+
+fn draw_prior_spread(path: &Path, p: &PriorSpread<'_>) -> Result<(), PlotError> {
     check_fonts(path)?;
     let e = draw_err(path);
     let root = BitMapBackend::new(path, (1280, 500)).into_drawing_area();

@@ -194,7 +194,7 @@ fn suite_report(suite: &Suite, records: Vec<EpisodeRecord>, dir: &Path) -> anyho
                         dir.join(format!("error_traces_{}.png", file_stem(&group_title(suite, group))));
                     let title =
                         format!("{} / {}: mean error, 1-sigma band", suite.name, group_title(suite, group));
-                    plots::error_traces(&path, &title, &series)?;
+                    plots::error_traces(&path, &title, &series, &plots::Tolerances::PUSH)?;
                     files.push(path);
                 }
             }
@@ -243,7 +243,13 @@ fn trace_series(cell: &Cell, records: &[&EpisodeRecord]) -> Option<TraceSeries> 
     if pos.mean.is_empty() {
         return None;
     }
-    Some(TraceSeries { label: cell.label.clone(), dt_s, pos, ori: mean_std_band(&ori) })
+    Some(TraceSeries {
+        label: cell.label.clone(),
+        dt_s,
+        pos,
+        ori: mean_std_band(&ori),
+        first_success_s: None,
+    })
 }
 
 /// The suite's groups that hold at least one episode (all of them when none

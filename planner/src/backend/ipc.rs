@@ -45,6 +45,8 @@ pub use pgcem_protocol::ipc::RunId;
 pub use timing::IpcTiming;
 
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
 use pgcem_protocol::ipc::{quiet_iceoryx2_logs, remove_run_files, IceoryxPlanner};
@@ -80,6 +82,39 @@ pub struct IpcOptions {
     /// How the planner reaches its workers. Not a config key (`runtime.backend`).
     #[serde(skip)]
     pub transport: TransportChoice,
+    /// Raised by a signal handler: the wait for the workers ends at once. Not a config key.
+    #[serde(skip)]
+    pub cancel: CancelFlag,
+}
+
+/// A flag raised from outside (Ctrl-C, SIGTERM); none by default. Two flags are
+/// equal when they are the same flag.
+#[derive(Clone, Debug, Default)]
+pub struct CancelFlag(pub Option<Arc<AtomicBool>>);
+
+impl CancelFlag {
+    pub fn is_raised(&self) -> bool {
+        self.0.as_ref().is_some_and(|f| f.load(Ordering::SeqCst))
+    }
+
+    /// An error if the flag is raised: what the wait for the workers checks between attempts.
+    fn check(&self) -> Result<(), BackendError> {
+        if self.is_raised() {
+            Err(BackendError::Other("interrupted while waiting for the workers to become ready".into()))
+        } else {
+            Ok(())
+        }
+    }
+}
+
+impl PartialEq for CancelFlag {
+    fn eq(&self, other: &Self) -> bool {
+        match (&self.0, &other.0) {
+            (None, None) => true,
+            (Some(a), Some(b)) => Arc::ptr_eq(a, b),
+            _ => false,
+        }
+    }
 }
 
 impl Default for IpcOptions {
@@ -92,6 +127,7 @@ impl Default for IpcOptions {
             shutdown_grace_s: 3.0,
             run: RunDescription::default(),
             transport: TransportChoice::Iceoryx2,
+            cancel: CancelFlag::default(),
         }
     }
 }
@@ -202,14 +238,22 @@ impl IpcBackend {
         let gather = options.gather_options()?;
         let ready_timeout = positive_seconds("ready_timeout_s", options.ready_timeout_s)?;
         let transport = open_planner(run, &options.transport)?;
-        let inner =
-            DistributedBackend::connect(transport, run.as_str(), domains, gather, ready_timeout, || Ok(()))?;
-        Ok(Self {
-            inner: Some(inner),
-            shared_memory: options.transport == TransportChoice::Iceoryx2,
-            run: run.clone(),
-            children: Children::none(),
-        })
+        let shared_memory = options.transport == TransportChoice::Iceoryx2;
+        let connected =
+            DistributedBackend::connect(transport, run.as_str(), domains, gather, ready_timeout, || {
+                options.cancel.check()
+            });
+        let inner = match connected {
+            Ok(inner) => inner,
+            Err(e) => {
+                // Interrupted: the run ends here, so none of its files may stay behind.
+                if shared_memory && options.cancel.is_raised() {
+                    let _ = remove_run_files(run);
+                }
+                return Err(e);
+            }
+        };
+        Ok(Self { inner: Some(inner), shared_memory, run: run.clone(), children: Children::none() })
     }
 
     /// Starts `domains` workers `worker_exe --run-id <fresh id> --domain <d> <worker_args...>`
@@ -234,6 +278,7 @@ impl IpcBackend {
         let shared_memory = options.transport == TransportChoice::Iceoryx2;
         let connected =
             DistributedBackend::connect(transport, run.as_str(), domains, gather, ready_timeout, || {
+                options.cancel.check()?;
                 children.check_alive()
             });
         match connected {

@@ -20,6 +20,16 @@ pub enum TailFill {
     Zero,
 }
 
+/// Mean and standard deviations given to [`DiagonalGaussian::restore`] whose lengths do
+/// not fit the distribution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("the distribution has {expected} values per sequence, the given mean {mean} and std {std}")]
+pub struct LengthMismatch {
+    pub expected: usize,
+    pub mean: usize,
+    pub std: usize,
+}
+
 /// Diagonal Gaussian over `horizon` steps of `dim` coordinates, step-major.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DiagonalGaussian {
@@ -42,14 +52,9 @@ impl DiagonalGaussian {
     }
 
     /// Sets mean and standard deviations (e.g. from a log); both must have [`Self::len`] values.
-    pub fn restore(&mut self, mean: &[f64], std: &[f64]) -> Result<(), String> {
+    pub fn restore(&mut self, mean: &[f64], std: &[f64]) -> Result<(), LengthMismatch> {
         if mean.len() != self.len() || std.len() != self.len() {
-            return Err(format!(
-                "the distribution has {} values per sequence, the given mean {} and std {}",
-                self.len(),
-                mean.len(),
-                std.len()
-            ));
+            return Err(LengthMismatch { expected: self.len(), mean: mean.len(), std: std.len() });
         }
         self.mean.copy_from_slice(mean);
         self.std.copy_from_slice(std);

@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use crate::backend::{BackendError, RolloutBackend};
 use crate::config::{ControllerKind, PlannerConfig};
 
-pub use gaussian::{DiagonalGaussian, TailFill};
+pub use gaussian::{DiagonalGaussian, LengthMismatch, TailFill};
 pub use policy::PolicyController;
 pub use sampling::SamplingController;
 pub use search_space::SearchSpace;
@@ -141,9 +141,9 @@ pub trait Controller: Send {
 
     /// Sets the state captured by [`Controller::warm_start`] (replay of a logged
     /// step); fails if it does not fit this controller.
-    fn restore_warm_start(&mut self, warm: &WarmStart) -> Result<(), String> {
+    fn restore_warm_start(&mut self, warm: &WarmStart) -> Result<(), WarmStartError> {
         let _ = warm;
-        Err(format!("controller `{}` keeps no warm start", self.kind()))
+        Err(WarmStartError::NoWarmStart(self.kind()))
     }
 
     /// The last iteration's batch of the last [`Controller::plan`], for logging;
@@ -151,6 +151,15 @@ pub trait Controller: Send {
     fn last_batch(&self) -> Option<EvaluatedBatch<'_>> {
         None
     }
+}
+
+/// Why [`Controller::restore_warm_start`] refused a warm start.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum WarmStartError {
+    #[error("controller `{0}` keeps no warm start")]
+    NoWarmStart(ControllerKind),
+    #[error(transparent)]
+    Length(#[from] LengthMismatch),
 }
 
 /// What a sampling controller evaluated in its last iteration: its samples and

@@ -29,6 +29,7 @@ use super::gaussian::DiagonalGaussian;
 use super::search_space::SearchSpace;
 use super::{
     missing_prior, Controller, DomainStats, EvaluatedBatch, PlanContext, PlanOutput, PlanStats, WarmStart,
+    WarmStartError,
 };
 use crate::backend::{BackendError, Batch, BatchResult, RolloutBackend};
 use crate::config::{ControllerKind, PlannerConfig, RandomizationSection, WorkerLossPolicy};
@@ -282,7 +283,7 @@ impl Controller for SamplingController {
         })
     }
 
-    fn restore_warm_start(&mut self, warm: &WarmStart) -> Result<(), String> {
+    fn restore_warm_start(&mut self, warm: &WarmStart) -> Result<(), WarmStartError> {
         self.dist.restore(&warm.mean, &warm.std)?;
         self.last_step = warm.last_step;
         Ok(())

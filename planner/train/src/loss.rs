@@ -357,6 +357,19 @@ mod tests {
         assert_eq!(c[0], 0.1);
     }
 
+    #[test]
+    fn advantage_normalisation_matches_hand_values() {
+        // Rows 0..8 hold 2 4 4 4 5 5 7 9: mean 5, population std 2 (row 8, 100, is left out).
+        let adv = [2.0, 4.0, 4.0, 4.0, 5.0, 5.0, 7.0, 9.0, 100.0];
+        let n = AdvNorm::of(&adv, &[7, 0, 1, 2, 3, 4, 5, 6]);
+        assert_eq!(n.mean, 5.0);
+        assert!((n.inv_std - 0.5).abs() < 1e-7, "{n:?}");
+        // Only the rows named count: one row has std 0, so 1 / (0 + 1e-8).
+        let one = AdvNorm::of(&adv, &[8]);
+        assert_eq!(one.mean, 100.0);
+        assert!((one.inv_std - 1e8).abs() < 1.0, "{one:?}");
+    }
+
     /// Independent f64 MLP forward (swish hidden, linear out, kernel `[in][out]`).
     fn mlp_f64(mlp: &Mlp, p: &[f64], x: &[f64]) -> Vec<f64> {
         let mut a = x.to_vec();
@@ -388,10 +401,14 @@ mod tests {
         n: usize,
     }
 
-    /// The PPO loss in f64 straight from its definition (independent of `policy_row`).
-    fn loss_f64(c: &Case, pp: &[f64], vp: &[f64], coefs: &LossCoefs, norm: AdvNorm) -> f64 {
+    /// The PPO loss in f64 straight from its definition (independent of `policy_row`
+    /// and of [`AdvNorm::of`]: the advantages of all `c.n` rows are normalised here).
+    fn loss_f64(c: &Case, pp: &[f64], vp: &[f64], coefs: &LossCoefs) -> f64 {
         let (a, d) = (c.head.act_dim, c.policy.in_dim());
         let (lo, hi) = (c.head.log_std_min as f64, c.head.log_std_max as f64);
+        let adv_all: Vec<f64> = c.adv.iter().map(|&v| v as f64).collect();
+        let adv_mean = adv_all.iter().sum::<f64>() / c.n as f64;
+        let adv_std = (adv_all.iter().map(|v| (v - adv_mean).powi(2)).sum::<f64>() / c.n as f64).sqrt();
         let mut total = 0.0;
         for r in 0..c.n {
             let x: Vec<f64> = c.obs[r * d..(r + 1) * d].iter().map(|&v| v as f64).collect();
@@ -404,7 +421,7 @@ mod tests {
                 ent += ls + 0.5 * (2.0 * std::f64::consts::PI * std::f64::consts::E).ln();
             }
             let ratio = (logp - c.logp[r] as f64).exp();
-            let adv = (c.adv[r] as f64 - norm.mean as f64) * norm.inv_std as f64;
+            let adv = (c.adv[r] as f64 - adv_mean) / (adv_std + 1e-8);
             let eps = coefs.clip_eps as f64;
             let s = (ratio * adv).min(ratio.clamp(1.0 - eps, 1.0 + eps) * adv);
             let v = mlp_f64(&c.value, vp, &x)[0];
@@ -470,7 +487,7 @@ mod tests {
 
         let pp: Vec<f64> = c.policy.params().iter().map(|&v| v as f64).collect();
         let vp: Vec<f64> = c.value.params().iter().map(|&v| v as f64).collect();
-        let l0 = loss_f64(&c, &pp, &vp, &coefs, norm);
+        let l0 = loss_f64(&c, &pp, &vp, &coefs);
         assert!(
             (stats.total(&coefs) as f64 - l0).abs() < 1e-4 * l0.abs().max(1.0),
             "{} vs {l0}",
@@ -484,8 +501,7 @@ mod tests {
             let (mut p1, mut p2) = (pp.clone(), pp.clone());
             p1[i] += h;
             p2[i] -= h;
-            let fd =
-                (loss_f64(&c, &p1, &vp, &coefs, norm) - loss_f64(&c, &p2, &vp, &coefs, norm)) / (2.0 * h);
+            let fd = (loss_f64(&c, &p1, &vp, &coefs) - loss_f64(&c, &p2, &vp, &coefs)) / (2.0 * h);
             worst = worst.max(rel(fd, gp[i]));
         }
         assert!(worst < 2e-3, "policy gradient: worst relative error {worst}");
@@ -494,8 +510,7 @@ mod tests {
             let (mut v1, mut v2) = (vp.clone(), vp.clone());
             v1[i] += h;
             v2[i] -= h;
-            let fd =
-                (loss_f64(&c, &pp, &v1, &coefs, norm) - loss_f64(&c, &pp, &v2, &coefs, norm)) / (2.0 * h);
+            let fd = (loss_f64(&c, &pp, &v1, &coefs) - loss_f64(&c, &pp, &v2, &coefs)) / (2.0 * h);
             worst = worst.max(rel(fd, gv[i]));
         }
         assert!(worst < 2e-3, "value gradient: worst relative error {worst}");

@@ -36,9 +36,9 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 
+use crate::dims::MAX_DOMAINS;
 use crate::transport::{Presence, TransportError};
 use crate::wire::{PlanHeader, ResultHeader};
-use crate::MAX_DOMAINS;
 
 /// Environment variable with a prefix for [`RunId::unique`] ids (`[A-Za-z0-9-]`,
 /// at most [`MAX_RUN_TAG_LEN`] characters; anything else is ignored).
@@ -359,7 +359,7 @@ fn run_presence(node: &Node<ipc::Service>, domains: usize) -> Result<RunPresence
     let note = |slot: &mut Presence, seen: Presence| {
         // Alive beats Dead beats Absent (a restarted worker reuses the name).
         let rank = |p: &Presence| match p {
-            Presence::Alive { .. } => 2,
+            Presence::Alive { .. } | Presence::Rejoining { .. } => 2,
             Presence::Dead { .. } => 1,
             Presence::Absent => 0,
         };

@@ -14,9 +14,9 @@ use super::{
     create_listener, create_node, create_notifier, open_event_service, open_plan_service,
     open_result_service, run_presence, worker_node_name, IpcError, LastOneOut, RunId,
 };
+use crate::dims::MAX_DOMAINS;
 use crate::transport::{PlanMessage, Presence, TransportError, Wake, WorkerTransport};
 use crate::wire::{PlanHeader, ResultHeader};
-use crate::MAX_DOMAINS;
 
 /// A received plan, still in shared memory: read the header with
 /// `sample.user_header()` and the controls with `sample.payload()` (zero copy).

@@ -23,19 +23,25 @@
 //! the session lease, 10 s by default). A worker that leaves cleanly says `bye`
 //! first, so the planner can tell an exit ([`Presence::Absent`](pgcem_protocol::transport::Presence::Absent)) from a death
 //! ([`Presence::Dead`](pgcem_protocol::transport::Presence::Dead)); workers end when the planner's token goes.
+//! A token that went while its owner was silent only because the other side was
+//! paused is given [`REJOIN`] to come back ([`silence`]): a planner stopped for
+//! longer than the lease goes on with the same workers.
 //!
 //! # Sessions
 //! [`ZenohOptions`] builds the session config: peer mode, multicast scouting off
 //! (explicit endpoints only: closed networks, and no stray peer joins a run), the
-//! `listen` and `connect` endpoints given; or a full Zenoh config file (routers,
+//! `listen` and `connect` endpoints given and no other (a worker given only
+//! `--connect` opens no listening socket); or a full Zenoh config file (routers,
 //! TLS, ...) with the endpoints added to it. Connections are retried in the
 //! background, so start order does not matter.
 
 mod planner;
+mod silence;
 mod slots;
 mod worker;
 
 pub use planner::ZenohPlanner;
+pub use silence::REJOIN;
 pub use worker::{ZenohPlan, ZenohWorker};
 
 use std::path::PathBuf;
@@ -95,7 +101,10 @@ impl ZenohOptions {
         for endpoint in self.listen.iter().chain(&self.connect) {
             check_endpoint(endpoint)?;
         }
-        if !self.listen.is_empty() {
+        // Without a config file a session listens on the endpoints given and on no
+        // other: Zenoh's own default (a peer listening on every interface, on a
+        // random port) would open a port per worker that nobody asked for.
+        if !self.listen.is_empty() || self.config_file.is_none() {
             set(&mut config, "listen/endpoints", &json_list(&self.listen))?;
         }
         if !self.connect.is_empty() {

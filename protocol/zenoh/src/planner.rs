@@ -1,6 +1,6 @@
 //! The planner's Zenoh endpoint.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use pgcem_protocol::frame;
 use pgcem_protocol::ipc::RunId;
@@ -13,6 +13,7 @@ use zenoh::qos::CongestionControl;
 use zenoh::sample::{Sample, SampleKind};
 use zenoh::Wait;
 
+use crate::silence::OwnPauses;
 use crate::slots::Slots;
 use crate::{key, parse_worker_key, ZenohError, ZenohOptions};
 
@@ -28,6 +29,8 @@ pub struct ZenohPlanner {
     _token: LivelinessToken,
     bytes: Vec<u8>,
     warned_bad_frame: bool,
+    /// This planner's own pauses, which excuse the workers lost in them.
+    pauses: OwnPauses,
     // Declared last: closed after every entity above is undeclared.
     _session: zenoh::Session,
 }
@@ -90,6 +93,7 @@ impl ZenohPlanner {
             _token: token,
             bytes: Vec::new(),
             warned_bad_frame: false,
+            pauses: OwnPauses::new(Instant::now()),
             _session: session,
         })
     }
@@ -132,6 +136,7 @@ impl PlannerTransport for ZenohPlanner {
     }
 
     fn publish(&mut self, header: &PlanHeader, samples: &[f32]) -> Result<(), TransportError> {
+        self.pauses.touch(Instant::now(), None);
         frame::encode_plan(header, samples, &mut self.bytes);
         self.plan_publisher
             .put(self.bytes.as_slice())
@@ -144,11 +149,16 @@ impl PlannerTransport for ZenohPlanner {
         timeout: Duration,
         on_result: &mut dyn FnMut(&ResultHeader, &[f64]),
     ) -> Result<usize, TransportError> {
+        let start = Instant::now();
+        self.pauses.touch(start, None);
         let delivered = self.drain(on_result)?;
         if delivered > 0 {
             return Ok(delivered);
         }
-        match self.results.recv_timeout(timeout).map_err(|e| ZenohError::zenoh("waiting for results", e))? {
+        let received =
+            self.results.recv_timeout(timeout).map_err(|e| ZenohError::zenoh("waiting for results", e))?;
+        self.pauses.touch(Instant::now(), start.checked_add(timeout));
+        match received {
             Some(sample) => {
                 let first = self.deliver(&sample, on_result) as usize;
                 Ok(first + self.drain(on_result)?)
@@ -157,7 +167,20 @@ impl PlannerTransport for ZenohPlanner {
         }
     }
 
+    /// As the tokens say, except that a worker whose token went in this planner's
+    /// own pause is [`Presence::Rejoining`] for [`crate::REJOIN`].
     fn presence(&mut self, slots: usize) -> Result<Vec<Presence>, TransportError> {
-        Ok((0..slots).map(|s| self.workers.presence(s)).collect())
+        let now = Instant::now();
+        self.pauses.touch(now, None);
+        Ok((0..slots)
+            .map(|s| match self.workers.presence(s) {
+                Presence::Dead { pid }
+                    if self.workers.lost_without_bye(s).is_some_and(|at| self.pauses.excuses(at, now)) =>
+                {
+                    Presence::Rejoining { pid }
+                }
+                p => p,
+            })
+            .collect())
     }
 }

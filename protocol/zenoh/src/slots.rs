@@ -3,6 +3,7 @@
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
+use std::time::Instant;
 
 use pgcem_protocol::transport::Presence;
 
@@ -11,6 +12,8 @@ struct Seen {
     pid: u32,
     alive: bool,
     said_bye: bool,
+    /// When the token went (while it is gone).
+    lost_at: Option<Instant>,
 }
 
 /// Presence per slot, fed from Zenoh callbacks (hence shared and locked).
@@ -26,7 +29,7 @@ impl Slots {
 
     /// A token of `pid` in `slot` appeared (a restarted process replaces the old one).
     pub(crate) fn token_put(&self, slot: usize, pid: u32) {
-        self.with(|m| m.insert(slot, Seen { pid, alive: true, said_bye: false }));
+        self.with(|m| m.insert(slot, Seen { pid, alive: true, said_bye: false, lost_at: None }));
     }
 
     /// The token of `pid` in `slot` disappeared.
@@ -34,6 +37,7 @@ impl Slots {
         self.with(|m| {
             if let Some(seen) = m.get_mut(&slot).filter(|s| s.pid == pid) {
                 seen.alive = false;
+                seen.lost_at = Some(Instant::now());
             }
         })
     }
@@ -41,8 +45,15 @@ impl Slots {
     /// `pid` in `slot` announced a clean exit.
     pub(crate) fn bye(&self, slot: usize, pid: u32) {
         self.with(|m| {
-            m.entry(slot).or_insert(Seen { pid, alive: false, said_bye: true }).said_bye = true;
+            m.entry(slot).or_insert(Seen { pid, alive: false, said_bye: true, lost_at: None }).said_bye =
+                true;
         })
+    }
+
+    /// When the token of a process that did not say bye went (`None` while it is
+    /// there, after a bye, or if it was never seen).
+    pub(crate) fn lost_without_bye(&self, slot: usize) -> Option<Instant> {
+        self.with(|m| m.get(&slot).filter(|s| !s.alive && !s.said_bye).and_then(|s| s.lost_at))
     }
 
     /// Alive while the token is there; after that Absent if the process said bye

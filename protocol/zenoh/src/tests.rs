@@ -27,6 +27,13 @@ fn endpoints_must_name_their_protocol() {
     assert!(config.get_json("listen/endpoints").unwrap().contains("tcp/127.0.0.1:0"));
 }
 
+#[test]
+fn a_session_given_only_connect_endpoints_listens_on_none() {
+    let worker = ZenohOptions { connect: vec!["tcp/127.0.0.1:7447".into()], ..Default::default() };
+    let config = worker.config().unwrap();
+    assert_eq!(config.get_json("listen/endpoints").unwrap().replace(' ', ""), "[]");
+}
+
 /// A TCP port on loopback that was free a moment ago.
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()

@@ -18,6 +18,7 @@ use zenoh::qos::CongestionControl;
 use zenoh::sample::{Sample, SampleKind};
 use zenoh::Wait;
 
+use crate::silence::lost_in_peer_silence;
 use crate::slots::Slots;
 use crate::{key, parse_planner_key, worker_name, ZenohError, ZenohOptions};
 
@@ -51,6 +52,8 @@ pub struct ZenohWorker {
     terminate: Option<Arc<AtomicBool>>,
     bytes: RefCell<Vec<u8>>,
     warned_bad_frame: Cell<bool>,
+    /// When the last plan arrived (or the session opened).
+    last_heard: Cell<Instant>,
     // Declared last: closed after every entity above is undeclared.
     session: zenoh::Session,
 }
@@ -124,6 +127,7 @@ impl ZenohWorker {
             terminate,
             bytes: RefCell::new(Vec::new()),
             warned_bad_frame: Cell::new(false),
+            last_heard: Cell::new(Instant::now()),
             session,
         })
     }
@@ -161,6 +165,7 @@ impl WorkerTransport for ZenohWorker {
             if let Some(sample) =
                 self.plans.recv_timeout(slice).map_err(|e| ZenohError::zenoh("waiting for plans", e))?
             {
+                self.last_heard.set(Instant::now());
                 self.pending.borrow_mut().push_back(sample);
             }
         }
@@ -173,6 +178,7 @@ impl WorkerTransport for ZenohWorker {
                 None => self.plans.try_recv().map_err(|e| ZenohError::zenoh("receiving a plan", e))?,
             };
             let Some(sample) = next else { return Ok(None) };
+            self.last_heard.set(Instant::now());
             match frame::decode_plan(&sample.payload().to_bytes()) {
                 Ok(plan) => return Ok(Some(ZenohPlan(plan))),
                 Err(e) => {
@@ -201,8 +207,22 @@ impl WorkerTransport for ZenohWorker {
             .map_err(|e| ZenohError::zenoh("publishing a result", e).into())
     }
 
+    /// As the planner's token says, except that a token that went after the planner
+    /// had been silent for a while (paused, not killed) is [`Presence::Rejoining`]
+    /// for [`crate::REJOIN`].
     fn planner_presence(&self) -> Result<Presence, TransportError> {
-        Ok(self.planner.presence(0))
+        let now = Instant::now();
+        Ok(match self.planner.presence(0) {
+            Presence::Dead { pid }
+                if self
+                    .planner
+                    .lost_without_bye(0)
+                    .is_some_and(|at| lost_in_peer_silence(at, self.last_heard.get(), now)) =>
+            {
+                Presence::Rejoining { pid }
+            }
+            p => p,
+        })
     }
 }
 

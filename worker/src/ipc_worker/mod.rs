@@ -194,6 +194,8 @@ pub fn serve_on<T: WorkerTransport>(
             Wake::Terminate => return Ok(WorkerExit::Terminated),
             Wake::Timeout => match endpoint.planner_presence()? {
                 Presence::Alive { .. } => planner_seen = true,
+                // A paused planner's lease ran out: wait for it to come back.
+                Presence::Rejoining { .. } => {}
                 Presence::Dead { .. } | Presence::Absent if planner_seen => {
                     return Ok(WorkerExit::PlannerGone)
                 }

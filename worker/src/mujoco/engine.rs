@@ -8,7 +8,7 @@
 use std::ffi::CStr;
 use std::os::raw::{c_char, c_int};
 
-use super::ffi;
+use super::{ffi, Model};
 
 /// Compile-time edits of a scene that its MJCF file does not carry.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -46,6 +46,9 @@ mod imp {
     /// can change its last bits, so whether kinematics ran between two steps is part of
     /// the trajectory.
     pub const KINEMATICS_WRITES_QPOS: bool = true;
+    /// The type of `mjModel`'s size fields, and how many there are from `nq` to `nbuffer`.
+    pub type Size = c_int;
+    pub const SIZE_FIELDS: usize = 58;
 
     pub const OBJ_BODY: c_int = ffi::mjtObj__mjOBJ_BODY as c_int;
     pub const OBJ_JOINT: c_int = ffi::mjtObj__mjOBJ_JOINT as c_int;
@@ -84,7 +87,7 @@ mod imp {
     }
 
     /// `body_gravcomp` (MuJoCo 2.2.2 has none: 0).
-    pub fn body_gravcomp(_m: &ffi::mjModel, _body: usize) -> f64 {
+    pub fn body_gravcomp(_m: &Model, _body: usize) -> f64 {
         0.0
     }
 
@@ -95,7 +98,7 @@ mod imp {
 
     /// Number of state values MuJoCo keeps beyond those the flat state x captures
     /// (see `task::state`): 2.2.2 has none for any model.
-    pub fn uncaptured_state_len(_m: &ffi::mjModel) -> usize {
+    pub fn uncaptured_state_len(_m: &Model) -> usize {
         0
     }
 }
@@ -112,6 +115,8 @@ mod imp {
     /// with kinematics after every control step end in the same bits:
     /// `worker/tests/physics.rs`).
     pub const KINEMATICS_WRITES_QPOS: bool = false;
+    pub type Size = ffi::mjtSize;
+    pub const SIZE_FIELDS: usize = 99;
 
     pub const OBJ_BODY: c_int = ffi::mjtObj_mjOBJ_BODY as c_int;
     pub const OBJ_JOINT: c_int = ffi::mjtObj_mjOBJ_JOINT as c_int;
@@ -162,6 +167,8 @@ mod imp {
         result
     }
 
+    /// # Safety
+    /// `spec` is a valid spec from mj_parseXML, not yet deleted.
     unsafe fn edit_and_compile(
         spec: *mut ffi::mjSpec,
         edits: &SceneEdits,
@@ -185,16 +192,18 @@ mod imp {
         }
     }
 
-    pub fn body_gravcomp(m: &ffi::mjModel, body: usize) -> f64 {
-        assert!(body < m.nbody as usize, "body {body} out of range");
-        unsafe { *m.body_gravcomp.add(body) }
+    pub fn body_gravcomp(m: &Model, body: usize) -> f64 {
+        assert!(body < m.nbody(), "body {body} out of range");
+        // SAFETY: body_gravcomp holds nbody values of the live model, and body < nbody (asserted).
+        unsafe { *m.raw().body_gravcomp.add(body) }
     }
 
     pub fn is_implicitfast(m: &ffi::mjModel) -> bool {
         m.opt.integrator == ffi::mjtIntegrator_mjINT_IMPLICITFAST as c_int
     }
 
-    pub fn uncaptured_state_len(m: &ffi::mjModel) -> usize {
-        unsafe { ffi::mj_stateSize(m, UNCAPTURED) as usize }
+    pub fn uncaptured_state_len(m: &Model) -> usize {
+        // SAFETY: a valid model, only read; the signature is a combination of mjtState bits.
+        unsafe { ffi::mj_stateSize(m.raw(), UNCAPTURED) as usize }
     }
 }

@@ -6,7 +6,8 @@
 //!   read by the simulation, so it is `Send + Sync` and one model is shared by
 //!   every rollout thread of a domain (as in MuJoCo MPC).
 //! * [`Data`] owns an `mjData`; it is `Send` (moved between threads) but not
-//!   `Sync`: each thread steps its own.
+//!   `Sync`: each thread steps its own. It steps only with a model of the sizes
+//!   it was made for (checked: MuJoCo indexes the data by the model's sizes).
 //! * [`init`] checks the library version and installs error and warning
 //!   handlers so MuJoCo never exits the process silently.
 
@@ -19,7 +20,7 @@ pub mod ffi;
 use std::ffi::{CStr, CString};
 use std::os::raw::{c_char, c_int};
 use std::path::{Path, PathBuf};
-use std::sync::Once;
+use std::sync::{Arc, Once};
 
 pub use engine::SceneEdits;
 
@@ -68,10 +69,13 @@ unsafe extern "C" fn on_mujoco_warning(_msg: *const c_char) {
 /// Checks `mj_version()` against the bindings' headers and installs the error and warning handlers.
 /// Idempotent; every entry point that loads a model calls it.
 pub fn init() -> Result<(), MjError> {
+    // SAFETY: mj_version has no preconditions.
     let found = unsafe { ffi::mj_version() };
     if found != REQUIRED_VERSION {
         return Err(MjError::Version { found });
     }
+    // SAFETY: written once, before any model exists (every model comes from `from_xml_with`,
+    // which calls this first), so no MuJoCo call reads the handlers meanwhile.
     INIT.call_once(|| unsafe {
         ffi::mju_user_error = Some(on_mujoco_error);
         ffi::mju_user_warning = Some(on_mujoco_warning);
@@ -109,24 +113,54 @@ impl ObjType {
 
 /// An owned, compiled MuJoCo model.
 pub struct Model {
+    /// Non-null, owned: from mj_loadXML or mj_copyModel, freed only in `Drop`.
     ptr: *mut ffi::mjModel,
+    /// The model's sizes (see [`sizes`]); MuJoCo never changes them.
+    sizes: Arc<[i64]>,
 }
 
-// SAFETY: MuJoCo only reads the model during simulation (`const mjModel*`),
-// and mutation through `&mut Model` is exclusive.
+// SAFETY: the mjModel is heap memory owned by this value alone, which any thread may free.
 unsafe impl Send for Model {}
+// SAFETY: `&Model` only reads (MuJoCo takes `const mjModel*`); writes need `&mut Model`.
 unsafe impl Sync for Model {}
 
+/// A model's size fields, `nq` to `nbuffer`: all that the layout of an `mjData`
+/// made for it (array lengths, buffer size) depends on.
+fn sizes(m: &ffi::mjModel) -> Arc<[i64]> {
+    const FIRST: usize = std::mem::offset_of!(ffi::mjModel, nq);
+    const LAST: usize = std::mem::offset_of!(ffi::mjModel, nbuffer);
+    const WIDTH: usize = std::mem::size_of::<engine::Size>();
+    const _: () =
+        assert!((LAST - FIRST).is_multiple_of(WIDTH) && (LAST - FIRST) / WIDTH + 1 == engine::SIZE_FIELDS);
+    let _: (&engine::Size, &engine::Size) = (&m.nq, &m.nbuffer);
+    // SAFETY: the `repr(C)` mjModel's fields nq..=nbuffer are SIZE_FIELDS consecutive
+    // `engine::Size` integers (checked just above), all inside `*m`.
+    let fields = unsafe {
+        let first = std::ptr::from_ref(m).cast::<u8>().add(FIRST).cast::<engine::Size>();
+        std::slice::from_raw_parts(first, engine::SIZE_FIELDS)
+    };
+    fields.iter().map(|&n| i64::from(n)).collect()
+}
+
+/// A read-only accessor of a model array (`$len` entries); with `$name_mut`, a mutable
+/// one too: only for plain values, never for an index or a type MuJoCo addresses memory by.
 macro_rules! slice_field {
-    ($name:ident, $name_mut:ident, $field:ident, $ty:ty, $len:expr) => {
+    ($name:ident, $field:ident, $ty:ty, $len:expr) => {
         #[doc = concat!("`mjModel::", stringify!($field), "`.")]
         pub fn $name(&self) -> &[$ty] {
             let n = $len(self.raw()) as usize;
+            // SAFETY: MuJoCo points the array into the model's buffer (non-null, aligned, even
+            // when empty) with this many entries, alive and unchanged while `self` is borrowed.
             unsafe { std::slice::from_raw_parts(self.raw().$field, n) }
         }
+    };
+    ($name:ident, $name_mut:ident, $field:ident, $ty:ty, $len:expr) => {
+        slice_field!($name, $field, $ty, $len);
         #[doc = concat!("Mutable `mjModel::", stringify!($field), "`.")]
         pub fn $name_mut(&mut self) -> &mut [$ty] {
             let n = $len(self.raw()) as usize;
+            // SAFETY: as for the read-only slice, and `&mut self` makes the access exclusive;
+            // MuJoCo reads these values only as numbers, so any value is memory-safe.
             unsafe { std::slice::from_raw_parts_mut((*self.ptr).$field, n) }
         }
     };
@@ -156,18 +190,23 @@ impl Model {
         // mj_loadXML is not thread-safe: serialise loads.
         static LOAD_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
         let _guard = LOAD_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+        // SAFETY: loads are serialised by LOAD_LOCK, held until the end of this function.
         let ptr = unsafe { engine::load_xml(&cpath, edits) }
             .map_err(|message| MjError::Load { path: path.to_path_buf(), message })?;
-        Ok(Model { ptr })
+        // SAFETY: load_xml returned a non-null model, which nothing else holds.
+        let sizes = sizes(unsafe { &*ptr });
+        Ok(Model { ptr, sizes })
     }
 
     /// A deep copy (`mj_copyModel`), e.g. for one randomized domain.
     pub fn try_clone(&self) -> Result<Model, MjError> {
+        // SAFETY: `self.ptr` is a valid model; a null destination makes MuJoCo allocate a new one.
         let ptr = unsafe { ffi::mj_copyModel(std::ptr::null_mut(), self.ptr) };
         if ptr.is_null() {
             return Err(MjError::Model("mj_copyModel failed".into()));
         }
-        Ok(Model { ptr })
+        // mj_copyModel copies the sizes too.
+        Ok(Model { ptr, sizes: Arc::clone(&self.sizes) })
     }
 
     /// Writes the compiled model as an MJB file (`mj_saveModel`; only the same MuJoCo
@@ -178,6 +217,7 @@ impl Model {
             .map_err(|_| MjError::Model(format!("path {} contains a NUL byte", path.display())))?;
         // mj_saveModel reports no error: judge by the file, so an old one must go first.
         let _ = std::fs::remove_file(path);
+        // SAFETY: a valid model and a NUL-terminated path alive for the call; no buffer (null, 0).
         unsafe { ffi::mj_saveModel(self.ptr, cpath.as_ptr(), std::ptr::null_mut(), 0) };
         if path.is_file() {
             Ok(())
@@ -191,6 +231,7 @@ impl Model {
     /// the same engine get the same hash; any difference in the object, the scene or
     /// the physics mode changes it. Planner and workers compare it in the handshake.
     pub fn content_hash(&self) -> u64 {
+        // SAFETY: `self.ptr` is a valid model (owned by `self`, freed only in Drop).
         let size = unsafe { ffi::mj_sizeModel(self.ptr) }.max(0) as usize;
         let mut bytes = vec![0u8; size];
         // SAFETY: the buffer holds exactly the mj_sizeModel bytes mj_saveModel writes.
@@ -204,11 +245,14 @@ impl Model {
     /// parameter edit, using a scratch data at the model's default pose.
     pub fn set_const(&mut self) {
         let d = Data::new(self);
+        // SAFETY: `d` was just made for this model, and `&mut self` makes the model's update exclusive.
         unsafe { ffi::mj_setConst(self.ptr, d.ptr) };
     }
 
     /// The raw model, for read access to fields without a wrapper.
     pub fn raw(&self) -> &ffi::mjModel {
+        // SAFETY: the pointer is non-null and owned by `self` until Drop; no `&mut` to it can
+        // coexist with the returned borrow of `self`.
         unsafe { &*self.ptr }
     }
 
@@ -248,6 +292,7 @@ impl Model {
     /// Id of a named object, or a clear error naming what is missing.
     pub fn id(&self, kind: ObjType, name: &str) -> Result<usize, MjError> {
         let cname = CString::new(name).map_err(|_| MjError::Model("name contains NUL".into()))?;
+        // SAFETY: a valid model, a known object type and a NUL-terminated name alive for the call.
         let id = unsafe { ffi::mj_name2id(self.ptr, kind.raw(), cname.as_ptr()) };
         if id < 0 {
             Err(MjError::MissingName { kind: kind.label(), name: name.to_string() })
@@ -258,24 +303,28 @@ impl Model {
 
     /// Name of object `id` of `kind` (empty if unnamed).
     pub fn name(&self, kind: ObjType, id: usize) -> String {
+        // SAFETY: a valid model and a known type; MuJoCo returns null for an id out of range.
         let p = unsafe { ffi::mj_id2name(self.ptr, kind.raw(), id as c_int) };
         if p.is_null() {
             String::new()
         } else {
+            // SAFETY: a non-null name is a NUL-terminated string in the model's buffer, alive
+            // while `self` is borrowed (and copied out here).
             unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned()
         }
     }
 
     slice_field!(body_mass, body_mass_mut, body_mass, f64, |m: &ffi::mjModel| m.nbody);
     slice_field!(body_inertia, body_inertia_mut, body_inertia, f64, |m: &ffi::mjModel| 3 * m.nbody);
-    slice_field!(body_parentid, body_parentid_mut, body_parentid, c_int, |m: &ffi::mjModel| m.nbody);
-    slice_field!(body_jntadr, body_jntadr_mut, body_jntadr, c_int, |m: &ffi::mjModel| m.nbody);
-    slice_field!(body_jntnum, body_jntnum_mut, body_jntnum, c_int, |m: &ffi::mjModel| m.nbody);
-    slice_field!(body_mocapid, body_mocapid_mut, body_mocapid, c_int, |m: &ffi::mjModel| m.nbody);
-    slice_field!(jnt_type, jnt_type_mut, jnt_type, c_int, |m: &ffi::mjModel| m.njnt);
-    slice_field!(jnt_qposadr, jnt_qposadr_mut, jnt_qposadr, c_int, |m: &ffi::mjModel| m.njnt);
-    slice_field!(jnt_dofadr, jnt_dofadr_mut, jnt_dofadr, c_int, |m: &ffi::mjModel| m.njnt);
-    slice_field!(geom_bodyid, geom_bodyid_mut, geom_bodyid, c_int, |m: &ffi::mjModel| m.ngeom);
+    // Indices and types (which address memory): read-only.
+    slice_field!(body_parentid, body_parentid, c_int, |m: &ffi::mjModel| m.nbody);
+    slice_field!(body_jntadr, body_jntadr, c_int, |m: &ffi::mjModel| m.nbody);
+    slice_field!(body_jntnum, body_jntnum, c_int, |m: &ffi::mjModel| m.nbody);
+    slice_field!(body_mocapid, body_mocapid, c_int, |m: &ffi::mjModel| m.nbody);
+    slice_field!(jnt_type, jnt_type, c_int, |m: &ffi::mjModel| m.njnt);
+    slice_field!(jnt_qposadr, jnt_qposadr, c_int, |m: &ffi::mjModel| m.njnt);
+    slice_field!(jnt_dofadr, jnt_dofadr, c_int, |m: &ffi::mjModel| m.njnt);
+    slice_field!(geom_bodyid, geom_bodyid, c_int, |m: &ffi::mjModel| m.ngeom);
     slice_field!(geom_friction, geom_friction_mut, geom_friction, f64, |m: &ffi::mjModel| 3 * m.ngeom);
     slice_field!(dof_damping, dof_damping_mut, dof_damping, f64, |m: &ffi::mjModel| m.nv);
 
@@ -285,7 +334,7 @@ impl Model {
     }
     /// `mjModel::body_gravcomp` (0 on MuJoCo 2.2.2, which has no gravcomp).
     pub fn body_gravcomp(&self, body: usize) -> f64 {
-        engine::body_gravcomp(self.raw(), body)
+        engine::body_gravcomp(self, body)
     }
     /// Whether the model integrates with `implicitfast` (MuJoCo 4 only).
     pub fn is_implicitfast(&self) -> bool {
@@ -294,19 +343,25 @@ impl Model {
     /// State MuJoCo keeps that the task's flat state does not capture (history,
     /// plugins, equality activation, user data); must be 0 for exact restores.
     pub fn uncaptured_state_len(&self) -> usize {
-        engine::uncaptured_state_len(self.raw())
+        engine::uncaptured_state_len(self)
     }
 }
 
 impl Drop for Model {
     fn drop(&mut self) {
+        // SAFETY: the model is owned by `self` and freed only here, once; no borrow outlives `self`.
         unsafe { ffi::mj_deleteModel(self.ptr) }
     }
 }
 
-/// An owned `mjData` for one model. Step it only with the model it was made for.
+/// An owned `mjData` for one model. It steps only with a model of the sizes it was
+/// made for (that model, a copy of it, or the same scene loaded again): the
+/// methods that take a model panic otherwise.
 pub struct Data {
+    /// Non-null, owned: from mj_makeData, freed only in `Drop`.
     ptr: *mut ffi::mjData,
+    /// The sizes of the model it was made for.
+    sizes: Arc<[i64]>,
     nq: usize,
     nv: usize,
     nu: usize,
@@ -324,10 +379,13 @@ macro_rules! data_slice {
     ($name:ident, $name_mut:ident, $field:ident, $len:ident, $mul:expr) => {
         #[doc = concat!("`mjData::", stringify!($field), "`.")]
         pub fn $name(&self) -> &[f64] {
+            // SAFETY: mj_makeData pointed the array into the data's buffer (non-null, aligned,
+            // even when empty) with `$len * $mul` values for the model it was made for.
             unsafe { std::slice::from_raw_parts((*self.ptr).$field, self.$len * $mul) }
         }
         #[doc = concat!("Mutable `mjData::", stringify!($field), "`.")]
         pub fn $name_mut(&mut self) -> &mut [f64] {
+            // SAFETY: as for the read-only slice, and `&mut self` makes the access exclusive.
             unsafe { std::slice::from_raw_parts_mut((*self.ptr).$field, self.$len * $mul) }
         }
     };
@@ -336,11 +394,13 @@ macro_rules! data_slice {
 impl Data {
     /// Allocates data for `model` (`mj_makeData`), at the model's default pose.
     pub fn new(model: &Model) -> Data {
+        // SAFETY: `model` is a valid model; MuJoCo allocates a new data for it.
         let ptr = unsafe { ffi::mj_makeData(model.as_ptr()) };
         assert!(!ptr.is_null(), "mj_makeData failed: out of memory");
         let m = model.raw();
         Data {
             ptr,
+            sizes: Arc::clone(&model.sizes),
             nq: m.nq as usize,
             nv: m.nv as usize,
             nu: m.nu as usize,
@@ -353,13 +413,26 @@ impl Data {
 
     /// The raw data, for fields without a wrapper.
     pub fn raw(&self) -> &ffi::mjData {
+        // SAFETY: the pointer is non-null and owned by `self` until Drop; no `&mut` to it can
+        // coexist with the returned borrow of `self`.
         unsafe { &*self.ptr }
+    }
+
+    /// Whether `model` has the sizes this data was made for, so that it may step it.
+    pub fn fits(&self, model: &Model) -> bool {
+        Arc::ptr_eq(&self.sizes, &model.sizes) || self.sizes == model.sizes
+    }
+
+    /// Panics unless [`Data::fits`] `model`: MuJoCo would index this data by its sizes.
+    fn check(&self, model: &Model) {
+        assert!(self.fits(model), "this mjData was made for a model of other sizes than the one given");
     }
 
     pub fn time(&self) -> f64 {
         self.raw().time
     }
     pub fn set_time(&mut self, t: f64) {
+        // SAFETY: the data is valid and owned by `self`; `&mut self` makes the write exclusive.
         unsafe { (*self.ptr).time = t }
     }
 
@@ -388,7 +461,8 @@ impl Data {
     pub fn contact_geoms(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
         let d = self.raw();
         (0..self.ncon()).map(move |i| {
-            // SAFETY: MuJoCo keeps `ncon` valid contacts at `contact`.
+            // SAFETY: MuJoCo keeps `ncon` valid contacts at `contact`, unchanged while `self` is
+            // borrowed (stepping needs `&mut self`).
             let c = unsafe { &*d.contact.add(i) };
             (c.geom1 as usize, c.geom2 as usize)
         })
@@ -396,26 +470,38 @@ impl Data {
 
     /// `mj_step`: one full physics step.
     pub fn step(&mut self, model: &Model) {
+        self.check(model);
+        // SAFETY: a valid model, and this data (exclusive through `&mut self`) has its sizes (checked).
         unsafe { ffi::mj_step(model.as_ptr(), self.ptr) }
     }
     /// `mj_step1`: position/velocity stages (fills `qfrc_bias`), before controls are set.
     pub fn step1(&mut self, model: &Model) {
+        self.check(model);
+        // SAFETY: a valid model, and this data (exclusive through `&mut self`) has its sizes (checked).
         unsafe { ffi::mj_step1(model.as_ptr(), self.ptr) }
     }
     /// `mj_step2`: force stages and integration, after controls are set.
     pub fn step2(&mut self, model: &Model) {
+        self.check(model);
+        // SAFETY: a valid model, and this data (exclusive through `&mut self`) has its sizes (checked).
         unsafe { ffi::mj_step2(model.as_ptr(), self.ptr) }
     }
     /// `mj_forward`: all derived quantities for the current state.
     pub fn forward(&mut self, model: &Model) {
+        self.check(model);
+        // SAFETY: a valid model, and this data (exclusive through `&mut self`) has its sizes (checked).
         unsafe { ffi::mj_forward(model.as_ptr(), self.ptr) }
     }
     /// `mj_kinematics`: body and site poses for the current `qpos` and `mocap_*`.
     pub fn kinematics(&mut self, model: &Model) {
+        self.check(model);
+        // SAFETY: a valid model, and this data (exclusive through `&mut self`) has its sizes (checked).
         unsafe { ffi::mj_kinematics(model.as_ptr(), self.ptr) }
     }
     /// `mj_resetData`: back to the model's default state.
     pub fn reset(&mut self, model: &Model) {
+        self.check(model);
+        // SAFETY: a valid model, and this data (exclusive through `&mut self`) has its sizes (checked).
         unsafe { ffi::mj_resetData(model.as_ptr(), self.ptr) }
     }
 
@@ -423,6 +509,10 @@ impl Data {
     /// body poses must be current.
     pub fn jac_site(&mut self, model: &Model, site: usize, jacp: &mut [f64]) {
         assert_eq!(jacp.len(), 3 * self.nv, "jacobian buffer must be 3 x nv");
+        assert!(site < self.nsite, "site {site} out of range ({} sites)", self.nsite);
+        self.check(model);
+        // SAFETY: data of the model's sizes (checked), an existing site, and a 3 x nv buffer
+        // for jacp (asserted); MuJoCo skips the rotational Jacobian when it is null.
         unsafe {
             ffi::mj_jacSite(model.as_ptr(), self.ptr, jacp.as_mut_ptr(), std::ptr::null_mut(), site as c_int)
         }
@@ -437,6 +527,7 @@ impl Data {
 
     /// Clears MuJoCo's warning counters.
     pub fn clear_warnings(&mut self) {
+        // SAFETY: the data is valid and owned by `self`; `&mut self` makes the writes exclusive.
         unsafe {
             for w in (*self.ptr).warning.iter_mut() {
                 w.number = 0;
@@ -453,12 +544,14 @@ impl Data {
 
 impl Drop for Data {
     fn drop(&mut self) {
+        // SAFETY: the data is owned by `self` and freed only here, once; no borrow outlives `self`.
         unsafe { ffi::mj_deleteData(self.ptr) }
     }
 }
 
 /// The MuJoCo version string reported by the loaded library (e.g. `2.2.2`, `4.1.0`).
 pub fn version_string() -> String {
+    // SAFETY: mj_versionString returns a static NUL-terminated string.
     unsafe { CStr::from_ptr(ffi::mj_versionString()) }.to_string_lossy().into_owned()
 }
 
@@ -466,4 +559,77 @@ pub fn version_string() -> String {
 /// `summary.json`, the MCAP header and the planner-worker handshake report.
 pub fn engine_version() -> String {
     format!("MuJoCo {}", version_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A free body with `geoms` spheres (nq = 7, nv = 6 whatever `geoms`) and a site.
+    fn scene(dir: &Path, name: &str, geoms: usize) -> Model {
+        let geoms: String =
+            (0..geoms).map(|i| format!(r#"<geom type="sphere" size="0.1" pos="{i} 0 0"/>"#)).collect();
+        let xml = format!(
+            r#"<mujoco><worldbody><site name="s" pos="0 0 1"/><body pos="0 0 1"><freejoint/>{geoms}</body></worldbody></mujoco>"#
+        );
+        let path = dir.join(name);
+        std::fs::write(&path, xml).unwrap();
+        Model::from_xml(&path).unwrap()
+    }
+
+    #[test]
+    fn sizes_run_from_nq_to_nbuffer() {
+        let dir = tempfile::tempdir().unwrap();
+        let m = scene(dir.path(), "one.xml", 1);
+        let s = sizes(m.raw());
+        assert_eq!(s.len(), engine::SIZE_FIELDS);
+        assert_eq!(s[0], m.nq() as i64);
+        assert_eq!(s[1], m.nv() as i64);
+        assert_eq!(*s.last().unwrap(), i64::from(m.raw().nbuffer));
+    }
+
+    #[test]
+    fn data_fits_models_of_its_sizes_only() {
+        let dir = tempfile::tempdir().unwrap();
+        let one = scene(dir.path(), "one.xml", 1);
+        let again = scene(dir.path(), "again.xml", 1);
+        let three = scene(dir.path(), "three.xml", 3);
+        let mut d = Data::new(&one);
+        assert!(d.fits(&one) && d.fits(&one.try_clone().unwrap()) && d.fits(&again));
+        // The same nq and nv, but other geom arrays: stepping would write past them.
+        assert_eq!((three.nq(), three.nv()), (one.nq(), one.nv()));
+        assert!(!d.fits(&three));
+        d.step(&again);
+        assert!(!d.diverged());
+    }
+
+    #[test]
+    #[should_panic(expected = "made for a model of other sizes")]
+    fn stepping_with_a_model_of_other_sizes_panics() {
+        let dir = tempfile::tempdir().unwrap();
+        let one = scene(dir.path(), "one.xml", 1);
+        let three = scene(dir.path(), "three.xml", 3);
+        Data::new(&one).step(&three);
+    }
+
+    #[test]
+    #[should_panic(expected = "the data was made for a model of other sizes")]
+    fn geom_poses_of_a_model_of_other_sizes_panics() {
+        let dir = tempfile::tempdir().unwrap();
+        let one = scene(dir.path(), "one.xml", 1);
+        let three = scene(dir.path(), "three.xml", 3);
+        crate::task::scene::geom_poses(&three, &Data::new(&one));
+    }
+
+    #[test]
+    #[should_panic(expected = "site 1 out of range")]
+    fn jacobian_of_a_site_out_of_range_panics() {
+        let dir = tempfile::tempdir().unwrap();
+        let m = scene(dir.path(), "one.xml", 1);
+        let mut d = Data::new(&m);
+        d.forward(&m);
+        let mut jacp = vec![0.0; 3 * m.nv()];
+        d.jac_site(&m, 0, &mut jacp);
+        d.jac_site(&m, 1, &mut jacp);
+    }
 }

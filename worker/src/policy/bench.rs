@@ -1,4 +1,4 @@
-//! Timing of batched prior inference, for the lead's benchmark.
+//! Timing of batched prior inference, for `pgcem bench-policy`.
 
 use super::Prior;
 use std::time::Instant;

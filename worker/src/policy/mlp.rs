@@ -437,6 +437,7 @@ fn dense_block<const P: usize, const R: usize, const W: usize>(
         let w: [&[f32; W]; P] =
             std::array::from_fn(|p| unsafe { &*(panels[p].as_ptr().add(k * W) as *const [f32; W]) });
         for r in 0..R {
+            // SAFETY: r < R and k < n_in, and x holds R x n_in floats (asserted above).
             let xk = unsafe { *x.get_unchecked(r * n_in + k) };
             for p in 0..P {
                 for i in 0..W {

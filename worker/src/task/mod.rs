@@ -75,6 +75,11 @@ impl PushModel {
     pub fn load_with(object: &ObjectSpec, physics: Physics) -> Result<PushModel, MjError> {
         let edits = physics.scene_edits();
         match (builtin_scene(object), object) {
+            (Some(path), _) if !path.is_file() => Err(MjError::Model(format!(
+                "the shipped scene {} does not exist: set PGCEM_HOME to the folder that holds pgcem's \
+                 assets/ (or PGCEM_ASSETS to assets/ itself)",
+                path.display()
+            ))),
             (Some(path), _) => Self::from_model(Model::from_xml_with(path, &edits)?, object.clone(), physics),
             (None, ObjectSpec::Path(p)) => {
                 let model = load_user_object(p, &edits)?;
@@ -129,6 +134,7 @@ impl PushModel {
         }
         let object_qpos = model.jnt_qposadr()[object_joint] as usize;
         let object_dof = model.jnt_dofadr()[object_joint] as usize;
+        // SAFETY: qpos0 holds nq values in the buffer of the live `model`, borrowed only here.
         let qpos0 = unsafe { std::slice::from_raw_parts(model.raw().qpos0, model.nq()) };
         let object_rest_z = qpos0[object_qpos + 2];
         let grip_site = model.id(ObjType::Site, "grip")?;

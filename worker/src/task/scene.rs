@@ -34,7 +34,8 @@ pub struct GeomInfo {
 pub fn geoms(model: &Model) -> Vec<GeomInfo> {
     let m = model.raw();
     let n = model.ngeom();
-    // SAFETY: each array has ngeom entries (times its width) for the model's lifetime.
+    // SAFETY: `m` is the live model of `model`; MuJoCo points each array into its buffer
+    // (non-null, even when empty) with ngeom entries times its width, alive while `model` is.
     let (kind, size, rgba, matid) = unsafe {
         (
             std::slice::from_raw_parts(m.geom_type, n),
@@ -43,6 +44,7 @@ pub fn geoms(model: &Model) -> Vec<GeomInfo> {
             std::slice::from_raw_parts(m.geom_matid, n),
         )
     };
+    // SAFETY: as above: mat_rgba holds 4 floats per material of the live model.
     let mat_rgba = unsafe { std::slice::from_raw_parts(m.mat_rgba, 4 * m.nmat as usize) };
     (0..n)
         .map(|i| {
@@ -74,11 +76,14 @@ fn shape_of(kind: std::os::raw::c_int) -> GeomShape {
 }
 
 /// World positions (`3 x ngeom`) and rotation matrices (`9 x ngeom`, row-major) of
-/// every geom, as of the last forward pass or step of `data`.
+/// every geom, as of the last forward pass or step of `data`. Panics unless `data`
+/// was made for a model of `model`'s sizes.
 pub fn geom_poses<'a>(model: &Model, data: &'a Data) -> (&'a [f64], &'a [f64]) {
+    assert!(data.fits(model), "geom_poses: the data was made for a model of other sizes");
     let n = model.ngeom();
     let d = data.raw();
-    // SAFETY: `data` was made for `model`, so both arrays hold ngeom entries.
+    // SAFETY: `data` has `model`'s sizes (asserted), so both arrays hold ngeom entries (times
+    // their width), alive and unchanged while `data` is borrowed.
     unsafe {
         (std::slice::from_raw_parts(d.geom_xpos, 3 * n), std::slice::from_raw_parts(d.geom_xmat, 9 * n))
     }

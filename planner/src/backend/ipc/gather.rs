@@ -21,6 +21,10 @@ use super::timing::IpcTiming;
 use crate::backend::{BackendError, Batch, BatchResult, DomainResult, RolloutBackend};
 use crate::config::WorkerLossPolicy;
 
+/// A wait that returns this much later than asked means the planner itself was
+/// paused (SIGSTOP, a debugger, a swapping host), not that its workers were slow.
+const OWN_PAUSE: Duration = Duration::from_secs(1);
+
 /// How often the handshake repeats its `Hello` (workers may still be starting).
 const HELLO_PERIOD: Duration = Duration::from_millis(100);
 
@@ -195,14 +199,24 @@ impl<T: PlannerTransport> DistributedBackend<T> {
     }
 
     /// Marks the pending worker slots whose worker is dead or absent as gone.
-    fn check_presence(&mut self, gathering: &mut Gathering) -> Result<(), BackendError> {
+    /// Returns whether a pending worker that was rejoining is back (it may have
+    /// missed the batch while its link was down).
+    fn check_presence(&mut self, gathering: &mut Gathering) -> Result<bool, BackendError> {
         let presence = self.transport.presence(self.workers.len()).map_err(transport_error)?;
+        let mut back = false;
         for (slot, p) in presence.iter().enumerate() {
             if !gathering.pending[slot] {
                 continue;
             }
             let reason = match *p {
-                Presence::Alive { .. } => continue,
+                Presence::Alive { .. } => {
+                    back |= std::mem::take(&mut gathering.rejoining[slot]);
+                    continue;
+                }
+                Presence::Rejoining { .. } => {
+                    gathering.rejoining[slot] = true;
+                    continue;
+                }
                 Presence::Dead { pid } => format!("worker process {pid} died"),
                 Presence::Absent => format!("worker process {} exited", self.workers[slot].pid),
             };
@@ -210,7 +224,7 @@ impl<T: PlannerTransport> DistributedBackend<T> {
             self.workers[slot].gone = Some(reason.clone());
             gathering.lost_now.push((slot, reason));
         }
-        Ok(())
+        Ok(back)
     }
 
     fn evaluate_batch(&mut self, batch: &Batch<'_>) -> Result<BatchResult, BackendError> {
@@ -237,7 +251,7 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         let start = Instant::now();
         self.transport.publish(&header, batch.samples).map_err(transport_error)?;
 
-        let deadline = start + self.options.deadline;
+        let mut deadline = start + self.options.deadline;
         let mut next_presence_check = start + self.options.liveness_poll;
         while gathering.pending.iter().any(|&p| p) {
             let now = Instant::now();
@@ -245,7 +259,13 @@ impl<T: PlannerTransport> DistributedBackend<T> {
                 break;
             }
             if now >= next_presence_check {
-                self.check_presence(&mut gathering)?;
+                if self.check_presence(&mut gathering)? {
+                    tracing::info!(
+                        batch_id,
+                        "a worker is back after the planner's pause; sending the batch again"
+                    );
+                    self.transport.publish(&header, batch.samples).map_err(transport_error)?;
+                }
                 next_presence_check = now + self.options.liveness_poll;
                 continue;
             }
@@ -253,6 +273,17 @@ impl<T: PlannerTransport> DistributedBackend<T> {
             self.transport
                 .wait_and_drain(timeout, &mut |h, p| gathering.accept(h, p))
                 .map_err(transport_error)?;
+            // This process's own pause (SIGSTOP, a debugger) is not the workers' delay.
+            let overshoot = Instant::now().saturating_duration_since(now + timeout);
+            if overshoot > OWN_PAUSE {
+                tracing::info!(
+                    batch_id,
+                    "the planner was paused for {:.1} s; the pause does not count against the workers' deadline",
+                    overshoot.as_secs_f64()
+                );
+                deadline += overshoot;
+                next_presence_check = Instant::now();
+            }
             if gathering.strays > 0 {
                 warn_strays(&self.run_id, &mut self.strays, std::mem::take(&mut gathering.strays));
             }
@@ -413,6 +444,8 @@ struct Gathering {
     shards: usize,
     /// Worker slots still expected.
     pending: Vec<bool>,
+    /// Pending slots whose worker was lost in the planner's own pause, not yet back.
+    rejoining: Vec<bool>,
     /// Per worker slot: its shard's result.
     results: Vec<Option<DomainResult>>,
     /// Worker slots lost during this batch, with the reason.
@@ -432,6 +465,7 @@ impl Gathering {
             n_samples: header.n_samples as usize,
             shards,
             pending: workers.iter().map(|w| w.gone.is_none()).collect(),
+            rejoining: vec![false; workers.len()],
             results: vec![None; workers.len()],
             lost_now: Vec::new(),
             error: None,

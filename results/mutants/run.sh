@@ -1,0 +1,98 @@
+#!/usr/bin/env bash
+# Mutation testing (cargo-mutants) of the equation code at the checked-out revision, so the
+# claim in docs/testing.md can be checked again after any change of these files:
+#
+#   bash results/mutants/run.sh [PART...]     PART: planner | rollout-cost | mlp (default: all three)
+#
+#   planner       planner/src/scoring.rs, risk.rs, controller/gaussian.rs, controller/sampling.rs
+#                 (Eq. 14 scoring and elites, Eqs. 15-18 risk, the sampling distribution, the
+#                 CEM / PG-CEM loop), tested by the planner crate's unit tests and toy problems
+#   rollout-cost  worker/src/rollout.rs, worker/src/task/cost.rs (Eqs. 12, 13, 19, 20 and the
+#                 rollout's accumulation), tested by the worker's unit tests and physics tests
+#   mlp           worker/src/policy/mlp.rs (the prior's layer: mu_pi and Sigma_pi^-1 inference),
+#                 tested by the worker's unit tests, physics and shipped-prior tests
+#
+# Each part mutates a spare git worktree of HEAD (your checkout is left alone; HEAD must hold
+# the files to test, so commit first), with a copy of target/release so that only the
+# workspace's own crates rebuild (incrementally). It writes results/mutants/PART.txt: the
+# revision, the command, start and end time with `uptime`, the counts, and every mutant with
+# its outcome (caught / missed / timeout / unviable), then removes the worktree.
+# Needs cargo-mutants (cargo install cargo-mutants --locked; 27.1.0 was used) and the
+# default engine (bash deploy/setup.sh). One part takes 1-3 hours on a quiet 2-core machine.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+repo=$(pwd)
+command -v cargo-mutants >/dev/null || { echo "run.sh: cargo-mutants not found (cargo install cargo-mutants --locked)" >&2; exit 1; }
+parts=("$@")
+[ ${#parts[@]} -gt 0 ] || parts=(planner rollout-cost mlp)
+for part in "${parts[@]}"; do
+  case "$part" in
+    planner|rollout-cost|mlp) ;;
+    *) echo "run.sh: unknown part '$part' (planner, rollout-cost, mlp)" >&2; exit 64 ;;
+  esac
+done
+rev=$(git rev-parse --short HEAD)
+
+run_part() {
+  local part=$1 files=() tests=()
+  case "$part" in
+    planner)
+      files=(planner/src/scoring.rs planner/src/risk.rs planner/src/controller/gaussian.rs
+             planner/src/controller/sampling.rs)
+      tests=(--lib --test toy_problems) ;;
+    rollout-cost)
+      files=(worker/src/rollout.rs worker/src/task/cost.rs)
+      tests=(--lib --test physics) ;;
+    mlp)
+      files=(worker/src/policy/mlp.rs)
+      tests=(--lib --test physics --test shipped_policy) ;;
+  esac
+  local dirty
+  dirty=$(git status --porcelain -- "${files[@]}")
+  if [ -n "$dirty" ]; then
+    echo "run.sh: $part: uncommitted changes in ${files[*]}; commit them first (the run mutates HEAD)" >&2
+    return 1
+  fi
+  local tree out
+  tree=$(mktemp -d "${TMPDIR:-/tmp}/pgcem-mutants-$part.XXXXXX")
+  out="$tree.out"
+  git worktree add --detach --quiet "$tree" HEAD
+  trap 'git -C "$repo" worktree remove --force "$tree" 2>/dev/null || true' RETURN
+  if [ -d target/release ]; then
+    mkdir -p "$tree/target"
+    cp -a target/release "$tree/target/"
+  fi
+  local args=(--in-place --no-shuffle --baseline skip --profile release --timeout 300 --build-timeout 900)
+  for f in "${files[@]}"; do args+=(-f "$f"); done
+  for t in "${tests[@]}"; do args+=(--cargo-arg="$t"); done
+  local started load0
+  started=$(date -u +'%Y-%m-%d %H:%M UTC'); load0=$(uptime)
+  echo "run.sh: $part: $(cd "$tree" && cargo mutants --list "${args[@]}" 2>/dev/null | wc -l) mutants, in $tree" >&2
+  # Incremental release builds: a mutant recompiles only what its change touches.
+  (cd "$tree" && CARGO_PROFILE_RELEASE_INCREMENTAL=true cargo mutants "${args[@]}" -o "$out") || true
+  local m="$out/mutants.out" outcome
+  [ -f "$m/outcomes.json" ] || { echo "run.sh: $part: cargo-mutants wrote no outcomes ($m)" >&2; return 1; }
+  {
+    echo "# cargo-mutants $(cargo mutants --version | awk '{print $2}') on ${files[*]}"
+    echo "# revision $rev; these files last changed at $(git log -1 --format=%h -- "${files[@]}")"
+    echo "# command (in a worktree of $rev with a copy of target/release, CARGO_PROFILE_RELEASE_INCREMENTAL=true):"
+    echo "#   cargo mutants ${args[*]}"
+    echo "# started $started; uptime: $load0"
+    echo "# ended   $(date -u +'%Y-%m-%d %H:%M UTC'); uptime: $(uptime)"
+    local counts=""
+    for outcome in caught missed timeout unviable; do
+      counts+="$(sed '/^$/d' "$m/$outcome.txt" 2>/dev/null | wc -l) $outcome, "
+    done
+    echo "# result: ${counts%, }"
+    for outcome in missed timeout caught unviable; do
+      echo "# $outcome:"
+      sed '/^$/d' "$m/$outcome.txt" 2>/dev/null || true
+    done
+  } > "results/mutants/$part.txt"
+  rm -rf "$out"
+  echo "run.sh: $part: $(sed -n 's/^# result: //p' "results/mutants/$part.txt") -> results/mutants/$part.txt" >&2
+}
+
+for part in "${parts[@]}"; do
+  run_part "$part"
+done
