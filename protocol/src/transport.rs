@@ -5,7 +5,7 @@
 //! [`WorkerTransport`] to reuse the planner-side logic (handshake, deadlines, stale
 //! results, lost workers) and the worker loop unchanged.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use crate::wire::{PlanHeader, ResultHeader};
 
@@ -56,6 +56,14 @@ pub trait PlannerTransport {
     /// Presence of the workers of domains `0..domains`, index = domain. Resources
     /// left behind by dead workers are cleaned up on the way.
     fn presence(&mut self, domains: usize) -> Result<Vec<Presence>, TransportError>;
+
+    /// Whether the worker of `slot` (re)joined after `t`, its link coming up again
+    /// (after a pause of the planner longer than the session lease): a batch
+    /// published before `t` may never have reached it. Transports whose workers
+    /// cannot miss a published batch this way answer `false`.
+    fn rejoined_since(&self, _slot: usize, _t: Instant) -> bool {
+        false
+    }
 }
 
 impl<T: PlannerTransport + ?Sized> PlannerTransport for Box<T> {
@@ -77,6 +85,10 @@ impl<T: PlannerTransport + ?Sized> PlannerTransport for Box<T> {
 
     fn presence(&mut self, domains: usize) -> Result<Vec<Presence>, TransportError> {
         (**self).presence(domains)
+    }
+
+    fn rejoined_since(&self, slot: usize, t: Instant) -> bool {
+        (**self).rejoined_since(slot, t)
     }
 }
 

@@ -284,9 +284,14 @@ pub fn summary_json(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&text).expect("summary.json is JSON")
 }
 
-/// Asserts that `stderr` is exactly one `error: ...` line containing every needle.
+/// The start of the progress lines `pgcem episode` prints on a stderr that is no terminal.
+pub const PROGRESS_LINE: &str = "episode: plan step ";
+
+/// Asserts that `stderr` is exactly one `error: ...` line containing every needle
+/// (besides the episode's progress lines, if it got as far as a step).
 pub fn assert_one_error_line(stderr: &str, needles: &[&str]) {
-    let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
+    let lines: Vec<&str> =
+        stderr.lines().filter(|l| !l.trim().is_empty() && !l.starts_with(PROGRESS_LINE)).collect();
     assert_eq!(lines.len(), 1, "expected one line, got:\n{stderr}");
     assert!(lines[0].starts_with("error: "), "{stderr}");
     for n in needles {

@@ -183,4 +183,8 @@ impl PlannerTransport for ZenohPlanner {
             })
             .collect())
     }
+
+    fn rejoined_since(&self, slot: usize, t: Instant) -> bool {
+        self.workers.joined_after(slot, t)
+    }
 }

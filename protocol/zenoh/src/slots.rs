@@ -14,6 +14,8 @@ struct Seen {
     said_bye: bool,
     /// When the token went (while it is gone).
     lost_at: Option<Instant>,
+    /// When the token (last) appeared.
+    joined_at: Option<Instant>,
 }
 
 /// Presence per slot, fed from Zenoh callbacks (hence shared and locked).
@@ -29,7 +31,8 @@ impl Slots {
 
     /// A token of `pid` in `slot` appeared (a restarted process replaces the old one).
     pub(crate) fn token_put(&self, slot: usize, pid: u32) {
-        self.with(|m| m.insert(slot, Seen { pid, alive: true, said_bye: false, lost_at: None }));
+        let joined_at = Some(Instant::now());
+        self.with(|m| m.insert(slot, Seen { pid, alive: true, said_bye: false, lost_at: None, joined_at }));
     }
 
     /// The token of `pid` in `slot` disappeared.
@@ -45,8 +48,9 @@ impl Slots {
     /// `pid` in `slot` announced a clean exit.
     pub(crate) fn bye(&self, slot: usize, pid: u32) {
         self.with(|m| {
-            m.entry(slot).or_insert(Seen { pid, alive: false, said_bye: true, lost_at: None }).said_bye =
-                true;
+            m.entry(slot)
+                .or_insert(Seen { pid, alive: false, said_bye: true, lost_at: None, joined_at: None })
+                .said_bye = true;
         })
     }
 
@@ -54,6 +58,11 @@ impl Slots {
     /// there, after a bye, or if it was never seen).
     pub(crate) fn lost_without_bye(&self, slot: usize) -> Option<Instant> {
         self.with(|m| m.get(&slot).filter(|s| !s.alive && !s.said_bye).and_then(|s| s.lost_at))
+    }
+
+    /// Whether the token of `slot` appeared after `t`.
+    pub(crate) fn joined_after(&self, slot: usize, t: Instant) -> bool {
+        self.with(|m| m.get(&slot).and_then(|s| s.joined_at).is_some_and(|at| at > t))
     }
 
     /// Alive while the token is there; after that Absent if the process said bye

@@ -198,10 +198,10 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         }
     }
 
-    /// Marks the pending worker slots whose worker is dead or absent as gone.
-    /// Returns whether a pending worker that was rejoining is back (it may have
-    /// missed the batch while its link was down).
-    fn check_presence(&mut self, gathering: &mut Gathering) -> Result<bool, BackendError> {
+    /// Marks the pending worker slots whose worker is dead or absent as gone
+    /// (a worker rejoining after the planner's own pause is not). Returns whether a
+    /// pending worker joined again after `sent_at`, so that it may have missed the batch.
+    fn check_presence(&mut self, gathering: &mut Gathering, sent_at: Instant) -> Result<bool, BackendError> {
         let presence = self.transport.presence(self.workers.len()).map_err(transport_error)?;
         let mut back = false;
         for (slot, p) in presence.iter().enumerate() {
@@ -210,13 +210,10 @@ impl<T: PlannerTransport> DistributedBackend<T> {
             }
             let reason = match *p {
                 Presence::Alive { .. } => {
-                    back |= std::mem::take(&mut gathering.rejoining[slot]);
+                    back |= self.transport.rejoined_since(slot, sent_at);
                     continue;
                 }
-                Presence::Rejoining { .. } => {
-                    gathering.rejoining[slot] = true;
-                    continue;
-                }
+                Presence::Rejoining { .. } => continue,
                 Presence::Dead { pid } => format!("worker process {pid} died"),
                 Presence::Absent => format!("worker process {} exited", self.workers[slot].pid),
             };
@@ -250,6 +247,7 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         let mut gathering = Gathering::new(&header, &self.workers, self.shards);
         let start = Instant::now();
         self.transport.publish(&header, batch.samples).map_err(transport_error)?;
+        let mut sent_at = start;
 
         let mut deadline = start + self.options.deadline;
         let mut next_presence_check = start + self.options.liveness_poll;
@@ -259,11 +257,12 @@ impl<T: PlannerTransport> DistributedBackend<T> {
                 break;
             }
             if now >= next_presence_check {
-                if self.check_presence(&mut gathering)? {
+                if self.check_presence(&mut gathering, sent_at)? {
                     tracing::info!(
                         batch_id,
                         "a worker is back after the planner's pause; sending the batch again"
                     );
+                    sent_at = Instant::now();
                     self.transport.publish(&header, batch.samples).map_err(transport_error)?;
                 }
                 next_presence_check = now + self.options.liveness_poll;
@@ -293,7 +292,7 @@ impl<T: PlannerTransport> DistributedBackend<T> {
         }
         if gathering.pending.iter().any(|&p| p) {
             // Dead or exited workers are gone for good; live ones only missed this batch.
-            self.check_presence(&mut gathering)?;
+            self.check_presence(&mut gathering, sent_at)?;
             for slot in 0..self.workers.len() {
                 if gathering.pending[slot] {
                     gathering.pending[slot] = false;
@@ -444,8 +443,6 @@ struct Gathering {
     shards: usize,
     /// Worker slots still expected.
     pending: Vec<bool>,
-    /// Pending slots whose worker was lost in the planner's own pause, not yet back.
-    rejoining: Vec<bool>,
     /// Per worker slot: its shard's result.
     results: Vec<Option<DomainResult>>,
     /// Worker slots lost during this batch, with the reason.
@@ -465,7 +462,6 @@ impl Gathering {
             n_samples: header.n_samples as usize,
             shards,
             pending: workers.iter().map(|w| w.gone.is_none()).collect(),
-            rejoining: vec![false; workers.len()],
             results: vec![None; workers.len()],
             lost_now: Vec::new(),
             error: None,
