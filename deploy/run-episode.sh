@@ -6,7 +6,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash deploy/setup.sh
-cargo build --release --bins
+# Only the two programs the episode runs (the test helpers' binaries are built by the tests).
+cargo build --release --bin pgcem --bin pgcem-worker
 run_id="main-$(date +%Y%m%d-%H%M%S)-$$"
 out="runs/$run_id"
 # The prior is the shipped default (assets/policy/push_prism.safetensors) unless "$@" names
