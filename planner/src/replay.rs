@@ -88,9 +88,9 @@ pub fn engine_version() -> String {
 
 /// 64-bit FNV-1a of `bytes`, hex: a checksum of logged text (not a security measure).
 pub fn checksum_hex(bytes: &[u8]) -> String {
-    let hash =
-        bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x100_0000_01b3));
-    format!("{hash:016x}")
+    let mut hash = pgcem_worker::checksum::Fnv1a::default();
+    hash.update(bytes);
+    format!("{:016x}", hash.finish())
 }
 
 fn parse<T: serde::de::DeserializeOwned>(

@@ -45,10 +45,12 @@ impl EpisodeProgress {
     pub fn update(&mut self, p: &StepProgress) {
         match &mut self.shown {
             Shown::Bar(bar) => {
-                bar.set_position(p.done);
                 bar.set_message(errors(p));
+                bar.set_position(p.done);
                 if p.done == p.steps {
                     bar.finish();
+                    // The finished bar stays on screen; what is printed next starts below it.
+                    eprintln!();
                 }
             }
             Shown::Lines { every, last } => {
