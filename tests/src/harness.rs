@@ -16,9 +16,10 @@ pub fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-/// A release binary of the workspace (`cargo build --release --workspace --bins`).
+/// A release binary of the workspace (`cargo build --release --workspace --bins`), from
+/// `$PGCEM_BIN_DIR` if set ([`crate::release_dir`]).
 pub fn bin(name: &str) -> PathBuf {
-    let p = repo().join("target/release").join(name);
+    let p = crate::release_dir().join(name);
     assert!(p.is_file(), "{} missing: run `cargo build --release --workspace --bins` first", p.display());
     p
 }
