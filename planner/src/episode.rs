@@ -76,8 +76,6 @@ pub struct StepProgress {
     pub ori_err_deg: f64,
     /// The time of the first success, if there was one.
     pub first_success_s: Option<f64>,
-    /// Wall time of this step's plan (s).
-    pub plan_s: f64,
 }
 
 /// Runs one episode on `backend`. `nominal` is the planner's scene; the plant is
@@ -156,7 +154,6 @@ pub fn run_episode_with_progress(
             pos_err_m: position_error(&poses),
             ori_err_deg: orientation_error(&poses.obj_quat, &poses.target_quat).to_degrees(),
             first_success_s: metrics.first_success,
-            plan_s: timing.plan_s,
         });
         if let Some(log) = log.as_mut() {
             let replay = ReplayRecord {

@@ -194,8 +194,7 @@ pub fn run(a: &EpisodeArgs) -> Result<()> {
         )?),
     };
     let mut backend = make_backend(&cfg, a, &nominal, prior.clone(), setup.cancel.clone())?;
-    let steps = (cfg.episode.duration_s / pgcem_worker::task::CONTROL_DT).round() as u64;
-    let mut progress = EpisodeProgress::on_stderr(steps);
+    let mut progress = EpisodeProgress::on_stderr();
     let s =
         run_episode_with_progress(&setup, &nominal, prior, backend.as_mut(), &mut |p| progress.update(p))?;
     println!(

@@ -26,14 +26,13 @@ enum Shown {
 
 impl EpisodeProgress {
     /// A bar when stderr is a terminal, else lines every [`LINE_EVERY`].
-    pub fn on_stderr(steps: u64) -> Self {
+    pub fn on_stderr() -> Self {
         let shown = if std::io::stderr().is_terminal() {
             let style = ProgressStyle::with_template(
                 "{elapsed_precise} [{wide_bar}] {pos}/{len} plan steps, ETA {eta_precise} {msg}",
             )
             .expect("the progress template is valid");
-            let bar =
-                ProgressBar::with_draw_target(Some(steps), ProgressDrawTarget::stderr()).with_style(style);
+            let bar = ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr()).with_style(style);
             Shown::Bar(bar)
         } else {
             Shown::Lines { every: LINE_EVERY, last: None }
@@ -45,6 +44,7 @@ impl EpisodeProgress {
     pub fn update(&mut self, p: &StepProgress) {
         match &mut self.shown {
             Shown::Bar(bar) => {
+                bar.set_length(p.steps);
                 bar.set_message(errors(p));
                 bar.set_position(p.done);
                 if p.done == p.steps {
@@ -109,7 +109,6 @@ mod tests {
             pos_err_m: 0.0712,
             ori_err_deg: 17.24,
             first_success_s,
-            plan_s: 0.2,
         }
     }
 

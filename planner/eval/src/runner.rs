@@ -44,7 +44,7 @@ pub const EPISODES_FILE: &str = "episodes.jsonl";
 pub const RUN_FILE: &str = "run.json";
 pub const RUN_HISTORY_FILE: &str = "runs.jsonl";
 
-/// The closure that runs one episode (the lead's episode runner).
+/// The closure that runs one episode (`pgcem eval` gives one that calls `run_episode`).
 pub type EpisodeFn<'a> = dyn Fn(&EpisodeSpec) -> anyhow::Result<EpisodeSummary> + Sync + 'a;
 
 /// One line of `episodes.jsonl`.
