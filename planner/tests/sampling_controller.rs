@@ -1,6 +1,7 @@
-//! Exploration samples (`planner.explore_fraction`): the last floor(fraction x N)
-//! candidates of every iteration are drawn at sigma_start, the others at the
-//! current sigma.
+//! The sampling controller's bookkeeping, through a backend whose answers are known:
+//! exploration samples (`planner.explore_fraction`: the last floor(fraction x N)
+//! candidates of every iteration are drawn at sigma_start, the others at the current
+//! sigma) and the per-domain rollout time over the iterations.
 
 use pgcem_planner::backend::{BackendError, Batch, BatchResult, DomainResult, RolloutBackend};
 use pgcem_planner::config::{ControllerKind, PlannerConfig};
@@ -8,7 +9,10 @@ use pgcem_planner::controller::{build_controller, PlanContext, WarmStart};
 use pgcem_protocol::ACTION_DIM;
 
 /// Every sample costs 0 and violates nothing: only the sampling is looked at.
-struct Flat;
+/// Every domain reports `compute_s` seconds of rollouts per batch.
+struct Flat {
+    compute_s: f64,
+}
 
 impl RolloutBackend for Flat {
     fn name(&self) -> &'static str {
@@ -22,6 +26,7 @@ impl RolloutBackend for Flat {
                 domain: d,
                 costs: vec![0.0; n],
                 violations: vec![0.0; n],
+                compute_s: self.compute_s * (d + 1) as f64,
                 ..Default::default()
             })
             .collect();
@@ -45,7 +50,9 @@ fn the_last_explore_fraction_of_the_samples_is_drawn_at_sigma_start() {
     let len = controller.warm_start().unwrap().mean.len();
     let warm = WarmStart { mean: vec![0.0; len], std: vec![1e-12; len], last_step: None };
     controller.restore_warm_start(&warm).unwrap();
-    controller.plan(&PlanContext { step: 0, x0: &[0.0; 4], prior_action: None }, &mut Flat).unwrap();
+    controller
+        .plan(&PlanContext { step: 0, x0: &[0.0; 4], prior_action: None }, &mut Flat { compute_s: 0.0 })
+        .unwrap();
     let batch = controller.last_batch().unwrap();
     let per_sample = batch.horizon * ACTION_DIM;
     let spread = |i: usize| {
@@ -58,4 +65,24 @@ fn the_last_explore_fraction_of_the_samples_is_drawn_at_sigma_start() {
         // 175 draws at sigma 0.5: the largest is far above 0.1.
         assert!(spread(i) > 0.1, "sample {i} is not at sigma_start: {}", spread(i));
     }
+}
+
+#[test]
+fn each_domains_rollout_time_is_summed_over_the_iterations() {
+    let mut cfg = PlannerConfig::default();
+    cfg.planner.controller = ControllerKind::Cem;
+    cfg.planner.n_samples = 8;
+    cfg.planner.n_elites = 2;
+    cfg.planner.iterations = 3;
+    cfg.randomization.domains = 2;
+    cfg.randomization.risk = pgcem_planner::config::RiskKind::Average;
+    cfg.validate().unwrap();
+    let mut controller = build_controller(&cfg, 1);
+    controller.reset(1);
+    let out = controller
+        .plan(&PlanContext { step: 0, x0: &[0.0; 4], prior_action: None }, &mut Flat { compute_s: 0.25 })
+        .unwrap();
+    // Domain d reports 0.25 (d + 1) s per batch, three batches.
+    let times: Vec<f64> = out.stats.domains.iter().map(|d| d.compute_s).collect();
+    assert_eq!(times, [0.75, 1.5]);
 }
