@@ -3,10 +3,14 @@
 # claim in docs/testing.md can be checked again after any change of these files:
 #
 #   bash results/mutants/run.sh [PART...]     PART: planner | rollout-cost | mlp (default: all three)
+#   PGCEM_MUTANTS_RE=REGEX bash results/mutants/run.sh PART
+#                 only the mutants whose names match REGEX (cargo-mutants --re), into
+#                 PART-rerun.txt: to check that new tests kill the mutants a full run missed
 #
 #   planner       planner/src/scoring.rs, risk.rs, controller/gaussian.rs, controller/sampling.rs
 #                 (Eq. 14 scoring and elites, Eqs. 15-18 risk, the sampling distribution, the
-#                 CEM / PG-CEM loop), tested by the planner crate's unit tests and toy problems
+#                 CEM / PG-CEM loop), tested by the planner crate's unit tests, toy problems and
+#                 scoring limits
 #   rollout-cost  worker/src/rollout.rs, worker/src/task/cost.rs (Eqs. 12, 13, 19, 20 and the
 #                 rollout's accumulation), tested by the worker's unit tests and physics tests
 #   mlp           worker/src/policy/mlp.rs (the prior's layer: mu_pi and Sigma_pi^-1 inference),
@@ -16,9 +20,11 @@
 # the files to test, so commit first), with a copy of target/release so that only the
 # workspace's own crates rebuild (incrementally). It writes results/mutants/PART.txt: the
 # revision, the command, start and end time with `uptime`, the counts, and every mutant with
-# its outcome (caught / missed / timeout / unviable), then removes the worktree.
-# Needs cargo-mutants (cargo install cargo-mutants --locked; 27.1.0 was used) and the
-# default engine (bash deploy/setup.sh). One part takes 1-3 hours on a quiet 2-core machine.
+# its outcome (caught / missed / timeout / unviable), then removes the worktree. Stopped early
+# (Ctrl-C, SIGTERM), a part still writes its file, marked INCOMPLETE, with the mutants it did
+# not reach. Needs cargo-mutants (cargo install cargo-mutants --locked; 27.1.0 was used) and the
+# default engine (bash deploy/setup.sh). On a quiet 2-core machine a mutant takes about 14 s
+# (an incremental release build and the tests): the planner part (238 mutants) about an hour.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 repo=$(pwd)
@@ -31,7 +37,9 @@ for part in "${parts[@]}"; do
     *) echo "run.sh: unknown part '$part' (planner, rollout-cost, mlp)" >&2; exit 64 ;;
   esac
 done
-rev=$(git rev-parse --short HEAD)
+
+stopped=0
+trap 'stopped=1' INT TERM
 
 run_part() {
   local part=$1 files=() tests=()
@@ -39,7 +47,7 @@ run_part() {
     planner)
       files=(planner/src/scoring.rs planner/src/risk.rs planner/src/controller/gaussian.rs
              planner/src/controller/sampling.rs)
-      tests=(--lib --test toy_problems) ;;
+      tests=(--lib --test toy_problems --test scoring_limits --test gaussian --test sampling_controller) ;;
     rollout-cost)
       files=(worker/src/rollout.rs worker/src/task/cost.rs)
       tests=(--lib --test physics) ;;
@@ -53,11 +61,11 @@ run_part() {
     echo "run.sh: $part: uncommitted changes in ${files[*]}; commit them first (the run mutates HEAD)" >&2
     return 1
   fi
-  local tree out
+  local tree out rev
   tree=$(mktemp -d "${TMPDIR:-/tmp}/pgcem-mutants-$part.XXXXXX")
   out="$tree.out"
   git worktree add --detach --quiet "$tree" HEAD
-  trap 'git -C "$repo" worktree remove --force "$tree" 2>/dev/null || true' RETURN
+  rev=$(git -C "$tree" rev-parse --short HEAD)
   if [ -d target/release ]; then
     mkdir -p "$tree/target"
     cp -a target/release "$tree/target/"
@@ -65,16 +73,36 @@ run_part() {
   local args=(--in-place --no-shuffle --baseline skip --profile release --timeout 300 --build-timeout 900)
   for f in "${files[@]}"; do args+=(-f "$f"); done
   for t in "${tests[@]}"; do args+=(--cargo-arg="$t"); done
-  local started load0
+  local file="results/mutants/$part.txt"
+  if [ -n "${PGCEM_MUTANTS_RE:-}" ]; then
+    args+=(--re "$PGCEM_MUTANTS_RE")
+    file="results/mutants/$part-rerun.txt"
+  fi
+  local started load0 listed
   started=$(date -u +'%Y-%m-%d %H:%M UTC'); load0=$(uptime)
-  echo "run.sh: $part: $(cd "$tree" && cargo mutants --list "${args[@]}" 2>/dev/null | wc -l) mutants, in $tree" >&2
+  listed=$(mktemp)
+  (cd "$tree" && cargo mutants --list "${args[@]}" 2>/dev/null) > "$listed"
+  echo "run.sh: $part: $(wc -l < "$listed") mutants at $rev, in $tree" >&2
   # Incremental release builds: a mutant recompiles only what its change touches.
-  (cd "$tree" && CARGO_PROFILE_RELEASE_INCREMENTAL=true cargo mutants "${args[@]}" -o "$out") || true
+  (cd "$tree" && exec env CARGO_PROFILE_RELEASE_INCREMENTAL=true cargo mutants "${args[@]}" -o "$out") &
+  local pid=$!
+  while kill -0 "$pid" 2>/dev/null; do
+    if [ "$stopped" = 1 ]; then kill -INT "$pid" 2>/dev/null || true; fi
+    sleep 2
+  done
+  wait "$pid" || true
   local m="$out/mutants.out" outcome
-  [ -f "$m/outcomes.json" ] || { echo "run.sh: $part: cargo-mutants wrote no outcomes ($m)" >&2; return 1; }
+  if [ ! -f "$m/outcomes.json" ]; then
+    echo "run.sh: $part: cargo-mutants wrote no outcomes ($m)" >&2
+    git worktree remove --force "$tree" || true
+    return 1
+  fi
+  local tested total
+  tested=$(cat "$m"/{caught,missed,timeout,unviable}.txt 2>/dev/null | sed '/^$/d' | wc -l)
+  total=$(wc -l < "$listed")
   {
     echo "# cargo-mutants $(cargo mutants --version | awk '{print $2}') on ${files[*]}"
-    echo "# revision $rev; these files last changed at $(git log -1 --format=%h -- "${files[@]}")"
+    echo "# revision $rev; these files last changed at $(git -C "$tree" log -1 --format=%h -- "${files[@]}")"
     echo "# command (in a worktree of $rev with a copy of target/release, CARGO_PROFILE_RELEASE_INCREMENTAL=true):"
     echo "#   cargo mutants ${args[*]}"
     echo "# started $started; uptime: $load0"
@@ -83,16 +111,27 @@ run_part() {
     for outcome in caught missed timeout unviable; do
       counts+="$(sed '/^$/d' "$m/$outcome.txt" 2>/dev/null | wc -l) $outcome, "
     done
-    echo "# result: ${counts%, }"
+    echo "# result: ${counts%, } (of $total mutants)"
+    if [ "$tested" -lt "$total" ]; then
+      echo "# INCOMPLETE: the run was stopped after $tested of $total mutants; 'not tested' lists the rest"
+    fi
     for outcome in missed timeout caught unviable; do
       echo "# $outcome:"
       sed '/^$/d' "$m/$outcome.txt" 2>/dev/null || true
     done
-  } > "results/mutants/$part.txt"
+    if [ "$tested" -lt "$total" ]; then
+      echo "# not tested:"
+      cat "$m"/{caught,missed,timeout,unviable}.txt 2>/dev/null | sed '/^$/d' | sort > "$listed.done"
+      sort "$listed" | comm -23 - "$listed.done"
+    fi
+  } > "$file"
+  rm -f "$listed" "$listed.done"
   rm -rf "$out"
-  echo "run.sh: $part: $(sed -n 's/^# result: //p' "results/mutants/$part.txt") -> results/mutants/$part.txt" >&2
+  git worktree remove --force "$tree" || true
+  echo "run.sh: $part: $(sed -n 's/^# result: //p' "$file") -> $file" >&2
 }
 
 for part in "${parts[@]}"; do
+  [ "$stopped" = 1 ] && break
   run_part "$part"
 done
