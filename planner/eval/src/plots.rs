@@ -515,6 +515,35 @@ mod tests {
     }
 
     #[test]
+    fn a_figure_is_whole_or_absent() {
+        if check_fonts(Path::new("x.png")).is_err() {
+            eprintln!("no sans-serif font on this machine: nothing to check");
+            return;
+        }
+        let series = TraceSeries {
+            label: "s".into(),
+            dt_s: 0.1,
+            pos: Band { mean: vec![0.2, 0.1, 0.04], std: vec![0.0; 3] },
+            ori: Band { mean: vec![30.0, 20.0, 10.0], std: vec![0.0; 3] },
+            first_success_s: Some(0.2),
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("errors.png");
+        error_traces(&path, "t", std::slice::from_ref(&series), &Tolerances::PUSH).unwrap();
+        let names: Vec<String> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        assert_eq!(names, ["errors.png"], "no partial file stays behind");
+        assert!(std::fs::read(&path).unwrap().starts_with(b"\x89PNG"));
+        // A folder that does not exist: an error naming the figure, and no file anywhere.
+        let missing = dir.path().join("no-such-folder").join("errors.png");
+        let e = error_traces(&missing, "t", &[series], &Tolerances::PUSH).unwrap_err();
+        assert!(matches!(&e, PlotError::Draw { path, .. } if *path == missing), "{e}");
+        assert!(!missing.parent().unwrap().exists());
+    }
+
+    #[test]
     fn the_smallest_text_size_draws_the_whole_of_a_j() {
         if FontDesc::new(FontFamily::SansSerif, 15.0, FontStyle::Normal).box_size("j").is_err() {
             eprintln!("no sans-serif font on this machine: nothing to check");
