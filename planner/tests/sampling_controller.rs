@@ -1,7 +1,7 @@
 //! The sampling controller's bookkeeping, through a backend whose answers are known:
 //! exploration samples (`planner.explore_fraction`: the last floor(fraction x N)
 //! candidates of every iteration are drawn at sigma_start, the others at the current
-//! sigma) and the per-domain rollout time over the iterations.
+//! sigma) and the rollout times (per domain, and the backend's) over the iterations.
 
 use pgcem_planner::backend::{BackendError, Batch, BatchResult, DomainResult, RolloutBackend};
 use pgcem_planner::config::{ControllerKind, PlannerConfig};
@@ -9,9 +9,11 @@ use pgcem_planner::controller::{build_controller, PlanContext, WarmStart};
 use pgcem_protocol::ACTION_DIM;
 
 /// Every sample costs 0 and violates nothing: only the sampling is looked at.
-/// Every domain reports `compute_s` seconds of rollouts per batch.
+/// Every domain reports `compute_s` seconds of rollouts per batch; each batch takes
+/// at least `wait` of wall time.
 struct Flat {
     compute_s: f64,
+    wait: std::time::Duration,
 }
 
 impl RolloutBackend for Flat {
@@ -20,6 +22,7 @@ impl RolloutBackend for Flat {
     }
 
     fn evaluate(&mut self, batch: &Batch<'_>) -> Result<BatchResult, BackendError> {
+        std::thread::sleep(self.wait);
         let n = batch.n_samples;
         let domains = (0..batch.domains.len())
             .map(|d| DomainResult {
@@ -51,7 +54,10 @@ fn the_last_explore_fraction_of_the_samples_is_drawn_at_sigma_start() {
     let warm = WarmStart { mean: vec![0.0; len], std: vec![1e-12; len], last_step: None };
     controller.restore_warm_start(&warm).unwrap();
     controller
-        .plan(&PlanContext { step: 0, x0: &[0.0; 4], prior_action: None }, &mut Flat { compute_s: 0.0 })
+        .plan(
+            &PlanContext { step: 0, x0: &[0.0; 4], prior_action: None },
+            &mut Flat { compute_s: 0.0, wait: Default::default() },
+        )
         .unwrap();
     let batch = controller.last_batch().unwrap();
     let per_sample = batch.horizon * ACTION_DIM;
@@ -80,9 +86,15 @@ fn each_domains_rollout_time_is_summed_over_the_iterations() {
     let mut controller = build_controller(&cfg, 1);
     controller.reset(1);
     let out = controller
-        .plan(&PlanContext { step: 0, x0: &[0.0; 4], prior_action: None }, &mut Flat { compute_s: 0.25 })
+        .plan(
+            &PlanContext { step: 0, x0: &[0.0; 4], prior_action: None },
+            &mut Flat { compute_s: 0.25, wait: std::time::Duration::from_millis(20) },
+        )
         .unwrap();
     // Domain d reports 0.25 (d + 1) s per batch, three batches.
     let times: Vec<f64> = out.stats.domains.iter().map(|d| d.compute_s).collect();
     assert_eq!(times, [0.75, 1.5]);
+    // The backend's wall time is summed too: three batches of at least 20 ms each
+    // (a lower bound only: a slow machine takes longer, never less).
+    assert!(out.stats.backend_s >= 0.06, "backend_s = {}", out.stats.backend_s);
 }
