@@ -111,7 +111,7 @@ fn replay_says_what_a_log_lacks() {
     let mcap = out.join("plan.mcap");
     let (code, _, stderr) = replay(&mcap, 7, &[]);
     assert_eq!(code, Some(1));
-    assert_one_error_line(&stderr, &["has no plan step 7", "0..3"]);
+    assert_one_error_line(&stderr, &["has no plan step 7", "it holds steps 0 to 2"]);
 
     let other = bin("pgcem").parent().unwrap().join("../../assets/policy/push_prism_bc1.safetensors");
     let (code, _, stderr) = replay(&mcap, 1, &["--policy", &s(&other)]);
