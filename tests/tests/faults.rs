@@ -377,9 +377,10 @@ fn a_full_disk_leaves_a_log_that_reads_up_to_its_last_complete_step() {
     let cfg = small_config(dir.path(), "");
     let out = dir.path().join("out");
     // A 16 KB file-size limit stands in for a full disk (no mount needed): writes
-    // past it fail with EFBIG once SIGXFSZ is ignored.
+    // past it fail with EFBIG. No `trap '' XFSZ`: pgcem ignores SIGXFSZ itself, so it
+    // reports the write error instead of dying of the signal (issue 43, defect 6).
     let script = format!(
-        "trap '' XFSZ; ulimit -f 16; exec {} episode --controller cem --config {} --duration 2 --out {}",
+        "ulimit -f 16; exec {} episode --controller cem --config {} --duration 2 --out {}",
         s(&bin("pgcem")),
         s(&cfg),
         s(&out)
@@ -389,7 +390,7 @@ fn a_full_disk_leaves_a_log_that_reads_up_to_its_last_complete_step() {
         c.args(["-c", &script]);
         c
     });
-    assert_eq!(status.code(), Some(1), "{log}");
+    assert_eq!(status.code(), Some(1), "killed by a signal? {status:?}: {log}");
     assert_one_error_line(&log, &["plan.mcap", "File too large"]);
     let mcap = out.join("plan.mcap");
     let steps = read_topic(&mcap, Some("/plan/step")).expect("the cut log reads");
@@ -674,30 +675,6 @@ fn a_second_run_on_a_folder_in_use_is_refused_and_the_first_run_keeps_its_output
     assert!(st.success(), "{log}");
     assert_eq!(summary_json(&out)["seed"], 2);
     assert_eq!(logged_steps(&out.join("plan.mcap")), 5);
-}
-
-// ---- issue 43, defect 6: a file-size limit ----
-
-#[test]
-fn a_file_size_limit_is_reported_as_the_write_error_not_a_silent_death() {
-    let dir = tempfile::tempdir().unwrap();
-    let cfg = small_config(dir.path(), "");
-    let out = dir.path().join("out");
-    // No `trap '' XFSZ`: the process itself must not die of SIGXFSZ.
-    let script = format!(
-        "ulimit -f 16; exec {} episode --controller cem --config {} --duration 2 --out {}",
-        s(&bin("pgcem")),
-        s(&cfg),
-        s(&out)
-    );
-    let (status, log) = run_to_end({
-        let mut c = Command::new("bash");
-        c.args(["-c", &script]);
-        c
-    });
-    assert_eq!(status.code(), Some(1), "killed by a signal? {status:?}: {log}");
-    assert_one_error_line(&log, &["plan.mcap", "File too large"]);
-    assert!(logged_steps(&out.join("plan.mcap")) >= 2, "the log reads up to its last complete step");
 }
 
 // ---- issue 43, defect 7: messages that say what is wrong ----
