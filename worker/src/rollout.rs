@@ -102,7 +102,7 @@ impl RolloutEngine {
         let mut pool = self.datas.lock().unwrap_or_else(|e| e.into_inner());
         (0..len)
             .map(|_| match pool.pop() {
-                Some(d) if d.qpos().len() == pm.model.nq() && d.qvel().len() == pm.model.nv() => d,
+                Some(d) if d.fits(&pm.model) => d,
                 _ => Data::new(&pm.model),
             })
             .collect()
@@ -317,5 +317,40 @@ impl ChunkRollout {
                 *o = SampleOutcome { cost: f64::INFINITY, violation: f64::INFINITY, diverged: true };
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::assets::ObjectSpec;
+
+    fn addresses(datas: &[Data]) -> Vec<*const crate::mujoco::ffi::mjData> {
+        let mut a: Vec<_> = datas.iter().map(|d| d.raw() as *const _).collect();
+        a.sort();
+        a
+    }
+
+    #[test]
+    fn the_engine_runs_on_the_threads_it_was_given() {
+        for threads in [1, 3] {
+            assert_eq!(RolloutEngine::new(threads).unwrap().threads(), threads);
+        }
+    }
+
+    #[test]
+    fn the_data_pool_reuses_its_data_for_the_same_model_and_never_for_another() {
+        let prism = PushModel::load(&ObjectSpec::Prism).unwrap();
+        let tblock = PushModel::load(&ObjectSpec::TBlock).unwrap();
+        assert!(!Data::new(&prism.model).fits(&tblock.model), "the test needs models of other sizes");
+        let engine = RolloutEngine::new(1).unwrap();
+        let first = engine.take_datas(&prism, 2);
+        let seen = addresses(&first);
+        engine.give_datas(first);
+        let again = engine.take_datas(&prism, 2);
+        assert_eq!(addresses(&again), seen, "a second batch reuses the pooled mjData");
+        engine.give_datas(again);
+        let other = engine.take_datas(&tblock, 3);
+        assert!(other.iter().all(|d| d.fits(&tblock.model)), "data of another model's sizes was handed out");
     }
 }

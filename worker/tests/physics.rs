@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use pgcem_worker::assets::ObjectSpec;
-use pgcem_worker::mujoco::{MjError, Model};
+use pgcem_worker::mujoco::{Data, MjError, Model, ObjType};
 use pgcem_worker::policy::Prior;
 use pgcem_worker::rollout::{Batch, RolloutEngine, SampleOutcome};
 use pgcem_worker::task::cost::{
@@ -242,6 +242,95 @@ fn orientation_error_of_a_known_yaw() {
     let q = yaw_quat(0.7);
     let e = orientation_error(&q, &[-q[0], -q[1], -q[2], -q[3]]);
     assert!(e.abs() < 1e-9);
+}
+
+/// The unit quaternion (w x y z) of a rotation by `angle` about `axis` (any length).
+fn axis_angle(axis: [f64; 3], angle: f64) -> [f64; 4] {
+    let n = (axis[0] * axis[0] + axis[1] * axis[1] + axis[2] * axis[2]).sqrt();
+    let s = (angle / 2.0).sin() / n;
+    [(angle / 2.0).cos(), axis[0] * s, axis[1] * s, axis[2] * s]
+}
+
+#[test]
+fn orientation_error_about_any_axes_is_the_relative_rotation_angle() {
+    let deg = f64::to_degrees;
+    // the same axis: the difference of the angles
+    let u = [1.0, 2.0, 2.0];
+    let e = orientation_error(&axis_angle(u, 0.9), &axis_angle(u, 0.3));
+    assert!((e - 0.6).abs() < 1e-12, "{e}");
+    // 90 deg about x against 90 deg about y: cos(e/2) = q_a . q_b = 1/2, e = 120 deg
+    let right = std::f64::consts::FRAC_PI_2;
+    let e = orientation_error(&axis_angle([1.0, 0.0, 0.0], right), &axis_angle([0.0, 1.0, 0.0], right));
+    assert!((deg(e) - 120.0).abs() < 1e-9, "{}", deg(e));
+    // general pairs: e = 2 acos(|q_a . q_b|) for unit quaternions, by the dot product
+    let pairs = [
+        (axis_angle([0.3, -0.5, 0.8], 0.7), axis_angle([-0.2, 0.9, 0.4], 1.9)),
+        (axis_angle([1.0, 0.1, -0.3], 2.5), axis_angle([0.6, 0.6, 0.5], -0.8)),
+        (axis_angle([-0.4, 0.2, 0.7], 1.2), axis_angle([0.1, -0.8, 0.3], 0.4)),
+    ];
+    for (a, b) in pairs {
+        let dot: f64 = (0..4).map(|k| a[k] * b[k]).sum();
+        let expected = 2.0 * dot.abs().min(1.0).acos();
+        let e = orientation_error(&a, &b);
+        assert!((e - expected).abs() < 1e-9, "{a:?} vs {b:?}: {e} (expected {expected})");
+        assert!((orientation_error(&b, &a) - expected).abs() < 1e-9, "the error is symmetric");
+    }
+}
+
+#[test]
+fn position_error_is_the_planar_distance() {
+    let p = PoseState {
+        obj_pos: [0.53, 0.14, 0.9],
+        obj_quat: [1.0, 0.0, 0.0, 0.0],
+        grip_pos: [0.0; 3],
+        target_pos: [0.5, 0.1, 0.02],
+        target_quat: [1.0, 0.0, 0.0, 0.0],
+    };
+    // dx = 0.03, dy = 0.04: 0.05 (the heights do not count)
+    assert!((position_error(&p) - 0.05).abs() < 1e-12, "{}", position_error(&p));
+}
+
+/// Row `i` of a MuJoCo array of `k`-vectors.
+fn row(values: &[f64], k: usize, i: usize) -> Vec<f64> {
+    values.chunks_exact(k).nth(i).expect("row in range").to_vec()
+}
+
+#[test]
+fn the_pose_state_reads_the_object_target_and_gripper_poses() {
+    let pm = model(ObjectSpec::Prism);
+    let m = &pm.model;
+    let mut d = Data::new(m);
+    // arm away from its default pose, then the poses for it
+    for (k, q) in d.qpos_mut().iter_mut().enumerate() {
+        *q += 0.01 * (k as f64 + 1.0);
+    }
+    d.kinematics(m);
+    let grip = m.id(ObjType::Site, "grip").unwrap();
+    let expected_grip = row(d.site_xpos(), 3, grip);
+    // every mocap body gets its own pose, the target one known values; the quaternions
+    // are not unit (read normalizes them)
+    for i in 0..m.nmocap() {
+        let f = 10.0 * (i as f64 + 1.0);
+        d.mocap_pos_mut()[3 * i..3 * i + 3].copy_from_slice(&[f, f + 1.0, f + 2.0]);
+        d.mocap_quat_mut()[4 * i..4 * i + 4].copy_from_slice(&[f, 0.0, f, 0.0]);
+    }
+    let t = pm.target_mocap;
+    d.mocap_pos_mut()[3 * t..3 * t + 3].copy_from_slice(&[0.71, 0.12, 0.021]);
+    d.mocap_quat_mut()[4 * t..4 * t + 4].copy_from_slice(&[0.0, 3.0, 0.0, 4.0]);
+    let o = pm.object_qpos;
+    d.qpos_mut()[o..o + 7].copy_from_slice(&[0.61, -0.07, 0.033, 1.0, 2.0, 2.0, 4.0]);
+    let p = PoseState::read(&pm, &d);
+    assert_eq!(p.obj_pos, [0.61, -0.07, 0.033]);
+    assert_eq!(p.obj_quat, [0.2, 0.4, 0.4, 0.8]);
+    assert_eq!(p.target_pos, [0.71, 0.12, 0.021]);
+    assert_eq!(p.target_quat, [0.0, 0.6, 0.0, 0.8]);
+    assert_eq!(p.grip_pos.to_vec(), expected_grip);
+    // a zero quaternion reads as the identity
+    d.qpos_mut()[o + 3..o + 7].copy_from_slice(&[0.0; 4]);
+    d.mocap_quat_mut()[4 * t..4 * t + 4].copy_from_slice(&[0.0; 4]);
+    let p = PoseState::read(&pm, &d);
+    assert_eq!(p.obj_quat, [1.0, 0.0, 0.0, 0.0]);
+    assert_eq!(p.target_quat, [1.0, 0.0, 0.0, 0.0]);
 }
 
 #[test]
