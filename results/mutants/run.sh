@@ -2,10 +2,14 @@
 # Mutation testing (cargo-mutants) of the equation code at the checked-out revision, so the
 # claim in docs/testing.md can be checked again after any change of these files:
 #
-#   bash results/mutants/run.sh [PART...]     PART: planner | rollout-cost | mlp (default: all three)
+#   bash results/mutants/run.sh [PART...]     PART: planner | rollout-cost | policy (default: all three)
 #   PGCEM_MUTANTS_RE=REGEX bash results/mutants/run.sh PART
 #                 only the mutants whose names match REGEX (cargo-mutants --re), into
 #                 PART-rerun.txt: to check that new tests kill the mutants a full run missed
+#   PGCEM_MUTANTS_RESUME=1 bash results/mutants/run.sh PART
+#                 goes on from results/mutants/PART.txt where its files are unchanged since
+#                 (refused otherwise): its caught and unviable mutants are carried over, its
+#                 missed, timed-out and untested ones are tested (again), into PART.txt
 #
 #   planner       planner/src/scoring.rs, risk.rs, controller/gaussian.rs, controller/sampling.rs
 #                 (Eq. 14 scoring and elites, Eqs. 15-18 risk, the sampling distribution, the
@@ -13,8 +17,9 @@
 #                 scoring limits
 #   rollout-cost  worker/src/rollout.rs, worker/src/task/cost.rs (Eqs. 12, 13, 19, 20 and the
 #                 rollout's accumulation), tested by the worker's unit tests and physics tests
-#   mlp           worker/src/policy/mlp.rs (the prior's layer: mu_pi and Sigma_pi^-1 inference),
-#                 tested by the worker's unit tests, physics and shipped-prior tests
+#   policy        worker/src/policy/*.rs (the prior: the MLP layers, the Gaussian head's mu_pi and
+#                 Sigma_pi^-1, observation features, the safetensors loader), tested by the
+#                 worker's unit tests, the shipped-prior tests and the loader property tests
 #
 # Each part mutates a spare git worktree of HEAD (your checkout is left alone; HEAD must hold
 # the files to test, so commit first), with a copy of target/release so that only the
@@ -30,11 +35,11 @@ cd "$(dirname "$0")/../.."
 repo=$(pwd)
 command -v cargo-mutants >/dev/null || { echo "run.sh: cargo-mutants not found (cargo install cargo-mutants --locked)" >&2; exit 1; }
 parts=("$@")
-[ ${#parts[@]} -gt 0 ] || parts=(planner rollout-cost mlp)
+[ ${#parts[@]} -gt 0 ] || parts=(planner rollout-cost policy)
 for part in "${parts[@]}"; do
   case "$part" in
-    planner|rollout-cost|mlp) ;;
-    *) echo "run.sh: unknown part '$part' (planner, rollout-cost, mlp)" >&2; exit 64 ;;
+    planner|rollout-cost|policy) ;;
+    *) echo "run.sh: unknown part '$part' (planner, rollout-cost, policy)" >&2; exit 64 ;;
   esac
 done
 
@@ -51,9 +56,9 @@ run_part() {
     rollout-cost)
       files=(worker/src/rollout.rs worker/src/task/cost.rs)
       tests=(--lib --test physics) ;;
-    mlp)
-      files=(worker/src/policy/mlp.rs)
-      tests=(--lib --test physics --test shipped_policy) ;;
+    policy)
+      files=(worker/src/policy/*.rs)
+      tests=(--lib --test shipped_policy --test loader_props) ;;
   esac
   local dirty
   dirty=$(git status --porcelain -- "${files[@]}")
@@ -78,10 +83,30 @@ run_part() {
     args+=(--re "$PGCEM_MUTANTS_RE")
     file="results/mutants/$part-rerun.txt"
   fi
-  local started load0 listed
+  local started load0 listed carried_caught carried_unviable files_rev first_started
   started=$(date -u +'%Y-%m-%d %H:%M UTC'); load0=$(uptime)
-  listed=$(mktemp)
+  files_rev=$(git -C "$tree" log -1 --format=%h -- "${files[@]}")
+  first_started=$started
+  listed=$(mktemp); carried_caught=$(mktemp); carried_unviable=$(mktemp)
   (cd "$tree" && cargo mutants --list "${args[@]}" 2>/dev/null) > "$listed"
+  if [ -n "${PGCEM_MUTANTS_RESUME:-}" ] && [ -f "$file" ]; then
+    local prev_rev
+    prev_rev=$(sed -n 's/^# revision .*; these files last changed at \([0-9a-f]*\)$/\1/p' "$file")
+    if [ "$prev_rev" != "$files_rev" ]; then
+      echo "run.sh: $part: cannot resume: $file was measured with the files of $prev_rev, HEAD has those of $files_rev; run it whole" >&2
+      git worktree remove --force "$tree" || true
+      return 1
+    fi
+    # The sections of a PART.txt: '# caught:', '# unviable:', ... each followed by its mutants.
+    awk '/^# [a-z ]+:$/ {s=$0; next} /^#/ {s=""; next} s=="# caught:"' "$file" > "$carried_caught"
+    awk '/^# [a-z ]+:$/ {s=$0; next} /^#/ {s=""; next} s=="# unviable:"' "$file" > "$carried_unviable"
+    first_started=$(sed -n 's/^# first run started \(.*\)$/\1/p; s/^# started \(.*\); uptime.*$/\1/p' "$file" | head -1)
+    # cargo-mutants --iterate skips the mutants named in mutants.out/caught.txt.
+    mkdir -p "$out/mutants.out"
+    cat "$carried_caught" "$carried_unviable" > "$out/mutants.out/caught.txt"
+    args+=(--iterate)
+    echo "run.sh: $part: resuming $file: $(wc -l < "$carried_caught") caught and $(wc -l < "$carried_unviable") unviable carried over" >&2
+  fi
   echo "run.sh: $part: $(wc -l < "$listed") mutants at $rev, in $tree" >&2
   # Incremental release builds: a mutant recompiles only what its change touches.
   (cd "$tree" && exec env CARGO_PROFILE_RELEASE_INCREMENTAL=true cargo mutants "${args[@]}" -o "$out") &
@@ -97,14 +122,28 @@ run_part() {
     git worktree remove --force "$tree" || true
     return 1
   fi
-  local tested total
+  # This run's outcomes plus those carried over (a resumed run).
+  local all="$out/all"
+  mkdir -p "$all"
+  for outcome in caught missed timeout unviable; do
+    sed '/^$/d' "$m/$outcome.txt" 2>/dev/null > "$all/$outcome.txt" || true
+  done
+  cat "$carried_caught" >> "$all/caught.txt"
+  cat "$carried_unviable" >> "$all/unviable.txt"
+  m=$all
+  local tested total carried
   tested=$(cat "$m"/{caught,missed,timeout,unviable}.txt 2>/dev/null | sed '/^$/d' | wc -l)
   total=$(wc -l < "$listed")
+  carried=$(cat "$carried_caught" "$carried_unviable" | wc -l)
   {
     echo "# cargo-mutants $(cargo mutants --version | awk '{print $2}') on ${files[*]}"
-    echo "# revision $rev; these files last changed at $(git -C "$tree" log -1 --format=%h -- "${files[@]}")"
+    echo "# revision $rev; these files last changed at $files_rev"
     echo "# command (in a worktree of $rev with a copy of target/release, CARGO_PROFILE_RELEASE_INCREMENTAL=true):"
     echo "#   cargo mutants ${args[*]}"
+    if [ "$carried" -gt 0 ]; then
+      echo "# resumed: $carried outcomes (caught, unviable) carried over from the earlier run(s) of these files"
+      echo "# first run started $first_started"
+    fi
     echo "# started $started; uptime: $load0"
     echo "# ended   $(date -u +'%Y-%m-%d %H:%M UTC'); uptime: $(uptime)"
     local counts=""
@@ -125,7 +164,7 @@ run_part() {
       sort "$listed" | comm -23 - "$listed.done"
     fi
   } > "$file"
-  rm -f "$listed" "$listed.done"
+  rm -f "$listed" "$listed.done" "$carried_caught" "$carried_unviable"
   rm -rf "$out"
   git worktree remove --force "$tree" || true
   echo "run.sh: $part: $(sed -n 's/^# result: //p' "$file") -> $file" >&2

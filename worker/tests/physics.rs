@@ -1,6 +1,7 @@
 //! Behaviour of the push scene against physics, and of the task's formulas
 //! against hand-computed values.
 
+use std::path::Path;
 use std::sync::Arc;
 
 use pgcem_worker::assets::ObjectSpec;
@@ -9,7 +10,7 @@ use pgcem_worker::policy::Prior;
 use pgcem_worker::rollout::{Batch, RolloutEngine, SampleOutcome};
 use pgcem_worker::task::cost::{
     approach_point, constraint, is_success, kl_penalty, orientation_error, position_error, stage_cost,
-    PoseState,
+    PoseState, SUCCESS_ORI_DEG, SUCCESS_POS_M,
 };
 use pgcem_worker::task::observation::OBS_DIM;
 use pgcem_worker::task::sampling::{yaw_quat, EpisodeInit};
@@ -295,20 +296,42 @@ fn row(values: &[f64], k: usize, i: usize) -> Vec<f64> {
     values.chunks_exact(k).nth(i).expect("row in range").to_vec()
 }
 
+/// The prism scene with one more site before the gripper's, so that the grip site's
+/// index is 2 (in the shipped scenes it is 1, where 3 * s and 3 / s agree).
+fn scene_with_a_site_first() -> Arc<PushModel> {
+    let assets = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets");
+    let dir = tempfile::tempdir().unwrap();
+    let base = std::fs::read_to_string(assets.join("push_base.xml")).unwrap();
+    let base = base.replacen(
+        "<worldbody>",
+        "<worldbody>\n    <site name=\"first\" pos=\"0 0 -1\" size=\"0.01\"/>",
+        1,
+    );
+    std::fs::write(dir.path().join("push_base.xml"), base).unwrap();
+    std::fs::create_dir(dir.path().join("objects")).unwrap();
+    std::fs::copy(assets.join("objects/prism.xml"), dir.path().join("objects/prism.xml")).unwrap();
+    std::fs::copy(assets.join("push_prism.xml"), dir.path().join("scene.xml")).unwrap();
+    let physics = Physics::selected().unwrap();
+    let m = Model::from_xml_with(dir.path().join("scene.xml"), &physics.scene_edits()).unwrap();
+    Arc::new(PushModel::from_model(m, ObjectSpec::Prism, physics).unwrap())
+}
+
 #[test]
 fn the_pose_state_reads_the_object_target_and_gripper_poses() {
-    let pm = model(ObjectSpec::Prism);
+    let pm = scene_with_a_site_first();
     let m = &pm.model;
+    let grip = m.id(ObjType::Site, "grip").unwrap();
+    assert_eq!((pm.grip_site, grip), (2, 2));
     let mut d = Data::new(m);
     // arm away from its default pose, then the poses for it
     for (k, q) in d.qpos_mut().iter_mut().enumerate() {
         *q += 0.01 * (k as f64 + 1.0);
     }
     d.kinematics(m);
-    let grip = m.id(ObjType::Site, "grip").unwrap();
     let expected_grip = row(d.site_xpos(), 3, grip);
     // every mocap body gets its own pose, the target one known values; the quaternions
-    // are not unit (read normalizes them)
+    // are not unit (read normalizes them), with distinct entries none of which is 0 or 2
+    // (where q * q = q + q) in the object's
     for i in 0..m.nmocap() {
         let f = 10.0 * (i as f64 + 1.0);
         d.mocap_pos_mut()[3 * i..3 * i + 3].copy_from_slice(&[f, f + 1.0, f + 2.0]);
@@ -316,14 +339,15 @@ fn the_pose_state_reads_the_object_target_and_gripper_poses() {
     }
     let t = pm.target_mocap;
     d.mocap_pos_mut()[3 * t..3 * t + 3].copy_from_slice(&[0.71, 0.12, 0.021]);
-    d.mocap_quat_mut()[4 * t..4 * t + 4].copy_from_slice(&[0.0, 3.0, 0.0, 4.0]);
+    d.mocap_quat_mut()[4 * t..4 * t + 4].copy_from_slice(&[2.0, 4.0, 5.0, 6.0]);
     let o = pm.object_qpos;
-    d.qpos_mut()[o..o + 7].copy_from_slice(&[0.61, -0.07, 0.033, 1.0, 2.0, 2.0, 4.0]);
+    d.qpos_mut()[o..o + 7].copy_from_slice(&[0.61, -0.07, 0.033, 1.0, 3.0, 5.0, 17.0]);
     let p = PoseState::read(&pm, &d);
     assert_eq!(p.obj_pos, [0.61, -0.07, 0.033]);
-    assert_eq!(p.obj_quat, [0.2, 0.4, 0.4, 0.8]);
+    // |(1, 3, 5, 17)| = 18, |(2, 4, 5, 6)| = 9
+    assert_eq!(p.obj_quat, [1.0 / 18.0, 3.0 / 18.0, 5.0 / 18.0, 17.0 / 18.0]);
     assert_eq!(p.target_pos, [0.71, 0.12, 0.021]);
-    assert_eq!(p.target_quat, [0.0, 0.6, 0.0, 0.8]);
+    assert_eq!(p.target_quat, [2.0 / 9.0, 4.0 / 9.0, 5.0 / 9.0, 6.0 / 9.0]);
     assert_eq!(p.grip_pos.to_vec(), expected_grip);
     // a zero quaternion reads as the identity
     d.qpos_mut()[o + 3..o + 7].copy_from_slice(&[0.0; 4]);
@@ -369,6 +393,50 @@ fn success_test_uses_the_papers_thresholds() {
     assert!(is_success(&mk(0.049, 14.9)));
     assert!(!is_success(&mk(0.051, 0.0)));
     assert!(!is_success(&mk(0.0, 15.1)));
+}
+
+#[test]
+fn success_needs_errors_strictly_below_the_thresholds() {
+    let at = |dx: f64, yaw: f64| PoseState {
+        obj_pos: [dx, 0.0, 0.05],
+        obj_quat: yaw_quat(yaw),
+        grip_pos: [0.0; 3],
+        target_pos: [0.0, 0.0, 0.05],
+        target_quat: [1.0, 0.0, 0.0, 0.0],
+    };
+    // exactly 5 cm (sqrt(x * x) == x in binary floating point)
+    let on_edge = at(SUCCESS_POS_M, 0.0);
+    assert_eq!(position_error(&on_edge), SUCCESS_POS_M);
+    assert!(!is_success(&on_edge));
+    assert!(is_success(&at(0.0499, 0.0)));
+    // (No orientation reads exactly 15 deg: to_degrees of the float below 15 deg in
+    // radians gives 14.999999999999998, of the one above 15.000000000000002.)
+    let just_below = 15f64.to_radians();
+    assert_eq!(just_below.to_degrees(), 14.999999999999998);
+    assert_eq!(just_below.next_up().to_degrees(), 15.000000000000002);
+    assert!(!is_success(&at(0.0, 15.0000001f64.to_radians())));
+    assert!(is_success(&at(0.0, 14.99f64.to_radians())));
+}
+
+#[test]
+fn the_approach_point_lies_behind_the_object_along_the_push_direction() {
+    let at = |obj: [f64; 2], tar: [f64; 2]| PoseState {
+        obj_pos: [obj[0], obj[1], 0.05],
+        obj_quat: [1.0, 0.0, 0.0, 0.0],
+        grip_pos: [0.0; 3],
+        target_pos: [tar[0], tar[1], 0.02],
+        target_quat: [1.0, 0.0, 0.0, 0.0],
+    };
+    let close = |a: [f64; 3], b: [f64; 3]| (0..3).all(|k| (a[k] - b[k]).abs() < 1e-12);
+    // obj - tar = (0.03, 0.04), |.| = 0.05: 0.1 m behind is (0.06, 0.08) further out
+    let app = approach_point(&at([0.53, 0.14], [0.5, 0.1]), 0.1);
+    assert!(close(app, [0.59, 0.22, 0.05]), "{app:?}");
+    // on the target: the object's own position
+    assert_eq!(approach_point(&at([0.5, 0.1], [0.5, 0.1]), 0.1), [0.5, 0.1, 0.05]);
+    // 1e-9 m away is not "on the target" (the bound is strict)
+    assert_eq!((1e-9f64 * 1e-9).sqrt(), 1e-9);
+    let app = approach_point(&at([1e-9, 0.0], [0.0, 0.0]), 0.1);
+    assert!(close(app, [0.1 + 1e-9, 0.0, 0.05]), "{app:?}");
 }
 
 #[test]
