@@ -10,7 +10,7 @@ use pgcem_worker::policy::Prior;
 use pgcem_worker::rollout::{Batch, RolloutEngine, SampleOutcome};
 use pgcem_worker::task::cost::{
     approach_point, constraint, is_success, kl_penalty, orientation_error, position_error, stage_cost,
-    PoseState, SUCCESS_ORI_DEG, SUCCESS_POS_M,
+    PoseState, SUCCESS_POS_M,
 };
 use pgcem_worker::task::observation::OBS_DIM;
 use pgcem_worker::task::sampling::{yaw_quat, EpisodeInit};
