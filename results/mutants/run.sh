@@ -7,9 +7,10 @@
 #                 only the mutants whose names match REGEX (cargo-mutants --re), into
 #                 PART-rerun.txt: to check that new tests kill the mutants a full run missed
 #   PGCEM_MUTANTS_RESUME=1 bash results/mutants/run.sh PART
-#                 goes on from results/mutants/PART.txt where its files are unchanged since
-#                 (refused otherwise): its caught and unviable mutants are carried over, its
-#                 missed, timed-out and untested ones are tested (again), into PART.txt
+#                 goes on from results/mutants/PART.txt: its caught and unviable mutants in
+#                 files unchanged since the revision it names are carried over; its missed,
+#                 timed-out and untested ones, and every mutant of a changed file, are tested
+#                 (again), into PART.txt
 #
 #   planner       planner/src/scoring.rs, risk.rs, controller/gaussian.rs, controller/sampling.rs
 #                 (Eq. 14 scoring and elites, Eqs. 15-18 risk, the sampling distribution, the
@@ -19,7 +20,7 @@
 #                 rollout's accumulation), tested by the worker's unit tests and physics tests
 #   policy        worker/src/policy/*.rs (the prior: the MLP layers, the Gaussian head's mu_pi and
 #                 Sigma_pi^-1, observation features, the safetensors loader), tested by the
-#                 worker's unit tests, the shipped-prior tests and the loader property tests
+#                 worker's unit tests, the shipped-prior and loader property tests and policy_layer
 #
 # Each part mutates a spare git worktree of HEAD (your checkout is left alone; HEAD must hold
 # the files to test, so commit first), with a copy of target/release so that only the
@@ -58,7 +59,7 @@ run_part() {
       tests=(--lib --test physics) ;;
     policy)
       files=(worker/src/policy/*.rs)
-      tests=(--lib --test shipped_policy --test loader_props) ;;
+      tests=(--lib --test shipped_policy --test loader_props --test policy_layer) ;;
   esac
   local dirty
   dirty=$(git status --porcelain -- "${files[@]}")
@@ -90,22 +91,29 @@ run_part() {
   listed=$(mktemp); carried_caught=$(mktemp); carried_unviable=$(mktemp)
   (cd "$tree" && cargo mutants --list "${args[@]}" 2>/dev/null) > "$listed"
   if [ -n "${PGCEM_MUTANTS_RESUME:-}" ] && [ -f "$file" ]; then
-    local prev_rev
-    prev_rev=$(sed -n 's/^# revision .*; these files last changed at \([0-9a-f]*\)$/\1/p' "$file")
-    if [ "$prev_rev" != "$files_rev" ]; then
-      echo "run.sh: $part: cannot resume: $file was measured with the files of $prev_rev, HEAD has those of $files_rev; run it whole" >&2
+    local prev_rev changed
+    prev_rev=$(sed -n 's/^# revision \([0-9a-f]*\);.*$/\1/p' "$file")
+    if ! git cat-file -e "$prev_rev^{commit}" 2>/dev/null; then
+      echo "run.sh: $part: cannot resume: $file names no revision of this repository ($prev_rev)" >&2
       git worktree remove --force "$tree" || true
       return 1
     fi
-    # The sections of a PART.txt: '# caught:', '# unviable:', ... each followed by its mutants.
-    awk '/^# [a-z ]+:$/ {s=$0; next} /^#/ {s=""; next} s=="# caught:"' "$file" > "$carried_caught"
-    awk '/^# [a-z ]+:$/ {s=$0; next} /^#/ {s=""; next} s=="# unviable:"' "$file" > "$carried_unviable"
+    # Outcomes carry over only for files that did not change since that revision.
+    changed=$(git diff --name-only "$prev_rev" HEAD -- "${files[@]}")
+    local section
+    for section in caught unviable; do
+      awk -v want="# $section:" '/^# [a-z ]+:$/ {s=$0; next} /^#/ {s=""; next} s==want' "$file" |
+        while IFS= read -r mutant; do
+          grep -qxF "${mutant%%:*}" <<< "$changed" || printf '%s\n' "$mutant"
+        done > "$out.$section"
+    done
+    mv "$out.caught" "$carried_caught"; mv "$out.unviable" "$carried_unviable"
     first_started=$(sed -n 's/^# first run started \(.*\)$/\1/p; s/^# started \(.*\); uptime.*$/\1/p' "$file" | head -1)
     # cargo-mutants --iterate skips the mutants named in mutants.out/caught.txt.
     mkdir -p "$out/mutants.out"
     cat "$carried_caught" "$carried_unviable" > "$out/mutants.out/caught.txt"
     args+=(--iterate)
-    echo "run.sh: $part: resuming $file: $(wc -l < "$carried_caught") caught and $(wc -l < "$carried_unviable") unviable carried over" >&2
+    echo "run.sh: $part: resuming $file of $prev_rev: $(wc -l < "$carried_caught") caught and $(wc -l < "$carried_unviable") unviable carried over${changed:+ (changed since: $(echo $changed))}" >&2
   fi
   echo "run.sh: $part: $(wc -l < "$listed") mutants at $rev, in $tree" >&2
   # Incremental release builds: a mutant recompiles only what its change touches.
@@ -141,7 +149,7 @@ run_part() {
     echo "# command (in a worktree of $rev with a copy of target/release, CARGO_PROFILE_RELEASE_INCREMENTAL=true):"
     echo "#   cargo mutants ${args[*]}"
     if [ "$carried" -gt 0 ]; then
-      echo "# resumed: $carried outcomes (caught, unviable) carried over from the earlier run(s) of these files"
+      echo "# resumed: $carried outcomes (caught, unviable) carried over from earlier runs, of files unchanged since"
       echo "# first run started $first_started"
     fi
     echo "# started $started; uptime: $load0"

@@ -11,6 +11,7 @@ pub mod domain_rollouts;
 pub mod ipc_worker;
 pub mod mujoco;
 pub mod policy;
+pub mod policy_bench;
 pub mod rollout;
 pub mod stats;
 pub mod task;

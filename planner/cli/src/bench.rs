@@ -183,7 +183,7 @@ pub fn policy(a: &BenchPolicyArgs) -> Result<()> {
     }
     phys.sort_by(|x, y| x.total_cmp(y));
     let physics_s = phys[phys.len() / 2];
-    let inference_s = pgcem_worker::policy::time_inference(prior.as_ref(), a.n, a.repeats.max(1));
+    let inference_s = pgcem_worker::policy_bench::time_inference(prior.as_ref(), a.n, a.repeats.max(1));
     let ratio = inference_s / physics_s;
     if a.json {
         println!(

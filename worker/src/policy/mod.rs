@@ -3,13 +3,11 @@
 //! Residuals, `mu_pi` and `Sigma_pi` all live in the normalised action space
 //! a in [-1, 1]^7 (after the tanh squashing of the network's Gaussian).
 
-pub mod bench;
 pub mod features;
 pub mod gaussian;
 pub mod io;
 pub mod mlp;
 
-pub use bench::time_inference;
 pub use gaussian::GaussianPolicy;
 pub use io::{load_policy, load_prior, save_policy};
 

@@ -1,6 +1,7 @@
-//! Timing of batched prior inference, for `pgcem bench-policy`.
+//! Timing of batched prior inference, for `pgcem bench-policy` (beside the prior, not
+//! part of it: its results are durations, which tests do not assert).
 
-use super::Prior;
+use crate::policy::Prior;
 use std::time::Instant;
 
 /// Median wall-clock seconds of one `prior.eval_batch` call on `batch` rows, over

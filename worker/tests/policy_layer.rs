@@ -1,0 +1,52 @@
+//! The prior's layer against hand-written cases: which head configurations are
+//! refused, and what a prior that is not a squashed Gaussian reports.
+
+use pgcem_worker::policy::gaussian::{HeadConfig, PolicyError};
+use pgcem_worker::policy::Prior;
+
+fn refused(head: HeadConfig) -> bool {
+    matches!(head.validate(), Err(PolicyError::Head(_)))
+}
+
+#[test]
+fn a_head_needs_actions_finite_ordered_log_std_bounds_and_a_positive_variance_floor() {
+    let ok = HeadConfig::new(7);
+    assert_eq!(ok.validate(), Ok(()));
+    assert!(refused(HeadConfig { act_dim: 0, ..ok }));
+    // each bound non-finite on its own, the others fine
+    for v in [f32::NAN, f32::INFINITY] {
+        assert!(refused(HeadConfig { log_std_min: v, ..ok }), "log_std_min = {v}");
+        assert!(refused(HeadConfig { log_std_max: v, ..ok }), "log_std_max = {v}");
+        assert!(refused(HeadConfig { var_floor: v, ..ok }), "var_floor = {v}");
+    }
+    // finite but not ordered
+    assert!(refused(HeadConfig { log_std_min: 1.0, log_std_max: 1.0, ..ok }));
+    assert!(refused(HeadConfig { log_std_min: 2.0, log_std_max: 1.0, ..ok }));
+    // the floor must be positive
+    assert!(refused(HeadConfig { var_floor: 0.0, ..ok }));
+    assert!(refused(HeadConfig { var_floor: -1e-3, ..ok }));
+    assert_eq!(HeadConfig { var_floor: 1e-9, log_std_min: -1.0, log_std_max: -0.5, ..ok }.validate(), Ok(()));
+}
+
+/// A prior that only gives a mean and a precision.
+struct Plain;
+
+impl Prior for Plain {
+    fn obs_dim(&self) -> usize {
+        2
+    }
+    fn eval_batch(&self, _obs: &[f32], batch: usize, mean: &mut [f32], inv_var: &mut [f32]) {
+        mean[..batch].fill(0.0);
+        inv_var[..batch].fill(1.0);
+    }
+    fn checksum(&self) -> u64 {
+        0
+    }
+}
+
+#[test]
+fn a_prior_that_is_not_a_squashed_gaussian_has_no_pre_squash_std() {
+    let mut std = [7.0f32; 3];
+    assert!(!Plain.pre_squash_std(&[0.0; 6], 3, &mut std));
+    assert_eq!(std, [7.0; 3], "nothing written");
+}
