@@ -50,3 +50,18 @@ fn a_prior_that_is_not_a_squashed_gaussian_has_no_pre_squash_std() {
     assert!(!Plain.pre_squash_std(&[0.0; 6], 3, &mut std));
     assert_eq!(std, [7.0; 3], "nothing written");
 }
+
+#[test]
+fn the_raw_head_output_for_a_log_std_inverts_the_smooth_clamp_and_stays_finite_at_the_ends() {
+    let head = HeadConfig::new(7); // log-std in [-5, 1]
+    for v in [-4.0f32, -1.5, 0.0, 0.5] {
+        let back = head.log_std(head.raw_for_log_std(v));
+        assert!((back - v).abs() < 1e-4, "log_std {v} -> raw -> {back}");
+    }
+    // at and beyond the ends the fraction is clamped to [1e-4, 1 - 1e-4]: raw = +-ln(9999)
+    let edge = (9999f32).ln();
+    for (v, want) in [(1.0, edge), (3.0, edge), (-5.0, -edge), (-9.0, -edge)] {
+        let raw = head.raw_for_log_std(v);
+        assert!(raw.is_finite() && (raw - want).abs() < 1e-3, "log_std {v}: raw {raw}, want {want}");
+    }
+}
