@@ -65,3 +65,16 @@ fn the_raw_head_output_for_a_log_std_inverts_the_smooth_clamp_and_stays_finite_a
         assert!(raw.is_finite() && (raw - want).abs() < 1e-3, "log_std {v}: raw {raw}, want {want}");
     }
 }
+
+#[test]
+fn a_policy_reports_the_action_size_of_its_head() {
+    use pgcem_worker::policy::gaussian::{GaussianPolicy, ObsNormaliser};
+    use pgcem_worker::policy::mlp::Mlp;
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    for act in [2, 3] {
+        let mlp = Mlp::init(&[4, 8, 2 * act], 1.0, &mut rng).unwrap();
+        let p = GaussianPolicy::new(mlp, ObsNormaliser::identity(4), HeadConfig::new(act)).unwrap();
+        assert_eq!((p.act_dim(), p.obs_dim()), (act, 4));
+    }
+}
