@@ -78,3 +78,29 @@ fn a_policy_reports_the_action_size_of_its_head() {
         assert_eq!((p.act_dim(), p.obs_dim()), (act, 4));
     }
 }
+
+#[test]
+fn tensors_written_to_a_file_read_back_bit_for_bit_and_non_finite_ones_are_refused() {
+    use pgcem_worker::policy::io::{TensorReader, TensorWriter};
+    use std::collections::HashMap;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("t.safetensors");
+    let (a, b) = ([1.5f32, -2.25, 3.0e-8, 7.0], [0.1f64, -1.0e300, 2.5]);
+    let mut w = TensorWriter::new();
+    w.add_f32("a", &[2, 2], &a).add_f64("b", &[3], &b);
+    w.write(&path, HashMap::from([("k".to_string(), "v".to_string())])).unwrap();
+    let bytes = std::fs::read(&path).expect("the file was written");
+    let r = TensorReader::parse(&bytes, &path).unwrap();
+    assert_eq!(r.names(), ["a", "b"]);
+    assert_eq!(r.metadata("k").unwrap(), "v");
+    assert_eq!(r.f32("a", &[2, 2]).unwrap(), a);
+    assert_eq!(r.f64("b", &[3]).unwrap(), b);
+    // the wrong dtype or shape, and a NaN, are errors naming the tensor
+    assert!(r.f32("b", &[3]).unwrap_err().to_string().contains("'b'"));
+    assert!(r.f64("b", &[1, 3]).unwrap_err().to_string().contains("'b'"));
+    let mut w = TensorWriter::new();
+    w.add_f64("c", &[2], &[1.0, f64::NAN]);
+    let bytes = w.to_bytes(HashMap::new()).unwrap();
+    let err = TensorReader::parse(&bytes, &path).unwrap().f64("c", &[2]).unwrap_err();
+    assert!(err.to_string().contains("NaN or infinite"), "{err}");
+}
