@@ -104,3 +104,54 @@ fn tensors_written_to_a_file_read_back_bit_for_bit_and_non_finite_ones_are_refus
     let err = TensorReader::parse(&bytes, &path).unwrap().f64("c", &[2]).unwrap_err();
     assert!(err.to_string().contains("NaN or infinite"), "{err}");
 }
+
+#[test]
+fn exp_clamps_its_input_to_the_normal_range() {
+    use pgcem_worker::policy::mlp::exp_f32;
+    assert_eq!(exp_f32(-100.0), exp_f32(-87.0));
+    assert_eq!(exp_f32(f32::NEG_INFINITY), exp_f32(-87.0));
+    assert_eq!(exp_f32(100.0), exp_f32(88.0));
+    assert!(exp_f32(-87.0) > 0.0 && exp_f32(88.0).is_finite());
+    assert!(exp_f32(-86.5) > exp_f32(-87.0) && exp_f32(87.5) < exp_f32(88.0));
+}
+
+/// The bytes of a policy file for `policy` whose metadata `edit` has changed.
+fn file_with(
+    policy: &pgcem_worker::policy::GaussianPolicy,
+    edit: impl Fn(&mut pgcem_worker::policy::io::PolicyMetadata),
+) -> Vec<u8> {
+    use pgcem_worker::policy::io::{add_mlp, PolicyMetadata, TensorWriter, TrainingInfo, METADATA_KEY};
+    let mut meta = PolicyMetadata::describe(policy, &TrainingInfo::default());
+    edit(&mut meta);
+    let mut w = TensorWriter::new();
+    add_mlp(&mut w, "policy", policy.mlp());
+    let d = policy.normaliser().dim();
+    w.add_f32("obs_norm.mean", &[d], policy.normaliser().mean());
+    w.add_f32("obs_norm.var", &[d], policy.normaliser().var());
+    let json = serde_json::to_string(&meta).unwrap();
+    w.to_bytes(std::collections::HashMap::from([(METADATA_KEY.to_string(), json)])).unwrap()
+}
+
+#[test]
+fn a_policy_file_needs_the_format_its_version_and_at_least_two_layer_sizes() {
+    use pgcem_worker::policy::gaussian::{GaussianPolicy, ObsNormaliser};
+    use pgcem_worker::policy::io::{policy_from_bytes, FORMAT_VERSION};
+    use pgcem_worker::policy::mlp::Mlp;
+    use rand::SeedableRng;
+    let path = std::path::Path::new("p.safetensors");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+    // one linear layer, no hidden one: sizes [4, 6] is a valid network
+    let linear = Mlp::init(&[4, 6], 1.0, &mut rng).unwrap();
+    let policy = GaussianPolicy::new(linear, ObsNormaliser::identity(4), HeadConfig::new(3)).unwrap();
+    let (back, _) = policy_from_bytes(&file_with(&policy, |_| {}), path).unwrap();
+    assert_eq!(back.mlp().sizes(), [4, 6]);
+    let refusal = |edit: &dyn Fn(&mut pgcem_worker::policy::io::PolicyMetadata)| {
+        policy_from_bytes(&file_with(&policy, edit), path).err().expect("refused").to_string()
+    };
+    let e = refusal(&|m| m.format_version = FORMAT_VERSION + 1);
+    assert!(e.contains(&format!("version {}", FORMAT_VERSION + 1)), "{e}");
+    let e = refusal(&|m| m.format = "other".into());
+    assert!(e.contains("format 'other'"), "{e}");
+    let e = refusal(&|m| m.layer_sizes = vec![4]);
+    assert!(e.contains("need at least an input and an output"), "{e}");
+}
