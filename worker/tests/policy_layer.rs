@@ -155,3 +155,36 @@ fn a_policy_file_needs_the_format_its_version_and_at_least_two_layer_sizes() {
     let e = refusal(&|m| m.layer_sizes = vec![4]);
     assert!(e.contains("need at least an input and an output"), "{e}");
 }
+
+#[test]
+fn lecun_uniform_initialisation_fills_each_kernel_within_its_bound_and_zeroes_the_biases() {
+    use pgcem_worker::policy::mlp::Mlp;
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let sizes = [48, 64, 32, 6];
+    let scale = 0.01;
+    let mlp = Mlp::init(&sizes, scale, &mut rng).unwrap();
+    for l in 0..3 {
+        let bound = (3.0 / sizes[l] as f32).sqrt() * if l == 2 { scale } else { 1.0 };
+        let k = mlp.kernel(l);
+        assert_eq!(k.len(), sizes[l] * sizes[l + 1]);
+        let (lo, hi) = k.iter().fold((f32::MAX, f32::MIN), |(lo, hi), &w| (lo.min(w), hi.max(w)));
+        // within [-bound, bound] and spread over it (at least 192 uniform draws per layer)
+        assert!(lo >= -bound && hi <= bound, "layer {l}: [{lo}, {hi}] outside +-{bound}");
+        assert!(lo < -0.9 * bound && hi > 0.9 * bound, "layer {l}: [{lo}, {hi}] does not fill +-{bound}");
+        assert!(mlp.bias(l).iter().all(|&b| b == 0.0), "layer {l}: biases not zero");
+    }
+}
+
+#[test]
+fn networks_are_equal_when_their_sizes_and_parameters_are() {
+    use pgcem_worker::policy::mlp::Mlp;
+    let a = Mlp::from_params(&[2, 1], vec![0.5, -1.0, 0.25]).unwrap();
+    assert_eq!(a, a.clone());
+    assert_eq!(a, Mlp::from_params(&[2, 1], vec![0.5, -1.0, 0.25]).unwrap());
+    assert_ne!(a, Mlp::from_params(&[2, 1], vec![0.5, -1.0, 0.5]).unwrap());
+    // the same 4 zero parameters under other sizes
+    assert_eq!(Mlp::param_count(&[1, 2]).unwrap(), Mlp::param_count(&[2, 1]).unwrap() + 1);
+    assert_ne!(Mlp::zeros(&[3, 1]).unwrap(), Mlp::zeros(&[1, 2]).unwrap());
+    assert_eq!(Mlp::zeros(&[3, 1]).unwrap().num_params(), Mlp::zeros(&[1, 2]).unwrap().num_params());
+}
