@@ -186,5 +186,8 @@ fn networks_are_equal_when_their_sizes_and_parameters_are() {
     // the same 4 zero parameters under other sizes
     assert_eq!(Mlp::param_count(&[1, 2]).unwrap(), Mlp::param_count(&[2, 1]).unwrap() + 1);
     assert_ne!(Mlp::zeros(&[3, 1]).unwrap(), Mlp::zeros(&[1, 2]).unwrap());
-    assert_eq!((Mlp::zeros(&[3, 1]).unwrap().num_params(), Mlp::zeros(&[1, 2]).unwrap().num_params()), (4, 4));
+    assert_eq!(
+        (Mlp::zeros(&[3, 1]).unwrap().num_params(), Mlp::zeros(&[1, 2]).unwrap().num_params()),
+        (4, 4)
+    );
 }
