@@ -146,7 +146,7 @@ fn a_policy_file_needs_the_format_its_version_and_at_least_two_layer_sizes() {
     let (back, _) = policy_from_bytes(&file_with(&policy, |_| {}), path).unwrap();
     assert_eq!(back.mlp().sizes(), [4, 6]);
     let refusal = |edit: &dyn Fn(&mut pgcem_worker::policy::io::PolicyMetadata)| {
-        policy_from_bytes(&file_with(&policy, edit), path).err().expect("refused").to_string()
+        policy_from_bytes(&file_with(&policy, edit), path).expect_err("refused").to_string()
     };
     let e = refusal(&|m| m.format_version = FORMAT_VERSION + 1);
     assert!(e.contains(&format!("version {}", FORMAT_VERSION + 1)), "{e}");
