@@ -115,27 +115,26 @@ fn exp_clamps_its_input_to_the_normal_range() {
     assert!(exp_f32(-86.5) > exp_f32(-87.0) && exp_f32(87.5) < exp_f32(88.0));
 }
 
-/// The bytes of a policy file for `policy` whose metadata `edit` has changed.
-fn file_with(
-    policy: &pgcem_worker::policy::GaussianPolicy,
-    edit: impl Fn(&mut pgcem_worker::policy::io::PolicyMetadata),
-) -> Vec<u8> {
-    use pgcem_worker::policy::io::{add_mlp, PolicyMetadata, TensorWriter, TrainingInfo, METADATA_KEY};
-    let mut meta = PolicyMetadata::describe(policy, &TrainingInfo::default());
+/// `bytes` of a policy file with its metadata record changed by `edit`: the safetensors
+/// header (an 8-byte length, then JSON, padded with spaces to 8 bytes) is written anew; the
+/// tensor data after it is kept (its offsets are relative to it).
+fn with_metadata(bytes: &[u8], edit: &dyn Fn(&mut pgcem_worker::policy::io::PolicyMetadata)) -> Vec<u8> {
+    use pgcem_worker::policy::io::{PolicyMetadata, METADATA_KEY};
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let mut header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let mut meta: PolicyMetadata =
+        serde_json::from_str(header["__metadata__"][METADATA_KEY].as_str().unwrap()).unwrap();
     edit(&mut meta);
-    let mut w = TensorWriter::new();
-    add_mlp(&mut w, "policy", policy.mlp());
-    let d = policy.normaliser().dim();
-    w.add_f32("obs_norm.mean", &[d], policy.normaliser().mean());
-    w.add_f32("obs_norm.var", &[d], policy.normaliser().var());
-    let json = serde_json::to_string(&meta).unwrap();
-    w.to_bytes(std::collections::HashMap::from([(METADATA_KEY.to_string(), json)])).unwrap()
+    header["__metadata__"][METADATA_KEY] = serde_json::Value::String(serde_json::to_string(&meta).unwrap());
+    let mut text = serde_json::to_vec(&header).unwrap();
+    text.resize(text.len().div_ceil(8) * 8, b' ');
+    [&(text.len() as u64).to_le_bytes()[..], &text, &bytes[8 + n..]].concat()
 }
 
 #[test]
 fn a_policy_file_needs_the_format_its_version_and_at_least_two_layer_sizes() {
     use pgcem_worker::policy::gaussian::{GaussianPolicy, ObsNormaliser};
-    use pgcem_worker::policy::io::{policy_from_bytes, FORMAT_VERSION};
+    use pgcem_worker::policy::io::{policy_from_bytes, policy_to_bytes, TrainingInfo, FORMAT_VERSION};
     use pgcem_worker::policy::mlp::Mlp;
     use rand::SeedableRng;
     let path = std::path::Path::new("p.safetensors");
@@ -143,10 +142,11 @@ fn a_policy_file_needs_the_format_its_version_and_at_least_two_layer_sizes() {
     // one linear layer, no hidden one: sizes [4, 6] is a valid network
     let linear = Mlp::init(&[4, 6], 1.0, &mut rng).unwrap();
     let policy = GaussianPolicy::new(linear, ObsNormaliser::identity(4), HeadConfig::new(3)).unwrap();
-    let (back, _) = policy_from_bytes(&file_with(&policy, |_| {}), path).unwrap();
+    let file = policy_to_bytes(&policy, &TrainingInfo::default()).unwrap();
+    let (back, _) = policy_from_bytes(&with_metadata(&file, &|_| {}), path).unwrap();
     assert_eq!(back.mlp().sizes(), [4, 6]);
     let refusal = |edit: &dyn Fn(&mut pgcem_worker::policy::io::PolicyMetadata)| {
-        policy_from_bytes(&file_with(&policy, edit), path).expect_err("refused").to_string()
+        policy_from_bytes(&with_metadata(&file, edit), path).expect_err("refused").to_string()
     };
     let e = refusal(&|m| m.format_version = FORMAT_VERSION + 1);
     assert!(e.contains(&format!("version {}", FORMAT_VERSION + 1)), "{e}");
