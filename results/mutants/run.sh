@@ -8,9 +8,9 @@
 #                 PART-rerun.txt: to check that new tests kill the mutants a full run missed
 #   PGCEM_MUTANTS_RESUME=1 bash results/mutants/run.sh PART
 #                 goes on from results/mutants/PART.txt: its caught and unviable mutants in
-#                 files unchanged since the revision it names are carried over; its missed,
-#                 timed-out and untested ones, and every mutant of a changed file, are tested
-#                 (again), into PART.txt
+#                 files whose code (all but the trailing unit-test module) is unchanged since the
+#                 revision it names are carried over; its missed, timed-out and untested ones,
+#                 and every mutant of a changed file, are tested (again), into PART.txt
 #
 #   planner       planner/src/scoring.rs, risk.rs, controller/gaussian.rs, controller/sampling.rs
 #                 (Eq. 14 scoring and elites, Eqs. 15-18 risk, the sampling distribution, the
@@ -46,6 +46,12 @@ done
 
 stopped=0
 trap 'stopped=1' INT TERM
+
+# The lines of FILE at REV before its trailing unit-test module (`#[cfg(test)]` then `mod tests`).
+code_outside_tests() {
+  git show "$1:$2" 2>/dev/null | awk '/^#\[cfg\(test\)\]$/ {held=$0; next}
+    held != "" && /^mod tests/ {exit} held != "" {print held; held=""} {print}'
+}
 
 run_part() {
   local part=$1 files=() tests=()
@@ -98,8 +104,12 @@ run_part() {
       git worktree remove --force "$tree" || true
       return 1
     fi
-    # Outcomes carry over only for files that did not change since that revision.
-    changed=$(git diff --name-only "$prev_rev" HEAD -- "${files[@]}")
+    # Outcomes carry over only for files whose code did not change since that revision: a file
+    # whose only change is in its trailing `#[cfg(test)] mod tests` (which cargo-mutants does not
+    # mutate) keeps its mutants, their lines and their code, and more tests catch no fewer.
+    changed=$(for f in $(git diff --name-only "$prev_rev" HEAD -- "${files[@]}"); do
+      cmp -s <(code_outside_tests "$prev_rev" "$f") <(code_outside_tests HEAD "$f") || echo "$f"
+    done)
     local section
     for section in caught unviable; do
       awk -v want="# $section:" '/^# [a-z ]+:$/ {s=$0; next} /^#/ {s=""; next} s==want' "$file" |

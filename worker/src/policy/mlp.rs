@@ -628,28 +628,34 @@ mod tests {
     #[test]
     fn every_compiled_layer_gives_the_portable_bits() {
         let mut rng = ChaCha8Rng::seed_from_u64(12);
-        let (n_in, n_out, batch) = (21, 45, 7);
-        let mlp = Mlp::init(&[n_in, n_out], 1.0, &mut rng).unwrap();
-        let packed = mlp.pack_kernels();
-        let x: Vec<f32> = (0..batch * n_in).map(|_| rng.random_range(-3.0f32..3.0)).collect();
-        let d = Dense { kernel: &packed, bias: mlp.bias(0), x: &x, batch, n_in, n_out };
-        let run = |f: &dyn Fn(&mut [f32], &mut [f32])| {
-            let (mut z, mut s) = (vec![0.0; batch * n_out], vec![0.0; batch * n_out]);
-            f(&mut z, &mut s);
-            (z, s)
-        };
-        let portable = run(&|z, s| layer_portable(&d, z, Some(s)));
-        assert_eq!(run(&|z, s| layer(&d, z, Some(s))), portable, "the dispatched layer");
-        #[cfg(target_arch = "x86_64")]
-        {
-            // Each vector path this CPU can run (a host without one cannot check it).
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU has AVX2.
-                assert_eq!(run(&|z, s| unsafe { layer_avx2(&d, z, Some(s)) }), portable, "AVX2");
-            }
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU has AVX-512F.
-                assert_eq!(run(&|z, s| unsafe { layer_avx512(&d, z, Some(s)) }), portable, "AVX-512F");
+        // 45 columns: one pair of 16-column blocks, then 8, 4, 1; 7 columns: no pair.
+        for (n_in, n_out, batch) in [(21, 45, 7), (5, 7, 6)] {
+            let mlp = Mlp::init(&[n_in, n_out], 1.0, &mut rng).unwrap();
+            let packed = mlp.pack_kernels();
+            let x: Vec<f32> = (0..batch * n_in).map(|_| rng.random_range(-3.0f32..3.0)).collect();
+            let d = Dense { kernel: &packed, bias: mlp.bias(0), x: &x, batch, n_in, n_out };
+            let run = |f: &dyn Fn(&mut [f32], &mut [f32])| {
+                let (mut z, mut s) = (vec![0.0; batch * n_out], vec![0.0; batch * n_out]);
+                f(&mut z, &mut s);
+                (z, s)
+            };
+            let portable = run(&|z, s| layer_portable(&d, z, Some(s)));
+            assert_eq!(run(&|z, s| layer(&d, z, Some(s))), portable, "the dispatched layer");
+            // The AVX-512 path's blocking (two 16-column blocks at a time while 32 columns
+            // are left), compiled for this CPU: checked on any host.
+            assert_eq!(run(&|z, s| layer_body::<true>(&d, z, Some(s))), portable, "paired blocks");
+            #[cfg(target_arch = "x86_64")]
+            {
+                // Each vector path this CPU can run (a host without one cannot check it).
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU has AVX2.
+                    assert_eq!(run(&|z, s| unsafe { layer_avx2(&d, z, Some(s)) }), portable, "AVX2");
+                }
+                if std::arch::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU has AVX-512F.
+                    let avx512 = run(&|z, s| unsafe { layer_avx512(&d, z, Some(s)) });
+                    assert_eq!(avx512, portable, "AVX-512F");
+                }
             }
         }
     }
