@@ -191,3 +191,49 @@ fn networks_are_equal_when_their_sizes_and_parameters_are() {
         (4, 4)
     );
 }
+
+#[test]
+fn a_forward_pass_keeps_each_hidden_layers_sigmoids_for_the_backward_pass() {
+    use pgcem_worker::policy::mlp::{Mlp, Workspace};
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    // 1 input, hidden layers of 2 and 1 units, 1 output; every parameter by hand.
+    let mut mlp = Mlp::init(&[1, 2, 1, 1], 1.0, &mut rng).unwrap();
+    let (k0, b0, k1, b1) = (mlp.kernel_range(0), mlp.bias_range(0), mlp.kernel_range(1), mlp.bias_range(1));
+    let p = mlp.params_mut();
+    p[k0.clone()].copy_from_slice(&[0.5, -2.0]);
+    p[b0].copy_from_slice(&[0.25, 1.0]);
+    p[k1].copy_from_slice(&[1.0, 0.5]);
+    p[b1].copy_from_slice(&[-0.5]);
+    let x = [1.5f32, -1.0];
+    let mut ws = Workspace::new();
+    mlp.forward(&x, 2, &mut ws);
+    let sigmoid = |v: f64| 1.0 / (1.0 + (-v).exp());
+    let swish = |v: f64| v * sigmoid(v);
+    for (r, &xr) in x.iter().enumerate() {
+        let v0 = [0.5 * xr as f64 + 0.25, -2.0 * xr as f64 + 1.0];
+        let v1 = swish(v0[0]) + 0.5 * swish(v0[1]) - 0.5;
+        let s0 = &ws.hidden_sigmoid(0)[2 * r..2 * r + 2];
+        for k in 0..2 {
+            assert!((s0[k] as f64 - sigmoid(v0[k])).abs() < 1e-6, "row {r} unit {k}: {}", s0[k]);
+        }
+        assert!((ws.hidden_sigmoid(1)[r] as f64 - sigmoid(v1)).abs() < 1e-6, "row {r}");
+        assert!((ws.layer_input(1)[2 * r] as f64 - swish(v0[0])).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn one_workspace_serves_networks_of_growing_depth_and_width() {
+    use pgcem_worker::policy::mlp::{Mlp, Workspace};
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+    let mut shared = Workspace::new();
+    for sizes in [vec![3, 4, 2], vec![3, 8, 8, 2], vec![3, 4, 4, 4, 2], vec![3, 2]] {
+        let mlp = Mlp::init(&sizes, 1.0, &mut rng).unwrap();
+        for batch in [1usize, 5] {
+            let x: Vec<f32> = (0..3 * batch).map(|i| (i as f32 * 0.37).sin()).collect();
+            let fresh = mlp.forward(&x, batch, &mut Workspace::new()).to_vec();
+            assert_eq!(mlp.forward(&x, batch, &mut shared), &fresh[..], "{sizes:?}, batch {batch}");
+        }
+    }
+}
