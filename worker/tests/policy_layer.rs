@@ -1,8 +1,11 @@
 //! The prior's layer against hand-written cases: which head configurations are
-//! refused, and what a prior that is not a squashed Gaussian reports.
+//! refused, what a prior that is not a squashed Gaussian reports, the network's
+//! initialisation, forward pass and workspace, and the policy file.
 
-use pgcem_worker::policy::gaussian::{HeadConfig, PolicyError};
+use pgcem_worker::policy::gaussian::{GaussianPolicy, HeadConfig, ObsNormaliser, PolicyError};
+use pgcem_worker::policy::mlp::{Mlp, Workspace};
 use pgcem_worker::policy::Prior;
+use rand::SeedableRng;
 
 fn refused(head: HeadConfig) -> bool {
     matches!(head.validate(), Err(PolicyError::Head(_)))
@@ -68,9 +71,6 @@ fn the_raw_head_output_for_a_log_std_inverts_the_smooth_clamp_and_stays_finite_a
 
 #[test]
 fn a_policy_reports_the_action_size_of_its_head() {
-    use pgcem_worker::policy::gaussian::{GaussianPolicy, ObsNormaliser};
-    use pgcem_worker::policy::mlp::Mlp;
-    use rand::SeedableRng;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     for act in [2, 3] {
         let mlp = Mlp::init(&[4, 8, 2 * act], 1.0, &mut rng).unwrap();
@@ -133,10 +133,7 @@ fn with_metadata(bytes: &[u8], edit: &dyn Fn(&mut pgcem_worker::policy::io::Poli
 
 #[test]
 fn a_policy_file_needs_the_format_its_version_and_at_least_two_layer_sizes() {
-    use pgcem_worker::policy::gaussian::{GaussianPolicy, ObsNormaliser};
     use pgcem_worker::policy::io::{policy_from_bytes, policy_to_bytes, TrainingInfo, FORMAT_VERSION};
-    use pgcem_worker::policy::mlp::Mlp;
-    use rand::SeedableRng;
     let path = std::path::Path::new("p.safetensors");
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
     // one linear layer, no hidden one: sizes [4, 6] is a valid network
@@ -158,8 +155,6 @@ fn a_policy_file_needs_the_format_its_version_and_at_least_two_layer_sizes() {
 
 #[test]
 fn lecun_uniform_initialisation_fills_each_kernel_within_its_bound_and_zeroes_the_biases() {
-    use pgcem_worker::policy::mlp::Mlp;
-    use rand::SeedableRng;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let sizes = [48, 64, 32, 6];
     let scale = 0.01;
@@ -178,7 +173,6 @@ fn lecun_uniform_initialisation_fills_each_kernel_within_its_bound_and_zeroes_th
 
 #[test]
 fn networks_are_equal_when_their_sizes_and_parameters_are() {
-    use pgcem_worker::policy::mlp::Mlp;
     let a = Mlp::from_params(&[2, 1], vec![0.5, -1.0, 0.25]).unwrap();
     assert_eq!(a, a.clone());
     assert_eq!(a, Mlp::from_params(&[2, 1], vec![0.5, -1.0, 0.25]).unwrap());
@@ -194,17 +188,11 @@ fn networks_are_equal_when_their_sizes_and_parameters_are() {
 
 #[test]
 fn a_forward_pass_keeps_each_hidden_layers_sigmoids_for_the_backward_pass() {
-    use pgcem_worker::policy::mlp::{Mlp, Workspace};
-    use rand::SeedableRng;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-    // 1 input, hidden layers of 2 and 1 units, 1 output; every parameter by hand.
-    let mut mlp = Mlp::init(&[1, 2, 1, 1], 1.0, &mut rng).unwrap();
-    let (k0, b0, k1, b1) = (mlp.kernel_range(0), mlp.bias_range(0), mlp.kernel_range(1), mlp.bias_range(1));
-    let p = mlp.params_mut();
-    p[k0.clone()].copy_from_slice(&[0.5, -2.0]);
-    p[b0].copy_from_slice(&[0.25, 1.0]);
-    p[k1].copy_from_slice(&[1.0, 0.5]);
-    p[b1].copy_from_slice(&[-0.5]);
+    // 1 input, hidden layers of 2 and 1 units, 1 output; every parameter by hand, each
+    // layer's kernel then its bias: W0 = [0.5, -2], b0 = [0.25, 1], W1 = [1, 0.5],
+    // b1 = -0.5, and an output layer (W2 = 1, b2 = 0) whose value is not checked.
+    let params = vec![0.5, -2.0, 0.25, 1.0, 1.0, 0.5, -0.5, 1.0, 0.0];
+    let mlp = Mlp::from_params(&[1, 2, 1, 1], params).unwrap();
     let x = [1.5f32, -1.0];
     let mut ws = Workspace::new();
     mlp.forward(&x, 2, &mut ws);
@@ -224,8 +212,6 @@ fn a_forward_pass_keeps_each_hidden_layers_sigmoids_for_the_backward_pass() {
 
 #[test]
 fn one_workspace_serves_networks_of_growing_depth_and_width() {
-    use pgcem_worker::policy::mlp::{Mlp, Workspace};
-    use rand::SeedableRng;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
     let mut shared = Workspace::new();
     for sizes in [vec![3, 4, 2], vec![3, 8, 8, 2], vec![3, 4, 4, 4, 2], vec![3, 2]] {
