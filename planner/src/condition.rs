@@ -1,7 +1,7 @@
 //! The plant conditions of Table V: how the simulated "real" object differs from
 //! the planner's nominal model in an episode.
 
-use pgcem_protocol::DomainParams;
+use pgcem_worker::task::push::params::DomainScales;
 
 use crate::names::named_enum;
 
@@ -19,7 +19,7 @@ named_enum! {
 
 impl Condition {
     /// Table V: mass and friction scales of the plant.
-    pub fn params(self) -> DomainParams {
+    pub fn params(self) -> DomainScales {
         let (m, f) = match self {
             Condition::Nominal => (1.0, 1.0),
             Condition::Light => (0.5, 1.0),
@@ -28,6 +28,6 @@ impl Condition {
             Condition::Sticky => (1.0, 2.0),
             Condition::LightSlippery => (0.5, 0.5),
         };
-        DomainParams { mass_scale: m, friction_scale: f }
+        DomainScales { mass_scale: m, friction_scale: f }
     }
 }

@@ -9,11 +9,14 @@
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-use pgcem_protocol::{CostParams, Workspace, MAX_DOMAINS};
+use pgcem_protocol::MAX_DOMAINS;
+use pgcem_worker::task::push::params::{CostParams, Workspace, DOMAIN_PARAMS};
+use pgcem_worker::task::push::{ACTION_DIM, CONTROL_DT};
 use serde::{Deserialize, Serialize};
 
 use crate::names::named_enum;
 pub use crate::names::UnknownName;
+use crate::controller::{DomainSpec, TaskSpec};
 use crate::risk::RiskAggregator;
 
 /// Why a configuration could not be used.
@@ -365,9 +368,9 @@ impl PlannerConfig {
         positive("planner.residual_limit", p.residual_limit)?;
         positive("planner.horizon_s", p.horizon_s)?;
         positive("planner.control_dt", p.control_dt)?;
-        // The task's control step is fixed: 4 physics steps of 5 ms (worker::task::CONTROL_DT).
+        // The task's control step is fixed: 4 physics steps of 5 ms (worker::task::push::CONTROL_DT).
         check(
-            (p.control_dt - pgcem_worker::task::CONTROL_DT).abs() < 1e-12,
+            (p.control_dt - CONTROL_DT).abs() < 1e-12,
             "planner.control_dt",
             p.control_dt,
             "is fixed by the task at 0.02 s (4 physics steps of 5 ms)",
@@ -506,7 +509,7 @@ impl PlannerConfig {
         let n = self.planner.n_samples as u64;
         let t = ((self.planner.horizon_s / self.planner.control_dt).round().max(1.0)) as u64;
         let d = self.randomization.domains.max(1) as u64;
-        let samples = n.saturating_mul(t).saturating_mul(pgcem_protocol::ACTION_DIM as u64 * 4);
+        let samples = n.saturating_mul(t).saturating_mul(ACTION_DIM as u64 * 4);
         let per_sample = n.saturating_mul(8 * (2 * d + 3));
         samples.saturating_mul(2).saturating_add(per_sample)
     }
@@ -528,17 +531,32 @@ impl PlannerConfig {
         Workspace { x_min: k.x_min, x_max: k.x_max, y_min: k.y_min, y_max: k.y_max }
     }
 
-    /// What every rollout needs to compute J and C; travels with each batch.
+    /// What every rollout needs to compute J and C besides the KL weight (`cost.eta`);
+    /// travels with each batch.
     pub fn cost_params(&self) -> CostParams {
         let c = &self.cost;
         CostParams {
             w_pos: c.w_pos,
             w_grip: c.w_grip,
             w_ori: c.w_ori,
-            eta: c.eta,
             terminal_weight: c.terminal_weight,
             approach_offset: c.approach_offset,
             workspace: self.workspace(),
+        }
+    }
+
+    /// What the controllers need to know of the push task: its 7-D actions, its
+    /// parameters and its domain parameters with the ranges of `[randomization]`.
+    pub fn task_spec(&self) -> TaskSpec {
+        let r = &self.randomization;
+        TaskSpec {
+            action_dim: ACTION_DIM,
+            params: self.cost_params().encode(),
+            domain: DomainSpec {
+                names: DOMAIN_PARAMS.iter().map(|p| p.name).collect(),
+                nominal: DOMAIN_PARAMS.iter().map(|p| p.nominal).collect(),
+                ranges: vec![r.mass_range, r.friction_range],
+            },
         }
     }
 
@@ -620,7 +638,7 @@ mod tests {
         assert_eq!(cfg.planner.sigma_start, 0.1);
         assert_eq!(cfg.horizon_steps(), 25);
         let c = cfg.cost_params();
-        assert_eq!((c.w_pos, c.w_grip, c.w_ori, c.eta), (10.0, 5.0, 1.0, 0.01));
+        assert_eq!((c.w_pos, c.w_grip, c.w_ori, cfg.cost.eta), (10.0, 5.0, 1.0, 0.01));
         assert_eq!(c.workspace, Workspace { x_min: 0.3, x_max: 0.75, y_min: -0.5, y_max: 0.7 });
         assert!(!cfg.constraint_scoring());
     }

@@ -11,17 +11,17 @@ use anyhow::{bail, Context, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use pgcem_protocol::{CostParams, ACTION_DIM};
+use pgcem_worker::task::push::params::CostParams;
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::policy::Prior;
 use pgcem_worker::stats::quantile_sorted;
-use pgcem_worker::task::cost::{
+use pgcem_worker::task::push::cost::{
     constraint, is_success, orientation_error, position_error, stage_cost, PoseState,
 };
-use pgcem_worker::task::observation::OBS_DIM;
-use pgcem_worker::task::sampling::{sample_episode, EpisodeInit, TargetSampling};
-use pgcem_worker::task::sim::PushSim;
-use pgcem_worker::task::{PushModel, CONTROL_DT};
+use pgcem_worker::task::push::observation::OBS_DIM;
+use pgcem_worker::task::push::sampling::{sample_episode, EpisodeInit, TargetSampling};
+use pgcem_worker::task::push::sim::PushSim;
+use pgcem_worker::task::push::{PushModel, ACTION_DIM, CONTROL_DT};
 
 use crate::backend::RolloutBackend;
 use crate::condition::Condition;
@@ -99,7 +99,7 @@ pub fn run_episode_with_progress(
 ) -> Result<EpisodeSummary> {
     let cfg = &setup.config;
     let cost: CostParams = cfg.cost_params();
-    let mut controller = build_controller(cfg, setup.seed);
+    let mut controller = build_controller(cfg, &cfg.task_spec(), setup.seed);
     controller.reset(setup.seed);
     if controller.uses_prior() && prior.is_none() {
         bail!("controller '{}' needs a policy (--policy FILE)", cfg.planner.controller);
@@ -126,7 +126,7 @@ pub fn run_episode_with_progress(
         metrics.trace(step, &plant.poses());
         let x0 = plant.state();
         let prior_reading = prior.as_deref().map(|pr| prior_input.read(pr, &plant));
-        let prior_action = prior_reading.map(|r| r.mean);
+        let prior_action = prior_reading.as_ref().map(|r| &r.mean[..]);
         let warm_start = controller.warm_start();
         let t0 = Instant::now();
         let out = match controller.plan(&PlanContext { step, x0: &x0, prior_action }, backend) {
@@ -159,12 +159,12 @@ pub fn run_episode_with_progress(
             let replay = ReplayRecord {
                 step,
                 x0,
-                prior_action: prior_action.map(|m| m.map(f64::from)),
+                prior_action: prior_reading.map(|r| r.mean.map(f64::from)),
                 warm_start,
                 sample_seed: setup.seed,
                 domain_seed: cfg.randomization.seed.unwrap_or(setup.seed),
                 missing_domains: out.stats.lost_domains.clone(),
-                action: out.action.map(f64::from),
+                action,
             };
             let outcome =
                 StepOutcome { action, prior: prior_reading, violation, uses_prior: controller.uses_prior() };
@@ -267,7 +267,7 @@ fn step_record(
         policy_std_pre_squash: outcome.prior.and_then(|p| p.std_pre_squash).map(|s| s.map(f64::from)),
         robot_touches_object: plant.robot_touches_object(),
         mean_residual: if outcome.uses_prior && st.iterations > 0 {
-            Some(st.mean_u0.map(|v| v as f64))
+            Some(std::array::from_fn(|k| st.mean_u0[k] as f64))
         } else {
             None
         },

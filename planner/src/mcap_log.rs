@@ -42,7 +42,7 @@ use std::sync::Arc;
 use mcap::records::MessageHeader;
 use mcap::sans_io::LinearReaderOptions;
 use mcap::{Compression, WriteOptions, Writer};
-use pgcem_protocol::ACTION_DIM;
+use pgcem_worker::task::push::ACTION_DIM;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;

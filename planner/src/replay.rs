@@ -14,10 +14,10 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use pgcem_protocol::ACTION_DIM;
+use pgcem_worker::task::push::ACTION_DIM;
 use pgcem_worker::assets::{default_policy_path, ObjectSpec};
 use pgcem_worker::policy::{load_prior, Prior};
-use pgcem_worker::task::PushModel;
+use pgcem_worker::task::push::PushModel;
 
 use crate::backend::in_process::InProcessBackend;
 use crate::config::PlannerConfig;
@@ -175,7 +175,7 @@ pub fn replay_step(
         }
     };
 
-    let mut controller = build_controller(&cfg, setup.seed);
+    let mut controller = build_controller(&cfg, &cfg.task_spec(), setup.seed);
     controller.reset(setup.seed);
     if controller.uses_prior() && record.prior_action.is_none() {
         return Err(missing(&format!("the prior action mu_pi(x0) of plan step {step}")));
@@ -190,13 +190,13 @@ pub fn replay_step(
     // The logged f64 is the f32 action widened: narrowing gives it back exactly.
     let prior_action = record.prior_action.map(|a| a.map(|v| v as f32));
     let out = controller
-        .plan(&PlanContext { step, x0: &record.x0, prior_action }, &mut backend)
+        .plan(&PlanContext { step, x0: &record.x0, prior_action: prior_action.as_ref().map(|a| &a[..]) }, &mut backend)
         .map_err(|e| ReplayError::Setup(format!("re-planning step {step}: {e}")))?;
     let engine = engine_version();
     Ok(ReplayOutcome {
         step,
         logged: logged_action,
-        replayed: out.action.map(f64::from),
+        replayed: std::array::from_fn(|k| f64::from(out.action[k])),
         other_engine: (setup.engine != engine).then_some(setup.engine),
     })
 }

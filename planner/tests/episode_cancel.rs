@@ -13,8 +13,8 @@ use pgcem_planner::config::PlannerConfig;
 use pgcem_planner::episode::{run_episode, EpisodeSetup};
 use pgcem_planner::out_dir::OutDir;
 use pgcem_worker::assets::ObjectSpec;
-use pgcem_worker::task::sampling::TargetSampling;
-use pgcem_worker::task::PushModel;
+use pgcem_worker::task::push::sampling::TargetSampling;
+use pgcem_worker::task::push::PushModel;
 
 /// Rollouts in process until plan step `fail_at`, where it raises `cancel` (the
 /// signal) and loses every domain (the workers it also ended).

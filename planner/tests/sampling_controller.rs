@@ -6,7 +6,7 @@
 use pgcem_planner::backend::{BackendError, Batch, BatchResult, DomainResult, RolloutBackend};
 use pgcem_planner::config::{ControllerKind, PlannerConfig};
 use pgcem_planner::controller::{build_controller, PlanContext, WarmStart};
-use pgcem_protocol::ACTION_DIM;
+use pgcem_worker::task::push::ACTION_DIM;
 
 /// Every sample costs 0 and violates nothing: only the sampling is looked at.
 /// Every domain reports `compute_s` seconds of rollouts per batch; each batch takes

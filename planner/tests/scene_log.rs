@@ -13,8 +13,8 @@ use pgcem_planner::mcap_log::{read_topic, TOPIC_ENTITIES, TOPIC_SAMPLES, TOPIC_S
 use pgcem_planner::out_dir::OutDir;
 use pgcem_worker::assets::{default_policy_path, ObjectSpec};
 use pgcem_worker::policy::{load_prior, Prior};
-use pgcem_worker::task::sampling::TargetSampling;
-use pgcem_worker::task::PushModel;
+use pgcem_worker::task::push::sampling::TargetSampling;
+use pgcem_worker::task::push::PushModel;
 use serde_json::Value;
 
 fn finite(v: &Value) -> bool {

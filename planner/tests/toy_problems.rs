@@ -9,7 +9,9 @@
 use pgcem_planner::backend::{BackendError, Batch, BatchResult, DomainResult, RolloutBackend};
 use pgcem_planner::config::{ControllerKind, PlannerConfig, RiskKind, WorkerLossPolicy};
 use pgcem_planner::controller::{build_controller, Controller, PlanContext, PlanStats};
-use pgcem_protocol::{DomainParams, ACTION_DIM};
+use pgcem_protocol::DomainParams;
+use pgcem_worker::task::push::params::{CostParams, DomainScales};
+use pgcem_worker::task::push::ACTION_DIM;
 
 const DT: f64 = 0.02;
 const FORCE: f64 = 2.0; // N at |u| = 1
@@ -34,6 +36,7 @@ impl Toy {
 
     /// One control step of x = [pos, vel] under force command u in [-1, 1].
     fn step(&self, x: &mut [f64; 2], u: f64, d: DomainParams) {
+        let d = DomainScales::decode(&d).expect("the push task's domain parameters");
         let acc = FORCE * u / d.mass_scale - DAMPING * d.friction_scale * x[1];
         x[1] += acc * DT;
         x[0] += x[1] * DT;
@@ -66,6 +69,7 @@ impl ToyBackend {
         if seq[0] > self.toy.diverge_above {
             return (f64::INFINITY, f64::INFINITY);
         }
+        let cost = CostParams::decode(&batch.task_params).expect("the push task's parameters");
         let mut x = [batch.x0[0], batch.x0[1]];
         let (mut j, mut c) = (0.0, 0.0);
         for du in seq.chunks_exact(ACTION_DIM) {
@@ -73,16 +77,16 @@ impl ToyBackend {
                 let prior = (self.prior)(&x);
                 // Eq. (12): eta * du^T Sigma_pi^-1 du, Sigma_pi = SIGMA_PI^2 I.
                 let kl: f64 = du.iter().map(|&v| f64::from(v).powi(2)).sum::<f64>() / (SIGMA_PI * SIGMA_PI);
-                j += batch.cost.eta * kl;
+                j += batch.kl_weight * kl;
                 (f64::from(prior[0]) + f64::from(du[0])).clamp(-1.0, 1.0)
             } else {
                 f64::from(du[0]).clamp(-1.0, 1.0)
             };
-            j += batch.cost.w_pos * Toy::state_cost(&x);
+            j += cost.w_pos * Toy::state_cost(&x);
             c += (x[0] - self.toy.wall).max(0.0);
             self.toy.step(&mut x, u0, d);
         }
-        j += batch.cost.terminal_weight * batch.cost.w_pos * Toy::state_cost(&x);
+        j += cost.terminal_weight * cost.w_pos * Toy::state_cost(&x);
         c += (x[0] - self.toy.wall).max(0.0);
         (j, c)
     }
@@ -140,6 +144,11 @@ fn prior_pd(x: &[f64; 2]) -> [f32; ACTION_DIM] {
     u
 }
 
+/// The nominal domain of the push task's parameters.
+fn nominal() -> DomainParams {
+    DomainScales::NOMINAL.encode()
+}
+
 fn config(controller: ControllerKind) -> PlannerConfig {
     let mut cfg = PlannerConfig::default();
     cfg.planner.controller = controller;
@@ -156,19 +165,19 @@ struct Trace {
 
 /// Closed loop: plan, apply the action to the nominal plant, repeat.
 fn run(cfg: &PlannerConfig, seed: u64, backend: &mut ToyBackend, steps: u64) -> Result<Trace, BackendError> {
-    let mut controller: Box<dyn Controller> = build_controller(cfg, seed);
+    let mut controller: Box<dyn Controller> = build_controller(cfg, &cfg.task_spec(), seed);
     controller.reset(seed);
     let mut x = [0.0, 0.0];
     let mut trace = Trace { actions: vec![], priors: vec![], states: vec![x], stats: vec![] };
     for step in 0..steps {
         let prior = (backend.prior)(&x);
-        let ctx = PlanContext { step, x0: &x, prior_action: Some(prior) };
+        let ctx = PlanContext { step, x0: &x, prior_action: Some(&prior) };
         let out = controller.plan(&ctx, backend)?;
-        for v in out.action {
+        for &v in &out.action {
             assert!(v.is_finite() && (-1.0..=1.0).contains(&v), "action {:?}", out.action);
         }
-        backend.toy.step(&mut x, f64::from(out.action[0]), DomainParams::NOMINAL);
-        trace.actions.push(out.action);
+        backend.toy.step(&mut x, f64::from(out.action[0]), nominal());
+        trace.actions.push(out.action.try_into().expect("a 7-D action"));
         trace.priors.push(prior);
         trace.states.push(x);
         trace.stats.push(out.stats);
@@ -335,14 +344,14 @@ fn same_seed_same_actions_other_seed_other_actions() {
 #[test]
 fn reset_replays_the_episode() {
     let cfg = randomized(ControllerKind::PgCem, RiskKind::Average);
-    let mut controller = build_controller(&cfg, 5);
+    let mut controller = build_controller(&cfg, &cfg.task_spec(), 5);
     let mut backend = ToyBackend::new(Toy::new(), prior_pd);
     let mut episode = |c: &mut Box<dyn Controller>| {
         c.reset(5);
         (0..10u64)
             .map(|step| {
                 let x = [0.01 * step as f64, 0.0];
-                let ctx = PlanContext { step, x0: &x, prior_action: Some(prior_pd(&x)) };
+                let ctx = PlanContext { step, x0: &x, prior_action: Some(&prior_pd(&x)) };
                 c.plan(&ctx, &mut backend).unwrap().action
             })
             .collect::<Vec<_>>()
@@ -381,6 +390,7 @@ fn randomized_domains_reach_the_backend() {
     for doms in &backend.seen_domains {
         assert_eq!(doms.len(), 4);
         for d in doms {
+            let d = DomainScales::decode(d).unwrap();
             assert!((0.5..=2.0).contains(&d.mass_scale) && (0.3..=2.0).contains(&d.friction_scale), "{d:?}");
         }
     }
@@ -390,7 +400,12 @@ fn randomized_domains_reach_the_backend() {
     assert_eq!(s.domains.len(), 4);
     for (k, d) in s.domains.iter().enumerate() {
         assert_eq!(d.domain, k);
-        assert_eq!(d.params, backend.seen_domains[9][k], "stats carry the last iteration's theta");
+        let theta = DomainScales::decode(&backend.seen_domains[9][k]).unwrap();
+        assert_eq!(
+            (d.params.get("mass_scale"), d.params.get("friction_scale")),
+            (Some(theta.mass_scale), Some(theta.friction_scale)),
+            "stats carry the last iteration's theta"
+        );
         assert!((d.compute_s - 0.002).abs() < 1e-12, "compute_s sums the 2 iterations");
         assert_eq!(d.worker_pid, 4242);
         let costs = &backend.last_costs[k];
@@ -424,7 +439,7 @@ fn randomized_domains_reach_the_backend() {
     let cfg = config(ControllerKind::PgCem);
     let mut backend = ToyBackend::new(Toy::new(), prior_pd);
     run(&cfg, 6, &mut backend, 3).unwrap();
-    assert!(backend.seen_domains.iter().all(|d| d == &[DomainParams::NOMINAL]));
+    assert!(backend.seen_domains.iter().all(|d| d == &[nominal()]));
 }
 
 #[test]
@@ -513,7 +528,7 @@ fn policy_controller_applies_the_prior_without_rollouts() {
 #[test]
 fn prior_guided_controllers_need_the_prior() {
     for kind in [ControllerKind::Policy, ControllerKind::PgCem, ControllerKind::PgCcem] {
-        let mut c = build_controller(&config(kind), 0);
+        let mut c = build_controller(&config(kind), &config(kind).task_spec(), 0);
         assert_eq!(c.kind(), kind);
         assert!(c.uses_prior());
         let mut backend = ToyBackend::new(Toy::new(), prior_zero);
@@ -521,7 +536,7 @@ fn prior_guided_controllers_need_the_prior() {
         let err = c.plan(&ctx, &mut backend).unwrap_err();
         assert!(err.to_string().contains(kind.as_str()), "{err}");
     }
-    let c = build_controller(&config(ControllerKind::Cem), 0);
+    let c = build_controller(&config(ControllerKind::Cem), &config(ControllerKind::Cem).task_spec(), 0);
     assert!(!c.uses_prior());
 }
 
@@ -558,8 +573,10 @@ fn stats_serialize_to_json() {
     assert_eq!(domains.len(), 4);
     for (j, d) in domains.iter().zip(&s.domains) {
         assert_eq!(j["domain"].as_u64(), Some(d.domain as u64));
-        let params: DomainParams = serde_json::from_value(j["params"].clone()).unwrap();
-        assert_eq!(params, d.params);
+        let params = j["params"].as_object().unwrap();
+        assert_eq!(params.len(), 2, "{params:?}");
+        assert_eq!(params["mass_scale"].as_f64(), d.params.get("mass_scale"));
+        assert_eq!(params["friction_scale"].as_f64(), d.params.get("friction_scale"));
         assert_eq!(j["cost_mean"].as_f64(), Some(d.cost_mean));
         assert_eq!(j["cost_min"].as_f64(), Some(d.cost_min));
         assert_eq!(j["diverged"].as_u64(), Some(u64::from(d.diverged)));

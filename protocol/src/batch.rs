@@ -7,8 +7,7 @@
 
 use std::ops::Range;
 
-use crate::dims::ACTION_DIM;
-use crate::params::{CostParams, DomainParams};
+use crate::params::{DomainParams, TaskParams};
 
 /// N control sequences to roll out from x0 in D physics domains.
 #[derive(Clone, Copy, Debug)]
@@ -19,18 +18,23 @@ pub struct Batch<'a> {
     pub iteration: u32,
     /// Flat simulation state x0 every rollout starts from (layout owned by the task).
     pub x0: &'a [f64],
-    /// `n_samples x horizon x ACTION_DIM` controls, sample-major then time.
+    /// `n_samples x horizon x action_dim` controls, sample-major then time.
     pub samples: &'a [f32],
     pub n_samples: usize,
     /// Control steps per rollout (T).
     pub horizon: usize,
+    /// Length of one action (the task's).
+    pub action_dim: usize,
     /// `true`: samples are residuals du_t added to mu_pi(x_t) inside each rollout
     /// (Algorithm 2, line 6). `false`: samples are the raw controls (Algorithm 1).
     pub residual: bool,
     /// theta_d of every domain; `domains.len()` is D.
     pub domains: &'a [DomainParams],
-    /// Cost weights, KL weight and workspace, shared by all domains.
-    pub cost: CostParams,
+    /// The task's parameters (its cost weights, workspace, ...), shared by all domains.
+    pub task_params: TaskParams,
+    /// eta, the weight of the KL term of Eq. (12) (the algorithm's, not the task's);
+    /// 0 disables it.
+    pub kl_weight: f64,
 }
 
 /// What one domain returned for a batch: J and C of every sample.
@@ -50,10 +54,27 @@ pub struct DomainResult {
     pub worker_pid: u32,
 }
 
+impl Batch<'static> {
+    /// No samples, no state, no domains: a base for `Batch { x0, samples, .., ..Batch::EMPTY }`.
+    pub const EMPTY: Batch<'static> = Batch {
+        step: 0,
+        iteration: 0,
+        x0: &[],
+        samples: &[],
+        n_samples: 0,
+        horizon: 0,
+        action_dim: 0,
+        residual: false,
+        domains: &[],
+        task_params: TaskParams::EMPTY,
+        kl_weight: 0.0,
+    };
+}
+
 impl<'a> Batch<'a> {
     /// The same batch restricted to the samples `range` (their controls and count).
     pub fn shard(&self, range: Range<usize>) -> Batch<'a> {
-        let per_sample = self.horizon * ACTION_DIM;
+        let per_sample = self.horizon * self.action_dim;
         Batch {
             samples: &self.samples[range.start * per_sample..range.end * per_sample],
             n_samples: range.len(),
@@ -95,7 +116,7 @@ mod tests {
 
     #[test]
     fn a_shard_of_a_batch_holds_its_samples_controls() {
-        let samples: Vec<f32> = (0..5 * 2 * ACTION_DIM).map(|v| v as f32).collect();
+        let samples: Vec<f32> = (0..5 * 2 * 7).map(|v| v as f32).collect();
         let batch = Batch {
             step: 1,
             iteration: 0,
@@ -103,9 +124,11 @@ mod tests {
             samples: &samples,
             n_samples: 5,
             horizon: 2,
+            action_dim: 7,
             residual: false,
-            domains: &[DomainParams::NOMINAL],
-            cost: CostParams::ZERO,
+            domains: &[DomainParams::new(&[1.0]).unwrap()],
+            task_params: TaskParams::EMPTY,
+            kl_weight: 0.0,
         };
         let s = batch.shard(3..5);
         assert_eq!((s.n_samples, s.horizon, s.step), (2, 2, 1));

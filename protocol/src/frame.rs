@@ -195,7 +195,7 @@ mod tests {
         };
         h.x0[0] = -0.125;
         h.x0[5] = f64::from_bits(0x7ff0_0000_0000_0001); // a NaN payload survives bit for bit
-        let samples: Vec<f32> = (0..2 * 3 * crate::dims::ACTION_DIM).map(|i| i as f32 * 0.5 - 3.0).collect();
+        let samples: Vec<f32> = (0..2 * 3 * 7).map(|i| i as f32 * 0.5 - 3.0).collect();
         (h, samples)
     }
 

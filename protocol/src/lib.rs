@@ -9,8 +9,8 @@
 //! module of this crate imports from the root.
 
 pub use batch::{shard_range, Batch, DomainResult};
-pub use dims::{ACTION_DIM, MAX_DOMAINS};
-pub use params::{CostParams, DomainParams, Workspace};
+pub use dims::{MAX_DOMAINS, MAX_DOMAIN_PARAMS, MAX_TASK_PARAMS};
+pub use params::{DomainParams, TaskParams};
 pub use wire::PROTOCOL_VERSION;
 
 pub mod batch;

@@ -3,12 +3,12 @@
 //! Two publish-subscribe services carry everything (see [`crate::ipc`] for names):
 //!
 //! * **plan** (planner -> every worker): user header [`PlanHeader`], payload `[f32]`.
-//!   For a [`PlanKind::Batch`] the payload is the `n_samples x horizon x ACTION_DIM`
+//!   For a [`PlanKind::Batch`] the payload is the `n_samples x horizon x action_dim`
 //!   control (or residual) tensor, sample-major, then time, then action
-//!   (element `(i, t, a)` at `(i * horizon + t) * ACTION_DIM + a`). The start state
+//!   (element `(i, t, a)` at `(i * horizon + t) * action_dim + a`). The start state
 //!   x0 travels bit-exact as `f64` in the header (`x0[..state_len]`), together with
-//!   theta_d of all D domains and the cost parameters. `Hello` and `Shutdown`
-//!   carry an empty payload.
+//!   theta_d of all D domains, the task's parameters and the KL weight. `Hello` and
+//!   `Shutdown` carry an empty payload.
 //! * **result** (each worker -> planner): user header [`ResultHeader`], payload
 //!   `[f64]`. For a [`ResultKind::Result`] the payload holds `2 * n_samples` values:
 //!   J of every sample, then C of every sample (see [`split_result_payload`]).
@@ -21,11 +21,12 @@
 //! both sides refuse a peer whose engine differs ([`check_engine`]).
 //!
 //! The planner is the one source of the run: its `Hello` carries a
-//! [`RunDescription`] (the object, the content hash of the model it compiled, where
-//! its prior is and the prior's checksum). A worker sets itself up from it, or
-//! checks the set-up it was started with against it, and refuses with one line
-//! naming what differs; its `Ready` states its own model hash and prior checksum,
-//! which the planner checks too. Cost parameters, N and T travel with every batch.
+//! [`RunDescription`] (the task and the layout of its parameters, the object, the
+//! content hash of the model it compiled, where its prior is and the prior's
+//! checksum). A worker sets itself up from it, or checks the set-up it was started
+//! with against it, and refuses with one line naming what differs; its `Ready`
+//! states its own model hash and prior checksum, which the planner checks too. The
+//! task's parameters, N, T and the action size travel with every batch.
 //!
 //! Every header also carries the planner's **run nonce**, a random number the
 //! planner draws at start-up: a worker binds to the nonce of the first `Hello` it
@@ -33,15 +34,16 @@
 //! they answer and the planner drops results with another one. Two runs that share
 //! a run id by mistake therefore never answer each other's batches.
 
+use bytemuck::Zeroable;
 use iceoryx2::prelude::ZeroCopySend;
 
 use crate::batch::Batch;
-use crate::dims::{ACTION_DIM, MAX_DOMAINS};
-use crate::params::{CostParams, DomainParams};
+use crate::dims::MAX_DOMAINS;
+use crate::params::{DomainParams, TaskParams};
 
 /// Version of the planner <-> worker protocol. Bump it whenever a wire type
 /// changes layout or meaning; peers with different versions refuse each other.
-pub const PROTOCOL_VERSION: u32 = 3;
+pub const PROTOCOL_VERSION: u32 = 4;
 
 /// Largest flat simulation state (x0) a batch can carry.
 pub const MAX_STATE_LEN: usize = 256;
@@ -53,6 +55,8 @@ pub const MESSAGE_BYTES: usize = 192;
 pub const ENGINE_BYTES: usize = 64;
 /// Bytes reserved for each path or name of a [`RunDescription`] (NUL padded UTF-8).
 pub const RUN_TEXT_BYTES: usize = 512;
+/// Bytes reserved for the task's name in a `Hello` (NUL padded UTF-8).
+pub const TASK_NAME_BYTES: usize = 32;
 
 /// What a plan message asks the workers to do.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -79,7 +83,7 @@ pub enum ResultKind {
 /// Why a worker answered [`ResultKind::Failure`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum FailureCode {
-    /// The batch does not fit the worker (version, state length, policy, domain index).
+    /// The batch does not fit the worker (version, state or action length, policy, domain index).
     Protocol = 1,
     /// The rollouts themselves failed.
     Compute = 2,
@@ -119,18 +123,23 @@ pub enum WireError {
     DomainCount(usize),
     #[error("payload holds {found} values, the header announces {expected}")]
     PayloadLength { expected: usize, found: usize },
+    #[error("the batch announces an action length of 0")]
+    NoActions,
     #[error("unknown message kind {0}")]
     UnknownKind(u32),
-    #[error(
-        "the run's {field} is {len} bytes long; the protocol carries at most {RUN_TEXT_BYTES}: {text:?}"
-    )]
-    TextTooLong { field: &'static str, len: usize, text: String },
+    #[error("the run's {field} is {len} bytes long; the protocol carries at most {max}: {text:?}")]
+    TextTooLong { field: &'static str, len: usize, max: usize, text: String },
 }
 
 /// What a planner tells its workers about the run in its `Hello`: everything a
 /// worker needs to set itself up, and what its set-up must match.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct RunDescription {
+    /// The task's registered name (e.g. `push`).
+    pub task: String,
+    /// The task's own description of the layout of its parameters and domain
+    /// parameters (names and version); the worker's task must describe itself alike.
+    pub task_layout: String,
     /// The object as the planner names it: a shipped one (`prism`, `cube`, `tblock`)
     /// or the absolute path of an MJCF file.
     pub object: String,
@@ -173,8 +182,8 @@ pub struct PlanHeader {
     pub domain_count: u32,
     /// W: [`RunDescription::shards_per_domain`] (0 reads as 1).
     pub shards_per_domain: u32,
-    /// Keeps the layout free of implicit padding.
-    pub reserved: u32,
+    /// Length of one action (the task's).
+    pub action_dim: u32,
     /// Checksum of the planner's policy ([`crate`] users compute it with
     /// `Prior::checksum`); 0 when the planner has none.
     pub policy_checksum: u64,
@@ -190,8 +199,14 @@ pub struct PlanHeader {
     pub object: [u8; RUN_TEXT_BYTES],
     /// [`RunDescription::policy_path`], in a `Hello` (NUL padded UTF-8).
     pub policy_path: [u8; RUN_TEXT_BYTES],
-    /// Cost weights, KL weight and workspace for every domain.
-    pub cost: CostParams,
+    /// [`RunDescription::task`], in a `Hello` (NUL padded UTF-8).
+    pub task: [u8; TASK_NAME_BYTES],
+    /// [`RunDescription::task_layout`], in a `Hello` (NUL padded UTF-8).
+    pub task_layout: [u8; RUN_TEXT_BYTES],
+    /// The task's parameters for every domain.
+    pub task_params: TaskParams,
+    /// eta of Eq. (12).
+    pub kl_weight: f64,
     /// theta_d of domain d at index d.
     pub domains: [DomainParams; MAX_DOMAINS],
     /// The start state, bit-exact.
@@ -212,7 +227,7 @@ impl Default for PlanHeader {
             state_len: 0,
             domain_count: 0,
             shards_per_domain: 1,
-            reserved: 0,
+            action_dim: 0,
             policy_checksum: 0,
             run_nonce: 0,
             run_id: [0; RUN_ID_BYTES],
@@ -220,8 +235,11 @@ impl Default for PlanHeader {
             scene_hash: 0,
             object: [0; RUN_TEXT_BYTES],
             policy_path: [0; RUN_TEXT_BYTES],
-            cost: CostParams::ZERO,
-            domains: [DomainParams::NOMINAL; MAX_DOMAINS],
+            task: [0; TASK_NAME_BYTES],
+            task_layout: [0; RUN_TEXT_BYTES],
+            task_params: TaskParams::EMPTY,
+            kl_weight: 0.0,
+            domains: [DomainParams::zeroed(); MAX_DOMAINS],
             x0: [0.0; MAX_STATE_LEN],
         }
     }
@@ -255,16 +273,12 @@ impl PlanHeader {
         engine: &str,
         run: &RunDescription,
     ) -> Result<Self, WireError> {
-        let text = |field: &'static str, value: &str| -> Result<[u8; RUN_TEXT_BYTES], WireError> {
-            if value.len() > RUN_TEXT_BYTES {
-                return Err(WireError::TextTooLong { field, len: value.len(), text: value.to_owned() });
-            }
-            Ok(encode_text(value))
-        };
         Ok(Self {
             scene_hash: run.scene_hash,
-            object: text("object", &run.object)?,
-            policy_path: text("policy path", &run.policy_path)?,
+            task: whole_text("task name", &run.task)?,
+            task_layout: whole_text("task layout", &run.task_layout)?,
+            object: whole_text("object", &run.object)?,
+            policy_path: whole_text("policy path", &run.policy_path)?,
             policy_checksum: run.policy_checksum,
             shards_per_domain: run.shards_per_domain,
             ..Self::control(PlanKind::Hello, run_id, run_nonce).with_engine(engine)
@@ -274,6 +288,8 @@ impl PlanHeader {
     /// The run a `Hello` describes.
     pub fn run_description(&self) -> RunDescription {
         RunDescription {
+            task: decode_text(&self.task).to_owned(),
+            task_layout: decode_text(&self.task_layout).to_owned(),
             object: decode_text(&self.object).to_owned(),
             scene_hash: self.scene_hash,
             policy_path: decode_text(&self.policy_path).to_owned(),
@@ -299,6 +315,7 @@ impl PlanHeader {
             residual: u32::from(batch.residual),
             n_samples: to_u32(batch.n_samples),
             horizon: to_u32(batch.horizon),
+            action_dim: to_u32(batch.action_dim),
             state_len: batch.x0.len() as u32,
             domain_count: batch.domains.len() as u32,
             policy_checksum: tag.policy_checksum,
@@ -306,7 +323,8 @@ impl PlanHeader {
             shards_per_domain: tag.shards_per_domain,
             run_nonce: tag.run_nonce,
             run_id: encode_text(run_id),
-            cost: batch.cost,
+            task_params: batch.task_params,
+            kl_weight: batch.kl_weight,
             ..Self::default()
         };
         header.x0[..batch.x0.len()].copy_from_slice(batch.x0);
@@ -323,9 +341,11 @@ impl PlanHeader {
             samples,
             n_samples: self.n_samples as usize,
             horizon: self.horizon as usize,
+            action_dim: self.action_dim as usize,
             residual: self.residual != 0,
             domains: self.domains(),
-            cost: self.cost,
+            task_params: self.task_params,
+            kl_weight: self.kl_weight,
         }
     }
 
@@ -349,9 +369,9 @@ impl PlanHeader {
         &self.domains[..(self.domain_count as usize).min(MAX_DOMAINS)]
     }
 
-    /// Number of `f32` the payload of this batch must hold: N x T x ACTION_DIM.
+    /// Number of `f32` the payload of this batch must hold: N x T x action length.
     pub fn sample_len(&self) -> usize {
-        self.n_samples as usize * self.horizon as usize * ACTION_DIM
+        self.n_samples as usize * self.horizon as usize * self.action_dim as usize
     }
 
     /// The run id the header carries.
@@ -370,8 +390,11 @@ impl PlanHeader {
     }
 
     /// Checks a received batch: declared sizes within limits and the payload
-    /// length matching N x T x ACTION_DIM. (The version is checked separately.)
+    /// length matching N x T x action length. (The version is checked separately.)
     pub fn check_batch(&self, payload_len: usize) -> Result<(), WireError> {
+        if self.action_dim == 0 {
+            return Err(WireError::NoActions);
+        }
         if self.state_len as usize > MAX_STATE_LEN {
             return Err(WireError::StateTooLong(self.state_len as usize));
         }
@@ -601,6 +624,14 @@ fn to_u32(value: usize) -> u32 {
     u32::try_from(value).unwrap_or(u32::MAX)
 }
 
+/// `value` as a NUL padded text field of `N` bytes; refused, never cut, when too long.
+fn whole_text<const N: usize>(field: &'static str, value: &str) -> Result<[u8; N], WireError> {
+    if value.len() > N {
+        return Err(WireError::TextTooLong { field, len: value.len(), max: N, text: value.to_owned() });
+    }
+    Ok(encode_text(value))
+}
+
 /// UTF-8 text into a NUL padded fixed buffer, cut at a character boundary.
 pub fn encode_text<const N: usize>(text: &str) -> [u8; N] {
     let mut out = [0u8; N];
@@ -622,22 +653,18 @@ pub fn decode_text(bytes: &[u8]) -> &str {
 mod tests {
     use super::*;
 
-    fn cost() -> CostParams {
-        CostParams {
-            w_pos: 1.0,
-            w_grip: 0.5,
-            w_ori: 0.1,
-            eta: 0.01,
-            terminal_weight: 10.0,
-            approach_offset: 0.05,
-            workspace: crate::params::Workspace { x_min: -1.0, x_max: 1.0, y_min: -0.5, y_max: 0.5 },
-        }
+    fn task_params() -> TaskParams {
+        TaskParams::new(2, &[1.0, 0.5, 0.1, 10.0, 0.05, -1.0, 1.0, -0.5, 0.5]).unwrap()
+    }
+
+    fn nominal() -> DomainParams {
+        DomainParams::new(&[1.0, 1.0]).unwrap()
     }
 
     #[test]
     fn batch_header_round_trips_x0_bit_exact_and_counts_samples() {
         let x0 = [0.1, -0.0, f64::MIN_POSITIVE, 1e300, f64::from_bits(0x7ff8_0000_0000_1234)];
-        let domains = [DomainParams { mass_scale: 1.5, friction_scale: 0.7 }, DomainParams::NOMINAL];
+        let domains = [DomainParams::new(&[1.5, 0.7]).unwrap(), nominal()];
         let samples = vec![0.5f32; 140];
         let batch = Batch {
             step: 3,
@@ -646,9 +673,11 @@ mod tests {
             samples: &samples,
             n_samples: 4,
             horizon: 5,
+            action_dim: 7,
             residual: true,
             domains: &domains,
-            cost: cost(),
+            task_params: task_params(),
+            kl_weight: 0.01,
         };
         let tag =
             BatchTag { batch_id: 9, policy_checksum: 77, scene_hash: 6, shards_per_domain: 2, run_nonce: 5 };
@@ -668,12 +697,13 @@ mod tests {
         // 4 samples x 5 steps x 7 joints
         assert_eq!(h.sample_len(), 140);
         assert!(h.check_batch(140).is_ok());
+        assert_eq!(PlanHeader { action_dim: 0, ..h }.check_batch(0), Err(WireError::NoActions));
         assert_eq!(h.check_batch(139), Err(WireError::PayloadLength { expected: 140, found: 139 }));
         // The worker reads the same batch back.
         let back = h.as_batch(&samples);
         assert_eq!((back.step, back.iteration, back.n_samples, back.horizon), (3, 2, 4, 5));
         assert!(back.residual);
-        assert_eq!(back.cost, cost());
+        assert_eq!((back.task_params, back.kl_weight, back.action_dim), (task_params(), 0.01, 7));
         assert_eq!(back.domains, &domains);
         assert!(back.x0.iter().zip(&x0).all(|(a, b)| a.to_bits() == b.to_bits()));
     }
@@ -681,7 +711,7 @@ mod tests {
     #[test]
     fn batch_header_rejects_oversized_state_and_bad_domain_counts() {
         let x0 = vec![0.0; MAX_STATE_LEN + 1];
-        let one = [DomainParams::NOMINAL];
+        let one = [nominal()];
         let mut batch = Batch {
             step: 0,
             iteration: 0,
@@ -689,16 +719,18 @@ mod tests {
             samples: &[],
             n_samples: 1,
             horizon: 1,
+            action_dim: 7,
             residual: false,
             domains: &one,
-            cost: cost(),
+            task_params: task_params(),
+            kl_weight: 0.0,
         };
         let tag = BatchTag::default();
         assert_eq!(PlanHeader::batch("r", &batch, tag).unwrap_err(), WireError::StateTooLong(257));
         batch.x0 = &x0[..3];
         batch.domains = &[];
         assert_eq!(PlanHeader::batch("r", &batch, tag).unwrap_err(), WireError::DomainCount(0));
-        let many = [DomainParams::NOMINAL; MAX_DOMAINS + 1];
+        let many = [nominal(); MAX_DOMAINS + 1];
         batch.domains = &many;
         assert_eq!(PlanHeader::batch("r", &batch, tag).unwrap_err(), WireError::DomainCount(17));
     }
@@ -739,6 +771,8 @@ mod tests {
     #[test]
     fn the_hello_carries_the_run_description_and_refuses_to_cut_paths() {
         let run = RunDescription {
+            task: "push".into(),
+            task_layout: "push v2: w_pos w_grip w_ori; domain: mass_scale friction_scale".into(),
             object: "/data/objects/my prism é.xml".into(),
             scene_hash: 0xfeed_beef_0123_4567,
             policy_path: "/opt/pgcem/assets/policy/push_prism.safetensors".into(),
@@ -755,6 +789,9 @@ mod tests {
         let long = RunDescription { policy_path: "/a".repeat(RUN_TEXT_BYTES), ..run };
         let err = PlanHeader::hello("r", 7, "e", &long).unwrap_err();
         assert!(matches!(err, WireError::TextTooLong { field: "policy path", len: 1024, .. }), "{err}");
+        let long = RunDescription { task: "t".repeat(TASK_NAME_BYTES + 1), ..none };
+        let err = PlanHeader::hello("r", 7, "e", &long).unwrap_err();
+        assert!(matches!(err, WireError::TextTooLong { field: "task name", max: TASK_NAME_BYTES, .. }), "{err}");
     }
 
     #[test]

@@ -19,8 +19,9 @@ use std::process::Command;
 use std::sync::OnceLock;
 use std::time::Duration;
 
-use pgcem_protocol::{Batch, CostParams, DomainParams, DomainResult, Workspace, ACTION_DIM};
+use pgcem_protocol::{Batch, DomainParams, DomainResult, TaskParams};
 use pgcem_worker::domain_rollouts::ComputeError;
+use pgcem_worker::task::push::params::{CostParams, DomainScales, Workspace};
 
 /// The repository root.
 pub fn repo_root() -> PathBuf {
@@ -72,9 +73,12 @@ pub fn release_bin(name: &str) -> PathBuf {
 
 /// State length the fake worker and planner agree on.
 pub const FAKE_STATE_LEN: usize = 3;
+/// Action length of the fake batches (the push task's).
+pub const FAKE_ACTION_DIM: usize = 7;
 
 /// The fake computation: for sample i,
-/// J_i = mass_scale * (x0[0] + sum of sample i's controls), C_i = friction_scale * i.
+/// J_i = mass_scale * (x0[0] + sum of sample i's controls), C_i = friction_scale * i,
+/// with theta_d = (mass_scale, friction_scale) as in the push task.
 /// Sleeps `delay` first to stand in for rollouts.
 pub fn fake_compute(
     batch: &Batch<'_>,
@@ -83,37 +87,46 @@ pub fn fake_compute(
     delay: Duration,
 ) -> Result<(), ComputeError> {
     std::thread::sleep(delay);
-    let per_sample = batch.horizon * ACTION_DIM;
-    let params = batch.domains[domain];
+    let per_sample = batch.horizon * batch.action_dim;
+    let [mass_scale, friction_scale] = batch.domains[domain].values() else {
+        return Err(ComputeError::Protocol(format!("{:?} is not (mass_scale, friction_scale)", batch.domains[domain])));
+    };
     out.domain = domain;
     out.costs.clear();
     out.violations.clear();
     for (i, controls) in batch.samples.chunks(per_sample.max(1)).take(batch.n_samples).enumerate() {
         let sum: f64 = controls.iter().map(|&u| f64::from(u)).sum();
-        out.costs.push(params.mass_scale * (batch.x0[0] + sum));
-        out.violations.push(params.friction_scale * i as f64);
+        out.costs.push(mass_scale * (batch.x0[0] + sum));
+        out.violations.push(friction_scale * i as f64);
     }
     out.diverged = 0;
     Ok(())
 }
 
-/// Cost weights for tests (the fake computation ignores them).
+/// The push task's cost weights for tests (the fake computation ignores them).
 pub fn test_cost() -> CostParams {
     CostParams {
         w_pos: 10.0,
         w_grip: 5.0,
         w_ori: 1.0,
-        eta: 0.01,
         terminal_weight: 1.0,
         approach_offset: 0.1,
         workspace: Workspace { x_min: 0.3, x_max: 0.75, y_min: -0.5, y_max: 0.7 },
     }
 }
 
+/// The KL weight eta of the tests' batches.
+pub const TEST_KL_WEIGHT: f64 = 0.01;
+
+/// [`test_cost`] as it travels.
+pub fn test_task_params() -> TaskParams {
+    test_cost().encode()
+}
+
 /// Domain d of a test run: mass scale 1 + d, friction scale 0.5 (d + 1).
 pub fn test_domains(count: usize) -> Vec<DomainParams> {
     (0..count)
-        .map(|d| DomainParams { mass_scale: 1.0 + d as f64, friction_scale: 0.5 * (d as f64 + 1.0) })
+        .map(|d| DomainScales { mass_scale: 1.0 + d as f64, friction_scale: 0.5 * (d as f64 + 1.0) }.encode())
         .collect()
 }
 
@@ -138,7 +151,7 @@ impl BatchData {
         let mut x0 = vec![0.0; FAKE_STATE_LEN];
         x0[0] = x0_first;
         let samples =
-            (0..n_samples).flat_map(|i| std::iter::repeat_n(value(i), horizon * ACTION_DIM)).collect();
+            (0..n_samples).flat_map(|i| std::iter::repeat_n(value(i), horizon * FAKE_ACTION_DIM)).collect();
         Self { x0, samples, n_samples, horizon, domains: test_domains(domains) }
     }
 
@@ -150,9 +163,11 @@ impl BatchData {
             samples: &self.samples,
             n_samples: self.n_samples,
             horizon: self.horizon,
+            action_dim: FAKE_ACTION_DIM,
             residual,
             domains: &self.domains,
-            cost: test_cost(),
+            task_params: test_task_params(),
+            kl_weight: TEST_KL_WEIGHT,
         }
     }
 }

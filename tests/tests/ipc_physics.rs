@@ -9,15 +9,17 @@ use pgcem_planner::backend::in_process::InProcessBackend;
 use pgcem_planner::backend::ipc::{compare_backends, describe_run, fixed_plan_step, IpcBackend, IpcOptions};
 use pgcem_planner::backend::{Batch, BatchResult, RolloutBackend};
 use pgcem_planner::config::WorkerLossPolicy;
-use pgcem_protocol::{DomainParams, ACTION_DIM};
+use pgcem_protocol::DomainParams;
+use pgcem_worker::task::push::params::DomainScales;
+use pgcem_worker::task::push::ACTION_DIM;
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::policy::gaussian::{GaussianPolicy, HeadConfig, ObsNormaliser};
 use pgcem_worker::policy::io::{save_policy, TrainingInfo, PLAYGROUND_PUSH_48, PLAYGROUND_PUSH_OBS_DIM};
 use pgcem_worker::policy::mlp::Mlp;
 use pgcem_worker::policy::Prior;
-use pgcem_worker::task::sampling::EpisodeInit;
-use pgcem_worker::task::sim::PushSim;
-use pgcem_worker::task::PushModel;
+use pgcem_worker::task::push::sampling::EpisodeInit;
+use pgcem_worker::task::push::sim::PushSim;
+use pgcem_worker::task::push::PushModel;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -72,8 +74,7 @@ fn iceoryx2_and_in_process_backends_give_identical_costs() {
     let x0 = start_state(&pm);
     let (n, horizon) = (12, 8);
     let samples = random_samples(11, n, horizon);
-    let domains = [DomainParams::NOMINAL, DomainParams { mass_scale: 1.4, friction_scale: 0.7 }];
-    let cost = pgcem_e2e::test_cost();
+    let domains = [DomainScales::NOMINAL.encode(), DomainScales { mass_scale: 1.4, friction_scale: 0.7 }.encode()];
 
     let prior: Arc<dyn Prior> = Arc::new(policy.clone());
     let mut in_process = InProcessBackend::new(pm.clone(), Some(prior), 2).unwrap();
@@ -101,9 +102,11 @@ fn iceoryx2_and_in_process_backends_give_identical_costs() {
                 samples: &samples,
                 n_samples: n,
                 horizon,
+                action_dim: ACTION_DIM,
                 residual,
                 domains: &domains,
-                cost,
+                task_params: pgcem_e2e::test_task_params(),
+                kl_weight: pgcem_e2e::TEST_KL_WEIGHT,
             };
             let a = in_process.evaluate(&batch).unwrap();
             let b = ipc.evaluate(&batch).unwrap();
@@ -132,11 +135,10 @@ fn bench_ipc_overhead() {
     let x0 = start_state(&pm);
     let (n, horizon) = (96, 25);
     let samples = random_samples(3, n, horizon);
-    let cost = pgcem_e2e::test_cost();
     let threads: usize = std::env::var("PGCEM_BENCH_THREADS").ok().and_then(|t| t.parse().ok()).unwrap_or(1);
     for d in [1usize, 2] {
         let domains: Vec<DomainParams> =
-            (0..d).map(|k| DomainParams { mass_scale: 1.0 + 0.2 * k as f64, friction_scale: 1.0 }).collect();
+            (0..d).map(|k| DomainScales { mass_scale: 1.0 + 0.2 * k as f64, friction_scale: 1.0 }.encode()).collect();
         let batch = Batch {
             step: 0,
             iteration: 0,
@@ -144,9 +146,11 @@ fn bench_ipc_overhead() {
             samples: &samples,
             n_samples: n,
             horizon,
+            action_dim: ACTION_DIM,
             residual: false,
             domains: &domains,
-            cost,
+            task_params: pgcem_e2e::test_task_params(),
+            kl_weight: pgcem_e2e::TEST_KL_WEIGHT,
         };
         let mut in_process = InProcessBackend::new(pm.clone(), None, threads).unwrap();
         let args: Vec<String> = vec!["--threads".into(), threads.to_string()];

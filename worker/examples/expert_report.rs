@@ -12,9 +12,9 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use pgcem_worker::assets::ObjectSpec;
-use pgcem_worker::task::expert::{run_episode, EpisodeOutcome, ExpertConfig};
-use pgcem_worker::task::sampling::{sample_episode, EpisodeInit, TargetSampling};
-use pgcem_worker::task::PushModel;
+use pgcem_worker::task::push::expert::{run_episode, EpisodeOutcome, ExpertConfig};
+use pgcem_worker::task::push::sampling::{sample_episode, EpisodeInit, TargetSampling};
+use pgcem_worker::task::push::PushModel;
 
 /// Control steps of one episode (10 s at 50 Hz).
 const STEPS: usize = 500;

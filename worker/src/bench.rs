@@ -11,10 +11,10 @@ use serde::Serialize;
 
 use crate::mujoco::{Data, Model};
 use crate::policy::Prior;
-use crate::rollout::{Batch, RolloutEngine, RolloutError};
-use crate::task::control::control_step;
-use crate::task::{state, PushModel, SUBSTEPS};
-use pgcem_protocol::{CostParams, ACTION_DIM};
+use crate::rollout::{RolloutEngine, RolloutError};
+use crate::task::push::control::control_step;
+use crate::task::push::{state, PushModel, ACTION_DIM, SUBSTEPS};
+use pgcem_protocol::Batch;
 
 /// Figures printed by `pgcem bench-rollout --json`.
 #[derive(Clone, Debug, Serialize)]
@@ -132,37 +132,40 @@ pub fn bench_controls(n: usize, horizon: usize) -> Vec<f32> {
     (0..n * horizon * ACTION_DIM).map(|k| 0.3 * ((k as f32) * 0.618).sin()).collect()
 }
 
-/// Measures raw and engine throughput for `n` samples of `horizon` control steps
-/// from `x0`, `repeats` times each, interleaved so that machine noise hits all alike.
+/// Measures raw and engine throughput for the `n_samples` control sequences of
+/// `horizon` steps of `batch` (its samples: [`bench_controls`]) from its x0, `repeats`
+/// times each, interleaved so that machine noise hits all alike; with `prior`, also
+/// the same batch as residuals.
 pub fn bench_rollout(
     pm: Arc<PushModel>,
-    x0: &[f64],
-    n: usize,
-    horizon: usize,
+    batch: &Batch<'_>,
     threads: usize,
     repeats: usize,
     prior: Option<&dyn Prior>,
-    cost: &CostParams,
 ) -> Result<RolloutBench, RolloutError> {
     let engine = RolloutEngine::new(threads)?;
     let threads = engine.threads();
+    let (x0, n, horizon) = (batch.x0, batch.n_samples, batch.horizon);
     let steps = horizon * SUBSTEPS;
-    let controls = bench_controls(n, horizon);
+    let raw = Batch { residual: false, ..*batch };
+    let residual = Batch { residual: true, ..*batch };
     let (mut out, mut applied) = (Vec::new(), Vec::new());
     // warm-up: page in the model and the data pool; record the with-prior batch's actions
-    let batch = Batch { x0, samples: &controls, n, horizon, prior, cost };
-    engine.rollout_recorded(&pm, &batch, &mut out, &mut applied)?;
+    match prior {
+        Some(p) => engine.rollout_recorded(&*pm, &residual, Some(p), &mut out, &mut applied)?,
+        None => engine.rollout_recorded(&*pm, &raw, None, &mut out, &mut applied)?,
+    }
     let mut datas = warm_datas(&pm, x0, threads);
     let (mut raw1, mut rawn, mut eng, mut engp, mut phys) = (vec![], vec![], vec![], vec![], vec![]);
     for _ in 0..repeats.max(1) {
         raw1.push(raw_steps_per_s(&pm, x0, n, steps, &mut datas[..1]));
         rawn.push(raw_steps_per_s(&pm, x0, n, steps, &mut datas));
         let t0 = Instant::now();
-        engine.rollout(&pm, x0, &controls, n, horizon, None, cost, &mut out)?;
+        engine.rollout(&*pm, &raw, None, &mut out)?;
         eng.push((n * steps) as f64 / t0.elapsed().as_secs_f64());
         if let Some(p) = prior {
             let t0 = Instant::now();
-            engine.rollout(&pm, x0, &controls, n, horizon, Some(p), cost, &mut out)?;
+            engine.rollout(&*pm, &residual, Some(p), &mut out)?;
             engp.push((n * steps) as f64 / t0.elapsed().as_secs_f64());
             phys.push(replay_steps_per_s(&pm, x0, &applied, horizon, &mut datas));
         }
@@ -277,32 +280,23 @@ fn write_f64s(path: &Path, values: &[f64]) -> Result<(), String> {
 }
 
 /// Writes `dir/replay.json` ([`ReplayInfo`]), the torques of every physics step of one
-/// with-prior batch of [`bench_rollout`] (same controls, prior and costs) and the final
+/// with-prior batch of [`bench_rollout`] (`batch` as residuals on `prior`) and the final
 /// states those steps reach (each rollout simulated once more on its own), so that a
 /// peer can run the same physics steps and check that it ends in the same states.
-#[allow(clippy::too_many_arguments)]
 pub fn export_replay(
     pm: Arc<PushModel>,
-    x0: &[f64],
-    n: usize,
-    horizon: usize,
+    batch: &Batch<'_>,
     threads: usize,
     prior: &dyn Prior,
-    cost: &CostParams,
     dir: &Path,
 ) -> Result<(), String> {
-    use crate::task::control::action_to_torque;
-    use crate::task::sim::PushSim;
+    use crate::task::push::control::action_to_torque;
+    use crate::task::push::sim::PushSim;
     let engine = RolloutEngine::new(threads).map_err(|e| e.to_string())?;
     let (mut out, mut applied) = (Vec::new(), Vec::new());
-    let controls = bench_controls(n, horizon);
+    let (x0, n, horizon) = (batch.x0, batch.n_samples, batch.horizon);
     engine
-        .rollout_recorded(
-            &pm,
-            &Batch { x0, samples: &controls, n, horizon, prior: Some(prior), cost },
-            &mut out,
-            &mut applied,
-        )
+        .rollout_recorded(&*pm, &Batch { residual: true, ..*batch }, Some(prior), &mut out, &mut applied)
         .map_err(|e| e.to_string())?;
     if out.iter().any(|o| o.diverged) {
         return Err("a benchmark rollout diverged; nothing to replay".into());

@@ -10,7 +10,7 @@ use pgcem_protocol::{Batch, DomainResult};
 use crate::policy::Prior;
 use crate::rollout::{RolloutEngine, RolloutError, SampleOutcome};
 use crate::task::domain_cache::DomainCache;
-use crate::task::PushModel;
+use crate::task::Task;
 
 /// Errors while setting a worker up.
 #[derive(Debug, thiserror::Error)]
@@ -38,19 +38,19 @@ pub enum ComputeError {
 /// planner re-randomizes, so a few suffice.
 const CACHED_DOMAIN_MODELS: usize = 4;
 
-/// Rollouts of whole batches in one physics domain.
-pub struct DomainRollouts {
+/// Rollouts of whole batches of task `T` in one physics domain.
+pub struct DomainRollouts<T: Task> {
     /// Domain models, rebuilt only when theta_d changes.
-    models: DomainCache,
+    models: DomainCache<T>,
     policy: Option<Arc<dyn Prior>>,
     engine: RolloutEngine,
     outcomes: Vec<SampleOutcome>,
 }
 
-impl DomainRollouts {
+impl<T: Task> DomainRollouts<T> {
     /// From loaded parts: the nominal model, the prior (if any) and an engine.
     pub fn from_parts(
-        nominal: Arc<PushModel>,
+        nominal: Arc<T>,
         policy: Option<Arc<dyn Prior>>,
         engine: RolloutEngine,
     ) -> Self {
@@ -85,16 +85,7 @@ impl DomainRollouts {
             None
         };
         self.engine
-            .rollout(
-                &model,
-                batch.x0,
-                batch.samples,
-                batch.n_samples,
-                batch.horizon,
-                prior,
-                &batch.cost,
-                &mut self.outcomes,
-            )
+            .rollout(&*model, batch, prior, &mut self.outcomes)
             .map_err(|e| match e {
                 RolloutError::Shape(m) => ComputeError::Protocol(m),
                 other => ComputeError::Compute(other.to_string()),

@@ -6,7 +6,6 @@ pub mod assets;
 pub mod atomic_write;
 pub mod bench;
 pub mod checksum;
-pub mod domain;
 pub mod domain_rollouts;
 pub mod ipc_worker;
 pub mod mujoco;
@@ -15,7 +14,7 @@ pub mod rollout;
 pub mod stats;
 pub mod task;
 
-pub use pgcem_protocol::{CostParams, DomainParams, Workspace, ACTION_DIM};
+pub use pgcem_protocol::{DomainParams, TaskParams};
 
 /// The physics this process simulates with: engine and [`task::Physics`], e.g.
 /// `MuJoCo 4.1.0 (implicitfast-gravcomp)`. Reported by `pgcem --version`,

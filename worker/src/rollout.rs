@@ -1,6 +1,7 @@
 //! The parallel rollout engine: N control sequences from one state x0 in one
-//! physics domain, on a rayon pool, with one `mjData` per sample in flight sharing
-//! the domain's read-only model (as in MuJoCo MPC), reused across batches.
+//! physics domain of any [`Task`], on a rayon pool, with one `mjData` per sample in
+//! flight sharing the domain's read-only model (as in MuJoCo MPC), reused across
+//! batches. It reads the protocol's [`Batch`] in place.
 //!
 //! For each sample i it returns (Algorithm 1 line 8 / Algorithm 2 line 9)
 //!
@@ -10,7 +11,7 @@
 //! The constraint is evaluated on the states the controls lead to (x_1..x_T):
 //! x_0 is common to every sample and would shift all scores equally. With a
 //! prior, u_t = clip(mu_pi(x_t) + du_t, -1, 1) (Algorithm 2 line 6), where the
-//! prior is evaluated in one batch per time step over the samples of a task.
+//! prior is evaluated in one batch per time step over the samples of a chunk.
 //! A diverged sample gets J = C = +inf.
 //!
 //! Every sample's result depends only on x0, its own controls and the model, so
@@ -20,24 +21,8 @@ use std::sync::Mutex;
 
 use crate::mujoco::{Data, KINEMATICS_WRITES_QPOS};
 use crate::policy::Prior;
-use crate::task::control::control_step_after_step1;
-use crate::task::cost::{constraint, kl_penalty, stage_cost, terminal_cost, PoseState};
-use crate::task::observation::{observe, OBS_DIM};
-use crate::task::{state, PushModel};
-use pgcem_protocol::{CostParams, ACTION_DIM};
-
-/// One batch of rollouts: `n` control sequences of `horizon` steps (`samples`: n x
-/// horizon x 7, sample-major) from `x0`; with `prior`, the samples are residuals
-/// added to mu_pi(x_t).
-#[derive(Clone, Copy)]
-pub struct Batch<'a> {
-    pub x0: &'a [f64],
-    pub samples: &'a [f32],
-    pub n: usize,
-    pub horizon: usize,
-    pub prior: Option<&'a dyn Prior>,
-    pub cost: &'a CostParams,
-}
+use crate::task::Task;
+use pgcem_protocol::Batch;
 
 /// Result of one rollout.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -58,6 +43,13 @@ pub enum RolloutError {
     Pool(String),
 }
 
+/// Eq. (12) KL term: eta * du^T Sigma_pi^-1(x_t) du for a diagonal Sigma_pi,
+/// given the diagonal of Sigma_pi^-1. The algorithm's, not the task's.
+pub fn kl_penalty(eta: f64, du: &[f64], inv_var: &[f32]) -> f64 {
+    debug_assert_eq!(du.len(), inv_var.len());
+    eta * du.iter().zip(inv_var).map(|(d, &iv)| d * d * iv as f64).sum::<f64>()
+}
+
 /// With a prior, a task steps this many samples in lockstep, so that the prior sees a
 /// batch of this many rows per time step. Its cost per row hardly falls beyond about
 /// 8 rows (`cargo run --release -p pgcem-worker --example mlp_speed -- --batch 8`); small
@@ -67,10 +59,12 @@ pub enum RolloutError {
 /// this many.
 pub const SAMPLES_PER_TASK: usize = 8;
 
-/// A rollout engine with its own thread pool and a pool of reusable `mjData`.
+/// A rollout engine with its own thread pool and a pool of reusable scratch (one
+/// `mjData` per sample of a task, and the task's buffers), so that a warm engine
+/// allocates nothing per batch.
 pub struct RolloutEngine {
     pool: rayon::ThreadPool,
-    datas: Mutex<Vec<Data>>,
+    scratch: Mutex<Vec<ChunkScratch>>,
     samples_per_task: usize,
 }
 
@@ -82,7 +76,7 @@ impl RolloutEngine {
             .thread_name(|i| format!("pgcem-rollout-{i}"))
             .build()
             .map_err(|e| RolloutError::Pool(e.to_string()))?;
-        Ok(RolloutEngine { pool, datas: Mutex::new(Vec::new()), samples_per_task: SAMPLES_PER_TASK })
+        Ok(RolloutEngine { pool, scratch: Mutex::new(Vec::new()), samples_per_task: SAMPLES_PER_TASK })
     }
 
     /// Sets how many samples a task steps in lockstep when there is a prior (at least 1;
@@ -97,82 +91,59 @@ impl RolloutEngine {
         self.pool.current_num_threads()
     }
 
-    /// `len` `mjData` for `pm` from the pool (new ones where it runs short).
-    fn take_datas(&self, pm: &PushModel, len: usize) -> Vec<Data> {
-        let mut pool = self.datas.lock().unwrap_or_else(|e| e.into_inner());
-        (0..len)
-            .map(|_| match pool.pop() {
-                Some(d) if d.fits(&pm.model) => d,
-                _ => Data::new(&pm.model),
-            })
-            .collect()
+    /// Scratch for a task of `len` samples of `task` from the pool (new where it runs short).
+    fn take_scratch<T: Task>(&self, task: &T, len: usize, with_prior: bool) -> ChunkScratch {
+        let popped = self.scratch.lock().unwrap_or_else(|e| e.into_inner()).pop();
+        let mut s = popped.unwrap_or_default();
+        s.prepare(task, len, with_prior);
+        s
     }
 
-    fn give_datas(&self, datas: Vec<Data>) {
-        self.datas.lock().unwrap_or_else(|e| e.into_inner()).extend(datas);
+    fn give_scratch(&self, scratch: ChunkScratch) {
+        self.scratch.lock().unwrap_or_else(|e| e.into_inner()).push(scratch);
     }
 
-    /// Rolls out `n` control sequences of `horizon` steps (`samples`: n x horizon x 7,
-    /// sample-major) from `x0` in the domain `pm`. With `prior`, samples are
+    /// Rolls out the batch's `n_samples` control sequences of `horizon` steps from its
+    /// x0 in the domain `task`. With `prior` (a residual batch) the samples are
     /// residuals added to mu_pi(x_t); without, they are the controls.
-    #[allow(clippy::too_many_arguments)]
-    pub fn rollout(
+    pub fn rollout<T: Task>(
         &self,
-        pm: &PushModel,
-        x0: &[f64],
-        samples: &[f32],
-        n: usize,
-        horizon: usize,
+        task: &T,
+        batch: &Batch<'_>,
         prior: Option<&dyn Prior>,
-        cost: &CostParams,
         out: &mut Vec<SampleOutcome>,
     ) -> Result<(), RolloutError> {
-        self.run_batch(pm, &Batch { x0, samples, n, horizon, prior, cost }, out, None)
+        self.run_batch(task, batch, prior, out, None)
     }
 
-    /// [`RolloutEngine::rollout`] of `batch` that also records the applied actions
-    /// u_t = clip(mu_pi(x_t) + du_t, -1, 1) into `applied` (n x horizon x 7,
+    /// [`RolloutEngine::rollout`] that also records the applied actions
+    /// u_t = clip(mu_pi(x_t) + du_t, -1, 1) into `applied` (n x horizon x action,
     /// sample-major; a diverged sample's entries stay 0 from its diverging step on), e.g.
     /// for a peer engine to replay exactly the same physics steps.
-    pub fn rollout_recorded(
+    pub fn rollout_recorded<T: Task>(
         &self,
-        pm: &PushModel,
-        batch: &Batch,
+        task: &T,
+        batch: &Batch<'_>,
+        prior: Option<&dyn Prior>,
         out: &mut Vec<SampleOutcome>,
         applied: &mut Vec<f64>,
     ) -> Result<(), RolloutError> {
         applied.clear();
-        applied.resize(batch.n * batch.horizon * ACTION_DIM, 0.0);
-        self.run_batch(pm, batch, out, Some(applied))
+        applied.resize(batch.n_samples * batch.horizon * batch.action_dim, 0.0);
+        self.run_batch(task, batch, prior, out, Some(applied))
     }
 
-    fn run_batch(
+    fn run_batch<T: Task>(
         &self,
-        pm: &PushModel,
-        batch: &Batch,
+        task: &T,
+        batch: &Batch<'_>,
+        prior: Option<&dyn Prior>,
         out: &mut Vec<SampleOutcome>,
         applied: Option<&mut [f64]>,
     ) -> Result<(), RolloutError> {
-        let Batch { x0, samples, n, horizon, prior, cost } = *batch;
-        if x0.len() != pm.state_len() {
-            return Err(RolloutError::Shape(format!(
-                "x0 has {} values, the model's state has {}",
-                x0.len(),
-                pm.state_len()
-            )));
-        }
-        if samples.len() != n * horizon * ACTION_DIM {
-            return Err(RolloutError::Shape(format!(
-                "{} control values for {n} samples x {horizon} steps x {ACTION_DIM}",
-                samples.len()
-            )));
-        }
-        if let Some(p) = prior.filter(|p| p.obs_dim() != OBS_DIM) {
-            return Err(RolloutError::Shape(format!(
-                "the prior expects {} observations, the task gives {OBS_DIM}",
-                p.obs_dim()
-            )));
-        }
+        check_shape(task, batch, prior)?;
+        let params = T::decode_params(&batch.task_params).map_err(RolloutError::Shape)?;
+        let (n, horizon, adim) = (batch.n_samples, batch.horizon, batch.action_dim);
         out.clear();
         out.resize(n, SampleOutcome { cost: 0.0, violation: 0.0, diverged: false });
         if n == 0 {
@@ -181,16 +152,16 @@ impl RolloutEngine {
         // Without a prior every sample runs start to finish on its own; with one,
         // a task steps a chunk of samples in lockstep so the prior sees a batch.
         let chunk = if prior.is_some() { self.samples_per_task } else { 1 };
-        let step_len = horizon * ACTION_DIM;
+        let step_len = horizon * adim;
+        let run = ChunkRun { task, x0: batch.x0, horizon, prior, params: &params, eta: batch.kl_weight };
         let work = |outs: &mut [SampleOutcome], ctrls: &[f32], applied: Option<&mut [f64]>| {
-            let mut datas = self.take_datas(pm, outs.len());
-            let mut task = ChunkRollout::new(outs.len(), prior.is_some());
-            task.run(pm, &mut datas, x0, ctrls, horizon, prior, cost, outs, applied);
-            self.give_datas(datas);
+            let mut scratch = self.take_scratch(task, outs.len(), prior.is_some());
+            run.run(&mut scratch, ctrls, outs, applied);
+            self.give_scratch(scratch);
         };
         self.pool.install(|| {
             use rayon::prelude::*;
-            let tasks = out.par_chunks_mut(chunk).zip(samples.par_chunks(chunk * step_len));
+            let tasks = out.par_chunks_mut(chunk).zip(batch.samples.par_chunks(chunk * step_len));
             match applied {
                 Some(a) => {
                     tasks.zip(a.par_chunks_mut(chunk * step_len)).for_each(|((o, c), a)| work(o, c, Some(a)))
@@ -202,94 +173,162 @@ impl RolloutEngine {
     }
 }
 
-/// Per-task scratch for stepping a chunk of samples in lockstep, one `mjData` each.
-///
-/// A sample's `mjData` is never restored between its control steps: after each one,
-/// `mj_step1` at the state reached gives the body poses for its costs and observation
-/// and is also the first half of its next physics step (no separate `mj_kinematics`,
-/// no state copies).
-struct ChunkRollout {
-    /// Last action of each sample (part of its state and observation).
-    last: Vec<[f64; ACTION_DIM]>,
+/// Refuses a batch that does not fit the task or the prior.
+fn check_shape<T: Task>(task: &T, batch: &Batch<'_>, prior: Option<&dyn Prior>) -> Result<(), RolloutError> {
+    let shape = |m: String| Err(RolloutError::Shape(m));
+    if batch.x0.len() != task.state_len() {
+        return shape(format!("x0 has {} values, the model's state has {}", batch.x0.len(), task.state_len()));
+    }
+    if batch.action_dim != task.action_dim() {
+        return shape(format!(
+            "the batch's actions have {} values, the {} task's have {}",
+            batch.action_dim,
+            T::NAME,
+            task.action_dim()
+        ));
+    }
+    let (n, horizon, adim) = (batch.n_samples, batch.horizon, batch.action_dim);
+    if batch.samples.len() != n * horizon * adim {
+        return shape(format!(
+            "{} control values for {n} samples x {horizon} steps x {adim}",
+            batch.samples.len()
+        ));
+    }
+    if batch.residual != prior.is_some() {
+        return shape(if batch.residual {
+            "a residual batch needs a prior".into()
+        } else {
+            "a batch of raw controls was given a prior".into()
+        });
+    }
+    if let Some(p) = prior {
+        if p.obs_dim() != task.obs_dim() {
+            return shape(format!(
+                "the prior expects {} observations, the task gives {}",
+                p.obs_dim(),
+                task.obs_dim()
+            ));
+        }
+        if p.action_dim() != task.action_dim() {
+            return shape(format!(
+                "the prior gives {} actions, the task takes {}",
+                p.action_dim(),
+                task.action_dim()
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Scratch of one task: one `mjData` per sample in lockstep and the per-sample
+/// buffers, kept in the engine's pool between batches.
+#[derive(Default)]
+struct ChunkScratch {
+    datas: Vec<Data>,
+    /// Last action of each sample (part of its state and observation), `len x action`.
+    last: Vec<f64>,
     obs: Vec<f32>,
     mean: Vec<f32>,
     inv_var: Vec<f32>,
     alive: Vec<bool>,
+    /// The action and residual of the sample being stepped.
+    u: Vec<f64>,
+    du: Vec<f64>,
 }
 
-impl ChunkRollout {
-    fn new(len: usize, with_prior: bool) -> ChunkRollout {
-        let nprior = if with_prior { len } else { 0 };
-        ChunkRollout {
-            last: vec![[0.0; ACTION_DIM]; len],
-            obs: vec![0.0; nprior * OBS_DIM],
-            mean: vec![0.0; nprior * ACTION_DIM],
-            inv_var: vec![0.0; nprior * ACTION_DIM],
-            alive: vec![true; len],
+impl ChunkScratch {
+    /// Sizes the buffers for `len` samples of `task`; keeps the `mjData` that fit its model.
+    fn prepare<T: Task>(&mut self, task: &T, len: usize, with_prior: bool) {
+        let m = task.model();
+        if self.datas.iter().any(|d| !d.fits(m)) {
+            self.datas.clear();
         }
+        self.datas.truncate(len);
+        while self.datas.len() < len {
+            self.datas.push(Data::new(m));
+        }
+        let (adim, odim) = (task.action_dim(), task.obs_dim());
+        let nprior = if with_prior { len } else { 0 };
+        resize(&mut self.last, len * adim);
+        resize(&mut self.obs, nprior * odim);
+        resize(&mut self.mean, nprior * adim);
+        resize(&mut self.inv_var, nprior * adim);
+        self.alive.clear();
+        self.alive.resize(len, true);
+        resize(&mut self.u, adim);
+        resize(&mut self.du, adim);
     }
+}
 
-    /// Rolls out the chunk's samples from `x0`, sample `i` in `datas[i]`.
-    #[allow(clippy::too_many_arguments)]
-    fn run(
-        &mut self,
-        pm: &PushModel,
-        datas: &mut [Data],
-        x0: &[f64],
-        ctrls: &[f32],
-        horizon: usize,
-        prior: Option<&dyn Prior>,
-        cost: &CostParams,
-        outs: &mut [SampleOutcome],
-        mut applied: Option<&mut [f64]>,
-    ) {
-        let m = &pm.model;
+/// `v` at length `len`, every entry zero (no allocation once it was that long).
+fn resize<V: Copy + Default>(v: &mut Vec<V>, len: usize) {
+    v.clear();
+    v.resize(len, V::default());
+}
+
+/// What every chunk of a batch shares.
+struct ChunkRun<'a, T: Task> {
+    task: &'a T,
+    x0: &'a [f64],
+    horizon: usize,
+    prior: Option<&'a dyn Prior>,
+    params: &'a T::Params,
+    eta: f64,
+}
+
+impl<T: Task> ChunkRun<'_, T> {
+    /// Rolls out a chunk of samples from x0 in lockstep, sample `i` in `s.datas[i]`.
+    ///
+    /// A sample's `mjData` is never restored between its control steps: after each one,
+    /// `mj_step1` at the state reached gives the body poses for its costs and observation
+    /// and is also the first half of its next physics step (no separate `mj_kinematics`,
+    /// no state copies).
+    fn run(&self, s: &mut ChunkScratch, ctrls: &[f32], outs: &mut [SampleOutcome], mut applied: Option<&mut [f64]>) {
+        let (task, horizon, prior) = (self.task, self.horizon, self.prior);
+        let m = task.model();
+        let (adim, odim) = (task.action_dim(), task.obs_dim());
         let len = outs.len();
-        for (d, last) in datas.iter_mut().zip(self.last.iter_mut()) {
-            *last = state::restore(m, d, x0);
+        for (d, last) in s.datas.iter_mut().zip(s.last.chunks_exact_mut(adim)) {
+            task.restore(d, self.x0, last);
             d.step1(m);
         }
         // x_0: identical for all samples; its cost and observation once.
-        let p0 = PoseState::read(pm, &datas[0]);
-        let l0 = stage_cost(&p0, cost);
+        let l0 = task.running(&s.datas[0], self.params).cost;
         for o in outs.iter_mut() {
             o.cost = l0;
         }
         if prior.is_some() {
-            let mut ob = [0f32; OBS_DIM];
-            observe(pm, &datas[0], &self.last[0], &mut ob);
-            for i in 0..len {
-                self.obs[i * OBS_DIM..(i + 1) * OBS_DIM].copy_from_slice(&ob);
+            task.observe(&s.datas[0], &s.last[..adim], &mut s.obs[..odim]);
+            for i in 1..len {
+                s.obs.copy_within(..odim, i * odim);
             }
         }
         for t in 0..horizon {
             if let Some(p) = prior {
-                p.eval_batch(&self.obs, len, &mut self.mean, &mut self.inv_var);
+                p.eval_batch(&s.obs, len, &mut s.mean, &mut s.inv_var);
             }
-            for (i, d) in datas.iter_mut().enumerate() {
-                if !self.alive[i] {
+            for (i, d) in s.datas.iter_mut().enumerate() {
+                if !s.alive[i] {
                     continue;
                 }
-                let c = &ctrls[(i * horizon + t) * ACTION_DIM..(i * horizon + t + 1) * ACTION_DIM];
-                let mut u = [0.0; ACTION_DIM];
-                let mut du = [0.0; ACTION_DIM];
-                for k in 0..ACTION_DIM {
-                    du[k] = c[k] as f64;
-                    let base = if prior.is_some() { self.mean[i * ACTION_DIM + k] as f64 } else { 0.0 };
-                    u[k] = (base + du[k]).clamp(-1.0, 1.0);
+                let at = (i * horizon + t) * adim;
+                let c = &ctrls[at..at + adim];
+                for k in 0..adim {
+                    s.du[k] = c[k] as f64;
+                    let base = if prior.is_some() { s.mean[i * adim + k] as f64 } else { 0.0 };
+                    s.u[k] = (base + s.du[k]).clamp(-1.0, 1.0);
                 }
                 if prior.is_some() {
-                    outs[i].cost +=
-                        kl_penalty(cost.eta, &du, &self.inv_var[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
+                    outs[i].cost += kl_penalty(self.eta, &s.du, &s.inv_var[i * adim..(i + 1) * adim]);
                 }
-                if !control_step_after_step1(pm, d, &u) {
-                    self.alive[i] = false;
+                if !task.control_step_after_step1(d, &s.u) {
+                    s.alive[i] = false;
                     outs[i] = SampleOutcome { cost: f64::INFINITY, violation: f64::INFINITY, diverged: true };
                     continue;
                 }
-                self.last[i] = u;
+                s.last[i * adim..(i + 1) * adim].copy_from_slice(&s.u);
                 if let Some(a) = applied.as_deref_mut() {
-                    a[(i * horizon + t) * ACTION_DIM..(i * horizon + t + 1) * ACTION_DIM].copy_from_slice(&u);
+                    a[at..at + adim].copy_from_slice(&s.u);
                 }
                 // The poses of x_{t+1}: from the next physics step's first half, or
                 // after the last control step from the kinematics alone. Where the
@@ -302,13 +341,13 @@ impl ChunkRollout {
                 if !terminal {
                     d.step1(m);
                 }
-                let p = PoseState::read(pm, d);
-                outs[i].violation += constraint(&p, &cost.workspace).max(0.0);
-                outs[i].cost += if terminal { terminal_cost(&p, cost) } else { stage_cost(&p, cost) };
+                let terms = if terminal { task.terminal(d, self.params) } else { task.running(d, self.params) };
+                outs[i].violation += terms.violation.max(0.0);
+                outs[i].cost += terms.cost;
                 // (After the last step it is unused; it is kept unconditional so the
                 // loop has no branch that only saves time.)
                 if prior.is_some() {
-                    observe(pm, d, &self.last[i], &mut self.obs[i * OBS_DIM..(i + 1) * OBS_DIM]);
+                    task.observe(d, &s.last[i * adim..(i + 1) * adim], &mut s.obs[i * odim..(i + 1) * odim]);
                 }
             }
         }
@@ -324,6 +363,7 @@ impl ChunkRollout {
 mod tests {
     use super::*;
     use crate::assets::ObjectSpec;
+    use crate::task::push::PushModel;
 
     fn addresses(datas: &[Data]) -> Vec<*const crate::mujoco::ffi::mjData> {
         let mut a: Vec<_> = datas.iter().map(|d| d.raw() as *const _).collect();
@@ -339,18 +379,20 @@ mod tests {
     }
 
     #[test]
-    fn the_data_pool_reuses_its_data_for_the_same_model_and_never_for_another() {
+    fn the_scratch_pool_reuses_its_data_for_the_same_model_and_never_for_another() {
         let prism = PushModel::load(&ObjectSpec::Prism).unwrap();
         let tblock = PushModel::load(&ObjectSpec::TBlock).unwrap();
         assert!(!Data::new(&prism.model).fits(&tblock.model), "the test needs models of other sizes");
         let engine = RolloutEngine::new(1).unwrap();
-        let first = engine.take_datas(&prism, 2);
-        let seen = addresses(&first);
-        engine.give_datas(first);
-        let again = engine.take_datas(&prism, 2);
-        assert_eq!(addresses(&again), seen, "a second batch reuses the pooled mjData");
-        engine.give_datas(again);
-        let other = engine.take_datas(&tblock, 3);
-        assert!(other.iter().all(|d| d.fits(&tblock.model)), "data of another model's sizes was handed out");
+        let first = engine.take_scratch(&prism, 2, true);
+        let seen = addresses(&first.datas);
+        engine.give_scratch(first);
+        let again = engine.take_scratch(&prism, 2, false);
+        assert_eq!(addresses(&again.datas), seen, "a second batch reuses the pooled mjData");
+        engine.give_scratch(again);
+        let other = engine.take_scratch(&tblock, 3, true);
+        assert_eq!(other.datas.len(), 3);
+        assert!(other.datas.iter().all(|d| d.fits(&tblock.model)), "data of another model's sizes was handed out");
+        assert_eq!((other.last.len(), other.obs.len(), other.mean.len()), (3 * 7, 3 * 48, 3 * 7));
     }
 }

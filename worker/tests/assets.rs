@@ -2,7 +2,7 @@
 //! libmujoco-samples, installed by deploy/setup.sh) and with pgcem's loader.
 
 use pgcem_worker::assets::{assets_dir, ObjectSpec};
-use pgcem_worker::task::PushModel;
+use pgcem_worker::task::push::PushModel;
 
 #[test]
 fn every_scene_compiles_with_mujoco_compile() {

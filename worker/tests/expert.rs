@@ -9,13 +9,13 @@ use rayon::prelude::*;
 
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::stats::median;
-use pgcem_worker::task::cost::position_error;
-use pgcem_worker::task::expert::{
+use pgcem_worker::task::push::cost::position_error;
+use pgcem_worker::task::push::expert::{
     run_episode, yaw_error, yaw_of, EpisodeOutcome as Outcome, ExpertConfig, PushExpert,
 };
-use pgcem_worker::task::sampling::{sample_episode, yaw_quat, EpisodeInit, TargetSampling};
-use pgcem_worker::task::sim::PushSim;
-use pgcem_worker::task::PushModel;
+use pgcem_worker::task::push::sampling::{sample_episode, yaw_quat, EpisodeInit, TargetSampling};
+use pgcem_worker::task::push::sim::PushSim;
+use pgcem_worker::task::push::PushModel;
 
 /// Control steps of one episode (10 s at 50 Hz).
 const STEPS: usize = 500;

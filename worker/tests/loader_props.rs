@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::policy::load_prior;
-use pgcem_worker::task::PushModel;
+use pgcem_worker::task::push::PushModel;
 use proptest::prelude::*;
 
 fn asset(rel: &str) -> Vec<u8> {

@@ -7,15 +7,15 @@ use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::mujoco::{Data, MjError, Model, ObjType};
 use pgcem_worker::policy::Prior;
 use pgcem_worker::rollout::{Batch, RolloutEngine, SampleOutcome};
-use pgcem_worker::task::cost::{
+use pgcem_worker::task::push::cost::{
     approach_point, constraint, is_success, kl_penalty, orientation_error, position_error, stage_cost,
     PoseState,
 };
-use pgcem_worker::task::observation::OBS_DIM;
-use pgcem_worker::task::sampling::{yaw_quat, EpisodeInit};
-use pgcem_worker::task::scripted::{action_toward, PusherGains};
-use pgcem_worker::task::sim::PushSim;
-use pgcem_worker::task::{Physics, PushModel};
+use pgcem_worker::task::push::observation::OBS_DIM;
+use pgcem_worker::task::push::sampling::{yaw_quat, EpisodeInit};
+use pgcem_worker::task::push::scripted::{action_toward, PusherGains};
+use pgcem_worker::task::push::sim::PushSim;
+use pgcem_worker::task::push::{Physics, PushModel};
 use pgcem_worker::{CostParams, DomainParams, Workspace};
 
 fn model(object: ObjectSpec) -> Arc<PushModel> {
@@ -866,7 +866,7 @@ fn the_exported_replay_reproduces_the_batch_final_states_step_by_step() {
         let m = &pm.model;
         let replay = |i: usize, kinematics_every_control_step: bool| -> Vec<f64> {
             let mut d = pgcem_worker::mujoco::Data::new(m);
-            pgcem_worker::task::state::restore(m, &mut d, &x0);
+            pgcem_worker::task::push::state::restore(m, &mut d, &x0);
             for k in 0..info.steps {
                 let at = (i * info.steps + k) * nu;
                 d.ctrl_mut().copy_from_slice(&ctrl[at..at + nu]);

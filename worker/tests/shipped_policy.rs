@@ -8,10 +8,10 @@ use std::sync::Arc;
 
 use pgcem_worker::assets::{assets_dir, default_policy_path, ObjectSpec};
 use pgcem_worker::policy::{load_prior, Prior};
-use pgcem_worker::task::observation::OBS_DIM;
-use pgcem_worker::task::sampling::{sample_episode, TargetSampling};
-use pgcem_worker::task::sim::PushSim;
-use pgcem_worker::task::PushModel;
+use pgcem_worker::task::push::observation::OBS_DIM;
+use pgcem_worker::task::push::sampling::{sample_episode, TargetSampling};
+use pgcem_worker::task::push::sim::PushSim;
+use pgcem_worker::task::push::PushModel;
 use rand::SeedableRng;
 
 #[derive(serde::Serialize, serde::Deserialize, PartialEq, Debug)]

@@ -9,6 +9,7 @@ use clap::Args;
 use rand::SeedableRng;
 
 use pgcem_planner::config::PlannerConfig;
+use pgcem_protocol::Batch;
 use pgcem_worker::policy::Prior;
 
 use crate::common::{load_policy_opt, scene};
@@ -84,9 +85,9 @@ fn bench_prior(path: Option<&Path>) -> Result<(Arc<dyn Prior>, String)> {
     }
     use pgcem_worker::policy::gaussian::{HeadConfig, ObsNormaliser};
     use pgcem_worker::policy::mlp::Mlp;
-    use pgcem_worker::task::observation::OBS_DIM;
+    use pgcem_worker::task::push::observation::OBS_DIM;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let act = pgcem_protocol::ACTION_DIM;
+    let act = pgcem_worker::task::push::ACTION_DIM;
     let mlp =
         Mlp::init(&[OBS_DIM, 64, 64, 64, 64, 2 * act], 0.01, &mut rng).map_err(|e| anyhow::anyhow!("{e}"))?;
     let p = pgcem_worker::policy::GaussianPolicy::new(
@@ -98,40 +99,34 @@ fn bench_prior(path: Option<&Path>) -> Result<(Arc<dyn Prior>, String)> {
     Ok((Arc::new(p), "untrained 4x64 (same architecture)".into()))
 }
 
+/// A push batch of the shipped config's cost parameters and KL weight, no samples.
+fn default_batch() -> Batch<'static> {
+    let cfg = PlannerConfig::default();
+    Batch {
+        action_dim: pgcem_worker::task::push::ACTION_DIM,
+        task_params: cfg.cost_params().encode(),
+        kl_weight: cfg.cost.eta,
+        ..Batch::EMPTY
+    }
+}
+
 /// `pgcem bench-rollout`.
 pub fn rollout(a: &BenchRolloutArgs) -> Result<()> {
     let pm = scene(&a.object)?;
     let x0 = match &a.state {
         Some(path) => pgcem_worker::bench::read_state(path, &pm.model).map_err(anyhow::Error::msg)?,
-        None => pgcem_worker::task::scripted::pushing_state(pm.clone()),
+        None => pgcem_worker::task::push::scripted::pushing_state(pm.clone()),
     };
-    let cost = PlannerConfig::default().cost_params();
     let (prior, kind) = bench_prior(a.policy.as_deref())?;
+    let controls = pgcem_worker::bench::bench_controls(a.n, a.horizon);
+    let batch = Batch { x0: &x0, samples: &controls, n_samples: a.n, horizon: a.horizon, ..default_batch() };
     if let Some(dir) = &a.export {
         pgcem_worker::bench::export_peer_input(&pm, &x0, dir).map_err(anyhow::Error::msg)?;
-        pgcem_worker::bench::export_replay(
-            pm.clone(),
-            &x0,
-            a.n,
-            a.horizon,
-            a.threads,
-            prior.as_ref(),
-            &cost,
-            dir,
-        )
-        .map_err(anyhow::Error::msg)?;
+        pgcem_worker::bench::export_replay(pm.clone(), &batch, a.threads, prior.as_ref(), dir)
+            .map_err(anyhow::Error::msg)?;
     }
-    let r = pgcem_worker::bench::bench_rollout(
-        pm,
-        &x0,
-        a.n,
-        a.horizon,
-        a.threads,
-        a.repeats,
-        Some(prior.as_ref()),
-        &cost,
-    )
-    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let r = pgcem_worker::bench::bench_rollout(pm, &batch, a.threads, a.repeats, Some(prior.as_ref()))
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     if a.json {
         println!("{}", serde_json::to_string(&r)?);
     } else {
@@ -167,18 +162,16 @@ pub fn rollout(a: &BenchRolloutArgs) -> Result<()> {
 /// physics of one control step for N samples, both on one thread.
 pub fn policy(a: &BenchPolicyArgs) -> Result<()> {
     let pm = scene("prism")?;
-    let x0 = pgcem_worker::task::scripted::pushing_state(pm.clone());
-    let cost = PlannerConfig::default().cost_params();
+    let x0 = pgcem_worker::task::push::scripted::pushing_state(pm.clone());
     let (prior, kind) = bench_prior(a.policy.as_deref())?;
     let engine = pgcem_worker::rollout::RolloutEngine::new(1).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let controls = vec![0.1f32; a.n * pgcem_protocol::ACTION_DIM];
+    let controls = vec![0.1f32; a.n * pgcem_worker::task::push::ACTION_DIM];
+    let batch = Batch { x0: &x0, samples: &controls, n_samples: a.n, horizon: 1, ..default_batch() };
     let mut out = Vec::new();
     let mut phys = Vec::new();
     for _ in 0..a.repeats.max(1) {
         let t0 = std::time::Instant::now();
-        engine
-            .rollout(&pm, &x0, &controls, a.n, 1, None, &cost, &mut out)
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        engine.rollout(&*pm, &batch, None, &mut out).map_err(|e| anyhow::anyhow!("{e}"))?;
         phys.push(t0.elapsed().as_secs_f64());
     }
     phys.sort_by(|x, y| x.total_cmp(y));

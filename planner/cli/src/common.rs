@@ -10,7 +10,7 @@ use anyhow::{Context, Result};
 use pgcem_planner::config::PlannerConfig;
 use pgcem_worker::assets::{default_policy_path, ObjectSpec};
 use pgcem_worker::policy::{load_prior, Prior};
-use pgcem_worker::task::PushModel;
+use pgcem_worker::task::push::PushModel;
 
 /// Loads the planner config (file or the built-in default).
 pub fn load_config(path: Option<&Path>) -> Result<PlannerConfig> {

@@ -10,8 +10,10 @@ use anyhow::{Context, Result};
 use plotters::prelude::*;
 use serde::Serialize;
 
-use pgcem_protocol::{DomainParams, ACTION_DIM};
-use pgcem_worker::task::{PushModel, SUBSTEPS};
+use pgcem_protocol::DomainParams;
+use pgcem_worker::task::push::params::DomainScales;
+use pgcem_worker::task::push::ACTION_DIM;
+use pgcem_worker::task::push::{PushModel, SUBSTEPS};
 
 use pgcem_planner::backend::in_process::InProcessBackend;
 use pgcem_planner::backend::ipc::bench::{compare_backends, fixed_plan_step, BenchReport};
@@ -32,11 +34,11 @@ pub struct BenchBatch {
 
 impl BenchBatch {
     pub fn new(pm: Arc<PushModel>, n: usize, horizon: usize, d: usize) -> BenchBatch {
-        let x0 = pgcem_worker::task::scripted::pushing_state(pm);
+        let x0 = pgcem_worker::task::push::scripted::pushing_state(pm);
         let samples = (0..n * horizon * ACTION_DIM).map(|k| 0.3 * ((k as f32) * 0.618).sin()).collect();
         // distinct theta_d per domain, as online randomization would send
         let domains = (0..d)
-            .map(|i| DomainParams { mass_scale: 0.5 + 0.2 * i as f64, friction_scale: 0.6 + 0.15 * i as f64 })
+            .map(|i| DomainScales { mass_scale: 0.5 + 0.2 * i as f64, friction_scale: 0.6 + 0.15 * i as f64 }.encode())
             .collect();
         BenchBatch { x0, samples, domains, n, horizon }
     }
@@ -49,9 +51,11 @@ impl BenchBatch {
             samples: &self.samples,
             n_samples: self.n,
             horizon: self.horizon,
+            action_dim: ACTION_DIM,
             residual: false,
             domains: &self.domains,
-            cost: PlannerConfig::default().cost_params(),
+            task_params: PlannerConfig::default().cost_params().encode(),
+            kl_weight: PlannerConfig::default().cost.eta,
         }
     }
 }

@@ -38,9 +38,9 @@ use std::path::{Path, PathBuf};
 
 use pgcem_planner::condition::Condition;
 use pgcem_planner::config::{ControllerKind, RiskKind};
-use pgcem_protocol::Workspace;
+use pgcem_worker::task::push::params::Workspace;
 use pgcem_worker::assets::ObjectSpec;
-use pgcem_worker::task::sampling::BoundaryBand;
+use pgcem_worker::task::push::sampling::BoundaryBand;
 use serde::{Deserialize, Serialize};
 
 /// Episodes per cell when the suite does not say (the paper's 100).

@@ -8,13 +8,13 @@ use std::time::Instant;
 use pgcem_worker::domain_rollouts::DomainRollouts;
 use pgcem_worker::policy::Prior;
 use pgcem_worker::rollout::RolloutEngine;
-use pgcem_worker::task::PushModel;
+use pgcem_worker::task::push::PushModel;
 
 use super::{BackendError, Batch, BatchResult, DomainResult, RolloutBackend};
 
 /// Rollouts in this process, on the engine's own thread pool.
 pub struct InProcessBackend {
-    rollouts: DomainRollouts,
+    rollouts: DomainRollouts<PushModel>,
 }
 
 impl InProcessBackend {

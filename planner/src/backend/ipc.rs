@@ -152,9 +152,9 @@ impl IpcOptions {
     }
 }
 
-/// Expected N x T x 7 of a batch, to size the shared-memory pool up front
+/// Expected N x T x action length of a batch, to size the shared-memory pool up front
 /// (larger batches still work: the pool grows).
-const EXPECTED_BATCH_LEN: usize = 128 * 32 * pgcem_protocol::ACTION_DIM;
+const EXPECTED_BATCH_LEN: usize = 128 * 32 * 8;
 
 /// The distributed [`RolloutBackend`] (iceoryx2 or Zenoh); see the module documentation.
 pub struct IpcBackend {
@@ -183,11 +183,14 @@ pub fn sibling_worker_exe() -> Result<std::path::PathBuf, BackendError> {
     }
 }
 
+use pgcem_worker::task::push::PushModel;
+use pgcem_worker::task::Task;
+
 /// The run description of a planner that simulates `nominal` (the nominal model of
 /// its object) and plans with `prior` loaded from `prior_path`: paths made absolute,
 /// so that workers started elsewhere find the same files.
 pub fn describe_run(
-    nominal: &pgcem_worker::task::PushModel,
+    nominal: &pgcem_worker::task::push::PushModel,
     prior: Option<(&dyn pgcem_worker::policy::Prior, &Path)>,
 ) -> Result<RunDescription, BackendError> {
     let absolute = |what: &str, p: &Path| {
@@ -204,6 +207,8 @@ pub fn describe_run(
         None => (String::new(), 0),
     };
     Ok(RunDescription {
+        task: <PushModel as Task>::NAME.into(),
+        task_layout: PushModel::layout(),
         object,
         scene_hash: nominal.model.content_hash(),
         policy_path,

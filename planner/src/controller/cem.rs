@@ -7,10 +7,11 @@
 
 use super::sampling::SamplingController;
 use super::search_space::SearchSpace;
+use super::TaskSpec;
 use crate::config::{ControllerKind, PlannerConfig};
 
 /// A CEM controller from `cfg` (ranked by J, or by Eq. (14) when
 /// `[constraints] enabled`).
-pub fn new(cfg: &PlannerConfig, seed: u64) -> SamplingController {
-    SamplingController::new(cfg, ControllerKind::Cem, SearchSpace::Raw, seed)
+pub fn new(cfg: &PlannerConfig, task: &TaskSpec, seed: u64) -> SamplingController {
+    SamplingController::new(cfg, task, ControllerKind::Cem, SearchSpace::Raw, seed)
 }

@@ -21,7 +21,7 @@ pub mod policy;
 pub mod sampling;
 pub mod search_space;
 
-use pgcem_protocol::{DomainParams, ACTION_DIM};
+use pgcem_protocol::{DomainParams, TaskParams};
 use serde::{Deserialize, Serialize};
 
 use crate::backend::{BackendError, RolloutBackend};
@@ -40,14 +40,40 @@ pub struct PlanContext<'a> {
     /// Current simulation state; every rollout starts here.
     pub x0: &'a [f64],
     /// mu_pi(x0), the prior's action at x0; required by `policy`, `pg-cem`, `pg-ccem`.
-    pub prior_action: Option<[f32; ACTION_DIM]>,
+    pub prior_action: Option<&'a [f32]>,
+}
+
+/// What the controllers know of the task: the size of its actions, its parameters
+/// (they travel with every batch) and its domain parameters theta_d (names,
+/// nominal values and the ranges online randomization draws from).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TaskSpec {
+    pub action_dim: usize,
+    pub params: TaskParams,
+    pub domain: DomainSpec,
+}
+
+/// The task's declared domain parameters, in the order their values travel.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DomainSpec {
+    pub names: Vec<&'static str>,
+    pub nominal: Vec<f64>,
+    /// U(range[0], range[1]) for each parameter.
+    pub ranges: Vec<[f64; 2]>,
+}
+
+impl DomainSpec {
+    /// The nominal domain.
+    pub fn nominal(&self) -> DomainParams {
+        DomainParams::new(&self.nominal).expect("a task declares at most MAX_DOMAIN_PARAMS domain parameters")
+    }
 }
 
 /// The action to apply now, and what a per-step log wants to know about it.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct PlanOutput {
-    /// Normalised joint command in [-1, 1].
-    pub action: [f32; ACTION_DIM],
+    /// Normalised action in [-1, 1] (each entry).
+    pub action: Vec<f32>,
     pub stats: PlanStats,
 }
 
@@ -58,7 +84,7 @@ pub struct PlanOutput {
 pub struct PlanStats {
     /// Step-0 mean of the distribution after the update: the control (`cem`) or
     /// the residual du_0 (`pg-cem`, `pg-ccem`).
-    pub mean_u0: [f32; ACTION_DIM],
+    pub mean_u0: Vec<f32>,
     /// Average standard deviation of the distribution after the update.
     pub mean_sigma: f64,
     /// J of the best-ranked sample (the lowest J unless Eq. (14) ranks).
@@ -90,8 +116,8 @@ pub struct PlanStats {
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct DomainStats {
     pub domain: usize,
-    /// theta_d of the last iteration.
-    pub params: DomainParams,
+    /// theta_d of the last iteration, by name.
+    pub params: NamedValues,
     /// Mean J over the samples that did not diverge (+inf if all did), last iteration.
     pub cost_mean: f64,
     /// Lowest J, last iteration.
@@ -171,30 +197,57 @@ pub struct EvaluatedBatch<'a> {
     pub horizon: usize,
     /// `true`: residuals du around the prior (PG-CEM); `false`: raw controls (CEM).
     pub residual: bool,
-    /// `n_samples x horizon x ACTION_DIM`, sample-major.
+    /// `n_samples x horizon x action`, sample-major.
     pub samples: &'a [f32],
     /// Risk-aggregated J of each sample (Eqs. (15)-(18)).
     pub costs: &'a [f64],
     /// Aggregated constraint violation C of each sample (Eq. (13)).
     pub violations: &'a [f64],
-    /// The sampling mean after the update (`horizon x ACTION_DIM`): step 0 gave the action.
+    /// The sampling mean after the update (`horizon x action`): step 0 gave the action.
     pub mean: &'a [f64],
 }
 
-/// The controller named by `cfg.planner.controller`, seeded with `seed`.
+/// The controller named by `cfg.planner.controller` for `task`, seeded with `seed`.
 /// `cfg` should have passed [`PlannerConfig::validate`].
-pub fn build_controller(cfg: &PlannerConfig, seed: u64) -> Box<dyn Controller> {
+pub fn build_controller(cfg: &PlannerConfig, task: &TaskSpec, seed: u64) -> Box<dyn Controller> {
     match cfg.planner.controller {
         ControllerKind::Policy => Box::new(PolicyController),
-        ControllerKind::Cem => Box::new(cem::new(cfg, seed)),
-        ControllerKind::PgCem | ControllerKind::PgCcem => Box::new(pg_cem::new(cfg, seed)),
+        ControllerKind::Cem => Box::new(cem::new(cfg, task, seed)),
+        ControllerKind::PgCem | ControllerKind::PgCcem => Box::new(pg_cem::new(cfg, task, seed)),
     }
 }
 
 /// Clips every coordinate to the actuator range [-1, 1]; a NaN (a broken prior)
 /// becomes 0 so it never reaches the simulation.
-pub(crate) fn clip_action(u: [f64; ACTION_DIM]) -> [f32; ACTION_DIM] {
-    u.map(|v| if v.is_nan() { 0.0 } else { v.clamp(-1.0, 1.0) as f32 })
+pub(crate) fn clip_action(u: impl IntoIterator<Item = f64>) -> Vec<f32> {
+    u.into_iter().map(|v| if v.is_nan() { 0.0 } else { v.clamp(-1.0, 1.0) as f32 }).collect()
+}
+
+/// Values with the names the task declares for them, serialized as a map in that order.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct NamedValues(pub Vec<(&'static str, f64)>);
+
+impl NamedValues {
+    /// `values` named by `names` (the shorter decides).
+    pub fn new(names: &[&'static str], values: &[f64]) -> NamedValues {
+        NamedValues(names.iter().copied().zip(values.iter().copied()).collect())
+    }
+
+    /// The value named `name`.
+    pub fn get(&self, name: &str) -> Option<f64> {
+        self.0.iter().find(|(n, _)| *n == name).map(|&(_, v)| v)
+    }
+}
+
+impl Serialize for NamedValues {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut map = s.serialize_map(Some(self.0.len()))?;
+        for (name, value) in &self.0 {
+            map.serialize_entry(name, value)?;
+        }
+        map.end()
+    }
 }
 
 /// The missing-prior error of the prior-guided controllers.

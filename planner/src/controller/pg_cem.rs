@@ -8,12 +8,13 @@
 
 use super::sampling::SamplingController;
 use super::search_space::SearchSpace;
+use super::TaskSpec;
 use crate::config::ControllerKind::{PgCcem, PgCem};
 use crate::config::PlannerConfig;
 
 /// A `pg-cem` or `pg-ccem` controller from `cfg` (the kind is `cfg.planner.controller`;
 /// anything else is treated as `pg-cem`).
-pub fn new(cfg: &PlannerConfig, seed: u64) -> SamplingController {
+pub fn new(cfg: &PlannerConfig, task: &TaskSpec, seed: u64) -> SamplingController {
     let kind = if cfg.planner.controller == PgCcem { PgCcem } else { PgCem };
-    SamplingController::new(cfg, kind, SearchSpace::Residual { limit: cfg.planner.residual_limit }, seed)
+    SamplingController::new(cfg, task, kind, SearchSpace::Residual { limit: cfg.planner.residual_limit }, seed)
 }

@@ -22,14 +22,14 @@
 
 use std::time::Instant;
 
-use pgcem_protocol::{CostParams, DomainParams, ACTION_DIM, MAX_DOMAINS};
+use pgcem_protocol::{DomainParams, TaskParams, MAX_DOMAINS};
 use pgcem_worker::stats::median;
 
 use super::gaussian::DiagonalGaussian;
 use super::search_space::SearchSpace;
 use super::{
     missing_prior, Controller, DomainStats, EvaluatedBatch, PlanContext, PlanOutput, PlanStats, WarmStart,
-    WarmStartError,
+    NamedValues, TaskSpec, WarmStartError,
 };
 use crate::backend::{BackendError, Batch, BatchResult, RolloutBackend};
 use crate::config::{ControllerKind, PlannerConfig, RandomizationSection, WorkerLossPolicy};
@@ -51,7 +51,10 @@ pub struct SamplingController {
     sigma_min: f64,
     sigma_max: f64,
     reset_sigma: bool,
-    cost: CostParams,
+    action_dim: usize,
+    task_params: TaskParams,
+    kl_weight: f64,
+    domain_names: Vec<&'static str>,
     on_worker_loss: WorkerLossPolicy,
     randomization: RandomizationSection,
     domain_sampler: DomainSampler,
@@ -68,8 +71,8 @@ pub struct SamplingController {
 }
 
 impl SamplingController {
-    /// A controller of `kind` searching `space`, everything else from `cfg`.
-    pub fn new(cfg: &PlannerConfig, kind: ControllerKind, space: SearchSpace, seed: u64) -> Self {
+    /// A controller of `kind` searching `space` for `task`, everything else from `cfg`.
+    pub fn new(cfg: &PlannerConfig, task: &TaskSpec, kind: ControllerKind, space: SearchSpace, seed: u64) -> Self {
         let p = &cfg.planner;
         let horizon = cfg.horizon_steps();
         let n = p.n_samples;
@@ -91,14 +94,17 @@ impl SamplingController {
             sigma_min: p.sigma_min,
             sigma_max: p.sigma_max,
             reset_sigma: p.reset_sigma,
-            cost: cfg.cost_params(),
+            action_dim: task.action_dim,
+            task_params: task.params,
+            kl_weight: cfg.cost.eta,
+            domain_names: task.domain.names.clone(),
             on_worker_loss: cfg.runtime.on_worker_loss,
             randomization: cfg.randomization.clone(),
-            domain_sampler: DomainSampler::new(&cfg.randomization, seed),
+            domain_sampler: DomainSampler::new(&cfg.randomization, &task.domain, seed),
             seed,
-            dist: DiagonalGaussian::new(horizon, ACTION_DIM, p.sigma_start),
+            dist: DiagonalGaussian::new(horizon, task.action_dim, p.sigma_start),
             last_step: None,
-            samples: vec![0.0; n * horizon * ACTION_DIM],
+            samples: vec![0.0; n * horizon * task.action_dim],
             domains: Vec::with_capacity(MAX_DOMAINS),
             j: vec![0.0; n],
             c: vec![0.0; n],
@@ -113,7 +119,7 @@ impl SamplingController {
     }
 
     fn horizon(&self) -> usize {
-        self.dist.len() / ACTION_DIM
+        self.dist.len() / self.action_dim
     }
 
     /// Shifts the distribution by the control steps elapsed since the last plan.
@@ -188,7 +194,7 @@ impl SamplingController {
                 let n_finite = finite().count();
                 DomainStats {
                     domain: r.domain,
-                    params: self.domains[r.domain],
+                    params: NamedValues::new(&self.domain_names, self.domains[r.domain].values()),
                     cost_mean: if n_finite == 0 {
                         f64::INFINITY
                     } else {
@@ -236,9 +242,11 @@ impl Controller for SamplingController {
                 samples: &self.samples,
                 n_samples: self.n_samples,
                 horizon: self.horizon(),
+                action_dim: self.action_dim,
                 residual: self.space.is_residual(),
                 domains: &self.domains,
-                cost: self.cost,
+                task_params: self.task_params,
+                kl_weight: self.kl_weight,
             };
             let started = Instant::now();
             let result = backend.evaluate(&batch)?;
@@ -269,9 +277,7 @@ impl Controller for SamplingController {
         stats.lost_domains.dedup();
         stats.mean_sigma = self.dist.mean_std();
         let mean_u0 = self.dist.mean_step(0);
-        for (s, m) in stats.mean_u0.iter_mut().zip(mean_u0) {
-            *s = *m as f32;
-        }
+        stats.mean_u0 = mean_u0.iter().map(|&m| m as f32).collect();
         Ok(PlanOutput { action: self.space.action(mean_u0, prior), stats })
     }
 
@@ -291,7 +297,7 @@ impl Controller for SamplingController {
 
     fn reset(&mut self, seed: u64) {
         self.seed = seed;
-        self.domain_sampler = DomainSampler::new(&self.randomization, seed);
+        self.domain_sampler = self.domain_sampler.reseeded(&self.randomization, seed);
         self.dist.reset(self.sigma_start);
         self.last_step = None;
     }

@@ -28,7 +28,7 @@ use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use pgcem_protocol::ACTION_DIM;
+use pgcem_worker::task::push::ACTION_DIM;
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::policy::features::Features;
 use pgcem_worker::policy::gaussian::{GaussianPolicy, HeadConfig, ObsNormaliser, PolicyScratch};
@@ -36,12 +36,12 @@ use pgcem_worker::policy::io::{save_policy, TrainingInfo, PLAYGROUND_PUSH_48};
 use pgcem_worker::policy::mlp::Mlp;
 
 use crate::bc_loss::{loss_and_grad, BcLoss};
-use pgcem_worker::task::cost::{is_success, orientation_error, position_error};
-use pgcem_worker::task::expert::{ExpertConfig, PushExpert};
-use pgcem_worker::task::observation::OBS_DIM;
-use pgcem_worker::task::sampling::{sample_episode, TargetSampling};
-use pgcem_worker::task::sim::PushSim;
-use pgcem_worker::task::PushModel;
+use pgcem_worker::task::push::cost::{is_success, orientation_error, position_error};
+use pgcem_worker::task::push::expert::{ExpertConfig, PushExpert};
+use pgcem_worker::task::push::observation::OBS_DIM;
+use pgcem_worker::task::push::sampling::{sample_episode, TargetSampling};
+use pgcem_worker::task::push::sim::PushSim;
+use pgcem_worker::task::push::PushModel;
 
 use super::adam::Adam;
 use super::checkpoint::layer_sizes;
@@ -103,7 +103,7 @@ pub struct BcConfig {
 
 /// Optional changes to the expert. `reactive = true` clones the expert's reactive
 /// (Markov) mode, whose labels are a function of the state
-/// ([`pgcem_worker::task::expert::PushExpert::infer_from_state`]); `slow_down_pos`
+/// ([`pgcem_worker::task::push::expert::PushExpert::infer_from_state`]); `slow_down_pos`
 /// (m) and `slow_down_yaw_deg` make its pushes fade out near the goal
 /// ([`ExpertConfig::slow_down_pos`]).
 ///

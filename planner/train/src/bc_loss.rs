@@ -24,7 +24,7 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use pgcem_protocol::ACTION_DIM;
+use pgcem_worker::task::push::ACTION_DIM;
 use pgcem_worker::policy::gaussian::HeadConfig;
 use pgcem_worker::policy::mlp::{Mlp, Workspace};
 

@@ -11,8 +11,8 @@ use pgcem_worker::assets::{default_policy_path, ObjectSpec};
 use pgcem_worker::policy::features::Features;
 use pgcem_worker::policy::gaussian::PolicyScratch;
 use pgcem_worker::policy::{load_prior, Prior};
-use pgcem_worker::task::observation::OBS_DIM;
-use pgcem_worker::task::PushModel;
+use pgcem_worker::task::push::observation::OBS_DIM;
+use pgcem_worker::task::push::PushModel;
 use rand::{Rng, SeedableRng};
 
 const ENVS: usize = 4;

@@ -34,7 +34,7 @@ pub struct IceoryxPlanner {
 
 impl IceoryxPlanner {
     /// Joins (or creates) the services of `run` as its planner.
-    /// `initial_max_samples_len` is the expected N x T x ACTION_DIM of a batch; the
+    /// `initial_max_samples_len` is the expected N x T x action length of a batch; the
     /// shared-memory pool is sized for it and grows (power of two) if a batch is larger.
     pub fn open(run: &RunId, initial_max_samples_len: usize) -> Result<Self, IpcError> {
         // Declared first: dropped last, after the node, on every error path too.

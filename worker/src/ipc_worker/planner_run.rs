@@ -19,7 +19,8 @@ use crate::assets::ObjectSpec;
 use crate::domain_rollouts::{ComputeError, DomainRollouts, SetupError};
 use crate::policy::{load_prior, Prior};
 use crate::rollout::RolloutEngine;
-use crate::task::PushModel;
+use crate::task::push::PushModel;
+use crate::task::Task;
 
 /// A prior and the file it came from.
 #[derive(Clone)]
@@ -35,7 +36,7 @@ pub struct PlannerRun {
     object: Option<Arc<PushModel>>,
     /// `--policy`, loaded at start.
     prior: Option<LoadedPrior>,
-    rollouts: Option<DomainRollouts>,
+    rollouts: Option<DomainRollouts<PushModel>>,
 }
 
 impl PlannerRun {
@@ -92,6 +93,21 @@ impl PlannerRun {
     }
 }
 
+/// The run is refused unless it is of this worker's task with its parameter layouts.
+fn check_task<T: Task>(run: &RunDescription) -> Result<(), String> {
+    if run.task != T::NAME {
+        return Err(format!("task mismatch: the planner runs task {:?}, this worker serves {:?}", run.task, T::NAME));
+    }
+    let ours = T::layout();
+    if run.task_layout != ours {
+        return Err(format!(
+            "task parameters differ: the planner's are `{}`, this worker's `{ours}` (rebuild both from the same sources)",
+            run.task_layout
+        ));
+    }
+    Ok(())
+}
+
 /// The run is refused unless the model and the prior are the planner's.
 fn check_match(
     run: &RunDescription,
@@ -125,6 +141,7 @@ fn check_match(
 
 impl DomainServer for PlannerRun {
     fn prepare(&mut self, run: &RunDescription) -> Result<WorkerSetup, String> {
+        check_task::<PushModel>(run)?;
         let model = self.model(run)?;
         let scene_hash = model.model.content_hash();
         let prior = self.prior(run)?;

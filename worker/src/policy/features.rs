@@ -48,7 +48,7 @@ impl Features {
         match self {
             Features::None => None,
             Features::PushRelative | Features::PushRelativeNoSteering => {
-                Some(crate::task::observation::OBS_DIM)
+                Some(crate::task::push::observation::OBS_DIM)
             }
         }
     }
@@ -121,7 +121,7 @@ impl FromStr for Features {
 }
 
 /// The object-frame push geometry of one 48-D observation
-/// ([`crate::task::observation`]'s layout), in this order:
+/// ([`crate::task::push::observation`]'s layout), in this order:
 ///
 /// | k | feature |
 /// |---|---|
@@ -177,7 +177,7 @@ pub fn push_relative(obs: &[f32], out: &mut [f32]) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::task::observation::{quat_to_mat, OBS_DIM};
+    use crate::task::push::observation::{quat_to_mat, OBS_DIM};
 
     /// A 48-D observation with the object at `obj` turned by `yaw_o`, the target at
     /// `target` turned by `yaw_t` and the gripper at `grip` (other entries arbitrary).

@@ -350,6 +350,10 @@ impl Prior for GaussianPolicy {
         self.normaliser.dim() - self.features.extra_dim()
     }
 
+    fn action_dim(&self) -> usize {
+        self.head.act_dim
+    }
+
     /// Writes `batch x act_dim` values into `mean` and `inv_var` (act_dim = 7 for the
     /// Franka prior). See [`squashed_moments`] for the definition of the moments.
     fn eval_batch(&self, obs: &[f32], batch: usize, mean: &mut [f32], inv_var: &mut [f32]) {

@@ -416,8 +416,8 @@ pub fn check_prior_shape(
     if meta.obs_dim != expected_obs_dim {
         return Err(invalid(format!("obs_dim is {}, expected {expected_obs_dim}", meta.obs_dim)));
     }
-    if meta.act_dim != crate::ACTION_DIM {
-        return Err(invalid(format!("act_dim is {}, expected {}", meta.act_dim, crate::ACTION_DIM)));
+    if meta.act_dim != crate::task::push::ACTION_DIM {
+        return Err(invalid(format!("act_dim is {}, expected {}", meta.act_dim, crate::task::push::ACTION_DIM)));
     }
     Ok(())
 }

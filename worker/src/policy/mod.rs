@@ -1,7 +1,7 @@
 //! The RL prior pi_theta(x) = N(mu_pi(x), Sigma_pi(x)) (Section III-A).
 //!
-//! Residuals, `mu_pi` and `Sigma_pi` all live in the normalised action space
-//! a in [-1, 1]^7 (after the tanh squashing of the network's Gaussian).
+//! Residuals, `mu_pi` and `Sigma_pi` all live in the task's normalised action space
+//! a in [-1, 1]^A (after the tanh squashing of the network's Gaussian).
 
 pub mod bench;
 pub mod features;
@@ -21,14 +21,16 @@ pub use io::{load_policy, load_prior, save_policy};
 pub trait Prior: Send + Sync {
     /// Length of one observation vector.
     fn obs_dim(&self) -> usize;
+    /// Length of one action, A.
+    fn action_dim(&self) -> usize;
     /// For `batch` observations (row-major, `batch x obs_dim`) writes the mean
-    /// action mu_pi(x) (`batch x 7`, in [-1, 1]) and the diagonal of
-    /// Sigma_pi(x)^-1 (`batch x 7`) in the same normalised action space.
+    /// action mu_pi(x) (`batch x A`, in [-1, 1]) and the diagonal of
+    /// Sigma_pi(x)^-1 (`batch x A`) in the same normalised action space.
     fn eval_batch(&self, obs: &[f32], batch: usize, mean: &mut [f32], inv_var: &mut [f32]);
     /// A checksum of the weights, so planner and workers can check they share one policy.
     fn checksum(&self) -> u64;
     /// For `batch` observations writes the standard deviation of the Gaussian before
-    /// the tanh squashing (`batch x 7`) and returns true; a prior that is not a
+    /// the tanh squashing (`batch x A`) and returns true; a prior that is not a
     /// squashed Gaussian returns false (the default). For logs, not for planning.
     fn pre_squash_std(&self, _obs: &[f32], _batch: usize, _std: &mut [f32]) -> bool {
         false

@@ -1,261 +1,119 @@
-//! The Franka push task: one module used by the worker's rollouts, the planner's
-//! plant simulation and the PPO environment alike.
+//! Tasks as a seam (hydrax's `Task`, MuJoCo MPC's task folders): everything the
+//! rollouts need to know about one task is the [`Task`] trait; each task lives in
+//! its own folder (`push/`: the Franka push of the paper).
 //!
-//! * [`PushModel`]: a compiled scene plus the indices the task needs;
-//! * [`state`]: capture and restore of the full simulation state x;
-//! * [`control`]: normalised action -> joint torque, gravity compensation, one control step;
-//! * [`observation`]: the policy's 48-D observation;
-//! * [`cost`]: Eq. (19) stage cost, Eq. (12) KL term, terminal cost, Eq. (20) constraint, success test;
+//! Generic parts beside the trait:
 //! * [`physics`]: integrator and gravity compensation (Euler + `qfrc_bias`, or MuJoCo 4's
 //!   `implicitfast` + `gravcomp`);
-//! * [`sampling`]: seeded initial and target poses;
-//! * [`sim`]: a single simulated push (the plant).
+//! * [`domain_cache`]: a task's models of several physics domains, built on demand;
+//! * [`scene`]: every geom's shape, colour and pose, for a viewer.
 
-pub mod control;
-pub mod cost;
 pub mod domain_cache;
-pub mod expert;
-pub mod observation;
 pub mod physics;
-pub mod sampling;
+pub mod push;
 pub mod scene;
-pub mod scripted;
-pub mod sim;
-pub mod state;
 
-use std::path::{Path, PathBuf};
-
-use crate::assets::{builtin_scene, ObjectSpec};
-use crate::domain;
-use crate::mujoco::{MjError, Model, ObjType, SceneEdits};
-use pgcem_protocol::{DomainParams, ACTION_DIM};
 pub use physics::Physics;
 
-/// Physics steps per control step: the policy and the planner act at 50 Hz on a 200 Hz simulation.
-pub const SUBSTEPS: usize = 4;
-/// Control period (s).
-pub const CONTROL_DT: f64 = 0.02;
-/// The Panda's home joint configuration (MuJoCo Playground).
-pub const HOME_QPOS: [f64; ACTION_DIM] =
-    [-0.182772, 0.146282, 0.172246, -2.24238, -0.0788546, 2.45127, 0.0160022];
+use crate::mujoco::{Data, MjError, Model};
+use pgcem_protocol::{DomainParams, TaskParams};
 
-/// A compiled push scene and the indices of everything the task reads or writes.
-pub struct PushModel {
-    pub model: Model,
-    /// The object the scene was built with.
-    pub object: ObjectSpec,
-    /// The domain parameters this model was built with (nominal for a loaded scene).
-    pub params: DomainParams,
-    /// Integrator and gravity compensation the scene was compiled for.
-    pub physics: Physics,
-    /// qpos / dof addresses of the seven arm joints.
-    pub arm_qpos: [usize; ACTION_DIM],
-    pub arm_dof: [usize; ACTION_DIM],
-    /// The object's body, its free joint's qpos and dof address, and its geoms.
-    pub object_body: usize,
-    pub object_qpos: usize,
-    pub object_dof: usize,
-    pub object_geoms: Vec<usize>,
-    /// Resting height of the object's frame above the floor (its z in the scene file).
-    pub object_rest_z: f64,
-    /// The gripper's pinch-point site.
-    pub grip_site: usize,
-    /// Mocap index of the target ghost.
-    pub target_mocap: usize,
+/// One domain parameter a task lets online randomization vary (theta_d, Section III-D).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DomainParamSpec {
+    /// Its name in configs and logs (`mass_scale`).
+    pub name: &'static str,
+    /// What it changes, in a few words.
+    pub doc: &'static str,
+    /// Its value in the nominal model.
+    pub nominal: f64,
+    /// Its default randomization range U(range[0], range[1]).
+    pub range: [f64; 2],
 }
 
-impl PushModel {
-    /// Loads the scene for `object` with the selected physics ([`Physics::selected`]).
-    pub fn load(object: &ObjectSpec) -> Result<PushModel, MjError> {
-        Self::load_with(object, Physics::selected()?)
-    }
-
-    /// Loads the scene for `object`: the shipped scene for the three built-in objects,
-    /// or the base scene plus a user MJCF file with exactly one free body.
-    pub fn load_with(object: &ObjectSpec, physics: Physics) -> Result<PushModel, MjError> {
-        let edits = physics.scene_edits();
-        match (builtin_scene(object), object) {
-            (Some(path), _) if !path.is_file() => Err(MjError::Model(format!(
-                "the shipped scene {} does not exist: set PGCEM_HOME to the folder that holds pgcem's \
-                 assets/ (or PGCEM_ASSETS to assets/ itself)",
-                path.display()
-            ))),
-            (Some(path), _) => Self::from_model(Model::from_xml_with(path, &edits)?, object.clone(), physics),
-            (None, ObjectSpec::Path(p)) => {
-                let model = load_user_object(p, &edits)?;
-                // A user's file that compiles but does not fit the task: say which file.
-                Self::from_model(model, object.clone(), physics).map_err(|e| MjError::BadObjectFile {
-                    path: p.clone(),
-                    problem: format!("does not fit the task: {e}"),
-                })
-            }
-            (None, _) => unreachable!("every built-in object has a scene"),
-        }
-    }
-
-    /// Indexes a compiled push scene built for `physics`.
-    pub fn from_model(model: Model, object: ObjectSpec, physics: Physics) -> Result<PushModel, MjError> {
-        physics.check(&model)?;
-        if model.uncaptured_state_len() != 0 {
-            return Err(MjError::Model(format!(
-                "the scene has {} state values (history, plugins, equality activation or user data) \
-                 that the task's flat state does not capture",
-                model.uncaptured_state_len()
-            )));
-        }
-        let mut arm_qpos = [0; ACTION_DIM];
-        let mut arm_dof = [0; ACTION_DIM];
-        for i in 0..ACTION_DIM {
-            let j = model.id(ObjType::Joint, &format!("joint{}", i + 1))?;
-            arm_qpos[i] = model.jnt_qposadr()[j] as usize;
-            arm_dof[i] = model.jnt_dofadr()[j] as usize;
-        }
-        if model.nu() != ACTION_DIM {
-            return Err(MjError::Model(format!(
-                "push scene must have {ACTION_DIM} actuators, found {}",
-                model.nu()
-            )));
-        }
-        let free: Vec<usize> = (0..model.njnt()).filter(|&j| model.is_free_joint(j)).collect();
-        if free.len() != 1 {
-            return Err(MjError::Model(format!(
-                "the object file must contain exactly one body with a free joint; the scene has {}",
-                free.len()
-            )));
-        }
-        let object_joint = free[0];
-        let object_body = (0..model.nbody())
-            .find(|&b| model.body_jntnum()[b] > 0 && model.body_jntadr()[b] as usize == object_joint)
-            .ok_or_else(|| MjError::Model("free joint without a body".into()))?;
-        let object_geoms: Vec<usize> =
-            (0..model.ngeom()).filter(|&g| model.geom_bodyid()[g] as usize == object_body).collect();
-        if object_geoms.is_empty() {
-            return Err(MjError::Model("the object body has no geoms to collide with".into()));
-        }
-        let object_qpos = model.jnt_qposadr()[object_joint] as usize;
-        let object_dof = model.jnt_dofadr()[object_joint] as usize;
-        // SAFETY: qpos0 holds nq values in the buffer of the live `model`, borrowed only here.
-        let qpos0 = unsafe { std::slice::from_raw_parts(model.raw().qpos0, model.nq()) };
-        let object_rest_z = qpos0[object_qpos + 2];
-        let grip_site = model.id(ObjType::Site, "grip")?;
-        let target_body = model.id(ObjType::Body, "target")?;
-        let target_mocap = model.body_mocapid()[target_body];
-        if target_mocap < 0 {
-            return Err(MjError::Model("body 'target' must be a mocap body".into()));
-        }
-        Ok(PushModel {
-            model,
-            object,
-            params: DomainParams::NOMINAL,
-            physics,
-            arm_qpos,
-            arm_dof,
-            object_body,
-            object_qpos,
-            object_dof,
-            object_geoms,
-            object_rest_z,
-            grip_site,
-            target_mocap: target_mocap as usize,
-        })
-    }
-
-    /// A copy of this (nominal) scene in the physics domain `params` (Section III-D):
-    /// object mass and inertia and object friction scaled relative to this model.
-    pub fn with_domain(&self, params: &DomainParams) -> Result<PushModel, MjError> {
-        let model = domain::apply(&self.model, self.object_body, &self.object_geoms, params)?;
-        Ok(PushModel {
-            model,
-            object: self.object.clone(),
-            params: *params,
-            physics: self.physics,
-            arm_qpos: self.arm_qpos,
-            arm_dof: self.arm_dof,
-            object_body: self.object_body,
-            object_qpos: self.object_qpos,
-            object_dof: self.object_dof,
-            object_geoms: self.object_geoms.clone(),
-            object_rest_z: self.object_rest_z,
-            grip_site: self.grip_site,
-            target_mocap: self.target_mocap,
-        })
-    }
-
-    /// Length of the flat state vector x (see [`state`]).
-    pub fn state_len(&self) -> usize {
-        state::state_len(&self.model)
-    }
+/// What one state x_t contributes to a rollout: its cost (l(x_t), or phi(x_T) for the
+/// last one) and its constraint value c(x_t) (Eq. 13 sums max(0, c)).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CostTerms {
+    pub cost: f64,
+    pub violation: f64,
 }
 
-/// Builds a scene around a user object file: MuJoCo 2.2.2 resolves `<include>`
-/// only relative to the main file, so the base scene and a copy of the object are
-/// placed in a private temporary folder and loaded from there.
-fn load_user_object(path: &Path, edits: &SceneEdits) -> Result<Model, MjError> {
-    check_object_file(path)?;
-    let dir = tempdir_for_scene()?;
-    let base = crate::assets::assets_dir().join("push_base.xml");
-    let copy = |from: &Path, to: &str| {
-        std::fs::copy(from, dir.join(to))
-            .map_err(|e| MjError::Model(format!("cannot copy {}: {e}", from.display())))
-    };
-    copy(&base, "push_base.xml")?;
-    copy(path, "object.xml")?;
-    let scene = dir.join("scene.xml");
-    std::fs::write(
-        &scene,
-        "<mujoco model=\"franka_push_user\">\n  <include file=\"push_base.xml\"/>\n  <include file=\"object.xml\"/>\n</mujoco>\n",
-    )
-    .map_err(|e| MjError::Model(format!("cannot write {}: {e}", scene.display())))?;
-    let loaded = Model::from_xml_with(&scene, edits);
-    let _ = std::fs::remove_dir_all(&dir);
-    loaded.map_err(|e| match e {
-        MjError::Load { message, .. } => user_object_error(path, &message),
-        other => other,
-    })
-}
+/// A task: its scene compiled in one physics domain, the layout of its flat state,
+/// its control step, its costs and constraint, its prior's observation, its success
+/// test and the domain parameters that online randomization varies.
+///
+/// Actions are normalised: every entry in [-1, 1] (the rollout clips mu_pi(x) + du to
+/// it), the task maps them to its actuators. The KL term of Eq. (12) is the
+/// algorithm's (it lives beside the rollout), not the task's.
+///
+/// Every method must be a pure function of its arguments (and the model), so that
+/// rollouts are bit-identical for any thread count and any split into processes.
+pub trait Task: Send + Sync + Sized + 'static {
+    /// The task's name in `--task`, configs, the handshake and logs.
+    const NAME: &'static str;
+    /// Version of the layout of the task-parameter block; bump it when a value
+    /// changes meaning.
+    const PARAMS_VERSION: u32;
+    /// Names of the values of the task-parameter block, in order.
+    const PARAM_NAMES: &'static [&'static str];
+    /// The domain parameters theta_d, in the order their values travel.
+    const DOMAIN_PARAMS: &'static [DomainParamSpec];
 
-/// Refuses what cannot be an MJCF file before MuJoCo sees it: a missing path, a
-/// folder, an empty file.
-fn check_object_file(path: &Path) -> Result<(), MjError> {
-    let bad = |problem: &str| MjError::BadObjectFile { path: path.to_path_buf(), problem: problem.into() };
-    let meta = std::fs::metadata(path).map_err(|_| MjError::MissingFile { path: path.to_path_buf() })?;
-    if meta.is_dir() {
-        return Err(bad("is a directory, not an MJCF file (or use prism, cube, tblock)"));
-    }
-    let text = std::fs::read(path).map_err(|e| bad(&format!("cannot be read: {e}")))?;
-    if text.iter().all(u8::is_ascii_whitespace) {
-        return Err(bad("is empty"));
-    }
-    Ok(())
-}
+    /// The task's parameters (cost weights, workspace, ...) decoded from their block.
+    type Params: Copy + Send + Sync + std::fmt::Debug;
 
-/// MuJoCo's error for a user object loaded through the internal scene, on one
-/// line and about the user's file: a parse error of the included file becomes
-/// "is not valid XML (...)"; other messages are joined into one line.
-fn user_object_error(path: &Path, message: &str) -> MjError {
-    let field = |key: &str| message.split_whitespace().find_map(|w| w.strip_prefix(key)).map(str::to_owned);
-    if message.contains("Include error") {
-        let what = field("Error=").unwrap_or_else(|| "parse error".into());
-        let line = message.split("Line number=").nth(1).and_then(|s| s.split_whitespace().next());
-        let at = line.map(|l| format!(" at line {l}")).unwrap_or_default();
-        return MjError::BadObjectFile {
-            path: path.to_path_buf(),
-            problem: format!("is not valid XML (MuJoCo: {what}{at})"),
-        };
-    }
-    let one_line = message.lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join("; ");
-    MjError::Load { path: path.to_path_buf(), message: one_line }
-}
+    /// The parameters a block carries, or why it is not this task's.
+    fn decode_params(block: &TaskParams) -> Result<Self::Params, String>;
 
-fn tempdir_for_scene() -> Result<PathBuf, MjError> {
-    use std::sync::atomic::{AtomicU64, Ordering};
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let dir = std::env::temp_dir().join(format!(
-        "pgcem-scene-{}-{}",
-        std::process::id(),
-        COUNTER.fetch_add(1, Ordering::Relaxed)
-    ));
-    std::fs::create_dir_all(&dir)
-        .map_err(|e| MjError::Model(format!("cannot create {}: {e}", dir.display())))?;
-    Ok(dir)
+    /// The compiled scene of this domain.
+    fn model(&self) -> &Model;
+    /// The domain parameters this model was built with.
+    fn domain(&self) -> DomainParams;
+    /// The same scene in the physics domain `theta` (relative to this nominal model).
+    fn with_domain(&self, theta: &DomainParams) -> Result<Self, MjError>;
+
+    /// Length of one action.
+    fn action_dim(&self) -> usize;
+    /// Length of the prior's observation.
+    fn obs_dim(&self) -> usize;
+    /// Length of the flat state x.
+    fn state_len(&self) -> usize;
+
+    /// Restores the flat state `x` into `d` and its last action into `last`
+    /// (`action_dim` values). Derived quantities are stale until the next
+    /// `mj_step1` or kinematics.
+    fn restore(&self, d: &mut Data, x: &[f64], last: &mut [f64]);
+
+    /// One control step with the normalised action `u` when `mj_step1` has already
+    /// run at the current state. `false`: the simulation diverged.
+    fn control_step_after_step1(&self, d: &mut Data, u: &[f64]) -> bool;
+
+    /// l(x) and c(x) of the state in `d` (body poses current).
+    fn running(&self, d: &Data, p: &Self::Params) -> CostTerms;
+    /// phi(x_T) and c(x_T) of the last state of a rollout (body poses current).
+    fn terminal(&self, d: &Data, p: &Self::Params) -> CostTerms;
+
+    /// The prior's observation of the state in `d` with last action `last`
+    /// (body poses current), into `out` (`obs_dim` values).
+    fn observe(&self, d: &Data, last: &[f64], out: &mut [f32]);
+
+    /// The task's own description of its parameter layouts, compared in the
+    /// handshake: `push params v1 (w_pos, ...); domain (mass_scale, friction_scale)`.
+    fn layout() -> String {
+        let domain: Vec<&str> = Self::DOMAIN_PARAMS.iter().map(|p| p.name).collect();
+        format!(
+            "{} params v{} ({}); domain ({})",
+            Self::NAME,
+            Self::PARAMS_VERSION,
+            Self::PARAM_NAMES.join(", "),
+            domain.join(", ")
+        )
+    }
+
+    /// The nominal domain: every declared parameter at its nominal value.
+    fn nominal_domain() -> DomainParams {
+        let values: Vec<f64> = Self::DOMAIN_PARAMS.iter().map(|p| p.nominal).collect();
+        DomainParams::new(&values).expect("a task declares at most MAX_DOMAIN_PARAMS domain parameters")
+    }
 }

@@ -557,7 +557,7 @@ mod tests {
 
     use super::*;
     use pgcem_protocol::wire::WorkerIdentity;
-    use pgcem_protocol::{CostParams, DomainParams, Workspace};
+    use pgcem_protocol::{DomainParams, TaskParams};
 
     type Reply = Box<dyn FnMut(&PlanHeader) -> Vec<(ResultHeader, Vec<f64>)>>;
 
@@ -635,11 +635,13 @@ mod tests {
             liveness_poll: Duration::from_millis(20),
             on_worker_loss,
             run: RunDescription {
+                task: "push".into(),
                 object: "prism".into(),
                 scene_hash: 5,
                 policy_path: String::new(),
                 policy_checksum,
                 shards_per_domain: 1,
+                ..RunDescription::default()
             },
         }
     }
@@ -657,16 +659,7 @@ mod tests {
     fn evaluate(backend: &mut DistributedBackend<Scripted>, n: usize) -> Result<BatchResult, BackendError> {
         let x0 = [0.0, 1.0];
         let samples = vec![0.0f32; n * 7];
-        let domains = vec![DomainParams::NOMINAL; backend.domains()];
-        let cost = CostParams {
-            w_pos: 1.0,
-            w_grip: 1.0,
-            w_ori: 1.0,
-            eta: 0.0,
-            terminal_weight: 1.0,
-            approach_offset: 0.1,
-            workspace: Workspace { x_min: 0.0, x_max: 1.0, y_min: 0.0, y_max: 1.0 },
-        };
+        let domains = vec![DomainParams::new(&[1.0, 1.0]).unwrap(); backend.domains()];
         let batch = Batch {
             step: 3,
             iteration: 1,
@@ -674,9 +667,11 @@ mod tests {
             samples: &samples,
             n_samples: n,
             horizon: 1,
+            action_dim: 7,
             residual: false,
             domains: &domains,
-            cost,
+            task_params: TaskParams::new(1, &[1.0; 9]).unwrap(),
+            kl_weight: 0.0,
         };
         backend.evaluate(&batch)
     }

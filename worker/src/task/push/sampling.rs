@@ -5,7 +5,7 @@
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use pgcem_protocol::Workspace;
+use super::params::Workspace;
 
 /// Nominal object centre of the task (m).
 pub const CENTRE: [f64; 2] = [0.56784, -0.0254];

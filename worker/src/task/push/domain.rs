@@ -2,10 +2,10 @@
 //! private copy of the nominal model (`mj_copyModel`), then `mj_setConst`.
 
 use crate::mujoco::{MjError, Model};
-use pgcem_protocol::DomainParams;
+use super::params::DomainScales;
 
 /// Checks that a domain's scales are usable physical values.
-pub fn validate(params: &DomainParams) -> Result<(), MjError> {
+pub fn validate(params: &DomainScales) -> Result<(), MjError> {
     for (name, v) in [("mass_scale", params.mass_scale), ("friction_scale", params.friction_scale)] {
         if !(v.is_finite() && v > 0.0) {
             return Err(MjError::Model(format!(
@@ -23,7 +23,7 @@ pub fn apply(
     nominal: &Model,
     object_body: usize,
     object_geoms: &[usize],
-    params: &DomainParams,
+    params: &DomainScales,
 ) -> Result<Model, MjError> {
     validate(params)?;
     let mut m = nominal.try_clone()?;

@@ -19,7 +19,7 @@ use nalgebra::{Quaternion, UnitQuaternion};
 
 use super::PushModel;
 use crate::mujoco::Data;
-use pgcem_protocol::ACTION_DIM;
+use super::ACTION_DIM;
 
 /// Length of the observation vector.
 pub const OBS_DIM: usize = 48;

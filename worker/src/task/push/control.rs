@@ -3,7 +3,7 @@
 //! torque = clip(0.1 * a * gear, -8, 8) N m with gear 150 for joints 1-4 and 20
 //! for joints 5-7. The gripper is rigid and closed.
 //!
-//! With [`Physics::EulerBias`](super::Physics) (MuJoCo 2.2.2 has no `gravcomp`) the
+//! With [`Physics::EulerBias`](crate::task::Physics) (MuJoCo 2.2.2 has no `gravcomp`) the
 //! environment compensates gravity (and the Coriolis/centrifugal terms) of the arm
 //! itself: each physics step is split into `mj_step1`, which computes `qfrc_bias`
 //! for the current state, then `qfrc_applied = qfrc_bias` on the arm dofs, then
@@ -11,7 +11,7 @@
 
 use super::{PushModel, SUBSTEPS};
 use crate::mujoco::Data;
-use pgcem_protocol::ACTION_DIM;
+use super::ACTION_DIM;
 
 /// Actuator gears of Playground's Panda (joints 1-4, then 5-7).
 pub const GEAR: [f64; ACTION_DIM] = [150.0, 150.0, 150.0, 150.0, 20.0, 20.0, 20.0];

@@ -8,7 +8,7 @@
 //! reproduce a direct simulation bit for bit.
 
 use crate::mujoco::{Data, Model};
-use pgcem_protocol::ACTION_DIM;
+use super::ACTION_DIM;
 
 /// Length of the flat state of `model`.
 pub fn state_len(m: &Model) -> usize {

@@ -8,7 +8,7 @@ use super::observation::{observe, OBS_DIM};
 use super::sampling::{yaw_quat, EpisodeInit};
 use super::{state, PushModel, HOME_QPOS};
 use crate::mujoco::Data;
-use pgcem_protocol::ACTION_DIM;
+use super::ACTION_DIM;
 
 /// A push simulation: a shared model, its own `mjData`, and the last applied action.
 pub struct PushSim {

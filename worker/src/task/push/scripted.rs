@@ -6,7 +6,7 @@
 use super::control::{ACTION_SCALE, GEAR};
 use super::sim::PushSim;
 use super::HOME_QPOS;
-use pgcem_protocol::ACTION_DIM;
+use super::ACTION_DIM;
 
 /// Gains of the scripted pusher.
 #[derive(Clone, Copy, Debug)]

@@ -40,7 +40,7 @@ use super::scripted::{action_toward, PusherGains};
 use super::sim::PushSim;
 use super::PushModel;
 use crate::assets::ObjectSpec;
-use pgcem_protocol::ACTION_DIM;
+use super::ACTION_DIM;
 
 /// The final state of one scripted episode, against the paper's success test.
 #[derive(Clone, Copy, Debug)]

@@ -1,9 +1,10 @@
-//! The task's cost terms: Eq. (19) stage cost, Eq. (12) KL penalty, the terminal
-//! cost, the Eq. (20) workspace constraint, and the paper's success test.
+//! The push task's cost terms: Eq. (19) stage cost, the terminal cost, the Eq. (20)
+//! workspace constraint, and the paper's success test. (The KL term of Eq. (12) is the
+//! algorithm's: [`crate::rollout::kl_penalty`].)
 
 use super::PushModel;
 use crate::mujoco::Data;
-use pgcem_protocol::{CostParams, Workspace};
+use super::params::{CostParams, Workspace};
 
 /// Success thresholds of the paper (Section IV-B).
 pub const SUCCESS_POS_M: f64 = 0.05;
@@ -102,13 +103,6 @@ pub fn stage_cost(p: &PoseState, c: &CostParams) -> f64 {
 /// `terminal_weight` times the Eq. (19) stage cost at the last state (0 disables it).
 pub fn terminal_cost(p: &PoseState, c: &CostParams) -> f64 {
     c.terminal_weight * stage_cost(p, c)
-}
-
-/// Eq. (12) KL term: eta * du^T Sigma_pi^-1(x_t) du for a diagonal Sigma_pi,
-/// given the diagonal of Sigma_pi^-1.
-pub fn kl_penalty(eta: f64, du: &[f64], inv_var: &[f32]) -> f64 {
-    debug_assert_eq!(du.len(), inv_var.len());
-    eta * du.iter().zip(inv_var).map(|(d, &iv)| d * d * iv as f64).sum::<f64>()
 }
 
 /// Eq. (20): c(x) = 1 if the object centre lies outside the workspace box in x or y, else 0.
