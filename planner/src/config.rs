@@ -14,9 +14,9 @@ use pgcem_worker::task::push::params::{CostParams, Workspace, DOMAIN_PARAMS};
 use pgcem_worker::task::push::{ACTION_DIM, CONTROL_DT};
 use serde::{Deserialize, Serialize};
 
+use crate::controller::{DomainSpec, TaskSpec};
 use crate::names::named_enum;
 pub use crate::names::UnknownName;
-use crate::controller::{DomainSpec, TaskSpec};
 use crate::risk::RiskAggregator;
 
 /// Why a configuration could not be used.

@@ -11,7 +11,6 @@ use anyhow::{bail, Context, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use pgcem_worker::task::push::params::CostParams;
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::policy::Prior;
 use pgcem_worker::stats::quantile_sorted;
@@ -19,6 +18,7 @@ use pgcem_worker::task::push::cost::{
     constraint, is_success, orientation_error, position_error, stage_cost, PoseState,
 };
 use pgcem_worker::task::push::observation::OBS_DIM;
+use pgcem_worker::task::push::params::CostParams;
 use pgcem_worker::task::push::sampling::{sample_episode, EpisodeInit, TargetSampling};
 use pgcem_worker::task::push::sim::PushSim;
 use pgcem_worker::task::push::{PushModel, ACTION_DIM, CONTROL_DT};

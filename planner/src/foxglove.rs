@@ -8,12 +8,12 @@
 
 use std::sync::Arc;
 
-use pgcem_worker::task::push::ACTION_DIM;
 use pgcem_worker::policy::Prior;
 use pgcem_worker::task::push::observation::OBS_DIM;
-use pgcem_worker::task::scene::{geom_poses, geoms, GeomInfo, GeomShape};
 use pgcem_worker::task::push::sim::PushSim;
 use pgcem_worker::task::push::PushModel;
+use pgcem_worker::task::push::ACTION_DIM;
+use pgcem_worker::task::scene::{geom_poses, geoms, GeomInfo, GeomShape};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 

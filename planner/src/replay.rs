@@ -14,10 +14,10 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use pgcem_worker::task::push::ACTION_DIM;
 use pgcem_worker::assets::{default_policy_path, ObjectSpec};
 use pgcem_worker::policy::{load_prior, Prior};
 use pgcem_worker::task::push::PushModel;
+use pgcem_worker::task::push::ACTION_DIM;
 
 use crate::backend::in_process::InProcessBackend;
 use crate::config::PlannerConfig;
@@ -190,7 +190,10 @@ pub fn replay_step(
     // The logged f64 is the f32 action widened: narrowing gives it back exactly.
     let prior_action = record.prior_action.map(|a| a.map(|v| v as f32));
     let out = controller
-        .plan(&PlanContext { step, x0: &record.x0, prior_action: prior_action.as_ref().map(|a| &a[..]) }, &mut backend)
+        .plan(
+            &PlanContext { step, x0: &record.x0, prior_action: prior_action.as_ref().map(|a| &a[..]) },
+            &mut backend,
+        )
         .map_err(|e| ReplayError::Setup(format!("re-planning step {step}: {e}")))?;
     let engine = engine_version();
     Ok(ReplayOutcome {

@@ -98,7 +98,13 @@ mod tests {
         let p = TaskParams::new(3, &[10.0, 5.0, 1.0]).unwrap();
         assert_eq!((p.version, p.values()), (3, &[10.0, 5.0, 1.0][..]));
         let e = DomainParams::new(&[1.0; MAX_DOMAIN_PARAMS + 1]).unwrap_err();
-        assert_eq!(e.to_string(), format!("domain parameters: {} values given; the protocol carries at most {MAX_DOMAIN_PARAMS}", MAX_DOMAIN_PARAMS + 1));
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "domain parameters: {} values given; the protocol carries at most {MAX_DOMAIN_PARAMS}",
+                MAX_DOMAIN_PARAMS + 1
+            )
+        );
         assert!(TaskParams::new(1, &[0.0; MAX_TASK_PARAMS + 1]).is_err());
         assert_eq!(TaskParams::EMPTY.values(), &[] as &[f64]);
     }

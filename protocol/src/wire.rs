@@ -791,7 +791,10 @@ mod tests {
         assert!(matches!(err, WireError::TextTooLong { field: "policy path", len: 1024, .. }), "{err}");
         let long = RunDescription { task: "t".repeat(TASK_NAME_BYTES + 1), ..none };
         let err = PlanHeader::hello("r", 7, "e", &long).unwrap_err();
-        assert!(matches!(err, WireError::TextTooLong { field: "task name", max: TASK_NAME_BYTES, .. }), "{err}");
+        assert!(
+            matches!(err, WireError::TextTooLong { field: "task name", max: TASK_NAME_BYTES, .. }),
+            "{err}"
+        );
     }
 
     #[test]

@@ -89,7 +89,10 @@ pub fn fake_compute(
     std::thread::sleep(delay);
     let per_sample = batch.horizon * batch.action_dim;
     let [mass_scale, friction_scale] = batch.domains[domain].values() else {
-        return Err(ComputeError::Protocol(format!("{:?} is not (mass_scale, friction_scale)", batch.domains[domain])));
+        return Err(ComputeError::Protocol(format!(
+            "{:?} is not (mass_scale, friction_scale)",
+            batch.domains[domain]
+        )));
     };
     out.domain = domain;
     out.costs.clear();

@@ -10,16 +10,16 @@ use pgcem_planner::backend::ipc::{compare_backends, describe_run, fixed_plan_ste
 use pgcem_planner::backend::{Batch, BatchResult, RolloutBackend};
 use pgcem_planner::config::WorkerLossPolicy;
 use pgcem_protocol::DomainParams;
-use pgcem_worker::task::push::params::DomainScales;
-use pgcem_worker::task::push::ACTION_DIM;
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::policy::gaussian::{GaussianPolicy, HeadConfig, ObsNormaliser};
 use pgcem_worker::policy::io::{save_policy, TrainingInfo, PLAYGROUND_PUSH_48, PLAYGROUND_PUSH_OBS_DIM};
 use pgcem_worker::policy::mlp::Mlp;
 use pgcem_worker::policy::Prior;
+use pgcem_worker::task::push::params::DomainScales;
 use pgcem_worker::task::push::sampling::EpisodeInit;
 use pgcem_worker::task::push::sim::PushSim;
 use pgcem_worker::task::push::PushModel;
+use pgcem_worker::task::push::ACTION_DIM;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -74,7 +74,8 @@ fn iceoryx2_and_in_process_backends_give_identical_costs() {
     let x0 = start_state(&pm);
     let (n, horizon) = (12, 8);
     let samples = random_samples(11, n, horizon);
-    let domains = [DomainScales::NOMINAL.encode(), DomainScales { mass_scale: 1.4, friction_scale: 0.7 }.encode()];
+    let domains =
+        [DomainScales::NOMINAL.encode(), DomainScales { mass_scale: 1.4, friction_scale: 0.7 }.encode()];
 
     let prior: Arc<dyn Prior> = Arc::new(policy.clone());
     let mut in_process = InProcessBackend::new(pm.clone(), Some(prior), 2).unwrap();
@@ -137,8 +138,9 @@ fn bench_ipc_overhead() {
     let samples = random_samples(3, n, horizon);
     let threads: usize = std::env::var("PGCEM_BENCH_THREADS").ok().and_then(|t| t.parse().ok()).unwrap_or(1);
     for d in [1usize, 2] {
-        let domains: Vec<DomainParams> =
-            (0..d).map(|k| DomainScales { mass_scale: 1.0 + 0.2 * k as f64, friction_scale: 1.0 }.encode()).collect();
+        let domains: Vec<DomainParams> = (0..d)
+            .map(|k| DomainScales { mass_scale: 1.0 + 0.2 * k as f64, friction_scale: 1.0 }.encode())
+            .collect();
         let batch = Batch {
             step: 0,
             iteration: 0,

@@ -49,11 +49,7 @@ pub struct DomainRollouts<T: Task> {
 
 impl<T: Task> DomainRollouts<T> {
     /// From loaded parts: the nominal model, the prior (if any) and an engine.
-    pub fn from_parts(
-        nominal: Arc<T>,
-        policy: Option<Arc<dyn Prior>>,
-        engine: RolloutEngine,
-    ) -> Self {
+    pub fn from_parts(nominal: Arc<T>, policy: Option<Arc<dyn Prior>>, engine: RolloutEngine) -> Self {
         Self { models: DomainCache::new(nominal, CACHED_DOMAIN_MODELS), policy, engine, outcomes: Vec::new() }
     }
 
@@ -84,12 +80,10 @@ impl<T: Task> DomainRollouts<T> {
         } else {
             None
         };
-        self.engine
-            .rollout(&*model, batch, prior, &mut self.outcomes)
-            .map_err(|e| match e {
-                RolloutError::Shape(m) => ComputeError::Protocol(m),
-                other => ComputeError::Compute(other.to_string()),
-            })?;
+        self.engine.rollout(&*model, batch, prior, &mut self.outcomes).map_err(|e| match e {
+            RolloutError::Shape(m) => ComputeError::Protocol(m),
+            other => ComputeError::Compute(other.to_string()),
+        })?;
         out.domain = domain;
         out.costs.clear();
         out.violations.clear();

@@ -177,7 +177,11 @@ impl RolloutEngine {
 fn check_shape<T: Task>(task: &T, batch: &Batch<'_>, prior: Option<&dyn Prior>) -> Result<(), RolloutError> {
     let shape = |m: String| Err(RolloutError::Shape(m));
     if batch.x0.len() != task.state_len() {
-        return shape(format!("x0 has {} values, the model's state has {}", batch.x0.len(), task.state_len()));
+        return shape(format!(
+            "x0 has {} values, the model's state has {}",
+            batch.x0.len(),
+            task.state_len()
+        ));
     }
     if batch.action_dim != task.action_dim() {
         return shape(format!(
@@ -237,13 +241,13 @@ struct ChunkScratch {
 }
 
 impl ChunkScratch {
-    /// Sizes the buffers for `len` samples of `task`; keeps the `mjData` that fit its model.
+    /// Sizes the buffers for `len` samples of `task`; keeps the `mjData` that fit its model
+    /// (more than `len` of them stay for a later, longer chunk).
     fn prepare<T: Task>(&mut self, task: &T, len: usize, with_prior: bool) {
         let m = task.model();
         if self.datas.iter().any(|d| !d.fits(m)) {
             self.datas.clear();
         }
-        self.datas.truncate(len);
         while self.datas.len() < len {
             self.datas.push(Data::new(m));
         }
@@ -283,22 +287,29 @@ impl<T: Task> ChunkRun<'_, T> {
     /// `mj_step1` at the state reached gives the body poses for its costs and observation
     /// and is also the first half of its next physics step (no separate `mj_kinematics`,
     /// no state copies).
-    fn run(&self, s: &mut ChunkScratch, ctrls: &[f32], outs: &mut [SampleOutcome], mut applied: Option<&mut [f64]>) {
+    fn run(
+        &self,
+        s: &mut ChunkScratch,
+        ctrls: &[f32],
+        outs: &mut [SampleOutcome],
+        mut applied: Option<&mut [f64]>,
+    ) {
         let (task, horizon, prior) = (self.task, self.horizon, self.prior);
         let m = task.model();
         let (adim, odim) = (task.action_dim(), task.obs_dim());
         let len = outs.len();
-        for (d, last) in s.datas.iter_mut().zip(s.last.chunks_exact_mut(adim)) {
+        let datas = &mut s.datas[..len];
+        for (d, last) in datas.iter_mut().zip(s.last.chunks_exact_mut(adim)) {
             task.restore(d, self.x0, last);
             d.step1(m);
         }
         // x_0: identical for all samples; its cost and observation once.
-        let l0 = task.running(&s.datas[0], self.params).cost;
+        let l0 = task.running(&datas[0], self.params).cost;
         for o in outs.iter_mut() {
             o.cost = l0;
         }
         if prior.is_some() {
-            task.observe(&s.datas[0], &s.last[..adim], &mut s.obs[..odim]);
+            task.observe(&datas[0], &s.last[..adim], &mut s.obs[..odim]);
             for i in 1..len {
                 s.obs.copy_within(..odim, i * odim);
             }
@@ -307,16 +318,17 @@ impl<T: Task> ChunkRun<'_, T> {
             if let Some(p) = prior {
                 p.eval_batch(&s.obs, len, &mut s.mean, &mut s.inv_var);
             }
-            for (i, d) in s.datas.iter_mut().enumerate() {
+            for (i, d) in datas.iter_mut().enumerate() {
                 if !s.alive[i] {
                     continue;
                 }
                 let at = (i * horizon + t) * adim;
                 let c = &ctrls[at..at + adim];
-                for k in 0..adim {
-                    s.du[k] = c[k] as f64;
-                    let base = if prior.is_some() { s.mean[i * adim + k] as f64 } else { 0.0 };
-                    s.u[k] = (base + s.du[k]).clamp(-1.0, 1.0);
+                let mean = &s.mean[if prior.is_some() { i * adim..(i + 1) * adim } else { 0..0 }];
+                for (k, ((u, du), &ck)) in s.u.iter_mut().zip(s.du.iter_mut()).zip(c).enumerate() {
+                    *du = ck as f64;
+                    let base = mean.get(k).map_or(0.0, |&m| m as f64);
+                    *u = (base + *du).clamp(-1.0, 1.0);
                 }
                 if prior.is_some() {
                     outs[i].cost += kl_penalty(self.eta, &s.du, &s.inv_var[i * adim..(i + 1) * adim]);
@@ -341,7 +353,8 @@ impl<T: Task> ChunkRun<'_, T> {
                 if !terminal {
                     d.step1(m);
                 }
-                let terms = if terminal { task.terminal(d, self.params) } else { task.running(d, self.params) };
+                let terms =
+                    if terminal { task.terminal(d, self.params) } else { task.running(d, self.params) };
                 outs[i].violation += terms.violation.max(0.0);
                 outs[i].cost += terms.cost;
                 // (After the last step it is unused; it is kept unconditional so the
@@ -391,8 +404,11 @@ mod tests {
         assert_eq!(addresses(&again.datas), seen, "a second batch reuses the pooled mjData");
         engine.give_scratch(again);
         let other = engine.take_scratch(&tblock, 3, true);
-        assert_eq!(other.datas.len(), 3);
-        assert!(other.datas.iter().all(|d| d.fits(&tblock.model)), "data of another model's sizes was handed out");
+        assert!(other.datas.len() >= 3);
+        assert!(
+            other.datas.iter().all(|d| d.fits(&tblock.model)),
+            "data of another model's sizes was handed out"
+        );
         assert_eq!((other.last.len(), other.obs.len(), other.mean.len()), (3 * 7, 3 * 48, 3 * 7));
     }
 }

@@ -4,20 +4,22 @@
 use std::path::Path;
 use std::sync::Arc;
 
+use pgcem_protocol::Batch;
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::mujoco::{Data, MjError, Model, ObjType};
 use pgcem_worker::policy::Prior;
-use pgcem_worker::rollout::{Batch, RolloutEngine, SampleOutcome};
+use pgcem_worker::rollout::{kl_penalty, RolloutEngine, SampleOutcome};
 use pgcem_worker::task::push::cost::{
-    approach_point, constraint, is_success, kl_penalty, orientation_error, position_error, stage_cost,
-    PoseState, SUCCESS_POS_M,
+    approach_point, constraint, is_success, orientation_error, position_error, stage_cost, PoseState,
+    SUCCESS_POS_M,
 };
 use pgcem_worker::task::push::observation::OBS_DIM;
+use pgcem_worker::task::push::params::{CostParams, DomainScales, Workspace};
 use pgcem_worker::task::push::sampling::{yaw_quat, EpisodeInit};
 use pgcem_worker::task::push::scripted::{action_toward, PusherGains};
 use pgcem_worker::task::push::sim::PushSim;
-use pgcem_worker::task::push::{Physics, PushModel};
-use pgcem_worker::{CostParams, DomainParams, Workspace};
+use pgcem_worker::task::push::{PushModel, ACTION_DIM};
+use pgcem_worker::task::Physics;
 
 fn model(object: ObjectSpec) -> Arc<PushModel> {
     Arc::new(PushModel::load(&object).expect("scene loads"))
@@ -33,15 +35,40 @@ fn physics_modes() -> Vec<Physics> {
     Physics::available_modes()
 }
 
+/// eta of Eq. (12) in these tests.
+const ETA: f64 = 0.01;
+
 fn cost_params() -> CostParams {
     CostParams {
         w_pos: 10.0,
         w_grip: 5.0,
         w_ori: 1.0,
-        eta: 0.01,
         terminal_weight: 1.0,
         approach_offset: 0.1,
         workspace: Workspace { x_min: 0.3, x_max: 0.75, y_min: -0.5, y_max: 0.7 },
+    }
+}
+
+/// The push batch of `n` sequences of `horizon` steps of `controls` from `x0`, scored
+/// with `c` and KL weight [`ETA`]: residuals on a prior when `residual`.
+fn batch<'a>(
+    x0: &'a [f64],
+    controls: &'a [f32],
+    n: usize,
+    horizon: usize,
+    c: &CostParams,
+    residual: bool,
+) -> Batch<'a> {
+    Batch {
+        x0,
+        samples: controls,
+        n_samples: n,
+        horizon,
+        action_dim: ACTION_DIM,
+        residual,
+        task_params: c.encode(),
+        kl_weight: ETA,
+        ..Batch::EMPTY
     }
 }
 
@@ -108,7 +135,8 @@ fn the_model_hash_is_the_same_for_the_same_scene_and_differs_for_another() {
     }
     // One parameter changed by the domain scaling changes it too.
     let mut cache = pgcem_worker::task::domain_cache::DomainCache::new(model(ObjectSpec::Prism), 1);
-    let heavy = cache.get(&DomainParams { mass_scale: 1.5, friction_scale: 1.0 }).expect("scaled domain");
+    let heavy =
+        cache.get(&DomainScales { mass_scale: 1.5, friction_scale: 1.0 }.encode()).expect("scaled domain");
     assert_ne!(prism, heavy.model.content_hash());
 }
 
@@ -451,9 +479,9 @@ fn kl_penalty_is_the_mahalanobis_form() {
 fn mass_and_friction_scaling_change_the_response() {
     let nominal = model(ObjectSpec::Prism);
     let heavy =
-        Arc::new(nominal.with_domain(&DomainParams { mass_scale: 2.0, friction_scale: 1.0 }).unwrap());
+        Arc::new(nominal.with_domain(&DomainScales { mass_scale: 2.0, friction_scale: 1.0 }).unwrap());
     let slippery =
-        Arc::new(nominal.with_domain(&DomainParams { mass_scale: 1.0, friction_scale: 0.3 }).unwrap());
+        Arc::new(nominal.with_domain(&DomainScales { mass_scale: 1.0, friction_scale: 0.3 }).unwrap());
     let b = nominal.object_body;
     assert!((heavy.model.body_mass()[b] - 2.0 * nominal.model.body_mass()[b]).abs() < 1e-12);
     assert!((heavy.model.body_inertia()[3 * b] - 2.0 * nominal.model.body_inertia()[3 * b]).abs() < 1e-12);
@@ -510,6 +538,9 @@ impl Prior for ConstPrior {
     fn obs_dim(&self) -> usize {
         OBS_DIM
     }
+    fn action_dim(&self) -> usize {
+        ACTION_DIM
+    }
     fn eval_batch(&self, _obs: &[f32], batch: usize, mean: &mut [f32], inv_var: &mut [f32]) {
         for r in 0..batch {
             mean[r * 7..(r + 1) * 7].copy_from_slice(&self.mean);
@@ -529,6 +560,9 @@ struct ObsPrior;
 impl Prior for ObsPrior {
     fn obs_dim(&self) -> usize {
         OBS_DIM
+    }
+    fn action_dim(&self) -> usize {
+        ACTION_DIM
     }
     fn eval_batch(&self, obs: &[f32], batch: usize, mean: &mut [f32], inv_var: &mut [f32]) {
         for r in 0..batch {
@@ -583,7 +617,7 @@ fn simulate_directly(
             p.eval_batch(&o, 1, &mut mean, &mut inv_var);
         }
         let u: [f64; 7] = std::array::from_fn(|k| (f64::from(mean[k]) + f64::from(r[k])).clamp(-1.0, 1.0));
-        d.kl += c.eta * (0..7).map(|k| f64::from(r[k]).powi(2) * f64::from(inv_var[k])).sum::<f64>();
+        d.kl += ETA * (0..7).map(|k| f64::from(r[k]).powi(2) * f64::from(inv_var[k])).sum::<f64>();
         assert!(sim.step(&u), "the direct simulation diverged at step {t}");
         d.applied.extend_from_slice(&u);
         let p = sim.poses();
@@ -642,7 +676,7 @@ fn restored_rollout_reproduces_direct_simulation(pm: Arc<PushModel>) {
 
     // Without a prior: the controls are applied as they are, no KL term.
     let direct = simulate_directly(&pm, &x0, &controls, None, &c);
-    engine.rollout(&pm, &x0, &controls, 1, horizon, None, &c, &mut out).unwrap();
+    engine.rollout(&*pm, &batch(&x0, &controls, 1, horizon, &c, false), None, &mut out).unwrap();
     assert_eq!(out[0].cost, direct.state_cost, "rollout cost differs from the direct simulation");
     assert_eq!(out[0].violation, horizon as f64, "the object is outside the workspace at x_1..x_T");
     assert_eq!(direct.violation, horizon as f64);
@@ -666,12 +700,12 @@ fn restored_rollout_reproduces_direct_simulation(pm: Arc<PushModel>) {
     let kl_by_hand: f64 = controls
         .chunks(7)
         .map(|du| {
-            c.eta * du.iter().enumerate().map(|(k, &v)| (k + 1) as f64 * f64::from(v).powi(2)).sum::<f64>()
+            ETA * du.iter().enumerate().map(|(k, &v)| (k + 1) as f64 * f64::from(v).powi(2)).sum::<f64>()
         })
         .sum();
     let direct = simulate_directly(&pm, &x0, &controls, Some(&prior), &c);
     assert!(close(direct.kl, kl_by_hand), "{} vs {kl_by_hand}", direct.kl);
-    engine.rollout(&pm, &x0, &controls, 1, horizon, Some(&prior), &c, &mut out).unwrap();
+    engine.rollout(&*pm, &batch(&x0, &controls, 1, horizon, &c, true), Some(&prior), &mut out).unwrap();
     let want = direct.state_cost + kl_by_hand;
     assert!(close(out[0].cost, want), "J = {} but direct cost + KL = {want}", out[0].cost);
     assert_eq!(out[0].violation, horizon as f64);
@@ -705,7 +739,7 @@ fn results_are_identical_for_one_two_and_three_threads_with(pm: Arc<PushModel>) 
             RolloutEngine::new(threads)
                 .unwrap()
                 .with_samples_per_task(samples_per_task)
-                .rollout(&pm, &x0, &controls, n, horizon, prior, &c, &mut out)
+                .rollout(&*pm, &batch(&x0, &controls, n, horizon, &c, prior.is_some()), prior, &mut out)
                 .unwrap();
             out
         };
@@ -747,8 +781,9 @@ fn every_sample_of_a_prior_batch_matches_its_own_direct_simulation() {
             .unwrap()
             .with_samples_per_task(per_task)
             .rollout_recorded(
-                &pm,
-                &Batch { x0: &x0, samples: &controls, n, horizon, prior: Some(&ObsPrior), cost: &c },
+                &*pm,
+                &batch(&x0, &controls, n, horizon, &c, true),
+                Some(&ObsPrior),
                 &mut out,
                 &mut applied,
             )
@@ -791,10 +826,14 @@ fn a_diverged_rollout_scores_infinity_and_the_engine_recovers() {
     let diverged = SampleOutcome { cost: f64::INFINITY, violation: f64::INFINITY, diverged: true };
     for prior in [None, Some(&ObsPrior as &dyn Prior)] {
         let mut out = Vec::new();
-        engine.rollout(&pm, &wild, &controls, n, horizon, prior, &c, &mut out).unwrap();
+        engine
+            .rollout(&*pm, &batch(&wild, &controls, n, horizon, &c, prior.is_some()), prior, &mut out)
+            .unwrap();
         assert_eq!(out, vec![diverged; n], "prior: {}", prior.is_some());
         // The same engine (and its reused mjData) then rolls out normally.
-        engine.rollout(&pm, &x0, &controls, n, horizon, prior, &c, &mut out).unwrap();
+        engine
+            .rollout(&*pm, &batch(&x0, &controls, n, horizon, &c, prior.is_some()), prior, &mut out)
+            .unwrap();
         for (i, o) in out.iter().enumerate() {
             let d = simulate_directly(&pm, &x0, &controls[i * horizon * 7..(i + 1) * horizon * 7], prior, &c);
             assert!(close(o.cost, d.state_cost + d.kl), "sample {i}: {} vs {}", o.cost, d.state_cost + d.kl);
@@ -809,6 +848,9 @@ struct NanPrior;
 impl Prior for NanPrior {
     fn obs_dim(&self) -> usize {
         OBS_DIM
+    }
+    fn action_dim(&self) -> usize {
+        ACTION_DIM
     }
     fn eval_batch(&self, _obs: &[f32], batch: usize, mean: &mut [f32], inv_var: &mut [f32]) {
         mean[..batch * 7].fill(0.0);
@@ -829,7 +871,7 @@ fn a_nan_cost_counts_as_divergence() {
     let mut out = Vec::new();
     RolloutEngine::new(1)
         .unwrap()
-        .rollout(&pm, &x0, &controls, 2, 3, Some(&NanPrior), &cost_params(), &mut out)
+        .rollout(&*pm, &batch(&x0, &controls, 2, 3, &cost_params(), true), Some(&NanPrior), &mut out)
         .unwrap();
     let diverged = SampleOutcome { cost: f64::INFINITY, violation: f64::INFINITY, diverged: true };
     assert_eq!(out, vec![diverged; 2]);
@@ -914,7 +956,15 @@ fn the_exported_replay_reproduces_the_batch_final_states_step_by_step() {
         let x0 = pushing_state(&pm);
         let (n, horizon) = (3, 5);
         let dir = std::env::temp_dir().join(format!("pgcem-replay-{}-{physics}", std::process::id()));
-        export_replay(pm.clone(), &x0, n, horizon, 2, &ObsPrior, &cost_params(), &dir).unwrap();
+        let controls = pgcem_worker::bench::bench_controls(n, horizon);
+        export_replay(
+            pm.clone(),
+            &batch(&x0, &controls, n, horizon, &cost_params(), true),
+            2,
+            &ObsPrior,
+            &dir,
+        )
+        .unwrap();
         let info: ReplayInfo =
             serde_json::from_str(&std::fs::read_to_string(dir.join("replay.json")).unwrap()).unwrap();
         assert_eq!((info.n, info.steps, info.nu), (n, horizon * 4, pm.model.nu()));

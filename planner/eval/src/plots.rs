@@ -5,8 +5,8 @@
 
 use std::path::{Path, PathBuf};
 
-use pgcem_worker::task::push::params::Workspace;
 use pgcem_worker::task::push::cost::{SUCCESS_ORI_DEG, SUCCESS_POS_M};
+use pgcem_worker::task::push::params::Workspace;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 

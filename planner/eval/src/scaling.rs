@@ -38,7 +38,10 @@ impl BenchBatch {
         let samples = (0..n * horizon * ACTION_DIM).map(|k| 0.3 * ((k as f32) * 0.618).sin()).collect();
         // distinct theta_d per domain, as online randomization would send
         let domains = (0..d)
-            .map(|i| DomainScales { mass_scale: 0.5 + 0.2 * i as f64, friction_scale: 0.6 + 0.15 * i as f64 }.encode())
+            .map(|i| {
+                DomainScales { mass_scale: 0.5 + 0.2 * i as f64, friction_scale: 0.6 + 0.15 * i as f64 }
+                    .encode()
+            })
             .collect();
         BenchBatch { x0, samples, domains, n, horizon }
     }

@@ -38,8 +38,8 @@ use std::path::{Path, PathBuf};
 
 use pgcem_planner::condition::Condition;
 use pgcem_planner::config::{ControllerKind, RiskKind};
-use pgcem_worker::task::push::params::Workspace;
 use pgcem_worker::assets::ObjectSpec;
+use pgcem_worker::task::push::params::Workspace;
 use pgcem_worker::task::push::sampling::BoundaryBand;
 use serde::{Deserialize, Serialize};
 

@@ -16,5 +16,11 @@ use crate::config::PlannerConfig;
 /// anything else is treated as `pg-cem`).
 pub fn new(cfg: &PlannerConfig, task: &TaskSpec, seed: u64) -> SamplingController {
     let kind = if cfg.planner.controller == PgCcem { PgCcem } else { PgCem };
-    SamplingController::new(cfg, task, kind, SearchSpace::Residual { limit: cfg.planner.residual_limit }, seed)
+    SamplingController::new(
+        cfg,
+        task,
+        kind,
+        SearchSpace::Residual { limit: cfg.planner.residual_limit },
+        seed,
+    )
 }

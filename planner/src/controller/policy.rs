@@ -23,7 +23,10 @@ impl Controller for PolicyController {
         _backend: &mut dyn RolloutBackend,
     ) -> Result<PlanOutput, BackendError> {
         let prior = ctx.prior_action.ok_or_else(|| missing_prior(ControllerKind::Policy))?;
-        Ok(PlanOutput { action: clip_action(prior.iter().map(|&p| f64::from(p))), stats: PlanStats::default() })
+        Ok(PlanOutput {
+            action: clip_action(prior.iter().map(|&p| f64::from(p))),
+            stats: PlanStats::default(),
+        })
     }
 
     fn reset(&mut self, _seed: u64) {}

@@ -28,8 +28,8 @@ use pgcem_worker::stats::median;
 use super::gaussian::DiagonalGaussian;
 use super::search_space::SearchSpace;
 use super::{
-    missing_prior, Controller, DomainStats, EvaluatedBatch, PlanContext, PlanOutput, PlanStats, WarmStart,
-    NamedValues, TaskSpec, WarmStartError,
+    missing_prior, Controller, DomainStats, EvaluatedBatch, NamedValues, PlanContext, PlanOutput, PlanStats,
+    TaskSpec, WarmStart, WarmStartError,
 };
 use crate::backend::{BackendError, Batch, BatchResult, RolloutBackend};
 use crate::config::{ControllerKind, PlannerConfig, RandomizationSection, WorkerLossPolicy};
@@ -72,7 +72,13 @@ pub struct SamplingController {
 
 impl SamplingController {
     /// A controller of `kind` searching `space` for `task`, everything else from `cfg`.
-    pub fn new(cfg: &PlannerConfig, task: &TaskSpec, kind: ControllerKind, space: SearchSpace, seed: u64) -> Self {
+    pub fn new(
+        cfg: &PlannerConfig,
+        task: &TaskSpec,
+        kind: ControllerKind,
+        space: SearchSpace,
+        seed: u64,
+    ) -> Self {
         let p = &cfg.planner;
         let horizon = cfg.horizon_steps();
         let n = p.n_samples;

@@ -28,12 +28,12 @@ use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use pgcem_worker::task::push::ACTION_DIM;
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::policy::features::Features;
 use pgcem_worker::policy::gaussian::{GaussianPolicy, HeadConfig, ObsNormaliser, PolicyScratch};
 use pgcem_worker::policy::io::{save_policy, TrainingInfo, PLAYGROUND_PUSH_48};
 use pgcem_worker::policy::mlp::Mlp;
+use pgcem_worker::task::push::ACTION_DIM;
 
 use crate::bc_loss::{loss_and_grad, BcLoss};
 use pgcem_worker::task::push::cost::{is_success, orientation_error, position_error};

@@ -24,9 +24,9 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use pgcem_worker::task::push::ACTION_DIM;
 use pgcem_worker::policy::gaussian::HeadConfig;
 use pgcem_worker::policy::mlp::{Mlp, Workspace};
+use pgcem_worker::task::push::ACTION_DIM;
 
 use crate::backprop::Backprop;
 

@@ -10,12 +10,14 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use pgcem_worker::task::push::ACTION_DIM;
-use pgcem_worker::task::push::cost::{approach_point, is_success, orientation_error, position_error, PoseState};
+use pgcem_worker::task::push::cost::{
+    approach_point, is_success, orientation_error, position_error, PoseState,
+};
 use pgcem_worker::task::push::observation::OBS_DIM;
 use pgcem_worker::task::push::sampling::{sample_episode, TargetSampling};
 use pgcem_worker::task::push::sim::PushSim;
 use pgcem_worker::task::push::PushModel;
+use pgcem_worker::task::push::ACTION_DIM;
 
 use super::env::{Done, StepOut, VecEnv};
 

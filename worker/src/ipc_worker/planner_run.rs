@@ -96,7 +96,11 @@ impl PlannerRun {
 /// The run is refused unless it is of this worker's task with its parameter layouts.
 fn check_task<T: Task>(run: &RunDescription) -> Result<(), String> {
     if run.task != T::NAME {
-        return Err(format!("task mismatch: the planner runs task {:?}, this worker serves {:?}", run.task, T::NAME));
+        return Err(format!(
+            "task mismatch: the planner runs task {:?}, this worker serves {:?}",
+            run.task,
+            T::NAME
+        ));
     }
     let ours = T::layout();
     if run.task_layout != ours {
@@ -169,5 +173,25 @@ impl DomainServer for PlannerRun {
                 Err(ComputeError::Protocol("a batch before the handshake: this worker has no run yet".into()))
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run_of(task: &str, layout: String) -> RunDescription {
+        RunDescription { task: task.into(), task_layout: layout, ..RunDescription::default() }
+    }
+
+    #[test]
+    fn a_run_of_another_task_or_other_task_parameters_is_refused_naming_both() {
+        assert_eq!(check_task::<PushModel>(&run_of("push", PushModel::layout())), Ok(()));
+        let err = check_task::<PushModel>(&run_of("pusht", PushModel::layout())).unwrap_err();
+        assert!(err.contains("\"pusht\"") && err.contains("\"push\"") && !err.contains('\n'), "{err}");
+        let other = PushModel::layout().replace("w_grip", "w_pusher");
+        let err = check_task::<PushModel>(&run_of("push", other.clone())).unwrap_err();
+        assert!(err.contains(&other) && err.contains(&PushModel::layout()), "{err}");
+        assert!(err.starts_with("task parameters differ"), "{err}");
     }
 }

@@ -417,7 +417,11 @@ pub fn check_prior_shape(
         return Err(invalid(format!("obs_dim is {}, expected {expected_obs_dim}", meta.obs_dim)));
     }
     if meta.act_dim != crate::task::push::ACTION_DIM {
-        return Err(invalid(format!("act_dim is {}, expected {}", meta.act_dim, crate::task::push::ACTION_DIM)));
+        return Err(invalid(format!(
+            "act_dim is {}, expected {}",
+            meta.act_dim,
+            crate::task::push::ACTION_DIM
+        )));
     }
     Ok(())
 }

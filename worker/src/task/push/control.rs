@@ -9,9 +9,9 @@
 //! for the current state, then `qfrc_applied = qfrc_bias` on the arm dofs, then
 //! `mj_step2`. With `ImplicitGravcomp` MuJoCo compensates gravity (body `gravcomp`).
 
+use super::ACTION_DIM;
 use super::{PushModel, SUBSTEPS};
 use crate::mujoco::Data;
-use super::ACTION_DIM;
 
 /// Actuator gears of Playground's Panda (joints 1-4, then 5-7).
 pub const GEAR: [f64; ACTION_DIM] = [150.0, 150.0, 150.0, 150.0, 20.0, 20.0, 20.0];

@@ -2,9 +2,9 @@
 //! workspace constraint, and the paper's success test. (The KL term of Eq. (12) is the
 //! algorithm's: [`crate::rollout::kl_penalty`].)
 
+use super::params::{CostParams, Workspace};
 use super::PushModel;
 use crate::mujoco::Data;
-use super::params::{CostParams, Workspace};
 
 /// Success thresholds of the paper (Section IV-B).
 pub const SUCCESS_POS_M: f64 = 0.05;

@@ -1,8 +1,8 @@
 //! Per-domain physics parameters theta_d (Section III-D, Table V): applied to a
 //! private copy of the nominal model (`mj_copyModel`), then `mj_setConst`.
 
-use crate::mujoco::{MjError, Model};
 use super::params::DomainScales;
+use crate::mujoco::{MjError, Model};
 
 /// Checks that a domain's scales are usable physical values.
 pub fn validate(params: &DomainScales) -> Result<(), MjError> {

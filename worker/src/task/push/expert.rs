@@ -39,8 +39,8 @@ use super::sampling::EpisodeInit;
 use super::scripted::{action_toward, PusherGains};
 use super::sim::PushSim;
 use super::PushModel;
-use crate::assets::ObjectSpec;
 use super::ACTION_DIM;
+use crate::assets::ObjectSpec;
 
 /// The final state of one scripted episode, against the paper's success test.
 #[derive(Clone, Copy, Debug)]

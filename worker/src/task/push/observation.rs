@@ -18,8 +18,8 @@
 use nalgebra::{Quaternion, UnitQuaternion};
 
 use super::PushModel;
-use crate::mujoco::Data;
 use super::ACTION_DIM;
+use crate::mujoco::Data;
 
 /// Length of the observation vector.
 pub const OBS_DIM: usize = 48;

@@ -167,6 +167,9 @@ mod tests {
         assert_eq!(d.encode().values(), &[1.5, 0.7]);
         assert_eq!(DomainScales::decode(&d.encode()), Ok(d));
         let e = DomainScales::decode(&DomainParams::new(&[1.0]).unwrap()).unwrap_err();
-        assert_eq!(e.to_string(), "push domain parameters: 1 values, the task declares 2 (mass_scale, friction_scale)");
+        assert_eq!(
+            e.to_string(),
+            "push domain parameters: 1 values, the task declares 2 (mass_scale, friction_scale)"
+        );
     }
 }

@@ -5,8 +5,8 @@
 
 use super::control::{ACTION_SCALE, GEAR};
 use super::sim::PushSim;
-use super::HOME_QPOS;
 use super::ACTION_DIM;
+use super::HOME_QPOS;
 
 /// Gains of the scripted pusher.
 #[derive(Clone, Copy, Debug)]

@@ -6,9 +6,9 @@ use super::control::{clip_action, control_step};
 use super::cost::PoseState;
 use super::observation::{observe, OBS_DIM};
 use super::sampling::{yaw_quat, EpisodeInit};
+use super::ACTION_DIM;
 use super::{state, PushModel, HOME_QPOS};
 use crate::mujoco::Data;
-use super::ACTION_DIM;
 
 /// A push simulation: a shared model, its own `mjData`, and the last applied action.
 pub struct PushSim {

@@ -7,8 +7,8 @@
 //! because MuJoCo's solver starts from it: without it a restored state would not
 //! reproduce a direct simulation bit for bit.
 
-use crate::mujoco::{Data, Model};
 use super::ACTION_DIM;
+use crate::mujoco::{Data, Model};
 
 /// Length of the flat state of `model`.
 pub fn state_len(m: &Model) -> usize {
