@@ -35,6 +35,9 @@ impl Prior for Plain {
     fn obs_dim(&self) -> usize {
         2
     }
+    fn action_dim(&self) -> usize {
+        1
+    }
     fn eval_batch(&self, _obs: &[f32], batch: usize, mean: &mut [f32], inv_var: &mut [f32]) {
         mean[..batch].fill(0.0);
         inv_var[..batch].fill(1.0);
