@@ -1,7 +1,8 @@
 //! The plant conditions of Table V: how the simulated "real" object differs from
 //! the planner's nominal model in an episode.
 
-use pgcem_worker::task::push::params::DomainScales;
+use pgcem_protocol::DomainParams;
+use pgcem_worker::task::Task;
 
 use crate::names::named_enum;
 
@@ -18,16 +19,30 @@ named_enum! {
 }
 
 impl Condition {
-    /// Table V: mass and friction scales of the plant.
-    pub fn params(self) -> DomainScales {
-        let (m, f) = match self {
+    /// Table V: the plant's mass and friction scales.
+    pub fn scales(self) -> (f64, f64) {
+        match self {
             Condition::Nominal => (1.0, 1.0),
             Condition::Light => (0.5, 1.0),
             Condition::Heavy => (2.0, 1.0),
             Condition::Slippery => (1.0, 0.3),
             Condition::Sticky => (1.0, 2.0),
             Condition::LightSlippery => (0.5, 0.5),
-        };
-        DomainScales { mass_scale: m, friction_scale: f }
+        }
+    }
+
+    /// theta_d of the plant of task `T`: its domain parameters `mass_scale` and
+    /// `friction_scale` at the condition's scales, every other one at its nominal value.
+    pub fn params<T: Task>(self) -> DomainParams {
+        let (m, f) = self.scales();
+        let values: Vec<f64> = T::DOMAIN_PARAMS
+            .iter()
+            .map(|p| match p.name {
+                "mass_scale" => m,
+                "friction_scale" => f,
+                _ => p.nominal,
+            })
+            .collect();
+        DomainParams::new(&values).expect("a task declares at most MAX_DOMAIN_PARAMS domain parameters")
     }
 }

@@ -9,9 +9,12 @@
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-use pgcem_protocol::MAX_DOMAINS;
-use pgcem_worker::task::push::params::{CostParams, Workspace, DOMAIN_PARAMS};
-use pgcem_worker::task::push::{ACTION_DIM, CONTROL_DT};
+use std::collections::BTreeMap;
+
+use pgcem_protocol::{TaskParams, MAX_DOMAINS};
+use pgcem_worker::task::plant::{PlantTask, Workspace};
+use pgcem_worker::task::registry::task_names;
+use pgcem_worker::with_task;
 use serde::{Deserialize, Serialize};
 
 use crate::controller::{DomainSpec, TaskSpec};
@@ -29,7 +32,7 @@ pub enum ConfigError {
     #[error("cannot parse config file {path}: {reason}")]
     Parse { path: PathBuf, reason: String },
     #[error("invalid config{}: {field} = {value}: {reason}", in_file(path.as_deref()))]
-    Invalid { field: &'static str, value: String, reason: String, path: Option<PathBuf> },
+    Invalid { field: String, value: String, reason: String, path: Option<PathBuf> },
 }
 
 fn in_file(path: Option<&Path>) -> String {
@@ -157,28 +160,41 @@ impl Default for PlannerSection {
     }
 }
 
-/// `[cost]`: the weights of Eq. (19), the KL weight of Eq. (12), the terminal cost.
+/// `[task]`: which registered task the planner, its workers and the plant run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+pub struct TaskSection {
+    /// A registered task (`pgcem_worker::task::registry`): `push` (the paper's), ...
+    pub name: String,
+}
+
+impl Default for TaskSection {
+    fn default() -> Self {
+        Self { name: "push".into() }
+    }
+}
+
+/// `[cost]`: the KL weight of Eq. (12) (the algorithm's) and the task's own weights
+/// (the push task: those of Eq. (19), the terminal weight and the approach offset),
+/// each defaulting to the task's value ([`PlantTask::COST_WEIGHTS`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct CostSection {
-    pub w_pos: f64,
-    pub w_grip: f64,
-    pub w_ori: f64,
     /// eta of Eq. (12); 0 disables the KL penalty.
     pub eta: f64,
-    /// Weight of phi(x_T), the state part of Eq. (19) at the last state.
-    pub terminal_weight: f64,
-    /// Distance (m) of the approach point behind the object.
-    pub approach_offset: f64,
+    /// The task's weights that the file sets, by name; checked against the task.
+    #[serde(flatten)]
+    pub weights: BTreeMap<String, f64>,
 }
 
 impl Default for CostSection {
     fn default() -> Self {
-        Self { w_pos: 10.0, w_grip: 5.0, w_ori: 1.0, eta: 0.01, terminal_weight: 1.0, approach_offset: 0.1 }
+        Self { eta: 0.01, weights: BTreeMap::new() }
     }
 }
 
-/// `[constraints]`: the workspace of Eq. (20) and the scoring of Eq. (14).
+/// `[constraints]`: the workspace of Eq. (20) and the scoring of Eq. (14). A bound
+/// that the file leaves out is the task's ([`PlantTask::WORKSPACE`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ConstraintsSection {
@@ -186,15 +202,19 @@ pub struct ConstraintsSection {
     pub enabled: bool,
     /// rho of Eq. (14): margin between the worst feasible and any infeasible score.
     pub rho: f64,
-    pub x_min: f64,
-    pub x_max: f64,
-    pub y_min: f64,
-    pub y_max: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub x_min: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub x_max: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub y_min: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub y_max: Option<f64>,
 }
 
 impl Default for ConstraintsSection {
     fn default() -> Self {
-        Self { enabled: false, rho: 1.0e-3, x_min: 0.3, x_max: 0.75, y_min: -0.5, y_max: 0.7 }
+        Self { enabled: false, rho: 1.0e-3, x_min: None, x_max: None, y_min: None, y_max: None }
     }
 }
 
@@ -209,9 +229,10 @@ pub struct RandomizationSection {
     pub cvar_beta: f64,
     /// alpha of Eq. (18), >= 0 (0 is the average).
     pub exp_alpha: f64,
-    /// Object mass multiplier ~ U(mass_range).
+    /// Range of the task's domain parameter `mass_scale` (object mass multiplier),
+    /// drawn U(mass_range); other domain parameters keep the range their task declares.
     pub mass_range: [f64; 2],
-    /// Sliding friction multiplier ~ U(friction_range).
+    /// Range of the task's `friction_scale` (sliding friction multiplier).
     pub friction_range: [f64; 2],
     /// Seed of the domain draws; absent: the episode seed.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -288,6 +309,7 @@ impl Default for RuntimeSection {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlannerConfig {
+    pub task: TaskSection,
     pub planner: PlannerSection,
     pub cost: CostSection,
     pub constraints: ConstraintsSection,
@@ -324,10 +346,33 @@ impl PlannerConfig {
         Ok(cfg)
     }
 
-    /// The configuration as TOML (to store next to a run's results).
+    /// The configuration as TOML (to store next to a run's results), [resolved]
+    /// (every task default written out).
+    ///
+    /// [resolved]: PlannerConfig::resolved
     pub fn to_toml_string(&self) -> String {
         // Every field is a number, bool, string, array or table: serialization cannot fail.
-        toml::to_string(self).unwrap_or_else(|e| format!("# config not serializable: {e}\n"))
+        toml::to_string(&self.clone().resolved())
+            .unwrap_or_else(|e| format!("# config not serializable: {e}\n"))
+    }
+
+    /// The config with every value its task supplies made explicit: the `[cost]`
+    /// weights and `[constraints]` bounds the file left out take the task's defaults.
+    /// (Unresolved, they take them too, wherever they are read; resolved, a stored
+    /// config says what ran whatever a later build's defaults.) An unknown task is
+    /// left as it is, for [`PlannerConfig::validate`] to refuse.
+    pub fn resolved(mut self) -> Self {
+        if let Ok((weights, w)) = with_task!(&self.task.name, T => (T::COST_WEIGHTS, T::WORKSPACE)) {
+            for &(name, value) in weights {
+                self.cost.weights.entry(name.to_owned()).or_insert(value);
+            }
+            let k = &mut self.constraints;
+            k.x_min.get_or_insert(w.x_min);
+            k.x_max.get_or_insert(w.x_max);
+            k.y_min.get_or_insert(w.y_min);
+            k.y_max.get_or_insert(w.y_max);
+        }
+        self
     }
 
     /// Checks every field; call it again after changing fields (CLI overrides).
@@ -368,12 +413,19 @@ impl PlannerConfig {
         positive("planner.residual_limit", p.residual_limit)?;
         positive("planner.horizon_s", p.horizon_s)?;
         positive("planner.control_dt", p.control_dt)?;
-        // The task's control step is fixed: 4 physics steps of 5 ms (worker::task::push::CONTROL_DT).
+        let task = &self.task.name;
+        let control_dt = with_task!(task, T => T::CONTROL_DT).map_err(|_| ConfigError::Invalid {
+            field: "task.name".into(),
+            value: format!("{task:?}"),
+            reason: format!("is not a registered task (known: {})", task_names().join(", ")),
+            path: None,
+        })?;
+        // The task's control step is fixed (the push task: 4 physics steps of 5 ms).
         check(
-            (p.control_dt - CONTROL_DT).abs() < 1e-12,
+            (p.control_dt - control_dt).abs() < 1e-12,
             "planner.control_dt",
             p.control_dt,
-            "is fixed by the task at 0.02 s (4 physics steps of 5 ms)",
+            &format!("is fixed by the task {task} at {control_dt} s"),
         )?;
         let ratio = p.horizon_s / p.control_dt;
         check(
@@ -384,19 +436,29 @@ impl PlannerConfig {
         )?;
 
         let c = &self.cost;
-        non_negative("cost.w_pos", c.w_pos)?;
-        non_negative("cost.w_grip", c.w_grip)?;
-        non_negative("cost.w_ori", c.w_ori)?;
         non_negative("cost.eta", c.eta)?;
-        non_negative("cost.terminal_weight", c.terminal_weight)?;
-        non_negative("cost.approach_offset", c.approach_offset)?;
+        let known = with_task!(task, T => T::COST_WEIGHTS).expect("the task name was checked above");
+        for (name, &value) in &c.weights {
+            check(
+                known.iter().any(|(k, _)| k == name),
+                format!("cost.{name}"),
+                value,
+                &format!(
+                    "is not a weight of the task {task} (its weights: eta, {})",
+                    known.iter().map(|(k, _)| *k).collect::<Vec<_>>().join(", ")
+                ),
+            )?;
+            non_negative(format!("cost.{name}"), value)?;
+        }
 
         let k = &self.constraints;
         positive("constraints.rho", k.rho)?;
-        finite("constraints.x_min", k.x_min)?;
-        finite("constraints.x_max", k.x_max)?;
-        finite("constraints.y_min", k.y_min)?;
-        finite("constraints.y_max", k.y_max)?;
+        let w = self.workspace();
+        finite("constraints.x_min", w.x_min)?;
+        finite("constraints.x_max", w.x_max)?;
+        finite("constraints.y_min", w.y_min)?;
+        finite("constraints.y_max", w.y_max)?;
+        let k = w;
         check(
             k.x_min < k.x_max,
             "constraints.x_min",
@@ -509,7 +571,8 @@ impl PlannerConfig {
         let n = self.planner.n_samples as u64;
         let t = ((self.planner.horizon_s / self.planner.control_dt).round().max(1.0)) as u64;
         let d = self.randomization.domains.max(1) as u64;
-        let samples = n.saturating_mul(t).saturating_mul(ACTION_DIM as u64 * 4);
+        let action_dim = with_task!(&self.task.name, T => T::ACTION_DIM).unwrap_or(0) as u64;
+        let samples = n.saturating_mul(t).saturating_mul(action_dim * 4);
         let per_sample = n.saturating_mul(8 * (2 * d + 3));
         samples.saturating_mul(2).saturating_add(per_sample)
     }
@@ -525,37 +588,56 @@ impl PlannerConfig {
         self.planner.controller == ControllerKind::PgCcem || self.constraints.enabled
     }
 
-    /// The workspace of Eq. (20).
+    /// The workspace of Eq. (20): the file's bounds, the task's where it sets none.
+    /// (An unknown task, refused by [`PlannerConfig::validate`], has no default: NaN.)
     pub fn workspace(&self) -> Workspace {
         let k = &self.constraints;
-        Workspace { x_min: k.x_min, x_max: k.x_max, y_min: k.y_min, y_max: k.y_max }
-    }
-
-    /// What every rollout needs to compute J and C besides the KL weight (`cost.eta`);
-    /// travels with each batch.
-    pub fn cost_params(&self) -> CostParams {
-        let c = &self.cost;
-        CostParams {
-            w_pos: c.w_pos,
-            w_grip: c.w_grip,
-            w_ori: c.w_ori,
-            terminal_weight: c.terminal_weight,
-            approach_offset: c.approach_offset,
-            workspace: self.workspace(),
+        let d = with_task!(&self.task.name, T => T::WORKSPACE).unwrap_or(Workspace {
+            x_min: f64::NAN,
+            x_max: f64::NAN,
+            y_min: f64::NAN,
+            y_max: f64::NAN,
+        });
+        Workspace {
+            x_min: k.x_min.unwrap_or(d.x_min),
+            x_max: k.x_max.unwrap_or(d.x_max),
+            y_min: k.y_min.unwrap_or(d.y_min),
+            y_max: k.y_max.unwrap_or(d.y_max),
         }
     }
 
-    /// What the controllers need to know of the push task: its 7-D actions, its
-    /// parameters and its domain parameters with the ranges of `[randomization]`.
-    pub fn task_spec(&self) -> TaskSpec {
+    /// The task's `[cost]` weights in its order: the file's, the task's defaults for
+    /// the rest.
+    pub fn cost_weights<T: PlantTask>(&self) -> Vec<f64> {
+        T::COST_WEIGHTS
+            .iter()
+            .map(|&(name, default)| *self.cost.weights.get(name).unwrap_or(&default))
+            .collect()
+    }
+
+    /// What every rollout needs to compute J and C besides the KL weight (`cost.eta`):
+    /// the task's parameter block, which travels with each batch.
+    pub fn task_params<T: PlantTask>(&self) -> TaskParams {
+        T::task_params(&self.cost_weights::<T>(), &self.workspace())
+    }
+
+    /// What the controllers need to know of the task `T`: its action length, its
+    /// parameters and its domain parameters with their ranges (those of
+    /// `[randomization]` for `mass_scale` and `friction_scale`, the declared ones else).
+    pub fn task_spec<T: PlantTask>(&self) -> TaskSpec {
         let r = &self.randomization;
+        let range = |p: &pgcem_worker::task::DomainParamSpec| match p.name {
+            "mass_scale" => r.mass_range,
+            "friction_scale" => r.friction_range,
+            _ => p.range,
+        };
         TaskSpec {
-            action_dim: ACTION_DIM,
-            params: self.cost_params().encode(),
+            action_dim: T::ACTION_DIM,
+            params: self.task_params::<T>(),
             domain: DomainSpec {
-                names: DOMAIN_PARAMS.iter().map(|p| p.name).collect(),
-                nominal: DOMAIN_PARAMS.iter().map(|p| p.nominal).collect(),
-                ranges: vec![r.mass_range, r.friction_range],
+                names: T::DOMAIN_PARAMS.iter().map(|p| p.name).collect(),
+                nominal: T::DOMAIN_PARAMS.iter().map(|p| p.nominal).collect(),
+                ranges: T::DOMAIN_PARAMS.iter().map(range).collect(),
             },
         }
     }
@@ -573,11 +655,21 @@ impl PlannerConfig {
     }
 }
 
-fn check(ok: bool, field: &'static str, value: impl fmt::Display, reason: &str) -> Result<(), ConfigError> {
+fn check(
+    ok: bool,
+    field: impl Into<String>,
+    value: impl fmt::Display,
+    reason: &str,
+) -> Result<(), ConfigError> {
     if ok {
         Ok(())
     } else {
-        Err(ConfigError::Invalid { field, value: value.to_string(), reason: reason.to_owned(), path: None })
+        Err(ConfigError::Invalid {
+            field: field.into(),
+            value: value.to_string(),
+            reason: reason.to_owned(),
+            path: None,
+        })
     }
 }
 
@@ -589,7 +681,7 @@ fn positive(field: &'static str, v: f64) -> Result<(), ConfigError> {
     check(v.is_finite() && v > 0.0, field, v, "must be a finite number > 0")
 }
 
-fn non_negative(field: &'static str, v: f64) -> Result<(), ConfigError> {
+fn non_negative(field: impl Into<String>, v: f64) -> Result<(), ConfigError> {
     check(v.is_finite() && v >= 0.0, field, v, "must be a finite number >= 0")
 }
 
@@ -615,7 +707,7 @@ mod tests {
         PlannerConfig::from_toml_str(&format!("[{section}]\n{line}\n"))
     }
 
-    fn invalid_field(r: Result<PlannerConfig, ConfigError>) -> &'static str {
+    fn invalid_field(r: Result<PlannerConfig, ConfigError>) -> String {
         match r {
             Err(ConfigError::Invalid { field, .. }) => field,
             other => panic!("expected an Invalid error, got {other:?}"),
@@ -625,7 +717,9 @@ mod tests {
     #[test]
     fn shipped_file_loads_and_equals_default() {
         let cfg = PlannerConfig::load(shipped_path()).expect("configs/default.toml must load");
-        assert_eq!(cfg, PlannerConfig::default());
+        assert_eq!(cfg.clone().resolved(), PlannerConfig::default().resolved());
+        // and it writes out every value of the push task
+        assert_eq!(cfg, PlannerConfig::default().resolved());
     }
 
     #[test]
@@ -637,7 +731,10 @@ mod tests {
         assert_eq!(cfg.planner.iterations, 1);
         assert_eq!(cfg.planner.sigma_start, 0.1);
         assert_eq!(cfg.horizon_steps(), 25);
-        let c = cfg.cost_params();
+        let c = pgcem_worker::task::push::params::CostParams::decode(
+            &cfg.task_params::<pgcem_worker::task::push::PushModel>(),
+        )
+        .unwrap();
         assert_eq!((c.w_pos, c.w_grip, c.w_ori, cfg.cost.eta), (10.0, 5.0, 1.0, 0.01));
         assert_eq!(c.workspace, Workspace { x_min: 0.3, x_max: 0.75, y_min: -0.5, y_max: 0.7 });
         assert!(!cfg.constraint_scoring());
@@ -652,7 +749,7 @@ mod tests {
         other.randomization.domains = 4;
         other.randomization.risk = RiskKind::Cvar;
         let back = PlannerConfig::from_toml_str(&other.to_toml_string()).unwrap();
-        assert_eq!(back, other);
+        assert_eq!(back, other.resolved());
     }
 
     #[test]
@@ -768,7 +865,7 @@ mod tests {
     #[test]
     fn sizes_beyond_the_buffer_budget_are_refused_with_the_bytes_needed() {
         let e = with("planner", "n_samples = 10000000").unwrap_err();
-        assert!(matches!(e, ConfigError::Invalid { field: "planner.n_samples", .. }), "{e}");
+        assert!(matches!(&e, ConfigError::Invalid { field, .. } if field == "planner.n_samples"), "{e}");
         // 1e7 x 25 x 7 x 4 bytes of samples, twice, plus 8 (2 + 3) bytes per sample
         assert!(e.to_string().contains("14400000000 bytes"), "{e}");
         assert_eq!(PlannerConfig::default().plan_buffer_bytes(), 2 * 96 * 25 * 7 * 4 + 96 * 8 * 5);

@@ -1,6 +1,7 @@
-//! One closed-loop push episode: at each 0.02 s control step take x0 from the
-//! plant, plan with the chosen controller on a rollout backend, apply u0, step
-//! the plant; record the paper's metrics, log every plan step to MCAP.
+//! One closed-loop episode of a task: at each control step (0.02 s for the push
+//! task) take x0 from the plant, plan with the chosen controller on a rollout
+//! backend, apply u0, step the plant; record the paper's metrics, log every plan
+//! step to MCAP.
 
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -14,14 +15,9 @@ use rand_chacha::ChaCha8Rng;
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::policy::Prior;
 use pgcem_worker::stats::quantile_sorted;
-use pgcem_worker::task::push::cost::{
-    constraint, is_success, orientation_error, position_error, stage_cost, PoseState,
-};
-use pgcem_worker::task::push::observation::OBS_DIM;
-use pgcem_worker::task::push::params::CostParams;
-use pgcem_worker::task::push::sampling::{sample_episode, EpisodeInit, TargetSampling};
-use pgcem_worker::task::push::sim::PushSim;
-use pgcem_worker::task::push::{PushModel, ACTION_DIM, CONTROL_DT};
+use pgcem_worker::task::plant::{EpisodeInit, PlantTask, TargetSampling};
+use pgcem_worker::task::pose::{orientation_error, position_error, PoseState};
+use pgcem_worker::task::Sim;
 
 use crate::backend::RolloutBackend;
 use crate::condition::Condition;
@@ -53,11 +49,11 @@ pub struct EpisodeSetup {
 /// Seconds between trace samples in the summary.
 pub const TRACE_DT: f64 = 0.1;
 
-/// The poses an episode starts from: a function of the seed alone, so every
-/// controller faces the same initial and target poses.
-pub fn episode_init(seed: u64, sampling: &TargetSampling) -> EpisodeInit {
+/// The poses an episode of task `T` starts from: a function of the seed alone, so
+/// every controller faces the same initial and target poses.
+pub fn episode_init<T: PlantTask>(seed: u64, sampling: &TargetSampling) -> EpisodeInit {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    sample_episode(&mut rng, sampling)
+    T::sample_episode(&mut rng, sampling)
 }
 
 /// Where an episode stands after one control step, for a live display
@@ -80,9 +76,9 @@ pub struct StepProgress {
 
 /// Runs one episode on `backend`. `nominal` is the planner's scene; the plant is
 /// a copy perturbed by `setup.condition`.
-pub fn run_episode(
+pub fn run_episode<T: PlantTask>(
     setup: &EpisodeSetup,
-    nominal: &Arc<PushModel>,
+    nominal: &Arc<T>,
     prior: Option<Arc<dyn Prior>>,
     backend: &mut dyn RolloutBackend,
 ) -> Result<EpisodeSummary> {
@@ -90,34 +86,35 @@ pub fn run_episode(
 }
 
 /// [`run_episode`], calling `progress` after every control step.
-pub fn run_episode_with_progress(
+pub fn run_episode_with_progress<T: PlantTask>(
     setup: &EpisodeSetup,
-    nominal: &Arc<PushModel>,
+    nominal: &Arc<T>,
     prior: Option<Arc<dyn Prior>>,
     backend: &mut dyn RolloutBackend,
     progress: &mut dyn FnMut(&StepProgress),
 ) -> Result<EpisodeSummary> {
     let cfg = &setup.config;
-    let cost: CostParams = cfg.cost_params();
-    let mut controller = build_controller(cfg, &cfg.task_spec(), setup.seed);
+    let task = cfg.task_spec::<T>();
+    let params = T::decode_params(&task.params).map_err(anyhow::Error::msg).context("the task parameters")?;
+    let mut controller = build_controller(cfg, &task, setup.seed);
     controller.reset(setup.seed);
     if controller.uses_prior() && prior.is_none() {
         bail!("controller '{}' needs a policy (--policy FILE)", cfg.planner.controller);
     }
     let plant_model =
-        Arc::new(nominal.with_domain(&setup.condition.params()).context("building the plant model")?);
-    let mut plant = PushSim::new(plant_model);
-    let init = episode_init(setup.seed, &setup.target_sampling);
+        Arc::new(nominal.with_domain(&setup.condition.params::<T>()).context("building the plant model")?);
+    let mut plant = Sim::new(plant_model);
+    let init = episode_init::<T>(setup.seed, &setup.target_sampling);
     plant.reset(&init);
     let mut log = match &setup.out_dir {
         Some(dir) => Some(EpisodeLog::open(dir.path(), setup, nominal, prior.as_deref(), backend)?),
         None => None,
     };
 
-    let steps = (cfg.episode.duration_s / CONTROL_DT).round() as u64;
+    let steps = (cfg.episode.duration_s / T::CONTROL_DT).round() as u64;
     let wall0 = Instant::now();
-    let mut metrics = EpisodeMetrics::new(cfg.randomization.domains);
-    let mut prior_input = PriorInput::new();
+    let mut metrics = EpisodeMetrics::<T>::new(cfg.randomization.domains);
+    let mut prior_input = PriorInput::new(nominal.obs_dim(), nominal.action_dim());
     let cancelled = || setup.cancel.as_ref().is_some_and(|c| c.load(Ordering::SeqCst));
     for step in 0..steps {
         if cancelled() {
@@ -141,12 +138,12 @@ pub fn run_episode_with_progress(
             log.planned(plant.time(), step, &x0, controller.last_batch(), prior.as_deref())?;
         }
         metrics.planned(step, &timing, &out.stats.lost_domains);
-        let action: [f64; ACTION_DIM] = std::array::from_fn(|k| out.action[k] as f64);
+        let action: Vec<f64> = out.action.iter().map(|&a| f64::from(a)).collect();
         if !plant.step(&action) {
             bail!("the plant simulation diverged at t = {:.2} s", plant.time());
         }
         let poses = plant.poses();
-        let violation = metrics.stepped(&poses, &cost, plant.time());
+        let violation = metrics.stepped(&plant, &params);
         progress(&StepProgress {
             done: step + 1,
             steps,
@@ -159,12 +156,12 @@ pub fn run_episode_with_progress(
             let replay = ReplayRecord {
                 step,
                 x0,
-                prior_action: prior_reading.map(|r| r.mean.map(f64::from)),
+                prior_action: prior_reading.as_ref().map(|r| widen(&r.mean)),
                 warm_start,
                 sample_seed: setup.seed,
                 domain_seed: cfg.randomization.seed.unwrap_or(setup.seed),
                 missing_domains: out.stats.lost_domains.clone(),
-                action,
+                action: action.clone(),
             };
             let outcome =
                 StepOutcome { action, prior: prior_reading, violation, uses_prior: controller.uses_prior() };
@@ -185,30 +182,37 @@ pub fn run_episode_with_progress(
 
 /// The prior at the plant's state x0: its action mu_pi(x0) and, for the log, its
 /// standard deviations.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 struct PriorReading {
-    mean: [f32; ACTION_DIM],
-    /// sqrt(Sigma_pi(x0)) per joint: the spread Eq. (12) weighs residuals with.
-    std: [f32; ACTION_DIM],
+    mean: Vec<f32>,
+    /// sqrt(Sigma_pi(x0)) per action entry: the spread Eq. (12) weighs residuals with.
+    std: Vec<f32>,
     /// The pre-squash Gaussian's standard deviation, if the prior is one.
-    std_pre_squash: Option<[f32; ACTION_DIM]>,
+    std_pre_squash: Option<Vec<f32>>,
+}
+
+/// `f32` values widened to `f64`, for the log.
+fn widen(v: &[f32]) -> Vec<f64> {
+    v.iter().map(|&x| f64::from(x)).collect()
 }
 
 /// Observation buffer for [`PriorReading`]s.
 struct PriorInput {
-    obs: [f32; OBS_DIM],
+    obs: Vec<f32>,
+    action_dim: usize,
 }
 
 impl PriorInput {
-    fn new() -> Self {
-        Self { obs: [0.0; OBS_DIM] }
+    fn new(obs_dim: usize, action_dim: usize) -> Self {
+        Self { obs: vec![0.0; obs_dim], action_dim }
     }
 
-    fn read(&mut self, prior: &dyn Prior, plant: &PushSim) -> PriorReading {
+    fn read<T: PlantTask>(&mut self, prior: &dyn Prior, plant: &Sim<T>) -> PriorReading {
         plant.observe(&mut self.obs);
-        let (mut mean, mut inv_var, mut pre) = ([0.0; ACTION_DIM], [0.0; ACTION_DIM], [0.0; ACTION_DIM]);
+        let a = self.action_dim;
+        let (mut mean, mut inv_var, mut pre) = (vec![0.0; a], vec![0.0; a], vec![0.0; a]);
         prior.eval_batch(&self.obs, 1, &mut mean, &mut inv_var);
-        let std = inv_var.map(|iv| (1.0 / iv).sqrt());
+        let std = inv_var.iter().map(|iv| (1.0 / iv).sqrt()).collect();
         let std_pre_squash = prior.pre_squash_std(&self.obs, 1, &mut pre).then_some(pre);
         PriorReading { mean, std, std_pre_squash }
     }
@@ -237,7 +241,7 @@ impl StepTiming {
 
 /// What the applied step did, besides the plan's statistics.
 struct StepOutcome {
-    action: [f64; ACTION_DIM],
+    action: Vec<f64>,
     prior: Option<PriorReading>,
     /// c(x) > 0 after the step (Eq. (20)).
     violation: bool,
@@ -245,8 +249,8 @@ struct StepOutcome {
 }
 
 /// The `/plan/step` record of a step, taken after the plant moved.
-fn step_record(
-    plant: &PushSim,
+fn step_record<T: PlantTask>(
+    plant: &Sim<T>,
     step: u64,
     outcome: &StepOutcome,
     st: &PlanStats,
@@ -261,13 +265,13 @@ fn step_record(
         target_pos: p.target_pos,
         target_quat: p.target_quat,
         gripper_pos: p.grip_pos,
-        control: outcome.action,
-        policy_mean: outcome.prior.map(|p| p.mean.map(f64::from)),
-        policy_std: outcome.prior.map(|p| p.std.map(f64::from)),
-        policy_std_pre_squash: outcome.prior.and_then(|p| p.std_pre_squash).map(|s| s.map(f64::from)),
+        control: outcome.action.clone(),
+        policy_mean: outcome.prior.as_ref().map(|p| widen(&p.mean)),
+        policy_std: outcome.prior.as_ref().map(|p| widen(&p.std)),
+        policy_std_pre_squash: outcome.prior.as_ref().and_then(|p| p.std_pre_squash.as_deref()).map(widen),
         robot_touches_object: plant.robot_touches_object(),
         mean_residual: if outcome.uses_prior && st.iterations > 0 {
-            Some(std::array::from_fn(|k| st.mean_u0[k] as f64))
+            Some(st.mean_u0.iter().map(|&m| m as f64).collect())
         } else {
             None
         },
@@ -291,20 +295,20 @@ fn step_record(
 }
 
 /// The episode's `plan.mcap`, with the scene drawer for `/scene/entities`.
-struct EpisodeLog {
+struct EpisodeLog<T: PlantTask> {
     log: McapLogger,
-    drawer: SceneDrawer,
+    drawer: SceneDrawer<T>,
     /// The object path predicted by the last plan, drawn with the next scene.
     planned_path: Vec<[f64; 3]>,
 }
 
-impl EpisodeLog {
+impl<T: PlantTask> EpisodeLog<T> {
     /// Creates `dir` and its `plan.mcap` (removing an earlier run's outputs) and
     /// writes the `/episode/setup` record.
     fn open(
         dir: &Path,
         setup: &EpisodeSetup,
-        nominal: &Arc<PushModel>,
+        nominal: &Arc<T>,
         prior: Option<&dyn Prior>,
         backend: &dyn RolloutBackend,
     ) -> Result<Self> {
@@ -312,7 +316,7 @@ impl EpisodeLog {
         remove_stale_outputs(dir)?;
         let opts = crate::mcap_log::LogOptions { log_samples: setup.log_samples };
         let mut log = McapLogger::create_with(dir.join("plan.mcap"), opts).context("creating plan.mcap")?;
-        log.log_setup(&setup_record(setup, nominal, prior, backend)).context("writing plan.mcap")?;
+        log.log_setup(&setup_record(setup, &**nominal, prior, backend)).context("writing plan.mcap")?;
         Ok(Self { log, drawer: SceneDrawer::new(nominal.clone()), planned_path: Vec::new() })
     }
 
@@ -338,7 +342,7 @@ impl EpisodeLog {
                 iteration: b.iteration,
                 n_samples: b.n_samples,
                 horizon: b.horizon,
-                action_dim: ACTION_DIM,
+                action_dim: self.drawer.action_dim(),
                 residual: b.residual,
                 samples: b.samples,
                 costs: b.costs,
@@ -350,7 +354,7 @@ impl EpisodeLog {
     }
 
     /// After the plant stepped: the replay record, the scene and the step record.
-    fn stepped(&mut self, plant: &PushSim, replay: &ReplayRecord, record: StepRecord) -> Result<()> {
+    fn stepped(&mut self, plant: &Sim<T>, replay: &ReplayRecord, record: StepRecord) -> Result<()> {
         self.log.log_replay(plant.time(), replay).context("writing plan.mcap")?;
         let scene = self.drawer.scene(plant, &self.planned_path);
         self.log.log_scene(record.t_s, &scene).context("writing plan.mcap")?;
@@ -365,7 +369,7 @@ impl EpisodeLog {
 }
 
 /// The episode's running metrics, summed step by step into the [`EpisodeSummary`].
-struct EpisodeMetrics {
+struct EpisodeMetrics<T> {
     total_cost: f64,
     violations: u64,
     first_success: Option<f64>,
@@ -375,9 +379,10 @@ struct EpisodeMetrics {
     pos_trace: Vec<f64>,
     ori_trace: Vec<f64>,
     missing: MissingDomains,
+    task: std::marker::PhantomData<T>,
 }
 
-impl EpisodeMetrics {
+impl<T: PlantTask> EpisodeMetrics<T> {
     fn new(domains: usize) -> Self {
         Self {
             total_cost: 0.0,
@@ -389,12 +394,13 @@ impl EpisodeMetrics {
             pos_trace: Vec::new(),
             ori_trace: Vec::new(),
             missing: MissingDomains::new(domains),
+            task: std::marker::PhantomData,
         }
     }
 
     /// Samples the error traces every [`TRACE_DT`] at the start of a step.
     fn trace(&mut self, step: u64, p: &PoseState) {
-        if step.is_multiple_of((TRACE_DT / CONTROL_DT).round() as u64) {
+        if step.is_multiple_of((TRACE_DT / T::CONTROL_DT).round() as u64) {
             self.pos_trace.push(position_error(p));
             self.ori_trace.push(orientation_error(&p.obj_quat, &p.target_quat).to_degrees());
         }
@@ -408,14 +414,16 @@ impl EpisodeMetrics {
         self.missing.record(step, lost_domains);
     }
 
-    /// Records the state after a step at time `t`: stage cost (Eq. (19)), the
-    /// constraint (Eq. (20); returns whether it is violated) and the first success.
-    fn stepped(&mut self, p: &PoseState, cost: &CostParams, t: f64) -> bool {
-        self.total_cost += stage_cost(p, cost);
-        let violation = constraint(p, &cost.workspace) > 0.0;
+    /// Records the plant's state after a step: the task's stage cost l(x) (Eq. (19) for
+    /// the push task), its constraint (Eq. (20); returns whether it is violated) and the
+    /// first success.
+    fn stepped(&mut self, plant: &Sim<T>, params: &T::Params) -> bool {
+        let terms = plant.pm.running(&plant.data, params);
+        self.total_cost += terms.cost;
+        let violation = terms.violation > 0.0;
         self.violations += violation as u64;
-        if self.first_success.is_none() && is_success(p) {
-            self.first_success = Some(t);
+        if self.first_success.is_none() && T::TOLERANCE.met_by(&plant.poses()) {
+            self.first_success = Some(plant.time());
         }
         violation
     }
@@ -424,7 +432,7 @@ impl EpisodeMetrics {
         self,
         setup: &EpisodeSetup,
         backend: &str,
-        plant: &PushSim,
+        plant: &Sim<T>,
         init: &EpisodeInit,
         steps: u64,
         wall_s: f64,
@@ -440,9 +448,9 @@ impl EpisodeMetrics {
             domains: cfg.randomization.domains,
             risk: cfg.randomization.risk,
             backend: backend.into(),
-            engine: pgcem_worker::engine_of(plant.pm.physics),
+            engine: pgcem_worker::engine_of(plant.pm.physics()),
             seed: setup.seed,
-            success: is_success(&p),
+            success: T::TOLERANCE.met_by(&p),
             final_pos_err_m: position_error(&p),
             final_ori_err_deg: orientation_error(&p.obj_quat, &p.target_quat).to_degrees(),
             total_cost: self.total_cost,
@@ -488,9 +496,9 @@ fn remove_stale_outputs(dir: &Path) -> Result<()> {
 }
 
 /// What replay needs once, for `/episode/setup`.
-fn setup_record(
+fn setup_record<T: PlantTask>(
     setup: &EpisodeSetup,
-    nominal: &PushModel,
+    nominal: &T,
     prior: Option<&dyn Prior>,
     backend: &dyn RolloutBackend,
 ) -> SetupRecord {
@@ -500,6 +508,7 @@ fn setup_record(
         config_checksum: crate::replay::checksum_hex(config_toml.as_bytes()),
         config_toml,
         seed: setup.seed,
+        task: T::NAME.into(),
         object: setup.object.label(),
         condition: setup.condition.as_str().into(),
         backend: backend.name().into(),

@@ -9,11 +9,8 @@
 use std::sync::Arc;
 
 use pgcem_worker::policy::Prior;
-use pgcem_worker::task::push::observation::OBS_DIM;
-use pgcem_worker::task::push::sim::PushSim;
-use pgcem_worker::task::push::PushModel;
-use pgcem_worker::task::push::ACTION_DIM;
 use pgcem_worker::task::scene::{geom_poses, geoms, GeomInfo, GeomShape};
+use pgcem_worker::task::{PlantTask, Sim};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -170,21 +167,27 @@ pub struct SceneUpdate {
 
 /// Builds `/scene/entities` messages for one scene and predicts the object path
 /// of a plan on a private copy of the planner's model.
-pub struct SceneDrawer {
+pub struct SceneDrawer<T: PlantTask> {
     geoms: Vec<GeomInfo>,
     /// Simulation for the predicted path (the planner's nominal model).
-    preview: PushSim,
-    obs: [f32; OBS_DIM],
+    preview: Sim<T>,
+    obs: Vec<f32>,
 }
 
-impl SceneDrawer {
-    pub fn new(nominal: Arc<PushModel>) -> Self {
-        SceneDrawer { geoms: geoms(&nominal.model), preview: PushSim::new(nominal), obs: [0.0; OBS_DIM] }
+impl<T: PlantTask> SceneDrawer<T> {
+    pub fn new(nominal: Arc<T>) -> Self {
+        let obs = vec![0.0; nominal.obs_dim()];
+        SceneDrawer { geoms: geoms(nominal.model()), preview: Sim::new(nominal), obs }
+    }
+
+    /// Length of one action of the task drawn.
+    pub fn action_dim(&self) -> usize {
+        self.preview.pm.action_dim()
     }
 
     /// Every geom of `sim`'s model at its current pose, plus `path` as a line.
-    pub fn scene(&self, sim: &PushSim, path: &[[f64; 3]]) -> SceneUpdate {
-        let (xpos, xmat) = geom_poses(&sim.pm.model, &sim.data);
+    pub fn scene(&self, sim: &Sim<T>, path: &[[f64; 3]]) -> SceneUpdate {
+        let (xpos, xmat) = geom_poses(sim.pm.model(), &sim.data);
         let timestamp = Time::from_ns((sim.time() * 1e9).round().max(0.0) as u64);
         let entity = |id: String| SceneEntity {
             timestamp,
@@ -227,7 +230,7 @@ impl SceneDrawer {
         SceneUpdate { deletions: Vec::new(), entities }
     }
 
-    /// The object positions x_1..x_T that the plan `mean` (`T x ACTION_DIM`) leads to
+    /// The object positions x_1..x_T that the plan `mean` (`T x action_dim`) leads to
     /// from state `x0` on the planner's model: u_t = mu_pi(x_t) + mean_t for a
     /// residual plan (Eq. (10)), u_t = mean_t for CEM. A preview for the viewer only: the
     /// costs that rank samples come from the rollout engine (`pgcem_worker::rollout`), which
@@ -240,19 +243,21 @@ impl SceneDrawer {
         prior: Option<&dyn Prior>,
     ) -> Vec<[f64; 3]> {
         self.preview.restore(x0);
-        let (mut mu, mut inv_var) = ([0f32; ACTION_DIM], [0f32; ACTION_DIM]);
-        let mut path = Vec::with_capacity(mean.len() / ACTION_DIM + 1);
+        let a = self.action_dim();
+        let (mut mu, mut inv_var, mut u) = (vec![0f32; a], vec![0f32; a], vec![0f64; a]);
+        let mut path = Vec::with_capacity(mean.len() / a + 1);
         path.push(self.preview.poses().obj_pos);
-        for step in mean.chunks_exact(ACTION_DIM) {
-            let base = match (residual, prior) {
+        for step in mean.chunks_exact(a) {
+            match (residual, prior) {
                 (true, Some(p)) => {
                     self.preview.observe(&mut self.obs);
                     p.eval_batch(&self.obs, 1, &mut mu, &mut inv_var);
-                    mu
                 }
-                _ => [0.0; ACTION_DIM],
-            };
-            let u: [f64; ACTION_DIM] = std::array::from_fn(|k| base[k] as f64 + step[k]);
+                _ => mu.fill(0.0),
+            }
+            for k in 0..a {
+                u[k] = mu[k] as f64 + step[k];
+            }
             if !self.preview.step(&u) {
                 break;
             }

@@ -42,7 +42,6 @@ use std::sync::Arc;
 use mcap::records::MessageHeader;
 use mcap::sans_io::LinearReaderOptions;
 use mcap::{Compression, WriteOptions, Writer};
-use pgcem_worker::task::push::ACTION_DIM;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
@@ -106,25 +105,25 @@ pub struct StepRecord {
     pub target_pos: [f64; 3],
     /// Target orientation, quaternion w x y z.
     pub target_quat: [f64; 4],
-    /// Gripper (pinch site) position (m).
+    /// The effector's position (m): the push task's gripper pinch site, Push-T's pusher.
     pub gripper_pos: [f64; 3],
-    /// Control u_t applied to the plant this step (normalised joint torques).
-    pub control: [f64; ACTION_DIM],
+    /// Control u_t applied to the plant this step (normalised, the task's actions).
+    pub control: Vec<f64>,
     /// Policy mean mu_pi(x_t) at the current state; `None` for CEM.
-    pub policy_mean: Option<[f64; ACTION_DIM]>,
+    pub policy_mean: Option<Vec<f64>>,
     /// sqrt(Sigma_pi(x_t)) per joint, after the tanh squashing (with its variance
     /// floor): the prior's spread that Eq. (12) weighs residuals by; `None` for CEM.
     #[serde(default)]
-    pub policy_std: Option<[f64; ACTION_DIM]>,
+    pub policy_std: Option<Vec<f64>>,
     /// The prior's standard deviation before the squashing, exp(log_std(x_t)).
     #[serde(default)]
-    pub policy_std_pre_squash: Option<[f64; ACTION_DIM]>,
+    pub policy_std_pre_squash: Option<Vec<f64>>,
     /// The robot touches the object after the step (a contact with one of its geoms).
     #[serde(default)]
     pub robot_touches_object: bool,
     /// First time step of the sampling mean after the update: the residual
     /// mean for PG-CEM / PG-CCEM, the control mean for CEM; `None` for the policy.
-    pub mean_residual: Option<[f64; ACTION_DIM]>,
+    pub mean_residual: Option<Vec<f64>>,
     /// Mean of the sampling standard deviations over horizon and action dims.
     #[serde(deserialize_with = "null_as_nan")]
     #[schemars(with = "Option<f64>")]
@@ -183,6 +182,9 @@ pub struct SetupRecord {
     pub config_checksum: String,
     /// Episode seed: keys the sample and domain RNG streams.
     pub seed: u64,
+    /// The registered task (logs from before tasks were named: `push`).
+    #[serde(default = "push_task")]
+    pub task: String,
     /// The object (`prism`, `cube`, `tblock` or the path of the user's file).
     pub object: String,
     pub condition: String,
@@ -194,6 +196,10 @@ pub struct SetupRecord {
     pub policy_checksum: Option<String>,
 }
 
+fn push_task() -> String {
+    "push".into()
+}
+
 /// What replaying one plan step needs besides the setup (`/plan/replay`).
 /// Floats are `f64` so JSON carries them bit for bit.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -202,7 +208,7 @@ pub struct ReplayRecord {
     /// The full simulation state x0 the step planned from.
     pub x0: Vec<f64>,
     /// mu_pi(x0) as the controller got it (`f32` widened); `None` without a prior.
-    pub prior_action: Option<[f64; ACTION_DIM]>,
+    pub prior_action: Option<Vec<f64>>,
     /// The distribution before the step; `None` for the `policy` controller.
     pub warm_start: Option<crate::controller::WarmStart>,
     /// Seeds of the sample and domain streams (each keyed by seed, step, iteration, stream).
@@ -211,7 +217,7 @@ pub struct ReplayRecord {
     /// Domains without a result in some iteration of this step.
     pub missing_domains: Vec<usize>,
     /// The applied action (`f32` widened).
-    pub action: [f64; ACTION_DIM],
+    pub action: Vec<f64>,
 }
 
 /// One raw sample batch (`/plan/samples`), borrowed from the controller.

@@ -16,8 +16,8 @@ use std::sync::Arc;
 
 use pgcem_worker::assets::{default_policy_path, ObjectSpec};
 use pgcem_worker::policy::{load_prior, Prior};
-use pgcem_worker::task::push::PushModel;
-use pgcem_worker::task::push::ACTION_DIM;
+use pgcem_worker::task::PlantTask;
+use pgcem_worker::with_task;
 
 use crate::backend::in_process::InProcessBackend;
 use crate::config::PlannerConfig;
@@ -63,8 +63,8 @@ fn held_steps(have: &u64) -> String {
 #[derive(Clone, Debug, PartialEq)]
 pub struct ReplayOutcome {
     pub step: u64,
-    pub logged: [f64; ACTION_DIM],
-    pub replayed: [f64; ACTION_DIM],
+    pub logged: Vec<f64>,
+    pub replayed: Vec<f64>,
     /// Engine that wrote the log, if it differs from this one.
     pub other_engine: Option<String>,
 }
@@ -139,7 +139,7 @@ pub fn replay_step(
     let record = record.ok_or_else(|| {
         missing(&format!("the inputs of plan step {step} (/plan/replay: x0, warm start, seeds)"))
     })?;
-    let logged_action: [f64; ACTION_DIM] = parse(mcap, TOPIC_STEP, logged["control"].clone())?;
+    let logged_action: Vec<f64> = parse(mcap, TOPIC_STEP, logged["control"].clone())?;
     if !record.missing_domains.is_empty() {
         return Err(ReplayError::MissedDomains { step, domains: record.missing_domains });
     }
@@ -150,10 +150,27 @@ pub fn replay_step(
     }
     let cfg = PlannerConfig::from_toml_str(&setup.config_toml)
         .map_err(|e| ReplayError::Setup(format!("the logged config does not load: {e}")))?;
+    let task = setup.task.clone();
+    with_task!(&task, T => replan::<T>(mcap, step, policy, threads, setup, record, cfg, logged_action))
+        .map_err(|e| ReplayError::Setup(e.to_string()))?
+}
+
+/// [`replay_step`] on the logged task `T`, once the log is read and checked.
+#[allow(clippy::too_many_arguments)]
+fn replan<T: PlantTask>(
+    mcap: &Path,
+    step: u64,
+    policy: Option<&Path>,
+    threads: usize,
+    setup: SetupRecord,
+    record: ReplayRecord,
+    cfg: PlannerConfig,
+    logged_action: Vec<f64>,
+) -> Result<ReplayOutcome, ReplayError> {
+    let missing = |what: &str| ReplayError::Missing { path: mcap.to_owned(), what: what.to_owned() };
     let object: ObjectSpec = setup.object.parse().unwrap_or_else(|never| match never {});
     let nominal = Arc::new(
-        PushModel::load(&object)
-            .map_err(|e| ReplayError::Setup(format!("loading the {object} scene: {e}")))?,
+        T::load(&object).map_err(|e| ReplayError::Setup(format!("loading the {object} scene: {e}")))?,
     );
     if nominal.state_len() != setup.state_len || record.x0.len() != setup.state_len {
         return Err(ReplayError::Setup(format!(
@@ -175,7 +192,7 @@ pub fn replay_step(
         }
     };
 
-    let mut controller = build_controller(&cfg, &cfg.task_spec(), setup.seed);
+    let mut controller = build_controller(&cfg, &cfg.task_spec::<T>(), setup.seed);
     controller.reset(setup.seed);
     if controller.uses_prior() && record.prior_action.is_none() {
         return Err(missing(&format!("the prior action mu_pi(x0) of plan step {step}")));
@@ -188,18 +205,15 @@ pub fn replay_step(
     let mut backend =
         InProcessBackend::new(nominal, prior, threads).map_err(|e| ReplayError::Setup(e.to_string()))?;
     // The logged f64 is the f32 action widened: narrowing gives it back exactly.
-    let prior_action = record.prior_action.map(|a| a.map(|v| v as f32));
+    let prior_action: Option<Vec<f32>> = record.prior_action.map(|a| a.iter().map(|&v| v as f32).collect());
     let out = controller
-        .plan(
-            &PlanContext { step, x0: &record.x0, prior_action: prior_action.as_ref().map(|a| &a[..]) },
-            &mut backend,
-        )
+        .plan(&PlanContext { step, x0: &record.x0, prior_action: prior_action.as_deref() }, &mut backend)
         .map_err(|e| ReplayError::Setup(format!("re-planning step {step}: {e}")))?;
     let engine = engine_version();
     Ok(ReplayOutcome {
         step,
         logged: logged_action,
-        replayed: std::array::from_fn(|k| f64::from(out.action[k])),
+        replayed: out.action.iter().map(|&a| f64::from(a)).collect(),
         other_engine: (setup.engine != engine).then_some(setup.engine),
     })
 }

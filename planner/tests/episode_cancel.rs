@@ -19,7 +19,7 @@ use pgcem_worker::task::push::PushModel;
 /// Rollouts in process until plan step `fail_at`, where it raises `cancel` (the
 /// signal) and loses every domain (the workers it also ended).
 struct SignalledAt {
-    inner: InProcessBackend,
+    inner: InProcessBackend<PushModel>,
     fail_at: u64,
     cancel: Option<Arc<AtomicBool>>,
 }

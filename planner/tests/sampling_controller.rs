@@ -47,7 +47,7 @@ fn the_last_explore_fraction_of_the_samples_is_drawn_at_sigma_start() {
     cfg.planner.sigma_start = 0.5;
     cfg.planner.explore_fraction = 0.25; // the last 5 of 20
     cfg.validate().unwrap();
-    let mut controller = build_controller(&cfg, &cfg.task_spec(), 3);
+    let mut controller = build_controller(&cfg, &cfg.task_spec::<pgcem_worker::task::push::PushModel>(), 3);
     controller.reset(3);
     // A sigma that has all but vanished: samples at it stay at the mean (0).
     let len = controller.warm_start().unwrap().mean.len();
@@ -83,7 +83,7 @@ fn each_domains_rollout_time_is_summed_over_the_iterations() {
     cfg.randomization.domains = 2;
     cfg.randomization.risk = pgcem_planner::config::RiskKind::Average;
     cfg.validate().unwrap();
-    let mut controller = build_controller(&cfg, &cfg.task_spec(), 1);
+    let mut controller = build_controller(&cfg, &cfg.task_spec::<pgcem_worker::task::push::PushModel>(), 1);
     controller.reset(1);
     let out = controller
         .plan(

@@ -165,7 +165,8 @@ struct Trace {
 
 /// Closed loop: plan, apply the action to the nominal plant, repeat.
 fn run(cfg: &PlannerConfig, seed: u64, backend: &mut ToyBackend, steps: u64) -> Result<Trace, BackendError> {
-    let mut controller: Box<dyn Controller> = build_controller(cfg, &cfg.task_spec(), seed);
+    let mut controller: Box<dyn Controller> =
+        build_controller(cfg, &cfg.task_spec::<pgcem_worker::task::push::PushModel>(), seed);
     controller.reset(seed);
     let mut x = [0.0, 0.0];
     let mut trace = Trace { actions: vec![], priors: vec![], states: vec![x], stats: vec![] };
@@ -344,7 +345,7 @@ fn same_seed_same_actions_other_seed_other_actions() {
 #[test]
 fn reset_replays_the_episode() {
     let cfg = randomized(ControllerKind::PgCem, RiskKind::Average);
-    let mut controller = build_controller(&cfg, &cfg.task_spec(), 5);
+    let mut controller = build_controller(&cfg, &cfg.task_spec::<pgcem_worker::task::push::PushModel>(), 5);
     let mut backend = ToyBackend::new(Toy::new(), prior_pd);
     let mut episode = |c: &mut Box<dyn Controller>| {
         c.reset(5);
@@ -528,7 +529,11 @@ fn policy_controller_applies_the_prior_without_rollouts() {
 #[test]
 fn prior_guided_controllers_need_the_prior() {
     for kind in [ControllerKind::Policy, ControllerKind::PgCem, ControllerKind::PgCcem] {
-        let mut c = build_controller(&config(kind), &config(kind).task_spec(), 0);
+        let mut c = build_controller(
+            &config(kind),
+            &config(kind).task_spec::<pgcem_worker::task::push::PushModel>(),
+            0,
+        );
         assert_eq!(c.kind(), kind);
         assert!(c.uses_prior());
         let mut backend = ToyBackend::new(Toy::new(), prior_zero);
@@ -536,7 +541,11 @@ fn prior_guided_controllers_need_the_prior() {
         let err = c.plan(&ctx, &mut backend).unwrap_err();
         assert!(err.to_string().contains(kind.as_str()), "{err}");
     }
-    let c = build_controller(&config(ControllerKind::Cem), &config(ControllerKind::Cem).task_spec(), 0);
+    let c = build_controller(
+        &config(ControllerKind::Cem),
+        &config(ControllerKind::Cem).task_spec::<pgcem_worker::task::push::PushModel>(),
+        0,
+    );
     assert!(!c.uses_prior());
 }
 

@@ -84,7 +84,7 @@ fn iceoryx2_and_in_process_backends_give_identical_costs() {
     // the unsharded ones, bit for bit.
     let worker_args: Vec<String> = vec!["--threads".into(), "1".into()];
     for shards in [1u32, 3] {
-        let mut run = describe_run(&pm, Some((&policy, &policy_path))).unwrap();
+        let mut run = describe_run(&*pm, Some((&policy, &policy_path))).unwrap();
         run.shards_per_domain = shards;
         let options = IpcOptions {
             deadline_s: 60.0,
@@ -156,7 +156,7 @@ fn bench_ipc_overhead() {
         };
         let mut in_process = InProcessBackend::new(pm.clone(), None, threads).unwrap();
         let args: Vec<String> = vec!["--threads".into(), threads.to_string()];
-        let options = IpcOptions { run: describe_run(&pm, None).unwrap(), ..IpcOptions::default() };
+        let options = IpcOptions { run: describe_run(&*pm, None).unwrap(), ..IpcOptions::default() };
         let mut ipc = IpcBackend::spawn_workers(&worker_exe(), &args, d, &options).unwrap();
         let report = compare_backends(&mut in_process, &mut ipc, 15, fixed_plan_step(batch, 1)).unwrap();
         println!("D = {d}, N = {n}, T = {horizon}, threads/domain = {threads}: {report}");

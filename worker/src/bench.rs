@@ -13,7 +13,8 @@ use crate::mujoco::{Data, Model};
 use crate::policy::Prior;
 use crate::rollout::{RolloutEngine, RolloutError};
 use crate::task::push::control::control_step;
-use crate::task::push::{state, PushModel, ACTION_DIM, SUBSTEPS};
+use crate::task::push::{PushModel, ACTION_DIM, SUBSTEPS};
+use crate::task::state;
 use pgcem_protocol::Batch;
 
 /// Figures printed by `pgcem bench-rollout --json`.
@@ -47,7 +48,7 @@ pub struct RolloutBench {
 /// The start of one raw rollout: `x0` restored, derived quantities computed and,
 /// with manual compensation, the arm's gravity load of x0 as a constant applied force.
 fn raw_start(pm: &PushModel, d: &mut Data, x0: &[f64]) {
-    state::restore(&pm.model, d, x0);
+    state::restore(&pm.model, d, x0, &mut [0.0; ACTION_DIM]);
     d.forward(&pm.model);
     if pm.physics.manual_compensation() {
         for &dof in &pm.arm_dof {
@@ -119,7 +120,7 @@ fn replay_steps_per_s(
     let seq_len = horizon * ACTION_DIM;
     let n = applied.len() / seq_len;
     let secs = timed_samples(datas, n, |d, i| {
-        state::restore(&pm.model, d, x0);
+        state::restore(&pm.model, d, x0, &mut [0.0; ACTION_DIM]);
         for u in applied[i * seq_len..(i + 1) * seq_len].chunks_exact(ACTION_DIM) {
             control_step(pm, d, u.try_into().expect("chunks of ACTION_DIM"));
         }
@@ -243,12 +244,12 @@ pub fn read_state(path: &Path, model: &Model) -> Result<Vec<f64>, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
     let peer: PeerState = serde_json::from_str(&text)
         .map_err(|e| format!("{}: not a bench state file: {e}", path.display()))?;
-    if peer.x.len() != state::state_len(model) {
+    if peer.x.len() != state::state_len(model, ACTION_DIM) {
         return Err(format!(
             "{}: the state has {} values, this scene's has {}",
             path.display(),
             peer.x.len(),
-            state::state_len(model)
+            state::state_len(model, ACTION_DIM)
         ));
     }
     Ok(peer.x)

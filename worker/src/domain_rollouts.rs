@@ -21,6 +21,8 @@ pub enum SetupError {
     Policy(#[from] crate::policy::io::PolicyIoError),
     #[error(transparent)]
     Engine(#[from] RolloutError),
+    #[error("{0}")]
+    Task(String),
 }
 
 /// Why a computation could not produce a result.

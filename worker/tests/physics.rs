@@ -984,7 +984,7 @@ fn the_exported_replay_reproduces_the_batch_final_states_step_by_step() {
         let m = &pm.model;
         let replay = |i: usize, kinematics_every_control_step: bool| -> Vec<f64> {
             let mut d = pgcem_worker::mujoco::Data::new(m);
-            pgcem_worker::task::push::state::restore(m, &mut d, &x0);
+            pgcem_worker::task::state::restore(m, &mut d, &x0, &mut [0.0; ACTION_DIM]);
             for k in 0..info.steps {
                 let at = (i * info.steps + k) * nu;
                 d.ctrl_mut().copy_from_slice(&ctrl[at..at + nu]);

@@ -104,7 +104,7 @@ fn default_batch() -> Batch<'static> {
     let cfg = PlannerConfig::default();
     Batch {
         action_dim: pgcem_worker::task::push::ACTION_DIM,
-        task_params: cfg.cost_params().encode(),
+        task_params: cfg.task_params::<pgcem_worker::task::push::PushModel>(),
         kl_weight: cfg.cost.eta,
         ..Batch::EMPTY
     }

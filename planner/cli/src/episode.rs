@@ -1,4 +1,4 @@
-//! `pgcem episode`: one closed-loop push episode.
+//! `pgcem episode`: one closed-loop episode of a registered task (the push task by default).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -18,7 +18,8 @@ use pgcem_planner::summary::EpisodeSummary;
 use pgcem_worker::assets::{default_policy_path, ObjectSpec};
 use pgcem_worker::policy::Prior;
 use pgcem_worker::task::push::sampling::{BoundaryBand, TargetSampling};
-use pgcem_worker::task::push::PushModel;
+use pgcem_worker::task::PlantTask;
+use pgcem_worker::with_task;
 
 use crate::common::{load_config, load_policy_opt, stop_on_signal};
 use crate::progress::EpisodeProgress;
@@ -29,12 +30,16 @@ pub struct EpisodeArgs {
     /// Planner configuration (TOML); default: the shipped configs/default.toml values.
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// The task: a registered one (push, ...; overrides the config's [task] name).
+    #[arg(long)]
+    pub task: Option<String>,
     /// policy | cem | pg-cem | pg-ccem (overrides the config).
     #[arg(long)]
     pub controller: Option<ControllerKind>,
-    /// prism | cube | tblock | PATH to an MJCF file with one free body.
-    #[arg(long, default_value = "prism")]
-    pub object: ObjectSpec,
+    /// The push task: prism | cube | tblock | PATH to an MJCF file with one free body
+    /// (default: the task's own object, the prism for the push task).
+    #[arg(long)]
+    pub object: Option<ObjectSpec>,
     /// Plant perturbation (Table V): nominal | light | heavy | slippery | sticky | light-slippery.
     #[arg(long, default_value = "nominal")]
     pub condition: Condition,
@@ -95,6 +100,9 @@ pub struct EpisodeArgs {
 
 /// Applies the command-line overrides of `pgcem episode` to a config and validates it.
 pub fn apply_episode_overrides(cfg: &mut PlannerConfig, a: &EpisodeArgs) -> Result<()> {
+    if let Some(t) = &a.task {
+        cfg.task.name = t.clone();
+    }
     if let Some(c) = a.controller {
         cfg.planner.controller = c;
     }
@@ -146,9 +154,15 @@ pub fn apply_episode_overrides(cfg: &mut PlannerConfig, a: &EpisodeArgs) -> Resu
 pub fn run(a: &EpisodeArgs) -> Result<()> {
     let mut cfg = load_config(a.config.as_deref())?;
     apply_episode_overrides(&mut cfg, a)?;
-    let object = a.object.clone();
+    let task = cfg.task.name.clone();
+    with_task!(&task, T => run_task::<T>(a, cfg))?
+}
+
+/// `pgcem episode` of the task `T`.
+fn run_task<T: PlantTask>(a: &EpisodeArgs, cfg: PlannerConfig) -> Result<()> {
+    let object = a.object.clone().unwrap_or(T::DEFAULT_OBJECT);
     let condition = a.condition;
-    let nominal = Arc::new(PushModel::load(&object).with_context(|| format!("loading the {object} scene"))?);
+    let nominal = Arc::new(T::load(&object).with_context(|| format!("loading the {object} scene"))?);
     let needs_prior = cfg.planner.controller != pgcem_planner::config::ControllerKind::Cem;
     let prior = load_policy_opt(a.policy.as_deref(), needs_prior)?;
     if a.check {
@@ -173,11 +187,8 @@ pub fn run(a: &EpisodeArgs) -> Result<()> {
             condition.as_str()
         ))
     });
-    let target_sampling = if a.near_boundary {
-        BoundaryBand::NEAR.sampling(cfg.cost_params().workspace)
-    } else {
-        TargetSampling::Standard
-    };
+    let target_sampling =
+        if a.near_boundary { BoundaryBand::NEAR.sampling(cfg.workspace()) } else { TargetSampling::Standard };
     // Before anything is started or removed: a folder another live run writes is refused.
     let out_dir = Arc::new(OutDir::lock(&out)?);
     let setup = EpisodeSetup {
@@ -218,7 +229,7 @@ pub fn run(a: &EpisodeArgs) -> Result<()> {
         out.join("plan.mcap").display()
     );
     let plot = out.join("errors.png");
-    match plot_errors(&s, &plot) {
+    match plot_errors(&s, &plot, &T::TOLERANCE) {
         Ok(()) => println!("plot:    {}", plot.display()),
         // No font is a property of the machine, not a lost output: say so and go on.
         Err(e @ PlotError::NoFont { .. }) => tracing::warn!("no error plot: {e}"),
@@ -230,10 +241,10 @@ pub fn run(a: &EpisodeArgs) -> Result<()> {
 }
 
 /// The rollout backend named by the config.
-pub fn make_backend(
+pub fn make_backend<T: PlantTask>(
     cfg: &PlannerConfig,
     a: &EpisodeArgs,
-    nominal: &Arc<PushModel>,
+    nominal: &Arc<T>,
     prior: Option<Arc<dyn Prior>>,
     cancel: Option<Arc<std::sync::atomic::AtomicBool>>,
 ) -> Result<Box<dyn RolloutBackend>> {
@@ -247,7 +258,7 @@ pub fn make_backend(
                 ZenohOptions,
             };
             let prior_path = a.policy.clone().unwrap_or_else(default_policy_path);
-            let mut run = describe_run(nominal, prior.as_deref().map(|p| (p, prior_path.as_path())))
+            let mut run = describe_run(&**nominal, prior.as_deref().map(|p| (p, prior_path.as_path())))
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
             run.shards_per_domain = cfg.runtime.workers_per_domain as u32;
             let options = IpcOptions {
@@ -285,7 +296,7 @@ pub fn make_backend(
 
 /// The episode's position and orientation error against time (the single-episode
 /// version of Fig. 2).
-fn plot_errors(s: &EpisodeSummary, path: &Path) -> Result<(), PlotError> {
+fn plot_errors(s: &EpisodeSummary, path: &Path, tolerances: &Tolerances) -> Result<(), PlotError> {
     let trace = |v: &[f64]| Band { mean: v.to_vec(), std: vec![0.0; v.len()] };
     let series = TraceSeries {
         label: format!("{} (seed {})", s.controller, s.seed),
@@ -296,5 +307,5 @@ fn plot_errors(s: &EpisodeSummary, path: &Path) -> Result<(), PlotError> {
     };
     let title =
         format!("{} pushing the {} ({}), success = {}", s.controller, s.object, s.condition, s.success);
-    pgcem_eval::plots::error_traces(path, &title, &[series], &Tolerances::PUSH)
+    pgcem_eval::plots::error_traces(path, &title, &[series], tolerances)
 }

@@ -13,7 +13,8 @@ use pgcem_planner::episode::{run_episode, EpisodeSetup};
 use pgcem_worker::assets::default_policy_path;
 use pgcem_worker::policy::Prior;
 use pgcem_worker::task::push::sampling::{BoundaryBand, TargetSampling};
-use pgcem_worker::task::push::PushModel;
+use pgcem_worker::task::PlantTask;
+use pgcem_worker::with_task;
 
 use crate::common::{load_policy_opt, stop_on_signal};
 
@@ -48,7 +49,8 @@ pub struct EvalArgs {
     pub cells: Vec<String>,
 }
 
-/// Runs the episode an evaluation suite asks for, in-process.
+/// Runs the episode an evaluation suite asks for, in-process, on the task its
+/// planner config names.
 pub fn run_spec_episode(
     spec: &pgcem_eval::suite::EpisodeSpec,
     prior: Option<Arc<dyn Prior>>,
@@ -57,15 +59,26 @@ pub fn run_spec_episode(
 ) -> Result<pgcem_planner::summary::EpisodeSummary> {
     let toml_text = spec.planner_config_toml()?;
     let cfg = PlannerConfig::from_toml_str(&toml_text).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let task = cfg.task.name.clone();
+    with_task!(&task, T => run_spec_episode_of::<T>(spec, cfg, prior, threads, cancel))?
+}
+
+fn run_spec_episode_of<T: PlantTask>(
+    spec: &pgcem_eval::suite::EpisodeSpec,
+    cfg: PlannerConfig,
+    prior: Option<Arc<dyn Prior>>,
+    threads: usize,
+    cancel: Option<Arc<AtomicBool>>,
+) -> Result<pgcem_planner::summary::EpisodeSummary> {
     let object = spec.object.clone();
     let condition = spec.condition;
-    let nominal = Arc::new(PushModel::load(&object).with_context(|| format!("loading the {object} scene"))?);
+    let nominal = Arc::new(T::load(&object).with_context(|| format!("loading the {object} scene"))?);
     let target_sampling = match spec.target_sampling {
         pgcem_eval::suite::TargetSampling::Default => TargetSampling::Standard,
         pgcem_eval::suite::TargetSampling::NearBoundary => spec
             .boundary_band
             .unwrap_or(BoundaryBand::NEAR)
-            .sampling(spec.workspace.unwrap_or(cfg.cost_params().workspace)),
+            .sampling(spec.workspace.unwrap_or(cfg.workspace())),
     };
     let setup = EpisodeSetup {
         config: cfg,

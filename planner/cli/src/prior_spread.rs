@@ -24,7 +24,7 @@ pub fn coefficient_of_variation(values: &[f64]) -> f64 {
     var.sqrt() / mean
 }
 
-fn joint_mean(v: &[f64; 7]) -> f64 {
+fn joint_mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / 7.0
 }
 
@@ -36,7 +36,7 @@ pub fn run(a: &PriorSpreadArgs) -> Result<()> {
         .map(|m| serde_json::from_value(m.json))
         .collect::<Result<_, _>>()
         .context("a /plan/step record does not parse")?;
-    let post: Vec<[f64; 7]> = steps.iter().filter_map(|s| s.policy_std).collect();
+    let post: Vec<Vec<f64>> = steps.iter().filter_map(|s| s.policy_std.clone()).collect();
     if post.is_empty() || post.len() != steps.len() {
         bail!(
             "{}: {} of {} plan steps log the prior's standard deviation (a log of a controller with a prior, \
@@ -46,10 +46,10 @@ pub fn run(a: &PriorSpreadArgs) -> Result<()> {
             steps.len()
         );
     }
-    let pre: Vec<[f64; 7]> = steps.iter().filter_map(|s| s.policy_std_pre_squash).collect();
+    let pre: Vec<Vec<f64>> = steps.iter().filter_map(|s| s.policy_std_pre_squash.clone()).collect();
     let t: Vec<f64> = steps.iter().map(|s| s.t_s).collect();
     let contact: Vec<bool> = steps.iter().map(|s| s.robot_touches_object).collect();
-    let cv_post = coefficient_of_variation(&post.iter().map(joint_mean).collect::<Vec<_>>());
+    let cv_post = coefficient_of_variation(&post.iter().map(|v| joint_mean(v)).collect::<Vec<_>>());
     println!(
         "plan steps: {} ({} with the robot touching the object)",
         steps.len(),
@@ -59,7 +59,7 @@ pub fn run(a: &PriorSpreadArgs) -> Result<()> {
         "coefficient of variation of the per-step mean sqrt(Sigma_pi) (after the squashing): {cv_post:.3}"
     );
     if pre.len() == steps.len() {
-        let cv_pre = coefficient_of_variation(&pre.iter().map(joint_mean).collect::<Vec<_>>());
+        let cv_pre = coefficient_of_variation(&pre.iter().map(|v| joint_mean(v)).collect::<Vec<_>>());
         println!(
             "coefficient of variation of the per-step mean exp(log_std) (before the squashing): {cv_pre:.3}"
         );

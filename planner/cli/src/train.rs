@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 
-use pgcem_planner::config::PlannerConfig;
+use pgcem_train::push_env::default_approach_offset as push_approach_offset;
 
 use crate::common::{scene, stop_on_signal, toml_or_default};
 
@@ -62,7 +62,7 @@ pub fn run(a: &TrainArgs) -> Result<()> {
     cfg.training_revision = pgcem_planner::provenance::git(&["rev-parse", "HEAD"])
         .unwrap_or_else(|| cfg.training_revision.clone());
     let pm = scene("prism")?;
-    let approach = PlannerConfig::default().cost.approach_offset;
+    let approach = push_approach_offset();
     let mut env = PushVecEnv::new(pm, a.num_envs, PushRewardConfig::default(), approach);
     let stop = stop_on_signal(
         "interrupt: finishing this iteration and writing the checkpoint (again to exit at once)",

@@ -5,7 +5,6 @@
 
 use std::path::{Path, PathBuf};
 
-use pgcem_worker::task::push::cost::{SUCCESS_ORI_DEG, SUCCESS_POS_M};
 use pgcem_worker::task::push::params::Workspace;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
@@ -223,20 +222,8 @@ pub struct TraceSeries {
     pub first_success_s: Option<f64>,
 }
 
-/// The success test's tolerances, drawn as dashed horizontal lines on the two
-/// panels of [`error_traces`].
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Tolerances {
-    /// Position error below which an episode can succeed (m).
-    pub pos_m: f64,
-    /// Orientation error below which an episode can succeed (deg).
-    pub ori_deg: f64,
-}
-
-impl Tolerances {
-    /// The paper's success test for the push task: 0.05 m and 15 deg.
-    pub const PUSH: Self = Self { pos_m: SUCCESS_POS_M, ori_deg: SUCCESS_ORI_DEG };
-}
+/// The success tolerances the error plots draw (a task's [`Tolerance`]).
+pub use pgcem_worker::task::pose::Tolerance as Tolerances;
 
 /// Two panels: mean position error and mean orientation error against time,
 /// each with a one-standard-deviation band per series (Fig. 2), the success
@@ -427,10 +414,10 @@ pub struct PriorSpread<'a> {
     pub title: &'a str,
     /// Time of each plan step (s).
     pub t_s: &'a [f64],
-    /// sqrt(Sigma_pi(x_t)) per joint.
-    pub post_squash: &'a [[f64; 7]],
-    /// exp(log_std(x_t)) per joint (empty: not drawn).
-    pub pre_squash: &'a [[f64; 7]],
+    /// sqrt(Sigma_pi(x_t)) per action entry (a joint of the push task).
+    pub post_squash: &'a [Vec<f64>],
+    /// exp(log_std(x_t)) per action entry (empty: not drawn).
+    pub pre_squash: &'a [Vec<f64>],
     /// Whether the robot touches the object at each step.
     pub contact: &'a [bool],
 }
@@ -447,7 +434,7 @@ fn draw_prior_spread(path: &Path, p: &PriorSpread<'_>) -> Result<(), PlotError> 
     root.fill(&WHITE).map_err(&e)?;
     let root = root.titled(p.title, ("sans-serif", 22)).map_err(&e)?;
     let panels = root.split_evenly((1, 2));
-    let specs: [(&str, &[[f64; 7]]); 2] = [
+    let specs: [(&str, &[Vec<f64>]); 2] = [
         ("(a) after the tanh squashing: sqrt(Sigma_pi)", p.post_squash),
         ("(b) before it: exp(log_std)", p.pre_squash),
     ];
@@ -479,7 +466,7 @@ fn draw_prior_spread(path: &Path, p: &PriorSpread<'_>) -> Result<(), PlotError> 
         chart.draw_series(bars).map_err(&e)?.label("robot touches the object").legend(|(x, y)| {
             Rectangle::new([(x, y - 5), (x + 18, y + 5)], RGBColor(128, 128, 128).mix(0.3).filled())
         });
-        for joint in 0..7 {
+        for joint in 0..values[0].len() {
             let c = colour(joint);
             let line = p.t_s.iter().zip(values).map(|(&t, v)| (t, v[joint]));
             chart
@@ -529,7 +516,8 @@ mod tests {
         };
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("errors.png");
-        error_traces(&path, "t", std::slice::from_ref(&series), &Tolerances::PUSH).unwrap();
+        error_traces(&path, "t", std::slice::from_ref(&series), &pgcem_worker::task::push::cost::TOLERANCE)
+            .unwrap();
         let names: Vec<String> = std::fs::read_dir(dir.path())
             .unwrap()
             .map(|e| e.unwrap().file_name().into_string().unwrap())
@@ -538,7 +526,8 @@ mod tests {
         assert!(std::fs::read(&path).unwrap().starts_with(b"\x89PNG"));
         // A folder that does not exist: an error naming the figure, and no file anywhere.
         let missing = dir.path().join("no-such-folder").join("errors.png");
-        let e = error_traces(&missing, "t", &[series], &Tolerances::PUSH).unwrap_err();
+        let e =
+            error_traces(&missing, "t", &[series], &pgcem_worker::task::push::cost::TOLERANCE).unwrap_err();
         assert!(matches!(&e, PlotError::Draw { path, .. } if *path == missing), "{e}");
         assert!(!missing.parent().unwrap().exists());
     }

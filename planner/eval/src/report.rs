@@ -194,7 +194,7 @@ fn suite_report(suite: &Suite, records: Vec<EpisodeRecord>, dir: &Path) -> anyho
                         dir.join(format!("error_traces_{}.png", file_stem(&group_title(suite, group))));
                     let title =
                         format!("{} / {}: mean error, 1-sigma band", suite.name, group_title(suite, group));
-                    plots::error_traces(&path, &title, &series, &plots::Tolerances::PUSH)?;
+                    plots::error_traces(&path, &title, &series, &pgcem_worker::task::push::cost::TOLERANCE)?;
                     files.push(path);
                 }
             }

@@ -57,7 +57,7 @@ impl BenchBatch {
             action_dim: ACTION_DIM,
             residual: false,
             domains: &self.domains,
-            task_params: PlannerConfig::default().cost_params().encode(),
+            task_params: PlannerConfig::default().task_params::<PushModel>(),
             kl_weight: PlannerConfig::default().cost.eta,
         }
     }

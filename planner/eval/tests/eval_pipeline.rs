@@ -479,15 +479,7 @@ fn eval_every_suite_cell_resolves_to_a_valid_planner_config() {
                 assert!(file.is_file(), "{} / {}: no object file {}", suite.name, cell.id, file.display());
             }
             if let Some(w) = suite.workspace {
-                assert_eq!(
-                    [
-                        cfg.constraints.x_min,
-                        cfg.constraints.x_max,
-                        cfg.constraints.y_min,
-                        cfg.constraints.y_max
-                    ],
-                    [w.x_min, w.x_max, w.y_min, w.y_max]
-                );
+                assert_eq!(cfg.workspace(), w);
             }
         }
     }

@@ -8,28 +8,24 @@ use std::time::Instant;
 use pgcem_worker::domain_rollouts::DomainRollouts;
 use pgcem_worker::policy::Prior;
 use pgcem_worker::rollout::RolloutEngine;
-use pgcem_worker::task::push::PushModel;
+use pgcem_worker::task::Task;
 
 use super::{BackendError, Batch, BatchResult, DomainResult, RolloutBackend};
 
 /// Rollouts in this process, on the engine's own thread pool.
-pub struct InProcessBackend {
-    rollouts: DomainRollouts<PushModel>,
+pub struct InProcessBackend<T: Task> {
+    rollouts: DomainRollouts<T>,
 }
 
-impl InProcessBackend {
+impl<T: Task> InProcessBackend<T> {
     /// `threads` = 0 uses every core. `prior` is required for residual batches.
-    pub fn new(
-        nominal: Arc<PushModel>,
-        prior: Option<Arc<dyn Prior>>,
-        threads: usize,
-    ) -> Result<Self, BackendError> {
+    pub fn new(nominal: Arc<T>, prior: Option<Arc<dyn Prior>>, threads: usize) -> Result<Self, BackendError> {
         let engine = RolloutEngine::new(threads).map_err(|e| BackendError::Other(e.to_string()))?;
         Ok(InProcessBackend { rollouts: DomainRollouts::from_parts(nominal, prior, engine) })
     }
 }
 
-impl RolloutBackend for InProcessBackend {
+impl<T: Task> RolloutBackend for InProcessBackend<T> {
     fn name(&self) -> &'static str {
         "in-process"
     }

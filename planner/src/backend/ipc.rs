@@ -183,14 +183,13 @@ pub fn sibling_worker_exe() -> Result<std::path::PathBuf, BackendError> {
     }
 }
 
-use pgcem_worker::task::push::PushModel;
-use pgcem_worker::task::Task;
+use pgcem_worker::task::PlantTask;
 
 /// The run description of a planner that simulates `nominal` (the nominal model of
-/// its object) and plans with `prior` loaded from `prior_path`: paths made absolute,
-/// so that workers started elsewhere find the same files.
-pub fn describe_run(
-    nominal: &pgcem_worker::task::push::PushModel,
+/// its task's object) and plans with `prior` loaded from `prior_path`: paths made
+/// absolute, so that workers started elsewhere find the same files.
+pub fn describe_run<T: PlantTask>(
+    nominal: &T,
     prior: Option<(&dyn pgcem_worker::policy::Prior, &Path)>,
 ) -> Result<RunDescription, BackendError> {
     let absolute = |what: &str, p: &Path| {
@@ -198,7 +197,7 @@ pub fn describe_run(
             .map(|p| p.display().to_string())
             .map_err(|e| BackendError::Other(format!("cannot resolve the {what} path {}: {e}", p.display())))
     };
-    let object = match &nominal.object {
+    let object = match nominal.object() {
         pgcem_worker::assets::ObjectSpec::Path(p) => absolute("object", p)?,
         shipped => shipped.label(),
     };
@@ -207,10 +206,10 @@ pub fn describe_run(
         None => (String::new(), 0),
     };
     Ok(RunDescription {
-        task: <PushModel as Task>::NAME.into(),
-        task_layout: PushModel::layout(),
+        task: T::NAME.into(),
+        task_layout: T::layout(),
         object,
-        scene_hash: nominal.model.content_hash(),
+        scene_hash: nominal.model().content_hash(),
         policy_path,
         policy_checksum,
         shards_per_domain: 1,

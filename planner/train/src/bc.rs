@@ -471,7 +471,7 @@ fn rollout(pm: &Arc<PushModel>, expert_cfg: &ExpertConfig, seed: u64, steps: usi
         let use_learner = mix.learner.is_some() && rng.random::<f64>() < mix.beta;
         let need_expert = mix.record || !use_learner;
         let label = if need_expert { expert.action(&mut sim) } else { [0.0; ACTION_DIM] };
-        let a = if use_learner {
+        let a: [f64; ACTION_DIM] = if use_learner {
             let policy = mix.learner.expect("checked above");
             policy.pre_squash_with(&obs, 1, &mut scratch, &mut m, &mut log_std);
             std::array::from_fn(|k| m[k].tanh() as f64)

@@ -21,6 +21,16 @@ use pgcem_worker::task::push::ACTION_DIM;
 
 use super::env::{Done, StepOut, VecEnv};
 
+/// The push task's default approach offset (its `[cost] approach_offset`).
+pub fn default_approach_offset() -> f64 {
+    use pgcem_worker::task::PlantTask;
+    <PushModel as PlantTask>::COST_WEIGHTS
+        .iter()
+        .find(|(name, _)| *name == "approach_offset")
+        .map(|&(_, v)| v)
+        .expect("the push task has an approach offset")
+}
+
 /// Reward shaping and episode settings of the push environment.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 pub struct PushRewardConfig {

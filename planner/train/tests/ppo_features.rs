@@ -4,7 +4,7 @@
 
 use std::sync::Arc;
 
-use pgcem_planner::config::PlannerConfig;
+use pgcem_train::push_env::default_approach_offset as push_approach_offset;
 use pgcem_train::push_env::{PushRewardConfig, PushVecEnv};
 use pgcem_train::{train, PointMass, PpoConfig};
 use pgcem_worker::assets::{default_policy_path, ObjectSpec};
@@ -20,7 +20,7 @@ const UNROLL: usize = 8;
 
 fn push_env() -> PushVecEnv {
     let pm = Arc::new(PushModel::load(&ObjectSpec::Prism).unwrap());
-    PushVecEnv::new(pm, ENVS, PushRewardConfig::default(), PlannerConfig::default().cost.approach_offset)
+    PushVecEnv::new(pm, ENVS, PushRewardConfig::default(), push_approach_offset())
 }
 
 /// Two iterations warm-started from the shipped prior with the policy frozen

@@ -41,7 +41,8 @@ fn run(args: &WorkerArgs) -> Result<WorkerExit, Failure> {
     let options = args.options()?;
     let object: Option<ObjectSpec> =
         args.object.as_deref().map(|o| o.parse().unwrap_or_else(|never| match never {}));
-    let mut server = PlannerRun::new(object.as_ref(), args.policy.as_deref(), args.threads)
-        .map_err(|e| Failure::Usage(e.to_string()))?;
+    let mut server =
+        PlannerRun::new(args.task.as_deref(), object.as_ref(), args.policy.as_deref(), args.threads)
+            .map_err(|e| Failure::Usage(e.to_string()))?;
     serve(&options, &mut server).map_err(Failure::Worker)
 }

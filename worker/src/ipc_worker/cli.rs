@@ -44,6 +44,10 @@ pub struct WorkerArgs {
     /// Workers per domain W (sample sharding); 1: this worker rolls out all samples.
     #[arg(long, default_value_t = 1)]
     pub shards: usize,
+    /// Serve only this task (a registered one: push, ...), refusing a planner of another;
+    /// by default the worker serves the task the planner names.
+    #[arg(long)]
+    pub task: Option<String>,
     /// Use this object instead of loading the one the planner names (prism, cube,
     /// tblock, or the path of an MJCF file with one free body); its compiled model must
     /// still be the planner's. By default the worker takes the planner's.
@@ -241,7 +245,7 @@ mod tests {
         assert_eq!((o.run.as_str(), o.domain), ("r1", 2));
         assert_eq!((o.planner_timeout, o.heartbeat), (Duration::from_secs(120), Duration::from_millis(500)));
         // Object and prior come from the planner unless overridden.
-        assert_eq!((a.object, a.policy), (None, None));
+        assert_eq!((a.task, a.object, a.policy), (None, None, None));
     }
 
     #[test]

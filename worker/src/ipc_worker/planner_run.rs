@@ -1,10 +1,12 @@
 //! The real worker's [`DomainServer`]: it takes its run from the planner.
 //!
-//! A worker needs no object and no prior of its own: the planner's `Hello` names
-//! both ([`RunDescription`]), and the worker loads them from there. `--object` and
-//! `--policy` on the worker are overrides for a host that keeps its files elsewhere;
-//! they are loaded at start (a typo fails at once) and must still give the model
-//! and the prior the planner has: the compiled model's content hash and the prior's
+//! A worker needs no task, object or prior of its own: the planner's `Hello` names
+//! them ([`RunDescription`]), and the worker loads them from there, for any
+//! registered task ([`crate::task::registry`]). `--task`, `--object` and `--policy`
+//! on the worker restrict or override them for a host that serves one task or keeps
+//! its files elsewhere; the object and the prior are loaded at start (a typo fails
+//! at once) and must still give the model and the prior the planner has: the task
+//! and its parameter layout, the compiled model's content hash and the prior's
 //! weights checksum are compared, and a mismatch refuses the run with one line that
 //! names what differs.
 
@@ -19,8 +21,9 @@ use crate::assets::ObjectSpec;
 use crate::domain_rollouts::{ComputeError, DomainRollouts, SetupError};
 use crate::policy::{load_prior, Prior};
 use crate::rollout::RolloutEngine;
-use crate::task::push::PushModel;
-use crate::task::Task;
+use crate::task::registry::check_task_name;
+use crate::task::{PlantTask, Task};
+use crate::with_task;
 
 /// A prior and the file it came from.
 #[derive(Clone)]
@@ -29,45 +32,74 @@ struct LoadedPrior {
     path: PathBuf,
 }
 
+/// One domain's rollouts of whichever task the run is.
+trait DomainCompute: Send {
+    fn compute(
+        &mut self,
+        batch: &Batch<'_>,
+        domain: usize,
+        out: &mut DomainResult,
+    ) -> Result<(), ComputeError>;
+}
+
+impl<T: Task> DomainCompute for DomainRollouts<T> {
+    fn compute(
+        &mut self,
+        batch: &Batch<'_>,
+        domain: usize,
+        out: &mut DomainResult,
+    ) -> Result<(), ComputeError> {
+        DomainRollouts::compute(self, batch, domain, out)
+    }
+}
+
 /// Sets a worker up from its planner's run description; see the module documentation.
 pub struct PlannerRun {
     threads: usize,
-    /// `--object`, loaded at start.
-    object: Option<Arc<PushModel>>,
+    /// `--task`: the one task this worker serves; `None`: the planner's.
+    task: Option<String>,
+    /// `--object`, checked at start.
+    object: Option<ObjectSpec>,
     /// `--policy`, loaded at start.
     prior: Option<LoadedPrior>,
-    rollouts: Option<DomainRollouts<PushModel>>,
+    rollouts: Option<Box<dyn DomainCompute>>,
 }
 
 impl PlannerRun {
-    /// A worker with `threads` rollout threads (0: all cores) and optional overrides
-    /// of the planner's object and prior, loaded now.
+    /// A worker with `threads` rollout threads (0: all cores), optionally restricted to
+    /// `task`, with optional overrides of the planner's object (loaded now with `task`,
+    /// or the push task when none is named) and prior (loaded now).
     pub fn new(
+        task: Option<&str>,
         object: Option<&ObjectSpec>,
         policy: Option<&Path>,
         threads: usize,
     ) -> Result<Self, SetupError> {
-        let object = object
-            .map(|o| PushModel::load(o).map_err(|source| SetupError::Scene { object: o.label(), source }))
-            .transpose()?
-            .map(Arc::new);
+        if let Some(name) = task {
+            check_task_name(name).map_err(|e| SetupError::Task(e.to_string()))?;
+        }
+        if let Some(o) = object {
+            let name = task.unwrap_or("push");
+            with_task!(name, T => T::load(o).map(|_| ()))
+                .map_err(|e| SetupError::Task(e.to_string()))?
+                .map_err(|source| SetupError::Scene { object: o.label(), source })?;
+        }
         let prior = policy
             .map(|p| {
                 Ok::<_, SetupError>(LoadedPrior { prior: Arc::new(load_prior(p)?), path: p.to_path_buf() })
             })
             .transpose()?;
-        Ok(Self { threads, object, prior, rollouts: None })
+        Ok(Self { threads, task: task.map(str::to_owned), object: object.cloned(), prior, rollouts: None })
     }
 
     /// The model to simulate: the override, else the planner's object.
-    fn model(&self, run: &RunDescription) -> Result<Arc<PushModel>, String> {
-        if let Some(m) = &self.object {
-            return Ok(m.clone());
-        }
-        let object: ObjectSpec = run.object.parse().unwrap_or_else(|never| match never {});
-        PushModel::load(&object)
-            .map(Arc::new)
-            .map_err(|e| format!("cannot load the planner's object {}: {e}", run.object))
+    fn model<T: PlantTask>(&self, run: &RunDescription) -> Result<Arc<T>, String> {
+        let planners: ObjectSpec = run.object.parse().unwrap_or_else(|never| match never {});
+        let (object, whose) = match &self.object {
+            Some(o) => (o, "this worker's --object"),
+            None => (&planners, "the planner's object"),
+        };
+        T::load(object).map(Arc::new).map_err(|e| format!("cannot load {whose} {}: {e}", object.label()))
     }
 
     /// The prior to use: none when the planner plans without one, else the override
@@ -90,6 +122,26 @@ impl PlannerRun {
             )
         })?;
         Ok(Some(LoadedPrior { prior: Arc::new(prior), path }))
+    }
+
+    /// [`DomainServer::prepare`] for the run's task `T`.
+    fn prepare_task<T: PlantTask>(
+        &self,
+        run: &RunDescription,
+    ) -> Result<(WorkerSetup, Box<dyn DomainCompute>), String> {
+        check_task::<T>(run)?;
+        let model = self.model::<T>(run)?;
+        let scene_hash = model.model().content_hash();
+        let prior = self.prior(run)?;
+        check_match(run, model.object(), scene_hash, prior.as_ref())?;
+        let setup = WorkerSetup {
+            state_len: model.state_len(),
+            scene_hash,
+            policy_checksum: prior.as_ref().map(|p| p.prior.checksum()),
+        };
+        let engine =
+            RolloutEngine::new(self.threads).map_err(|e| format!("cannot start the rollout threads: {e}"))?;
+        Ok((setup, Box::new(DomainRollouts::from_parts(model, prior.map(|p| p.prior), engine))))
     }
 }
 
@@ -115,7 +167,7 @@ fn check_task<T: Task>(run: &RunDescription) -> Result<(), String> {
 /// The run is refused unless the model and the prior are the planner's.
 fn check_match(
     run: &RunDescription,
-    model: &PushModel,
+    object: &ObjectSpec,
     scene_hash: u64,
     prior: Option<&LoadedPrior>,
 ) -> Result<(), String> {
@@ -125,7 +177,7 @@ fn check_match(
              object {} to {:016x} (another object file, other assets or another physics mode)",
             run.object,
             run.scene_hash,
-            model.object.label(),
+            object.label(),
             scene_hash
         ));
     }
@@ -145,19 +197,17 @@ fn check_match(
 
 impl DomainServer for PlannerRun {
     fn prepare(&mut self, run: &RunDescription) -> Result<WorkerSetup, String> {
-        check_task::<PushModel>(run)?;
-        let model = self.model(run)?;
-        let scene_hash = model.model.content_hash();
-        let prior = self.prior(run)?;
-        check_match(run, &model, scene_hash, prior.as_ref())?;
-        let setup = WorkerSetup {
-            state_len: model.state_len(),
-            scene_hash,
-            policy_checksum: prior.as_ref().map(|p| p.prior.checksum()),
-        };
-        let engine =
-            RolloutEngine::new(self.threads).map_err(|e| format!("cannot start the rollout threads: {e}"))?;
-        self.rollouts = Some(DomainRollouts::from_parts(model, prior.map(|p| p.prior), engine));
+        if let Some(ours) = &self.task {
+            if *ours != run.task {
+                return Err(format!(
+                    "task mismatch: the planner runs task {:?}, this worker serves {ours:?} (--task)",
+                    run.task
+                ));
+            }
+        }
+        let (setup, rollouts) = with_task!(&run.task, T => self.prepare_task::<T>(run))
+            .map_err(|e| format!("the planner runs {e}"))??;
+        self.rollouts = Some(rollouts);
         Ok(setup)
     }
 
@@ -179,6 +229,7 @@ impl DomainServer for PlannerRun {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::task::push::PushModel;
 
     fn run_of(task: &str, layout: String) -> RunDescription {
         RunDescription { task: task.into(), task_layout: layout, ..RunDescription::default() }
@@ -193,5 +244,20 @@ mod tests {
         let err = check_task::<PushModel>(&run_of("push", other.clone())).unwrap_err();
         assert!(err.contains(&other) && err.contains(&PushModel::layout()), "{err}");
         assert!(err.starts_with("task parameters differ"), "{err}");
+    }
+
+    #[test]
+    fn a_worker_of_one_task_refuses_a_planner_of_another_and_no_worker_serves_an_unknown_task() {
+        let mut push_only = PlannerRun::new(Some("push"), None, None, 1).unwrap();
+        let err = push_only.prepare(&run_of("pusht", PushModel::layout())).err().unwrap();
+        assert_eq!(
+            err,
+            "task mismatch: the planner runs task \"pusht\", this worker serves \"push\" (--task)"
+        );
+        let mut any = PlannerRun::new(None, None, None, 1).unwrap();
+        let err = any.prepare(&run_of("stack-blocks", String::new())).err().unwrap();
+        assert!(err.starts_with("the planner runs unknown task 'stack-blocks' (known: push"), "{err}");
+        assert!(!err.contains('\n'), "{err}");
+        assert!(matches!(PlannerRun::new(Some("stack-blocks"), None, None, 1), Err(SetupError::Task(_))));
     }
 }

@@ -30,13 +30,6 @@ pub fn action_to_torque(action: &[f64; ACTION_DIM]) -> [f64; ACTION_DIM] {
     tau
 }
 
-/// Clips a normalised action to [-1, 1]; NaN becomes 0.
-pub fn clip_action(action: &mut [f64; ACTION_DIM]) {
-    for a in action.iter_mut() {
-        *a = if a.is_nan() { 0.0 } else { a.clamp(-1.0, 1.0) };
-    }
-}
-
 /// One control step: `SUBSTEPS` physics steps with the torques of `action` and
 /// the gravity compensation of the scene's physics. Returns `false` if the simulation diverged (MuJoCo
 /// flagged a bad qpos/qvel/qacc and reset itself, or the state went non-finite).

@@ -5,26 +5,18 @@
 use super::params::{CostParams, Workspace};
 use super::PushModel;
 use crate::mujoco::Data;
+use crate::task::pose::{normalized, Tolerance};
+pub use crate::task::pose::{orientation_error, position_error, PoseState};
 
 /// Success thresholds of the paper (Section IV-B).
 pub const SUCCESS_POS_M: f64 = 0.05;
 pub const SUCCESS_ORI_DEG: f64 = 15.0;
-
-/// The task-relevant part of a state: object pose, gripper position, target pose.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PoseState {
-    /// Object position (world, m).
-    pub obj_pos: [f64; 3],
-    /// Object orientation, unit quaternion w x y z.
-    pub obj_quat: [f64; 4],
-    /// Gripper pinch-point position.
-    pub grip_pos: [f64; 3],
-    pub target_pos: [f64; 3],
-    pub target_quat: [f64; 4],
-}
+/// Both, as the success test of the closed loop.
+pub const TOLERANCE: Tolerance = Tolerance { pos_m: SUCCESS_POS_M, ori_deg: SUCCESS_ORI_DEG };
 
 impl PoseState {
-    /// Reads the poses from `d` (body poses must be current).
+    /// Reads the push scene's poses from `d` (body poses must be current): the
+    /// effector is the gripper's pinch point.
     pub fn read(pm: &PushModel, d: &Data) -> PoseState {
         let s = pm.grip_site;
         let t = pm.target_mocap;
@@ -44,34 +36,6 @@ impl PoseState {
             ]),
         }
     }
-}
-
-fn normalized(q: [f64; 4]) -> [f64; 4] {
-    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
-    if n > 0.0 {
-        [q[0] / n, q[1] / n, q[2] / n, q[3] / n]
-    } else {
-        [1.0, 0.0, 0.0, 0.0]
-    }
-}
-
-/// Planar (xy) distance between object and target (m): the position error.
-pub fn position_error(p: &PoseState) -> f64 {
-    let dx = p.obj_pos[0] - p.target_pos[0];
-    let dy = p.obj_pos[1] - p.target_pos[1];
-    (dx * dx + dy * dy).sqrt()
-}
-
-/// Orientation error (rad) between two unit quaternions:
-/// e = 2 asin(min(|vec(q_a * conj(q_b))|, 1)), in [0, pi].
-pub fn orientation_error(q_a: &[f64; 4], q_b: &[f64; 4]) -> f64 {
-    // vector part of q_a * conj(q_b)
-    let (aw, ax, ay, az) = (q_a[0], q_a[1], q_a[2], q_a[3]);
-    let (bw, bx, by, bz) = (q_b[0], -q_b[1], -q_b[2], -q_b[3]);
-    let x = aw * bx + ax * bw + ay * bz - az * by;
-    let y = aw * by - ax * bz + ay * bw + az * bx;
-    let z = aw * bz + ax * by - ay * bx + az * bw;
-    2.0 * (x * x + y * y + z * z).sqrt().min(1.0).asin()
 }
 
 /// The approach point p_app: `offset` metres behind the object along the push
@@ -118,6 +82,5 @@ pub fn constraint(p: &PoseState, w: &Workspace) -> f64 {
 
 /// The paper's success test: position error < 0.05 m and orientation error < 15 deg.
 pub fn is_success(p: &PoseState) -> bool {
-    position_error(p) < SUCCESS_POS_M
-        && orientation_error(&p.obj_quat, &p.target_quat).to_degrees() < SUCCESS_ORI_DEG
+    TOLERANCE.met_by(p)
 }

@@ -3,13 +3,12 @@
 //!
 //! * [`PushModel`]: a compiled scene plus the indices the task needs; the [`Task`];
 //! * [`params`]: the cost weights and workspace, the domain parameters, their wire form;
-//! * [`state`]: capture and restore of the full simulation state x;
 //! * [`control`]: normalised action -> joint torque, gravity compensation, one control step;
 //! * [`observation`]: the policy's 48-D observation;
 //! * [`cost`]: Eq. (19) stage cost, terminal cost, Eq. (20) constraint, success test;
 //! * [`domain`]: theta_d applied to a copy of the model;
 //! * [`sampling`]: seeded initial and target poses;
-//! * [`sim`]: a single simulated push (the plant);
+//! * [`sim`]: a single simulated push (the plant; [`crate::task::Sim`] of this task);
 //! * [`expert`], [`scripted`]: scripted pushers (behaviour cloning, tests).
 
 pub mod control;
@@ -21,13 +20,14 @@ pub mod params;
 pub mod sampling;
 pub mod scripted;
 pub mod sim;
-pub mod state;
 
 use std::path::{Path, PathBuf};
 
 use crate::assets::{builtin_scene, ObjectSpec};
 use crate::mujoco::{Data, MjError, Model, ObjType, SceneEdits};
-use crate::task::{CostTerms, DomainParamSpec, Physics, Task};
+use crate::task::plant::{yaw_quat, EpisodeInit, PlantTask, TargetSampling, Workspace};
+use crate::task::pose::{PoseState, Tolerance};
+use crate::task::{state, CostTerms, DomainParamSpec, Physics, Task};
 use params::{CostParams, DomainScales};
 use pgcem_protocol::{DomainParams, TaskParams};
 
@@ -186,7 +186,7 @@ impl PushModel {
 
     /// Length of the flat state vector x (see [`state`]).
     pub fn state_len(&self) -> usize {
-        state::state_len(&self.model)
+        state::state_len(&self.model, ACTION_DIM)
     }
 }
 
@@ -227,7 +227,7 @@ impl Task for PushModel {
     }
 
     fn restore(&self, d: &mut Data, x: &[f64], last: &mut [f64]) {
-        last.copy_from_slice(&state::restore(&self.model, d, x));
+        state::restore(&self.model, d, x, last);
     }
 
     fn control_step_after_step1(&self, d: &mut Data, u: &[f64]) -> bool {
@@ -248,6 +248,76 @@ impl Task for PushModel {
     fn observe(&self, d: &Data, last: &[f64], out: &mut [f32]) {
         let last: &[f64; ACTION_DIM] = last.try_into().expect("a push action has 7 values");
         observation::observe(self, d, last, out);
+    }
+}
+
+impl PlantTask for PushModel {
+    const CONTROL_DT: f64 = CONTROL_DT;
+    const ACTION_DIM: usize = ACTION_DIM;
+    const TOLERANCE: Tolerance = cost::TOLERANCE;
+    const COST_WEIGHTS: &'static [(&'static str, f64)] =
+        &[("w_pos", 10.0), ("w_grip", 5.0), ("w_ori", 1.0), ("terminal_weight", 1.0), ("approach_offset", 0.1)];
+    const WORKSPACE: Workspace = Workspace { x_min: 0.3, x_max: 0.75, y_min: -0.5, y_max: 0.7 };
+
+    fn task_params(weights: &[f64], workspace: &Workspace) -> TaskParams {
+        let [w_pos, w_grip, w_ori, terminal_weight, approach_offset] =
+            weights.try_into().expect("the push task's five [cost] weights");
+        CostParams { w_pos, w_grip, w_ori, terminal_weight, approach_offset, workspace: *workspace }.encode()
+    }
+
+    const DEFAULT_OBJECT: ObjectSpec = ObjectSpec::Prism;
+
+    fn load(object: &ObjectSpec) -> Result<PushModel, MjError> {
+        PushModel::load(object)
+    }
+
+    fn object(&self) -> &ObjectSpec {
+        &self.object
+    }
+
+    fn sample_episode<R: rand::Rng>(rng: &mut R, mode: &TargetSampling) -> EpisodeInit {
+        sampling::sample_episode(rng, mode)
+    }
+
+    /// The home arm pose at rest, the object at `init.object` (resting on the floor)
+    /// and the target ghost at `init.target`.
+    fn reset(&self, d: &mut Data, init: &EpisodeInit) {
+        d.reset(&self.model);
+        for (&adr, &q) in self.arm_qpos.iter().zip(&HOME_QPOS) {
+            d.qpos_mut()[adr] = q;
+        }
+        let o = self.object_qpos;
+        let q = yaw_quat(init.object[2]);
+        let qpos = d.qpos_mut();
+        qpos[o] = init.object[0];
+        qpos[o + 1] = init.object[1];
+        qpos[o + 2] = self.object_rest_z;
+        qpos[o + 3..o + 7].copy_from_slice(&q);
+        let t = self.target_mocap;
+        d.mocap_pos_mut()[3 * t..3 * t + 3].copy_from_slice(&[init.target[0], init.target[1], self.object_rest_z]);
+        d.mocap_quat_mut()[4 * t..4 * t + 4].copy_from_slice(&yaw_quat(init.target[2]));
+        d.forward(&self.model);
+    }
+
+    fn capture(&self, d: &Data, last: &[f64], out: &mut [f64]) {
+        state::capture(&self.model, d, last, out);
+    }
+
+    fn control_step(&self, d: &mut Data, u: &[f64]) -> bool {
+        let u: &[f64; ACTION_DIM] = u.try_into().expect("a push action has 7 values");
+        control::control_step(self, d, u)
+    }
+
+    fn poses(&self, d: &Data) -> PoseState {
+        PoseState::read(self, d)
+    }
+
+    fn object_body(&self) -> usize {
+        self.object_body
+    }
+
+    fn physics(&self) -> Physics {
+        self.physics
     }
 }
 

@@ -6,6 +6,7 @@
 
 use pgcem_protocol::{DomainParams, TaskParams};
 
+pub use crate::task::plant::Workspace;
 use crate::task::DomainParamSpec;
 
 /// Version of the layout of [`CostParams::encode`]; bump it when a value changes meaning.
@@ -31,15 +32,6 @@ pub const DOMAIN_PARAMS: [DomainParamSpec; 2] = [
         range: [0.3, 2.0],
     },
 ];
-
-/// Axis-aligned workspace box for the object centre, used by Eq. (20).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Workspace {
-    pub x_min: f64,
-    pub x_max: f64,
-    pub y_min: f64,
-    pub y_max: f64,
-}
 
 /// Everything a push rollout needs to score a trajectory besides the KL weight
 /// (the algorithm's): the weights of Eq. (19), the terminal-cost weight, the approach

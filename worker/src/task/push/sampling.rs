@@ -6,29 +6,10 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::params::Workspace;
+pub use crate::task::plant::{yaw_quat, EpisodeInit, TargetSampling};
 
 /// Nominal object centre of the task (m).
 pub const CENTRE: [f64; 2] = [0.56784, -0.0254];
-
-/// Planar object and target poses of one episode: [x, y, yaw].
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct EpisodeInit {
-    pub object: [f64; 3],
-    pub target: [f64; 3],
-}
-
-/// How targets are drawn.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case", tag = "kind")]
-pub enum TargetSampling {
-    /// Playground: x +-0.02, y +-0.05 around the centre; yaw = initial yaw + U[0, 45 deg].
-    #[default]
-    Standard,
-    /// Targets near or slightly outside one edge of `workspace` (Fig. 7): a side is
-    /// chosen uniformly, the target lies along it, between `inside` metres inside
-    /// and `outside` metres outside the edge.
-    NearBoundary { workspace: Workspace, inside: f64, outside: f64 },
-}
 
 /// Where near-boundary targets lie across an edge of the workspace (m): from `inside_m`
 /// inside to `outside_m` outside it, uniformly.
@@ -61,12 +42,8 @@ impl BoundaryBand {
     }
 }
 
-/// Quaternion (w x y z) of a rotation by `yaw` about the world z axis.
-pub fn yaw_quat(yaw: f64) -> [f64; 4] {
-    [(0.5 * yaw).cos(), 0.0, 0.0, (0.5 * yaw).sin()]
-}
-
-/// Draws one episode's initial and target poses.
+/// Draws one episode's initial and target poses. `Standard` targets (MuJoCo
+/// Playground): x +-0.02, y +-0.05 around the centre.
 ///
 /// Initial object: x = 0.568 + U(-0.06, 0.06) clipped to [0.4, 0.65], y = -0.025 +
 /// U(-0.15, 0.15) clipped to [-0.2, 0.2], yaw ~ U[0, 2 pi). Target orientation: the
