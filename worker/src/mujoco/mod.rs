@@ -327,6 +327,7 @@ impl Model {
     slice_field!(geom_bodyid, geom_bodyid, c_int, |m: &ffi::mjModel| m.ngeom);
     slice_field!(geom_friction, geom_friction_mut, geom_friction, f64, |m: &ffi::mjModel| 3 * m.ngeom);
     slice_field!(dof_damping, dof_damping_mut, dof_damping, f64, |m: &ffi::mjModel| m.nv);
+    slice_field!(dof_frictionloss, dof_frictionloss_mut, dof_frictionloss, f64, |m: &ffi::mjModel| m.nv);
 
     /// Whether joint `j` is a free joint.
     pub fn is_free_joint(&self, j: usize) -> bool {
