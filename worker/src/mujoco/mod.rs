@@ -314,6 +314,7 @@ impl Model {
         }
     }
 
+    slice_field!(body_pos, body_pos, f64, |m: &ffi::mjModel| 3 * m.nbody);
     slice_field!(body_mass, body_mass_mut, body_mass, f64, |m: &ffi::mjModel| m.nbody);
     slice_field!(body_inertia, body_inertia_mut, body_inertia, f64, |m: &ffi::mjModel| 3 * m.nbody);
     // Indices and types (which address memory): read-only.
