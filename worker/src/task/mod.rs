@@ -8,6 +8,7 @@
 //! * [`registry`]: the tasks by name (one line per task) and [`crate::with_task`];
 //! * [`state`]: the flat state x of a scene (capture and restore of `mjData`);
 //! * [`pose`]: object, target and effector poses and their errors;
+//! * [`prior`]: a task's prior file, checked against its observation, and its expert;
 //! * [`physics`]: integrator and gravity compensation (Euler + `qfrc_bias`, or MuJoCo 4's
 //!   `implicitfast` + `gravcomp`);
 //! * [`domain_cache`]: a task's models of several physics domains, built on demand;
@@ -17,6 +18,7 @@ pub mod domain_cache;
 pub mod physics;
 pub mod plant;
 pub mod pose;
+pub mod prior;
 pub mod registry;
 pub mod scene;
 pub mod sim;

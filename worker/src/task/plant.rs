@@ -7,6 +7,7 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::pose::{PoseState, Tolerance};
+use super::prior::Expert;
 use super::{Physics, Task};
 use crate::assets::ObjectSpec;
 use crate::mujoco::{Data, MjError};
@@ -52,6 +53,10 @@ pub trait PlantTask: Task {
     const CONTROL_DT: f64;
     /// Length of one action (what [`Task::action_dim`] gives for every scene of the task).
     const ACTION_DIM: usize;
+    /// Length of the prior's observation ([`Task::obs_dim`]) and the name of its
+    /// layout, stored with policy weights ([`super::prior::load_task_prior`] checks it).
+    const OBS_DIM: usize;
+    const OBS_LAYOUT: &'static str;
     /// The success test: both errors strictly below these.
     const TOLERANCE: Tolerance;
     /// The task's `[cost]` weights besides the algorithm's KL weight eta: names and
@@ -95,4 +100,9 @@ pub trait PlantTask: Task {
 
     /// Integrator and gravity compensation the scene was compiled for.
     fn physics(&self) -> Physics;
+
+    /// The task's scripted expert for behaviour cloning (`pgcem bc`), if it has one.
+    fn expert(&self) -> Option<Box<dyn Expert<Self>>> {
+        None
+    }
 }

@@ -254,6 +254,8 @@ impl Task for PushModel {
 impl PlantTask for PushModel {
     const CONTROL_DT: f64 = CONTROL_DT;
     const ACTION_DIM: usize = ACTION_DIM;
+    const OBS_DIM: usize = observation::OBS_DIM;
+    const OBS_LAYOUT: &'static str = observation::OBS_LAYOUT;
     const TOLERANCE: Tolerance = cost::TOLERANCE;
     const COST_WEIGHTS: &'static [(&'static str, f64)] =
         &[("w_pos", 10.0), ("w_grip", 5.0), ("w_ori", 1.0), ("terminal_weight", 1.0), ("approach_offset", 0.1)];
@@ -318,6 +320,11 @@ impl PlantTask for PushModel {
 
     fn physics(&self) -> Physics {
         self.physics
+    }
+
+    /// The phase-based push expert with the settings of this object.
+    fn expert(&self) -> Option<Box<dyn crate::task::prior::Expert<Self>>> {
+        Some(Box::new(expert::PushExpert::new(expert::ExpertConfig::for_object(&self.object))))
     }
 }
 
