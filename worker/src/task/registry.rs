@@ -18,6 +18,7 @@ macro_rules! registered_tasks {
     ($($mode:tt)*) => {
         $crate::__each_task! {($($mode)*)
             push::PushModel,
+            pusht::PushTModel,
         }
     };
 }
