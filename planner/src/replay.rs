@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use pgcem_worker::assets::{default_policy_path, ObjectSpec};
-use pgcem_worker::policy::{load_prior, Prior};
+use pgcem_worker::policy::Prior;
 use pgcem_worker::task::PlantTask;
 use pgcem_worker::with_task;
 
@@ -183,7 +183,8 @@ fn replan<T: PlantTask>(
         None => None,
         Some(logged_sum) => {
             let path = policy.map(Path::to_path_buf).unwrap_or_else(default_policy_path);
-            let p = load_prior(&path).map_err(|e| ReplayError::Setup(e.to_string()))?;
+            let p = pgcem_worker::task::prior::load_task_prior::<T>(&path)
+                .map_err(|e| ReplayError::Setup(e.to_string()))?;
             let found = format!("{:016x}", p.checksum());
             if &found != logged_sum {
                 return Err(ReplayError::PolicyMismatch { path, logged: logged_sum.clone(), found });

@@ -9,8 +9,10 @@ use anyhow::{Context, Result};
 
 use pgcem_planner::config::PlannerConfig;
 use pgcem_worker::assets::{default_policy_path, ObjectSpec};
-use pgcem_worker::policy::{load_prior, Prior};
+use pgcem_worker::policy::Prior;
+use pgcem_worker::task::prior::load_task_prior;
 use pgcem_worker::task::push::PushModel;
+use pgcem_worker::task::{PlantTask, Task};
 
 /// Loads the planner config (file or the built-in default).
 pub fn load_config(path: Option<&Path>) -> Result<PlannerConfig> {
@@ -21,8 +23,26 @@ pub fn load_config(path: Option<&Path>) -> Result<PlannerConfig> {
     Ok(cfg)
 }
 
-/// Loads the policy prior from `path`, or from the shipped default if it exists.
+/// Loads the push task's prior from `path`, or from the shipped default if it exists.
 pub fn load_policy_opt(path: Option<&Path>, required: bool) -> Result<Option<Arc<dyn Prior>>> {
+    load_task_policy_opt::<PushModel>(path, required)
+}
+
+/// Loads task `T`'s prior from `path`, or (the push task) from the shipped default if
+/// it exists; the file must be of the task's observation and action.
+pub fn load_task_policy_opt<T: PlantTask>(
+    path: Option<&Path>,
+    required: bool,
+) -> Result<Option<Arc<dyn Prior>>> {
+    if path.is_none() && T::NAME != PushModel::NAME {
+        if required {
+            anyhow::bail!(
+                "the {} task has no shipped prior: pass --policy FILE (e.g. one `pgcem bc` trained)",
+                T::NAME
+            );
+        }
+        return Ok(None);
+    }
     let p = path.map(Path::to_path_buf).unwrap_or_else(default_policy_path);
     if !p.exists() {
         if required || path.is_some() {
@@ -33,7 +53,7 @@ pub fn load_policy_opt(path: Option<&Path>, required: bool) -> Result<Option<Arc
         }
         return Ok(None);
     }
-    let prior = load_prior(&p).with_context(|| format!("loading policy {}", p.display()))?;
+    let prior = load_task_prior::<T>(&p).with_context(|| format!("loading policy {}", p.display()))?;
     Ok(Some(Arc::new(prior)))
 }
 

@@ -21,7 +21,7 @@ use pgcem_worker::task::push::sampling::{BoundaryBand, TargetSampling};
 use pgcem_worker::task::PlantTask;
 use pgcem_worker::with_task;
 
-use crate::common::{load_config, load_policy_opt, stop_on_signal};
+use crate::common::{load_config, load_task_policy_opt, stop_on_signal};
 use crate::progress::EpisodeProgress;
 
 /// Arguments of `pgcem episode` (a contract: scripts depend on these names).
@@ -164,7 +164,7 @@ fn run_task<T: PlantTask>(a: &EpisodeArgs, cfg: PlannerConfig) -> Result<()> {
     let condition = a.condition;
     let nominal = Arc::new(T::load(&object).with_context(|| format!("loading the {object} scene"))?);
     let needs_prior = cfg.planner.controller != pgcem_planner::config::ControllerKind::Cem;
-    let prior = load_policy_opt(a.policy.as_deref(), needs_prior)?;
+    let prior = load_task_policy_opt::<T>(a.policy.as_deref(), needs_prior)?;
     if a.check {
         println!(
             "episode arguments ok: {} on {} ({}, D={}, risk {}, backend {}, prior {})",

@@ -19,8 +19,9 @@ use pgcem_protocol::{Batch, DomainResult};
 use super::{DomainServer, WorkerSetup};
 use crate::assets::ObjectSpec;
 use crate::domain_rollouts::{ComputeError, DomainRollouts, SetupError};
-use crate::policy::{load_prior, Prior};
+use crate::policy::{load_policy, Prior};
 use crate::rollout::RolloutEngine;
+use crate::task::prior::load_task_prior;
 use crate::task::registry::check_task_name;
 use crate::task::{PlantTask, Task};
 use crate::with_task;
@@ -86,7 +87,8 @@ impl PlannerRun {
         }
         let prior = policy
             .map(|p| {
-                Ok::<_, SetupError>(LoadedPrior { prior: Arc::new(load_prior(p)?), path: p.to_path_buf() })
+                // Any prior file: its task's shape is checked against the run's task.
+                Ok::<_, SetupError>(LoadedPrior { prior: Arc::new(load_policy(p)?.0), path: p.to_path_buf() })
             })
             .transpose()?;
         Ok(Self { threads, task: task.map(str::to_owned), object: object.cloned(), prior, rollouts: None })
@@ -103,8 +105,8 @@ impl PlannerRun {
     }
 
     /// The prior to use: none when the planner plans without one, else the override
-    /// or the planner's file.
-    fn prior(&self, run: &RunDescription) -> Result<Option<LoadedPrior>, String> {
+    /// or the planner's file, of task `T`'s observation and action.
+    fn prior<T: PlantTask>(&self, run: &RunDescription) -> Result<Option<LoadedPrior>, String> {
         if run.policy_checksum == 0 {
             return Ok(None);
         }
@@ -115,7 +117,7 @@ impl PlannerRun {
             return Err("the planner plans with a prior but did not say where it is".into());
         }
         let path = PathBuf::from(&run.policy_path);
-        let prior = load_prior(&path).map_err(|e| {
+        let prior = load_task_prior::<T>(&path).map_err(|e| {
             format!(
                 "cannot load the planner's prior {}: {e} (on another host, give the worker --policy FILE)",
                 path.display()
@@ -132,7 +134,7 @@ impl PlannerRun {
         check_task::<T>(run)?;
         let model = self.model::<T>(run)?;
         let scene_hash = model.model().content_hash();
-        let prior = self.prior(run)?;
+        let prior = self.prior::<T>(run)?;
         check_match(run, model.object(), scene_hash, prior.as_ref())?;
         let setup = WorkerSetup {
             state_len: model.state_len(),

@@ -35,15 +35,16 @@ macro_rules! __each_task {
     };
     ((dispatch $name:expr, $T:ident, $body:expr) $($module:ident::$task:ident,)*) => {{
         let name: &str = $name;
-        let mut out = None;
         $(
-            if out.is_none() && name == <$crate::task::$module::$task as $crate::task::Task>::NAME {
+            if name == <$crate::task::$module::$task as $crate::task::Task>::NAME {
                 #[allow(dead_code)]
                 type $T = $crate::task::$module::$task;
-                out = Some($body);
-            }
+                Ok($body)
+            } else
         )*
-        out.ok_or_else(|| $crate::task::registry::UnknownTask { name: name.to_owned() })
+        {
+            Err($crate::task::registry::UnknownTask { name: name.to_owned() })
+        }
     }};
 }
 
