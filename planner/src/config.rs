@@ -17,10 +17,10 @@ use pgcem_worker::task::registry::task_names;
 use pgcem_worker::with_task;
 use serde::{Deserialize, Serialize};
 
-use crate::controller::{DomainSpec, TaskSpec};
 use crate::names::named_enum;
 pub use crate::names::UnknownName;
 use crate::risk::RiskAggregator;
+use crate::task_spec::{DomainSpec, TaskSpec};
 
 /// Why a configuration could not be used.
 /// Every message is one line and, for a file, names it.

@@ -15,9 +15,9 @@ use rand_chacha::ChaCha8Rng;
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::policy::Prior;
 use pgcem_worker::stats::quantile_sorted;
+use pgcem_worker::task::plant::Sim;
 use pgcem_worker::task::plant::{EpisodeInit, PlantTask, TargetSampling};
 use pgcem_worker::task::pose::{orientation_error, position_error, PoseState};
-use pgcem_worker::task::Sim;
 
 use crate::backend::RolloutBackend;
 use crate::condition::Condition;

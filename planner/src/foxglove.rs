@@ -9,8 +9,8 @@
 use std::sync::Arc;
 
 use pgcem_worker::policy::Prior;
+use pgcem_worker::task::plant::{PlantTask, Sim};
 use pgcem_worker::task::scene::{geom_poses, geoms, GeomInfo, GeomShape};
-use pgcem_worker::task::{PlantTask, Sim};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 

@@ -21,3 +21,4 @@ pub mod replay;
 pub mod risk;
 pub mod scoring;
 pub mod summary;
+pub mod task_spec;

@@ -12,7 +12,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::config::{RandomizationSection, RiskKind};
-use crate::controller::DomainSpec;
+use crate::task_spec::DomainSpec;
 
 /// Independent random streams of the planner; one RNG per (seed, step, iteration, stream).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -16,7 +16,7 @@ use std::sync::Arc;
 
 use pgcem_worker::assets::{default_policy_path, ObjectSpec};
 use pgcem_worker::policy::Prior;
-use pgcem_worker::task::PlantTask;
+use pgcem_worker::task::plant::PlantTask;
 use pgcem_worker::with_task;
 
 use crate::backend::in_process::InProcessBackend;

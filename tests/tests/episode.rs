@@ -394,3 +394,43 @@ fn a_missing_config_file_is_refused_with_one_clear_line() {
     assert!(lines[0].starts_with("error: ") && lines[0].contains(&missing.display().to_string()), "{stderr}");
     assert_eq!(lines[0].matches("os error 2").count(), 1, "the cause is named once: {stderr}");
 }
+
+#[test]
+fn a_push_t_episode_through_the_supervisor_is_the_in_process_episode() {
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let run = RunId::unique();
+    let cfg = a.path().join("generous.toml");
+    std::fs::write(&cfg, "[runtime]\nworker_deadline_ms = 60000\n").unwrap();
+    let args = |dir: &Path| -> Vec<String> {
+        ["--task", "pusht", "--controller", "cem", "--risk", "average", "--seed", "5", "--duration", "0.4"]
+            .iter()
+            .map(|s| s.to_string())
+            .chain(["--config".into(), cfg.display().to_string(), "--out".into(), dir.display().to_string()])
+            .collect()
+    };
+    let ipc = supervise(&run, "2", &args(a.path())).output().unwrap();
+    assert!(ipc.status.success(), "{}", String::from_utf8_lossy(&ipc.stderr));
+    let local = Command::new(bin("pgcem"))
+        .arg("episode")
+        .args(args(b.path()))
+        .args(["--domains", "2", "--backend", "in-process", "--threads", "1"])
+        .output()
+        .unwrap();
+    assert!(local.status.success(), "{}", String::from_utf8_lossy(&local.stderr));
+    let (sa, sb) = (read_summary(a.path()), read_summary(b.path()));
+    assert_eq!((sa.backend.as_str(), sb.backend.as_str(), sa.domains), ("iceoryx2", "in-process", 2));
+    assert_eq!((sa.object.label(), sa.plan_steps), ("tblock".to_string(), 20));
+    assert_eq!(sa.total_cost, sb.total_cost, "the same Push-T episode on both backends");
+    assert_eq!(sa.pos_err_trace, sb.pos_err_trace);
+    // The log names the task, and its scene holds the pusher and the T's two boxes.
+    let setup = read_topic(a.path().join("plan.mcap"), Some("/episode/setup")).unwrap();
+    assert_eq!(setup[0].json["task"], "pusht");
+    let scene = read_topic(a.path().join("plan.mcap"), Some("/scene/entities")).unwrap();
+    let ids: Vec<&str> =
+        scene[0].json["entities"].as_array().unwrap().iter().filter_map(|e| e["id"].as_str()).collect();
+    for id in ["pusher", "block_bar", "block_stem"] {
+        assert!(ids.contains(&id), "no {id} in the scene: {ids:?}");
+    }
+    let steps = read_topic(a.path().join("plan.mcap"), Some("/plan/step")).unwrap();
+    assert_eq!(steps[0].json["control"].as_array().unwrap().len(), 2, "Push-T's actions have 2 values");
+}

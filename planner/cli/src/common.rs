@@ -10,9 +10,10 @@ use anyhow::{Context, Result};
 use pgcem_planner::config::PlannerConfig;
 use pgcem_worker::assets::{default_policy_path, ObjectSpec};
 use pgcem_worker::policy::Prior;
+use pgcem_worker::task::plant::PlantTask;
 use pgcem_worker::task::prior::load_task_prior;
 use pgcem_worker::task::push::PushModel;
-use pgcem_worker::task::{PlantTask, Task};
+use pgcem_worker::task::Task;
 
 /// Loads the planner config (file or the built-in default).
 pub fn load_config(path: Option<&Path>) -> Result<PlannerConfig> {

@@ -17,8 +17,8 @@ use pgcem_planner::out_dir::OutDir;
 use pgcem_planner::summary::EpisodeSummary;
 use pgcem_worker::assets::{default_policy_path, ObjectSpec};
 use pgcem_worker::policy::Prior;
+use pgcem_worker::task::plant::PlantTask;
 use pgcem_worker::task::push::sampling::{BoundaryBand, TargetSampling};
-use pgcem_worker::task::PlantTask;
 use pgcem_worker::with_task;
 
 use crate::common::{load_config, load_task_policy_opt, stop_on_signal};

@@ -12,8 +12,8 @@ use pgcem_planner::config::{ControllerKind, PlannerConfig};
 use pgcem_planner::episode::{run_episode, EpisodeSetup};
 use pgcem_worker::assets::default_policy_path;
 use pgcem_worker::policy::Prior;
+use pgcem_worker::task::plant::PlantTask;
 use pgcem_worker::task::push::sampling::{BoundaryBand, TargetSampling};
-use pgcem_worker::task::PlantTask;
 use pgcem_worker::with_task;
 
 use crate::common::{load_policy_opt, stop_on_signal};

@@ -183,7 +183,7 @@ pub fn sibling_worker_exe() -> Result<std::path::PathBuf, BackendError> {
     }
 }
 
-use pgcem_worker::task::PlantTask;
+use pgcem_worker::task::plant::PlantTask;
 
 /// The run description of a planner that simulates `nominal` (the nominal model of
 /// its task's object) and plans with `prior` loaded from `prior_path`: paths made

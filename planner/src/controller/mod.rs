@@ -21,7 +21,7 @@ pub mod policy;
 pub mod sampling;
 pub mod search_space;
 
-use pgcem_protocol::{DomainParams, TaskParams};
+pub use crate::task_spec::{DomainSpec, TaskSpec};
 use serde::{Deserialize, Serialize};
 
 use crate::backend::{BackendError, RolloutBackend};
@@ -41,32 +41,6 @@ pub struct PlanContext<'a> {
     pub x0: &'a [f64],
     /// mu_pi(x0), the prior's action at x0; required by `policy`, `pg-cem`, `pg-ccem`.
     pub prior_action: Option<&'a [f32]>,
-}
-
-/// What the controllers know of the task: the size of its actions, its parameters
-/// (they travel with every batch) and its domain parameters theta_d (names,
-/// nominal values and the ranges online randomization draws from).
-#[derive(Clone, Debug, PartialEq)]
-pub struct TaskSpec {
-    pub action_dim: usize,
-    pub params: TaskParams,
-    pub domain: DomainSpec,
-}
-
-/// The task's declared domain parameters, in the order their values travel.
-#[derive(Clone, Debug, PartialEq)]
-pub struct DomainSpec {
-    pub names: Vec<&'static str>,
-    pub nominal: Vec<f64>,
-    /// U(range[0], range[1]) for each parameter.
-    pub ranges: Vec<[f64; 2]>,
-}
-
-impl DomainSpec {
-    /// The nominal domain.
-    pub fn nominal(&self) -> DomainParams {
-        DomainParams::new(&self.nominal).expect("a task declares at most MAX_DOMAIN_PARAMS domain parameters")
-    }
 }
 
 /// The action to apply now, and what a per-step log wants to know about it.

@@ -23,7 +23,7 @@ use super::env::{Done, StepOut, VecEnv};
 
 /// The push task's default approach offset (its `[cost] approach_offset`).
 pub fn default_approach_offset() -> f64 {
-    use pgcem_worker::task::PlantTask;
+    use pgcem_worker::task::plant::PlantTask;
     <PushModel as PlantTask>::COST_WEIGHTS
         .iter()
         .find(|(name, _)| *name == "approach_offset")

@@ -21,9 +21,10 @@ use crate::assets::ObjectSpec;
 use crate::domain_rollouts::{ComputeError, DomainRollouts, SetupError};
 use crate::policy::{load_policy, Prior};
 use crate::rollout::RolloutEngine;
+use crate::task::plant::PlantTask;
 use crate::task::prior::load_task_prior;
 use crate::task::registry::check_task_name;
-use crate::task::{PlantTask, Task};
+use crate::task::Task;
 use crate::with_task;
 
 /// A prior and the file it came from.

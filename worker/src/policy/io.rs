@@ -35,6 +35,8 @@ pub const FORMAT_VERSION: u32 = 1;
 /// Observation layout of the Franka push prior (MuJoCo Playground's
 /// `PandaRobotiqPushCube`, 48 numbers).
 pub const PLAYGROUND_PUSH_48: &str = "playground-push-48";
+/// Action size of the push prior: one normalised torque per Panda joint.
+pub const PLAYGROUND_PUSH_ACT_DIM: usize = 7;
 /// Observation size of [`PLAYGROUND_PUSH_48`].
 pub const PLAYGROUND_PUSH_OBS_DIM: usize = 48;
 /// The only hidden activation this crate implements.
@@ -416,12 +418,8 @@ pub fn check_prior_shape(
     if meta.obs_dim != expected_obs_dim {
         return Err(invalid(format!("obs_dim is {}, expected {expected_obs_dim}", meta.obs_dim)));
     }
-    if meta.act_dim != crate::task::push::ACTION_DIM {
-        return Err(invalid(format!(
-            "act_dim is {}, expected {}",
-            meta.act_dim,
-            crate::task::push::ACTION_DIM
-        )));
+    if meta.act_dim != PLAYGROUND_PUSH_ACT_DIM {
+        return Err(invalid(format!("act_dim is {}, expected {PLAYGROUND_PUSH_ACT_DIM}", meta.act_dim)));
     }
     Ok(())
 }

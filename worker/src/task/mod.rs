@@ -3,12 +3,12 @@
 //! its own folder (`push/`: the Franka push of the paper).
 //!
 //! Generic parts beside the trait:
-//! * [`plant`]: [`PlantTask`], what the closed loop needs of a task beyond its rollouts,
-//!   and [`sim`]: the simulated plant built on it;
+//! * [`plant`]: `PlantTask`, what the closed loop needs of a task beyond its rollouts,
+//!   and `Sim`, the simulated plant built on it;
 //! * [`registry`]: the tasks by name (one line per task) and [`crate::with_task`];
 //! * [`state`]: the flat state x of a scene (capture and restore of `mjData`);
 //! * [`pose`]: object, target and effector poses and their errors;
-//! * [`prior`]: a task's prior file, checked against its observation, and its expert;
+//! * [`prior`]: a task's prior file, checked against its observation;
 //! * [`physics`]: integrator and gravity compensation (Euler + `qfrc_bias`, or MuJoCo 4's
 //!   `implicitfast` + `gravcomp`);
 //! * [`domain_cache`]: a task's models of several physics domains, built on demand;
@@ -21,15 +21,12 @@ pub mod pose;
 pub mod prior;
 pub mod registry;
 pub mod scene;
-pub mod sim;
 pub mod state;
 
 // Each registered task's folder (`push/`, ...): the list is in `registry.rs`.
 crate::registered_tasks!(modules);
 
 pub use physics::Physics;
-pub use plant::PlantTask;
-pub use sim::Sim;
 
 use crate::mujoco::{Data, MjError, Model};
 use pgcem_protocol::{DomainParams, TaskParams};

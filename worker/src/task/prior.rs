@@ -1,9 +1,8 @@
-//! A task's prior: the policy file checked against the task's observation and
-//! action, and the scripted expert `pgcem bc` clones into one.
+//! A task's prior: the policy file checked against the task's observation and action.
 
 use std::path::Path;
 
-use super::{PlantTask, Sim};
+use super::plant::PlantTask;
 use crate::policy::gaussian::GaussianPolicy;
 use crate::policy::io::{load_policy, PolicyIoError};
 
@@ -31,11 +30,4 @@ pub fn load_task_prior<T: PlantTask>(path: &Path) -> Result<GaussianPolicy, Poli
         )));
     }
     Ok(policy)
-}
-
-/// A scripted expert of task `T`: the teacher `pgcem bc` clones.
-pub trait Expert<T: PlantTask>: Send {
-    /// The expert's normalised action at the state of `sim` into `out` (`action_dim`
-    /// values); it may keep state between calls of one episode.
-    fn action(&mut self, sim: &mut Sim<T>, out: &mut [f64]);
 }

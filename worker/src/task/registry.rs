@@ -10,7 +10,7 @@ pub struct UnknownTask {
 }
 
 /// The registered tasks, one line each: `module::Type` of a task folder
-/// `worker/src/task/<module>/` and its [`crate::task::PlantTask`]. The line declares
+/// `worker/src/task/<module>/` and its [`crate::task::plant::PlantTask`]. The line declares
 /// the module too (`registered_tasks!(modules)` in `task/mod.rs`), so adding a task
 /// touches its folder and this line only (see `docs/tasks.md`).
 #[macro_export]

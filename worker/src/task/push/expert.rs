@@ -585,7 +585,7 @@ fn perp(d: Vector2<f64>) -> Vector2<f64> {
     Vector2::new(-d.y, d.x)
 }
 
-impl crate::task::prior::Expert<PushModel> for PushExpert {
+impl crate::task::plant::Expert<PushModel> for PushExpert {
     fn action(&mut self, sim: &mut PushSim, out: &mut [f64]) {
         out.copy_from_slice(&PushExpert::action(self, sim));
     }

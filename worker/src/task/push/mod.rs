@@ -8,7 +8,7 @@
 //! * [`cost`]: Eq. (19) stage cost, terminal cost, Eq. (20) constraint, success test;
 //! * [`domain`]: theta_d applied to a copy of the model;
 //! * [`sampling`]: seeded initial and target poses;
-//! * [`sim`]: a single simulated push (the plant; [`crate::task::Sim`] of this task);
+//! * [`sim`]: a single simulated push (the plant; [`crate::task::plant::Sim`] of this task);
 //! * [`expert`], [`scripted`]: scripted pushers (behaviour cloning, tests).
 
 pub mod control;
@@ -323,7 +323,7 @@ impl PlantTask for PushModel {
     }
 
     /// The phase-based push expert with the settings of this object.
-    fn expert(&self) -> Option<Box<dyn crate::task::prior::Expert<Self>>> {
+    fn expert(&self) -> Option<Box<dyn crate::task::plant::Expert<Self>>> {
         Some(Box::new(expert::PushExpert::new(expert::ExpertConfig::for_object(&self.object))))
     }
 }

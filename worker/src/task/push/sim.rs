@@ -2,5 +2,5 @@
 
 use super::PushModel;
 
-/// A push simulation ([`crate::task::Sim`] of the push task).
-pub type PushSim = crate::task::Sim<PushModel>;
+/// A push simulation ([`crate::task::plant::Sim`] of the push task).
+pub type PushSim = crate::task::plant::Sim<PushModel>;

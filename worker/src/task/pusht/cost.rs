@@ -12,7 +12,8 @@ use super::params::PushTParams;
 use super::{PushTModel, MAX_SPEED};
 use crate::mujoco::Data;
 use crate::task::pose::{orientation_error, position_error, Tolerance};
-use crate::task::{CostTerms, PlantTask};
+use crate::task::CostTerms;
+use crate::task::plant::PlantTask;
 
 /// Success: the block within 2 cm and 10 degrees of its target.
 pub const TOLERANCE: Tolerance = Tolerance { pos_m: 0.02, ori_deg: 10.0 };

@@ -17,8 +17,8 @@
 
 use super::{PushTModel, MAX_SPEED};
 use crate::mujoco::Data;
-use crate::task::prior::Expert;
-use crate::task::Sim;
+use crate::task::plant::Expert;
+use crate::task::plant::Sim;
 
 /// [`action`] as the task's [`Expert`].
 pub struct PushTExpert(pub ExpertConfig);

@@ -317,7 +317,7 @@ impl PlantTask for PushTModel {
     }
 
     /// The scripted pusher of [`expert`] with its default gains.
-    fn expert(&self) -> Option<Box<dyn crate::task::prior::Expert<Self>>> {
+    fn expert(&self) -> Option<Box<dyn crate::task::plant::Expert<Self>>> {
         Some(Box::new(expert::PushTExpert(expert::ExpertConfig::default())))
     }
 }

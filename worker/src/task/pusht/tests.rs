@@ -10,7 +10,8 @@ use crate::task::pose::{orientation_error, position_error};
 use crate::task::pusht::expert::{action, ExpertConfig};
 use crate::task::pusht::params::{DomainScales, PushTParams, COST_WEIGHTS, TABLE};
 use crate::task::pusht::PushTModel;
-use crate::task::{Sim, Task};
+use crate::task::Task;
+use crate::task::plant::Sim;
 use rand::SeedableRng;
 
 
