@@ -140,8 +140,8 @@ pub struct RunDescription {
     /// The task's own description of the layout of its parameters and domain
     /// parameters (names and version); the worker's task must describe itself alike.
     pub task_layout: String,
-    /// The object as the planner names it: a shipped one (`prism`, `cube`, `tblock`)
-    /// or the absolute path of an MJCF file.
+    /// The object as the planner names it: one its task ships, or the absolute path
+    /// of an MJCF file.
     pub object: String,
     /// Content hash of the nominal model the planner compiled for it (the MJB bytes,
     /// `pgcem_worker::mujoco::Model::content_hash`); the worker's must be equal.
@@ -771,11 +771,11 @@ mod tests {
     #[test]
     fn the_hello_carries_the_run_description_and_refuses_to_cut_paths() {
         let run = RunDescription {
-            task: "push".into(),
-            task_layout: "push v2: w_pos w_grip w_ori; domain: mass_scale friction_scale".into(),
-            object: "/data/objects/my prism é.xml".into(),
+            task: "stack".into(),
+            task_layout: "stack params v2 (w_height, w_tilt); domain (block_mass)".into(),
+            object: "/data/objects/my block é.xml".into(),
             scene_hash: 0xfeed_beef_0123_4567,
-            policy_path: "/opt/pgcem/assets/policy/push_prism.safetensors".into(),
+            policy_path: "/opt/pgcem/assets/policy/stack.safetensors".into(),
             policy_checksum: 0xd78f_1a23_7f91_c4d0,
             shards_per_domain: 3,
         };
@@ -784,7 +784,7 @@ mod tests {
         assert_eq!((hello.run_nonce, hello.engine()), (7, "MuJoCo 2.2.2 (euler-bias)"));
         assert_eq!(hello.run_description(), run);
         let none =
-            RunDescription { object: "prism".into(), shards_per_domain: 1, ..RunDescription::default() };
+            RunDescription { object: "block".into(), shards_per_domain: 1, ..RunDescription::default() };
         assert_eq!(PlanHeader::hello("r", 7, "e", &none).unwrap().run_description(), none);
         let long = RunDescription { policy_path: "/a".repeat(RUN_TEXT_BYTES), ..run };
         let err = PlanHeader::hello("r", 7, "e", &long).unwrap_err();
