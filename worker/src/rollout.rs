@@ -375,8 +375,7 @@ impl<T: Task> ChunkRun<'_, T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::assets::ObjectSpec;
-    use crate::task::push::PushModel;
+    use crate::task::plant::PlantTask;
 
     fn addresses(datas: &[Data]) -> Vec<*const crate::mujoco::ffi::mjData> {
         let mut a: Vec<_> = datas.iter().map(|d| d.raw() as *const _).collect();
@@ -393,22 +392,29 @@ mod tests {
 
     #[test]
     fn the_scratch_pool_reuses_its_data_for_the_same_model_and_never_for_another() {
-        let prism = PushModel::load(&ObjectSpec::Prism).unwrap();
-        let tblock = PushModel::load(&ObjectSpec::TBlock).unwrap();
-        assert!(!Data::new(&prism.model).fits(&tblock.model), "the test needs models of other sizes");
+        // The scenes of the first two registered tasks, whose models differ in size.
+        let names = crate::task::registry::task_names();
         let engine = RolloutEngine::new(1).unwrap();
-        let first = engine.take_scratch(&prism, 2, true);
-        let seen = addresses(&first.datas);
-        engine.give_scratch(first);
-        let again = engine.take_scratch(&prism, 2, false);
-        assert_eq!(addresses(&again.datas), seen, "a second batch reuses the pooled mjData");
-        engine.give_scratch(again);
-        let other = engine.take_scratch(&tblock, 3, true);
-        assert!(other.datas.len() >= 3);
-        assert!(
-            other.datas.iter().all(|d| d.fits(&tblock.model)),
-            "data of another model's sizes was handed out"
-        );
-        assert_eq!((other.last.len(), other.obs.len(), other.mean.len()), (3 * 7, 3 * 48, 3 * 7));
+        let first_sizes = crate::with_task!(names[0], T => {
+            let m = T::load(&T::DEFAULT_OBJECT).unwrap();
+            let first = engine.take_scratch(&m, 2, true);
+            let seen = addresses(&first.datas);
+            engine.give_scratch(first);
+            let again = engine.take_scratch(&m, 2, false);
+            assert_eq!(addresses(&again.datas), seen, "a second batch reuses the pooled mjData");
+            engine.give_scratch(again);
+            Data::new(m.model())
+        })
+        .unwrap();
+        crate::with_task!(names[1], T => {
+            let m = T::load(&T::DEFAULT_OBJECT).unwrap();
+            assert!(!first_sizes.fits(m.model()), "the test needs models of other sizes");
+            let other = engine.take_scratch(&m, 3, true);
+            assert!(other.datas.len() >= 3);
+            assert!(other.datas.iter().all(|d| d.fits(m.model())), "data of another model's sizes was handed out");
+            let (a, o) = (m.action_dim(), m.obs_dim());
+            assert_eq!((other.last.len(), other.obs.len(), other.mean.len()), (3 * a, 3 * o, 3 * a));
+        })
+        .unwrap();
     }
 }
