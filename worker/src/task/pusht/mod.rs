@@ -209,8 +209,8 @@ impl Task for PushTModel {
     }
 
     fn control_step_after_step1(&self, d: &mut Data, u: &[f64]) -> bool {
-        for k in 0..ACTION_DIM {
-            d.ctrl_mut()[k] = MAX_SPEED * u[k].clamp(-1.0, 1.0);
+        for (c, &a) in d.ctrl_mut().iter_mut().zip(u) {
+            *c = MAX_SPEED * a.clamp(-1.0, 1.0);
         }
         for sub in 0..SUBSTEPS {
             if sub > 0 {
