@@ -1,6 +1,7 @@
-//! Behaviour cloning of the scripted push expert into the prior's Gaussian policy:
-//! a warm start for PPO (not part of the paper, whose prior is trained by PPO alone
-//! for 1.8e9 steps on a GPU).
+//! Behaviour cloning of a task's scripted expert into the prior's Gaussian policy
+//! (`task`: the push task's phase-based expert by default, any registered task with a
+//! `PlantTask::expert`): a warm start for PPO (not part of the paper, whose prior is
+//! trained by PPO alone for 1.8e9 steps on a GPU).
 //!
 //! DAgger-style data collection (Ross et al. 2011): round 0 executes the expert's
 //! action plus Gaussian noise; later rounds execute, at each control step, the
@@ -31,17 +32,16 @@ use serde::{Deserialize, Serialize};
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::policy::features::Features;
 use pgcem_worker::policy::gaussian::{GaussianPolicy, HeadConfig, ObsNormaliser, PolicyScratch};
-use pgcem_worker::policy::io::{save_policy, TrainingInfo, PLAYGROUND_PUSH_48};
+use pgcem_worker::policy::io::{save_policy, TrainingInfo};
 use pgcem_worker::policy::mlp::Mlp;
-use pgcem_worker::task::push::ACTION_DIM;
 
 use crate::bc_loss::{loss_and_grad, BcLoss};
-use pgcem_worker::task::push::cost::{is_success, orientation_error, position_error};
+use pgcem_worker::task::plant::{Expert, PlantTask, Sim, TargetSampling};
+use pgcem_worker::task::pose::{orientation_error, position_error};
 use pgcem_worker::task::push::expert::{ExpertConfig, PushExpert};
-use pgcem_worker::task::push::observation::OBS_DIM;
-use pgcem_worker::task::push::sampling::{sample_episode, TargetSampling};
-use pgcem_worker::task::push::sim::PushSim;
 use pgcem_worker::task::push::PushModel;
+use pgcem_worker::task::Task;
+use pgcem_worker::with_task;
 
 use super::adam::Adam;
 use super::checkpoint::layer_sizes;
@@ -51,7 +51,12 @@ use super::stats::RunningStats;
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BcConfig {
-    pub object: String,
+    /// The registered task whose expert is cloned (default: push).
+    #[serde(default = "push_task")]
+    pub task: String,
+    /// The task's object (default: the task's own, the prism for the push task).
+    #[serde(default)]
+    pub object: Option<String>,
     pub seed: u64,
     /// Control steps per episode (500 = the paper's 10 s at 50 Hz).
     pub episode_steps: usize,
@@ -160,7 +165,8 @@ impl ExpertOverrides {
 impl Default for BcConfig {
     fn default() -> Self {
         BcConfig {
-            object: "prism".into(),
+            task: push_task(),
+            object: Some("prism".into()),
             seed: 0,
             episode_steps: 500,
             episodes_per_round: 150,
@@ -217,18 +223,25 @@ pub struct BcReport {
     pub wall_s: f64,
 }
 
+fn push_task() -> String {
+    PushModel::NAME.into()
+}
+
 /// Aggregated (observation, expert action) pairs, observations raw.
-#[derive(Default)]
 struct Dataset {
     obs: Vec<f32>,
     act: Vec<f32>,
+    act_dim: usize,
 }
 
 impl Dataset {
     fn len(&self) -> usize {
-        self.act.len() / ACTION_DIM
+        self.act.len() / self.act_dim
     }
 }
+
+/// Makes a fresh expert for each episode.
+type ExpertFactory<'a, T> = dyn Fn() -> Box<dyn Expert<T>> + Sync + 'a;
 
 /// Who acts in a rollout.
 #[derive(Clone, Copy)]
@@ -249,8 +262,9 @@ struct Rollout {
     ori_err_deg: f64,
 }
 
-/// Behaviour-clones the push expert and writes the policy to `out` (loadable by
-/// `pgcem_worker::policy::load_prior`).
+/// Behaviour-clones the task's expert and writes the policy to `out` (loadable by
+/// `pgcem_worker::task::prior::load_task_prior` for that task; for the push task by
+/// `pgcem_worker::policy::load_prior`). `expert` overrides apply to the push expert only.
 pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
     let start = Instant::now();
     anyhow::ensure!(!cfg.beta.is_empty(), "BcConfig.beta needs at least one round");
@@ -264,18 +278,52 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
         cfg.learning_rate,
         cfg.final_learning_rate
     );
-    let object: ObjectSpec = cfg.object.parse().expect("ObjectSpec parsing is infallible");
-    let pm = Arc::new(PushModel::load(&object).with_context(|| format!("loading the {object} scene"))?);
-    let expert = cfg.expert.apply(ExpertConfig::for_object(&object))?;
+    if cfg.task == PushModel::NAME {
+        let object: ObjectSpec = cfg.object.as_deref().unwrap_or("prism").parse().expect("infallible");
+        let pm = Arc::new(PushModel::load(&object).with_context(|| format!("loading the {object} scene"))?);
+        let expert = cfg.expert.apply(ExpertConfig::for_object(&object))?;
+        return clone_task(cfg, pm, &move || Box::new(PushExpert::new(expert)), out, start);
+    }
+    anyhow::ensure!(
+        format!("{:?}", cfg.expert) == format!("{:?}", ExpertOverrides::default()),
+        "`expert` overrides are the push expert's; the {} task's expert takes none",
+        cfg.task
+    );
+    with_task!(&cfg.task, T => {
+        let object = match &cfg.object {
+            Some(o) => o.parse().expect("infallible"),
+            None => T::DEFAULT_OBJECT,
+        };
+        let pm = Arc::new(T::load(&object).with_context(|| format!("loading the {object} scene"))?);
+        anyhow::ensure!(pm.expert().is_some(), "the {} task has no scripted expert to clone", T::NAME);
+        let model = pm.clone();
+        clone_task(cfg, pm, &move || model.expert().expect("checked above"), out, start)
+    })?
+}
+
+/// [`behaviour_clone`] of task `T`'s expert, made by `expert` for each episode.
+fn clone_task<T: PlantTask>(
+    cfg: &BcConfig,
+    pm: Arc<T>,
+    expert: &ExpertFactory<'_, T>,
+    out: &Path,
+    start: Instant,
+) -> Result<BcReport> {
+    let (obs_dim, act_dim) = (T::OBS_DIM, T::ACTION_DIM);
     let head = HeadConfig {
-        act_dim: ACTION_DIM,
+        act_dim,
         log_std_min: cfg.log_std_min,
         log_std_max: cfg.log_std_max,
         var_floor: cfg.var_floor,
     };
     head.validate()?;
     let features = cfg.features;
-    let n_in = OBS_DIM + features.extra_dim();
+    anyhow::ensure!(
+        features == Features::None || T::NAME == PushModel::NAME,
+        "features {features:?} are computed from the push task's observation; the {} task has none",
+        T::NAME
+    );
+    let n_in = obs_dim + features.extra_dim();
     let assemble = |mlp: &Mlp, normaliser: &ObsNormaliser| {
         GaussianPolicy::with_features(mlp.clone(), normaliser.clone(), head, features)
     };
@@ -283,13 +331,13 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
     let (mut mlp, mut normaliser) = match &cfg.init {
         Some(path) => initial_policy(path, features, &head)?,
         None => {
-            let mut mlp = Mlp::init(&layer_sizes(n_in, &cfg.policy_hidden, 2 * ACTION_DIM), 1.0, &mut rng)?;
-            set_constant_log_std(&mut mlp, head.raw_for_log_std(cfg.init_log_std));
+            let mut mlp = Mlp::init(&layer_sizes(n_in, &cfg.policy_hidden, 2 * act_dim), 1.0, &mut rng)?;
+            set_constant_log_std(&mut mlp, act_dim, head.raw_for_log_std(cfg.init_log_std));
             (mlp, ObsNormaliser::identity(n_in))
         }
     };
     let mut adam = Adam::new(mlp.num_params(), cfg.learning_rate);
-    let mut data = Dataset::default();
+    let mut data = Dataset { obs: Vec::new(), act: Vec::new(), act_dim };
     let mut stats = RunningStats::new(n_in);
     let (mut collect_s, mut train_s) = (0.0, 0.0);
     let (mut round_losses, mut round_success) = (Vec::new(), Vec::new());
@@ -301,14 +349,14 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
             Mixing { learner: (beta > 0.0).then_some(&learner), beta, noise: cfg.expert_noise, record: true };
         let seeds: Vec<u64> =
             (0..cfg.episodes_per_round).map(|i| episode_seed(cfg.seed, round as u64 + 1, i as u64)).collect();
-        let rollouts = run_episodes(&pm, &expert, &seeds, cfg.episode_steps, mix);
+        let rollouts = run_episodes(&pm, expert, &seeds, cfg.episode_steps, mix);
         round_success
             .push(rollouts.iter().filter(|r| r.success).count() as f64 / rollouts.len().max(1) as f64);
         for r in rollouts {
             data.obs.extend_from_slice(&r.obs);
             data.act.extend(r.act.iter().map(|a| a.clamp(-cfg.target_clip, cfg.target_clip)));
         }
-        let inputs = with_features(features, &data.obs);
+        let inputs = with_features(features, obs_dim, &data.obs);
         if round == 0 && cfg.init.is_none() {
             stats.update(&inputs);
             normaliser = stats.normaliser();
@@ -328,7 +376,7 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
         tracing::info!(round, beta, samples = data.len(), loss, success = round_success[round], "bc round");
         if cfg.save_each_round {
             let path = round_path(out, round);
-            let info = training_info(cfg, (round + 1) * cfg.episodes_per_round);
+            let info = training_info::<T>(cfg, (round + 1) * cfg.episodes_per_round);
             save_policy(&assemble(&mlp, &normaliser)?, &info, &path)
                 .with_context(|| format!("writing round {round}'s policy to {}", path.display()))?;
         }
@@ -337,19 +385,19 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
     let eval_seeds: Vec<u64> = (0..cfg.eval_episodes).map(|i| episode_seed(cfg.seed, 0, i as u64)).collect();
     let policy_eval = summarise(&run_episodes(
         &pm,
-        &expert,
+        expert,
         &eval_seeds,
         cfg.episode_steps,
         Mixing { learner: Some(&policy), beta: 1.0, noise: 0.0, record: false },
     ));
     let expert_eval = summarise(&run_episodes(
         &pm,
-        &expert,
+        expert,
         &eval_seeds,
         cfg.episode_steps,
         Mixing { learner: None, beta: 0.0, noise: 0.0, record: false },
     ));
-    let info = training_info(cfg, cfg.beta.len() * cfg.episodes_per_round);
+    let info = training_info::<T>(cfg, cfg.beta.len() * cfg.episodes_per_round);
     let env_steps = info.env_steps;
     save_policy(&policy, &info, out)
         .with_context(|| format!("writing the cloned policy to {}", out.display()))?;
@@ -369,10 +417,10 @@ pub fn behaviour_clone(cfg: &BcConfig, out: &Path) -> Result<BcReport> {
     })
 }
 
-/// Metadata of a clone fitted on `episodes` collected episodes.
-fn training_info(cfg: &BcConfig, episodes: usize) -> TrainingInfo {
+/// Metadata of a clone of task `T`'s expert fitted on `episodes` collected episodes.
+fn training_info<T: PlantTask>(cfg: &BcConfig, episodes: usize) -> TrainingInfo {
     TrainingInfo {
-        observation_layout: PLAYGROUND_PUSH_48.into(),
+        observation_layout: T::OBS_LAYOUT.into(),
         training_revision: format!(
             "pgcem-planner {} behaviour cloning of the scripted expert, git {}",
             env!("CARGO_PKG_VERSION"),
@@ -425,15 +473,15 @@ fn initial_policy(path: &Path, features: Features, head: &HeadConfig) -> Result<
 /// Zeroes the log-std half of the last layer's kernel and sets its bias to `raw`,
 /// so the pre-squash log-std is the same for every observation. The BC loss never
 /// touches these parameters (their gradient is zero, so Adam leaves them alone).
-fn set_constant_log_std(mlp: &mut Mlp, raw: f32) {
+fn set_constant_log_std(mlp: &mut Mlp, act_dim: usize, raw: f32) {
     let last = mlp.num_layers() - 1;
     let (n_in, n_out) = mlp.layer_dims(last);
     let (kr, br) = (mlp.kernel_range(last), mlp.bias_range(last));
     let p = mlp.params_mut();
     for k in 0..n_in {
-        p[kr.start + k * n_out + ACTION_DIM..kr.start + (k + 1) * n_out].fill(0.0);
+        p[kr.start + k * n_out + act_dim..kr.start + (k + 1) * n_out].fill(0.0);
     }
-    p[br.start + ACTION_DIM..br.end].fill(raw);
+    p[br.start + act_dim..br.end].fill(raw);
 }
 
 /// A seed for episode `i` of stream `stream` (0: evaluation, r + 1: DAgger round r).
@@ -443,41 +491,55 @@ fn episode_seed(seed: u64, stream: u64, i: u64) -> u64 {
         ^ i.wrapping_mul(0x1656_67B1_9E37_79F9)
 }
 
-fn run_episodes(
-    pm: &Arc<PushModel>,
-    expert: &ExpertConfig,
+fn run_episodes<T: PlantTask>(
+    pm: &Arc<T>,
+    expert: &ExpertFactory<'_, T>,
     seeds: &[u64],
     steps: usize,
     mix: Mixing,
 ) -> Vec<Rollout> {
-    seeds.par_iter().map(|&s| rollout(pm, expert, s, steps, mix)).collect()
+    seeds.par_iter().map(|&s| rollout(pm, expert(), s, steps, mix)).collect()
 }
 
 /// One seeded episode under `mix`.
-fn rollout(pm: &Arc<PushModel>, expert_cfg: &ExpertConfig, seed: u64, steps: usize, mix: Mixing) -> Rollout {
+fn rollout<T: PlantTask>(
+    pm: &Arc<T>,
+    mut expert: Box<dyn Expert<T>>,
+    seed: u64,
+    steps: usize,
+    mix: Mixing,
+) -> Rollout {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let init = sample_episode(&mut rng, &TargetSampling::Standard);
-    let mut sim = PushSim::new(pm.clone());
+    let init = T::sample_episode(&mut rng, &TargetSampling::Standard);
+    let mut sim = Sim::new(pm.clone());
     sim.reset(&init);
-    let mut expert = PushExpert::new(*expert_cfg);
+    let (od, ad) = (T::OBS_DIM, T::ACTION_DIM);
     let noise = Normal::new(0.0, mix.noise.max(0.0)).expect("finite noise");
     let cap = if mix.record { steps } else { 0 };
-    let (mut obs_log, mut act_log) =
-        (Vec::with_capacity(cap * OBS_DIM), Vec::with_capacity(cap * ACTION_DIM));
+    let (mut obs_log, mut act_log) = (Vec::with_capacity(cap * od), Vec::with_capacity(cap * ad));
     let mut scratch = PolicyScratch::new();
-    let (mut obs, mut m, mut log_std) = ([0f32; OBS_DIM], [0f32; ACTION_DIM], [0f32; ACTION_DIM]);
+    let (mut obs, mut m, mut log_std) = (vec![0f32; od], vec![0f32; ad], vec![0f32; ad]);
+    let (mut label, mut a) = (vec![0.0; ad], vec![0.0; ad]);
     for _ in 0..steps {
         sim.observe(&mut obs);
         let use_learner = mix.learner.is_some() && rng.random::<f64>() < mix.beta;
         let need_expert = mix.record || !use_learner;
-        let label = if need_expert { expert.action(&mut sim) } else { [0.0; ACTION_DIM] };
-        let a: [f64; ACTION_DIM] = if use_learner {
+        if need_expert {
+            expert.action(&mut sim, &mut label);
+        } else {
+            label.fill(0.0);
+        }
+        if use_learner {
             let policy = mix.learner.expect("checked above");
             policy.pre_squash_with(&obs, 1, &mut scratch, &mut m, &mut log_std);
-            std::array::from_fn(|k| m[k].tanh() as f64)
+            for k in 0..ad {
+                a[k] = m[k].tanh() as f64;
+            }
         } else {
-            std::array::from_fn(|k| label[k] + noise.sample(&mut rng))
-        };
+            for k in 0..ad {
+                a[k] = label[k] + noise.sample(&mut rng);
+            }
+        }
         if mix.record {
             obs_log.extend_from_slice(&obs);
             act_log.extend(label.iter().map(|&v| v as f32));
@@ -490,7 +552,7 @@ fn rollout(pm: &Arc<PushModel>, expert_cfg: &ExpertConfig, seed: u64, steps: usi
     Rollout {
         obs: obs_log,
         act: act_log,
-        success: is_success(&p) && !sim.has_diverged(),
+        success: T::TOLERANCE.met_by(&p) && !sim.has_diverged(),
         pos_err: position_error(&p),
         ori_err_deg: orientation_error(&p.obj_quat, &p.target_quat).to_degrees(),
     }
@@ -509,10 +571,10 @@ fn summarise(rollouts: &[Rollout]) -> EvalSummary {
     }
 }
 
-/// The network inputs of raw observations: each row followed by its `features`.
-fn with_features(features: Features, obs: &[f32]) -> Vec<f32> {
-    let mut x = vec![0.0; obs.len() / OBS_DIM * (OBS_DIM + features.extra_dim())];
-    features.expand(obs, OBS_DIM, &mut x);
+/// The network inputs of raw observations (`obs_dim` each): each row followed by its `features`.
+fn with_features(features: Features, obs_dim: usize, obs: &[f32]) -> Vec<f32> {
+    let mut x = vec![0.0; obs.len() / obs_dim * (obs_dim + features.extra_dim())];
+    features.expand(obs, obs_dim, &mut x);
     x
 }
 
@@ -534,18 +596,19 @@ fn train_epoch(
     minibatch: usize,
     rng: &mut ChaCha8Rng,
 ) -> f64 {
-    let n = y.len() / ACTION_DIM;
+    let a = head.act_dim;
+    let n = y.len() / a;
     let w = mlp.in_dim();
     let mut order: Vec<usize> = (0..n).collect();
     order.shuffle(rng);
-    let (mut xb, mut yb) = (Vec::with_capacity(minibatch * w), Vec::with_capacity(minibatch * ACTION_DIM));
+    let (mut xb, mut yb) = (Vec::with_capacity(minibatch * w), Vec::with_capacity(minibatch * a));
     let mut total = 0.0;
     for idx in order.chunks(minibatch) {
         xb.clear();
         yb.clear();
         for &i in idx {
             xb.extend_from_slice(&x[i * w..(i + 1) * w]);
-            yb.extend_from_slice(&y[i * ACTION_DIM..(i + 1) * ACTION_DIM]);
+            yb.extend_from_slice(&y[i * a..(i + 1) * a]);
         }
         let (l, grad) = loss_and_grad(mlp, loss, head, &xb, &yb);
         adam.step(mlp.params_mut(), &grad);
@@ -558,6 +621,8 @@ fn train_epoch(
 mod tests {
     use super::*;
     use pgcem_worker::policy::{load_prior, Prior};
+    use pgcem_worker::task::push::observation::OBS_DIM;
+    use pgcem_worker::task::push::ACTION_DIM;
 
     #[test]
     fn stats_from_a_normaliser_give_back_that_normaliser() {
@@ -624,7 +689,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let head = HeadConfig::new(ACTION_DIM);
         let mut mlp = Mlp::init(&[OBS_DIM, 16, 2 * ACTION_DIM], 1.0, &mut rng).unwrap();
-        set_constant_log_std(&mut mlp, head.raw_for_log_std(-1.2));
+        set_constant_log_std(&mut mlp, ACTION_DIM, head.raw_for_log_std(-1.2));
         let policy = GaussianPolicy::new(mlp, ObsNormaliser::identity(OBS_DIM), head).unwrap();
         let obs: Vec<f32> = (0..3 * OBS_DIM).map(|_| rng.random_range(-3.0f32..3.0)).collect();
         let (mut m, mut ls) = (vec![0.0; 21], vec![0.0; 21]);
@@ -709,7 +774,7 @@ mod tests {
         let seeds = [901, 902];
         let roll = run_episodes(
             &pm,
-            &ex,
+            &move || Box::new(PushExpert::new(ex)),
             &seeds,
             150,
             Mixing { learner: None, beta: 0.0, noise: 0.0, record: true },
@@ -741,5 +806,33 @@ mod tests {
         }
         let report = behaviour_clone(&BcConfig::default(), &out).unwrap();
         eprintln!("{}", serde_json::to_string_pretty(&report).unwrap());
+    }
+
+    #[test]
+    fn another_tasks_expert_is_cloned_into_a_prior_of_that_tasks_observation_and_action() {
+        use pgcem_worker::task::pusht::PushTModel;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("pusht.safetensors");
+        let cfg = BcConfig {
+            task: PushTModel::NAME.into(),
+            object: None,
+            episode_steps: 60,
+            episodes_per_round: 3,
+            beta: vec![0.0, 0.5],
+            epochs_per_round: 2,
+            minibatch: 64,
+            policy_hidden: vec![16],
+            eval_episodes: 2,
+            ..BcConfig::default()
+        };
+        let report = behaviour_clone(&cfg, &path).unwrap();
+        assert_eq!(report.samples, 2 * 3 * 60);
+        let prior = pgcem_worker::task::prior::load_task_prior::<PushTModel>(&path).unwrap();
+        assert_eq!((prior.obs_dim(), prior.action_dim()), (15, 2));
+        assert!(load_prior(&path).is_err(), "not a push prior");
+        // The push expert's overrides do not apply to another task's expert.
+        let bad = BcConfig { expert: ExpertOverrides { reactive: Some(true), ..Default::default() }, ..cfg };
+        let e = behaviour_clone(&bad, &dir.path().join("x.safetensors")).unwrap_err().to_string();
+        assert!(e.contains("push expert"), "{e}");
     }
 }

@@ -26,7 +26,6 @@ use serde::{Deserialize, Serialize};
 
 use pgcem_worker::policy::gaussian::HeadConfig;
 use pgcem_worker::policy::mlp::{Mlp, Workspace};
-use pgcem_worker::task::push::ACTION_DIM;
 
 use crate::backprop::Backprop;
 
@@ -76,26 +75,26 @@ pub fn nll_element(head: &HeadConfig, m: f32, raw: f32, y: f32) -> (f64, f32, f3
 }
 
 /// `loss` of the batch `x` (`B x in_dim`, normalised inputs) against the labels `y`
-/// (`B x ACTION_DIM`), averaged over its `B x ACTION_DIM` elements, and its gradient
-/// with respect to the parameters.
+/// (`B x A`, `A` = `head.act_dim`), averaged over its `B x A` elements, and its
+/// gradient with respect to the parameters.
 pub fn loss_and_grad(mlp: &Mlp, loss: BcLoss, head: &HeadConfig, x: &[f32], y: &[f32]) -> (f64, Vec<f32>) {
-    let b = y.len() / ACTION_DIM;
-    let scale = 1.0 / (b * ACTION_DIM) as f32;
-    let a2 = 2 * ACTION_DIM;
+    let act = head.act_dim;
+    let b = y.len() / act;
+    let scale = 1.0 / (b * act) as f32;
+    let a2 = 2 * act;
     let parts: Vec<(f64, Vec<f32>)> = x
         .par_chunks(CHUNK * mlp.in_dim())
-        .zip(y.par_chunks(CHUNK * ACTION_DIM))
+        .zip(y.par_chunks(CHUNK * act))
         .map_init(
             || (Workspace::new(), Backprop::new()),
             |(ws, bp), (xc, yc)| {
-                let rows = yc.len() / ACTION_DIM;
+                let rows = yc.len() / act;
                 let out = mlp.forward(xc, rows, ws);
                 let mut g_out = vec![0.0f32; rows * a2];
                 let mut total = 0.0f64;
                 for r in 0..rows {
-                    for k in 0..ACTION_DIM {
-                        let (m, raw, label) =
-                            (out[r * a2 + k], out[r * a2 + ACTION_DIM + k], yc[r * ACTION_DIM + k]);
+                    for k in 0..act {
+                        let (m, raw, label) = (out[r * a2 + k], out[r * a2 + act + k], yc[r * act + k]);
                         let (l, dm, draw) = match loss {
                             BcLoss::Mse => {
                                 let (l, dm) = mse_element(m, label);
@@ -109,7 +108,7 @@ pub fn loss_and_grad(mlp: &Mlp, loss: BcLoss, head: &HeadConfig, x: &[f32], y: &
                         };
                         total += l;
                         g_out[r * a2 + k] = dm * scale;
-                        g_out[r * a2 + ACTION_DIM + k] = draw * scale;
+                        g_out[r * a2 + act + k] = draw * scale;
                     }
                 }
                 let mut grad = vec![0.0f32; mlp.num_params()];
@@ -125,22 +124,22 @@ pub fn loss_and_grad(mlp: &Mlp, loss: BcLoss, head: &HeadConfig, x: &[f32], y: &
         grad.iter_mut().zip(&g).for_each(|(a, b)| *a += b);
     }
     if loss == BcLoss::LogStdNll {
-        keep_log_std_head_only(mlp, &mut grad);
+        keep_log_std_head_only(mlp, act, &mut grad);
     }
     (total * scale as f64, grad)
 }
 
 /// Zeroes every gradient entry but the last layer's log-std outputs' (kernel
-/// columns `ACTION_DIM..2 ACTION_DIM` and their biases), so Adam moves nothing else.
-fn keep_log_std_head_only(mlp: &Mlp, grad: &mut [f32]) {
+/// columns `act..2 act` and their biases), so Adam moves nothing else.
+fn keep_log_std_head_only(mlp: &Mlp, act: usize, grad: &mut [f32]) {
     let last = mlp.num_layers() - 1;
     let (n_in, n_out) = mlp.layer_dims(last);
     let (kr, br) = (mlp.kernel_range(last), mlp.bias_range(last));
     let mut keep = vec![false; grad.len()];
     for k in 0..n_in {
-        keep[kr.start + k * n_out + ACTION_DIM..kr.start + (k + 1) * n_out].fill(true);
+        keep[kr.start + k * n_out + act..kr.start + (k + 1) * n_out].fill(true);
     }
-    keep[br.start + ACTION_DIM..br.end].fill(true);
+    keep[br.start + act..br.end].fill(true);
     grad.iter_mut().zip(keep).filter(|(_, k)| !k).for_each(|(g, _)| *g = 0.0);
 }
 
@@ -149,6 +148,7 @@ mod tests {
     use super::*;
     use pgcem_worker::policy::gaussian::{GaussianPolicy, ObsNormaliser};
     use pgcem_worker::policy::Prior;
+    use pgcem_worker::task::push::ACTION_DIM;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
