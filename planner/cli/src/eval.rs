@@ -16,7 +16,7 @@ use pgcem_worker::task::plant::PlantTask;
 use pgcem_worker::task::push::sampling::{BoundaryBand, TargetSampling};
 use pgcem_worker::with_task;
 
-use crate::common::{load_policy_opt, stop_on_signal};
+use crate::common::{load_task_policy_opt, stop_on_signal};
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
@@ -106,7 +106,10 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         .filter(|c| a.cells.is_empty() || a.cells.contains(&c.id))
         .any(|c| c.controller != ControllerKind::Cem);
     let policy_path = a.policy.clone().or_else(|| suite.policy.clone());
-    let prior = load_policy_opt(policy_path.as_deref(), needs_prior)?;
+    // The prior is the suite's task's (its planner config names the task).
+    let base = PlannerConfig::load(&suite.planner_config)
+        .with_context(|| format!("loading the suite's planner config {}", suite.planner_config.display()))?;
+    let prior = with_task!(&base.task.name, T => load_task_policy_opt::<T>(policy_path.as_deref(), needs_prior))??;
     let policy = prior.as_ref().map(|p| pgcem_eval::runner::PolicyRecord {
         path: policy_path.clone().unwrap_or_else(default_policy_path),
         checksum: format!("{:016x}", p.checksum()),
