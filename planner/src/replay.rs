@@ -14,7 +14,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use pgcem_worker::assets::{default_policy_path, ObjectSpec};
+use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::policy::Prior;
 use pgcem_worker::task::plant::PlantTask;
 use pgcem_worker::with_task;
@@ -182,7 +182,7 @@ fn replan<T: PlantTask>(
     let prior = match &setup.policy_checksum {
         None => None,
         Some(logged_sum) => {
-            let path = policy.map(Path::to_path_buf).unwrap_or_else(default_policy_path);
+            let path = policy.map(Path::to_path_buf).or_else(T::default_prior).unwrap_or_default();
             let p = pgcem_worker::task::prior::load_task_prior::<T>(&path)
                 .map_err(|e| ReplayError::Setup(e.to_string()))?;
             let found = format!("{:016x}", p.checksum());

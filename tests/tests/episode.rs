@@ -396,13 +396,13 @@ fn a_missing_config_file_is_refused_with_one_clear_line() {
 }
 
 #[test]
-fn a_push_t_episode_through_the_supervisor_is_the_in_process_episode() {
+fn a_push_t_pg_cem_episode_through_the_supervisor_is_the_in_process_episode() {
     let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let run = RunId::unique();
     let cfg = a.path().join("generous.toml");
     std::fs::write(&cfg, "[runtime]\nworker_deadline_ms = 60000\n").unwrap();
     let args = |dir: &Path| -> Vec<String> {
-        ["--task", "pusht", "--controller", "cem", "--risk", "average", "--seed", "5", "--duration", "0.4"]
+        ["--task", "pusht", "--controller", "pg-cem", "--risk", "average", "--seed", "5", "--duration", "0.4"]
             .iter()
             .map(|s| s.to_string())
             .chain(["--config".into(), cfg.display().to_string(), "--out".into(), dir.display().to_string()])
@@ -433,4 +433,6 @@ fn a_push_t_episode_through_the_supervisor_is_the_in_process_episode() {
     }
     let steps = read_topic(a.path().join("plan.mcap"), Some("/plan/step")).unwrap();
     assert_eq!(steps[0].json["control"].as_array().unwrap().len(), 2, "Push-T's actions have 2 values");
+    // PG-CEM with the task's own shipped prior (no --policy): its mean is logged every step.
+    assert!(steps.iter().all(|s| s.json["policy_mean"].as_array().is_some_and(|m| m.len() == 2)));
 }

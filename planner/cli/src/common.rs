@@ -8,12 +8,11 @@ use std::sync::Arc;
 use anyhow::{Context, Result};
 
 use pgcem_planner::config::PlannerConfig;
-use pgcem_worker::assets::{default_policy_path, ObjectSpec};
+use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::policy::Prior;
 use pgcem_worker::task::plant::PlantTask;
 use pgcem_worker::task::prior::load_task_prior;
 use pgcem_worker::task::push::PushModel;
-use pgcem_worker::task::Task;
 
 /// Loads the planner config (file or the built-in default).
 pub fn load_config(path: Option<&Path>) -> Result<PlannerConfig> {
@@ -29,13 +28,13 @@ pub fn load_policy_opt(path: Option<&Path>, required: bool) -> Result<Option<Arc
     load_task_policy_opt::<PushModel>(path, required)
 }
 
-/// Loads task `T`'s prior from `path`, or (the push task) from the shipped default if
-/// it exists; the file must be of the task's observation and action.
+/// Loads task `T`'s prior from `path`, or from the task's shipped default if it exists;
+/// the file must be of the task's observation and action.
 pub fn load_task_policy_opt<T: PlantTask>(
     path: Option<&Path>,
     required: bool,
 ) -> Result<Option<Arc<dyn Prior>>> {
-    if path.is_none() && T::NAME != PushModel::NAME {
+    let Some(p) = path.map(Path::to_path_buf).or_else(T::default_prior) else {
         if required {
             anyhow::bail!(
                 "the {} task has no shipped prior: pass --policy FILE (e.g. one `pgcem bc` trained)",
@@ -43,8 +42,7 @@ pub fn load_task_policy_opt<T: PlantTask>(
             );
         }
         return Ok(None);
-    }
-    let p = path.map(Path::to_path_buf).unwrap_or_else(default_policy_path);
+    };
     if !p.exists() {
         if required || path.is_some() {
             anyhow::bail!(

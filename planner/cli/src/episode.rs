@@ -15,7 +15,7 @@ use pgcem_planner::config::{BackendKind, ControllerKind, PlannerConfig, RiskKind
 use pgcem_planner::episode::{run_episode_with_progress, EpisodeSetup};
 use pgcem_planner::out_dir::OutDir;
 use pgcem_planner::summary::EpisodeSummary;
-use pgcem_worker::assets::{default_policy_path, ObjectSpec};
+use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::policy::Prior;
 use pgcem_worker::task::plant::PlantTask;
 use pgcem_worker::task::push::sampling::{BoundaryBand, TargetSampling};
@@ -257,7 +257,7 @@ pub fn make_backend<T: PlantTask>(
                 describe_run, sibling_worker_exe, CancelFlag, IpcBackend, IpcOptions, TransportChoice,
                 ZenohOptions,
             };
-            let prior_path = a.policy.clone().unwrap_or_else(default_policy_path);
+            let prior_path = a.policy.clone().or_else(T::default_prior).unwrap_or_default();
             let mut run = describe_run(&**nominal, prior.as_deref().map(|p| (p, prior_path.as_path())))
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
             run.shards_per_domain = cfg.runtime.workers_per_domain as u32;

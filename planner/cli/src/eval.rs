@@ -10,7 +10,6 @@ use clap::Args;
 use pgcem_planner::backend::in_process::InProcessBackend;
 use pgcem_planner::config::{ControllerKind, PlannerConfig};
 use pgcem_planner::episode::{run_episode, EpisodeSetup};
-use pgcem_worker::assets::default_policy_path;
 use pgcem_worker::policy::Prior;
 use pgcem_worker::task::plant::PlantTask;
 use pgcem_worker::task::push::sampling::{BoundaryBand, TargetSampling};
@@ -109,9 +108,13 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     // The prior is the suite's task's (its planner config names the task).
     let base = PlannerConfig::load(&suite.planner_config)
         .with_context(|| format!("loading the suite's planner config {}", suite.planner_config.display()))?;
-    let prior = with_task!(&base.task.name, T => load_task_policy_opt::<T>(policy_path.as_deref(), needs_prior))??;
+    let prior =
+        with_task!(&base.task.name, T => load_task_policy_opt::<T>(policy_path.as_deref(), needs_prior))??;
     let policy = prior.as_ref().map(|p| pgcem_eval::runner::PolicyRecord {
-        path: policy_path.clone().unwrap_or_else(default_policy_path),
+        path: policy_path
+            .clone()
+            .or_else(|| with_task!(&base.task.name, T => T::default_prior()).ok().flatten())
+            .unwrap_or_default(),
         checksum: format!("{:016x}", p.checksum()),
     });
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from("results").join(&suite.name).join("run"));

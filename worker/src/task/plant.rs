@@ -103,6 +103,11 @@ pub trait PlantTask: Task {
     /// Integrator and gravity compensation the scene was compiled for.
     fn physics(&self) -> Physics;
 
+    /// The prior file used when none is given (`--policy`), if the task ships one.
+    fn default_prior() -> Option<std::path::PathBuf> {
+        None
+    }
+
     /// The task's scripted expert for behaviour cloning (`pgcem bc`), if it has one.
     fn expert(&self) -> Option<Box<dyn Expert<Self>>> {
         None

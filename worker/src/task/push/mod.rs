@@ -322,6 +322,11 @@ impl PlantTask for PushModel {
         self.physics
     }
 
+    /// `assets/policy/push_prism.safetensors`.
+    fn default_prior() -> Option<PathBuf> {
+        Some(crate::assets::default_policy_path())
+    }
+
     /// The phase-based push expert with the settings of this object.
     fn expert(&self) -> Option<Box<dyn crate::task::plant::Expert<Self>>> {
         Some(Box::new(expert::PushExpert::new(expert::ExpertConfig::for_object(&self.object))))

@@ -316,6 +316,11 @@ impl PlantTask for PushTModel {
         self.physics
     }
 
+    /// `assets/policy/pusht_bc.safetensors` (`docs/prior.md`).
+    fn default_prior() -> Option<std::path::PathBuf> {
+        Some(assets_dir().join("policy").join("pusht_bc.safetensors"))
+    }
+
     /// The scripted pusher of [`expert`] with its default gains.
     fn expert(&self) -> Option<Box<dyn crate::task::plant::Expert<Self>>> {
         Some(Box::new(expert::PushTExpert(expert::ExpertConfig::default())))
