@@ -12,6 +12,7 @@
 //! * [`physics`]: integrator and gravity compensation (Euler + `qfrc_bias`, or MuJoCo 4's
 //!   `implicitfast` + `gravcomp`);
 //! * [`domain_cache`]: a task's models of several physics domains, built on demand;
+//! * [`scales`]: mass and friction scales, the domain parameters of both shipped tasks;
 //! * [`scene`]: every geom's shape, colour and pose, for a viewer.
 
 pub mod domain_cache;
@@ -20,6 +21,7 @@ pub mod plant;
 pub mod pose;
 pub mod prior;
 pub mod registry;
+pub mod scales;
 pub mod scene;
 pub mod state;
 

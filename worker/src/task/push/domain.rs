@@ -4,18 +4,6 @@
 use super::params::DomainScales;
 use crate::mujoco::{MjError, Model};
 
-/// Checks that a domain's scales are usable physical values.
-pub fn validate(params: &DomainScales) -> Result<(), MjError> {
-    for (name, v) in [("mass_scale", params.mass_scale), ("friction_scale", params.friction_scale)] {
-        if !(v.is_finite() && v > 0.0) {
-            return Err(MjError::Model(format!(
-                "domain parameter {name} must be a positive finite number, got {v}"
-            )));
-        }
-    }
-    Ok(())
-}
-
 /// Returns a copy of `nominal` with the object's mass and inertia scaled by
 /// `mass_scale` and the sliding friction of its geoms by `friction_scale`,
 /// with the model's derived constants recomputed by `mj_setConst`.
@@ -25,7 +13,7 @@ pub fn apply(
     object_geoms: &[usize],
     params: &DomainScales,
 ) -> Result<Model, MjError> {
-    validate(params)?;
+    params.check()?;
     let mut m = nominal.try_clone()?;
     m.body_mass_mut()[object_body] *= params.mass_scale;
     for k in 0..3 {

@@ -4,9 +4,10 @@
 //! two domain parameters online randomization varies ([`DOMAIN_PARAMS`]: object mass
 //! and sliding friction scales, in a [`DomainParams`]).
 
-use pgcem_protocol::{DomainParams, TaskParams};
+use pgcem_protocol::TaskParams;
 
 pub use crate::task::plant::Workspace;
+pub use crate::task::scales::DomainScales;
 use crate::task::DomainParamSpec;
 
 /// Version of the layout of [`CostParams::encode`]; bump it when a value changes meaning.
@@ -59,12 +60,6 @@ pub enum ParamsError {
     Version { found: u32 },
     #[error("push task parameters: {found} values, the layout has {}", PARAM_NAMES.len())]
     Length { found: usize },
-    #[error("push domain parameters: {found} values, the task declares {} ({})", DOMAIN_PARAMS.len(), domain_names())]
-    DomainLength { found: usize },
-}
-
-fn domain_names() -> String {
-    DOMAIN_PARAMS.iter().map(|p| p.name).collect::<Vec<_>>().join(", ")
 }
 
 impl CostParams {
@@ -105,34 +100,10 @@ impl CostParams {
     }
 }
 
-/// theta_d of the push task, by name.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct DomainScales {
-    pub mass_scale: f64,
-    pub friction_scale: f64,
-}
-
-impl DomainScales {
-    /// The nominal model: every scale at 1.
-    pub const NOMINAL: DomainScales = DomainScales { mass_scale: 1.0, friction_scale: 1.0 };
-
-    /// The wire form, in the order of [`DOMAIN_PARAMS`].
-    pub fn encode(&self) -> DomainParams {
-        DomainParams::new(&[self.mass_scale, self.friction_scale]).expect("two values fit")
-    }
-
-    /// The scales a [`DomainScales::encode`] block carries.
-    pub fn decode(params: &DomainParams) -> Result<DomainScales, ParamsError> {
-        match *params.values() {
-            [mass_scale, friction_scale] => Ok(DomainScales { mass_scale, friction_scale }),
-            ref other => Err(ParamsError::DomainLength { found: other.len() }),
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use pgcem_protocol::DomainParams;
 
     #[test]
     fn cost_params_round_trip_in_the_named_order() {
@@ -159,9 +130,6 @@ mod tests {
         assert_eq!(d.encode().values(), &[1.5, 0.7]);
         assert_eq!(DomainScales::decode(&d.encode()), Ok(d));
         let e = DomainScales::decode(&DomainParams::new(&[1.0]).unwrap()).unwrap_err();
-        assert_eq!(
-            e.to_string(),
-            "push domain parameters: 1 values, the task declares 2 (mass_scale, friction_scale)"
-        );
+        assert_eq!(e.to_string(), "domain parameters: 1 values, the task declares 2 (mass_scale, friction_scale)");
     }
 }

@@ -188,7 +188,7 @@ impl Task for PushTModel {
     }
 
     fn with_domain(&self, theta: &DomainParams) -> Result<PushTModel, MjError> {
-        let scales = DomainScales::decode(theta).map_err(MjError::Model)?;
+        let scales = DomainScales::decode(theta).map_err(|e| MjError::Model(e.to_string()))?;
         self.with_scales(&scales)
     }
 

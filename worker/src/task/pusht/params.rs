@@ -2,10 +2,10 @@
 //! edges ([`PushTParams`], in a [`TaskParams`] block of layout [`PARAMS_VERSION`]),
 //! and the two domain parameters online randomization varies ([`DOMAIN_PARAMS`]).
 
-use pgcem_protocol::{DomainParams, TaskParams};
+use pgcem_protocol::TaskParams;
 
-use crate::mujoco::MjError;
 use crate::task::plant::Workspace;
+pub use crate::task::scales::DomainScales;
 use crate::task::DomainParamSpec;
 
 /// Version of the layout of [`PushTParams::encode`].
@@ -109,43 +109,6 @@ impl PushTParams {
             }
             ref other => Err(format!("pusht task parameters: {} values, the layout has {}", other.len(), PARAM_NAMES.len())),
         }
-    }
-}
-
-/// theta_d of Push-T, by name.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct DomainScales {
-    pub mass_scale: f64,
-    pub friction_scale: f64,
-}
-
-impl DomainScales {
-    pub const NOMINAL: DomainScales = DomainScales { mass_scale: 1.0, friction_scale: 1.0 };
-
-    /// The wire form, in the order of [`DOMAIN_PARAMS`].
-    pub fn encode(&self) -> DomainParams {
-        DomainParams::new(&[self.mass_scale, self.friction_scale]).expect("two values fit")
-    }
-
-    /// The scales a [`DomainScales::encode`] block carries.
-    pub fn decode(params: &DomainParams) -> Result<DomainScales, String> {
-        match *params.values() {
-            [mass_scale, friction_scale] => Ok(DomainScales { mass_scale, friction_scale }),
-            ref other => Err(format!(
-                "pusht domain parameters: {} values, the task declares 2 (mass_scale, friction_scale)",
-                other.len()
-            )),
-        }
-    }
-
-    /// Both scales must be positive finite numbers.
-    pub fn check(&self) -> Result<(), MjError> {
-        for (name, v) in [("mass_scale", self.mass_scale), ("friction_scale", self.friction_scale)] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(MjError::Model(format!("domain parameter {name} must be a positive finite number, got {v}")));
-            }
-        }
-        Ok(())
     }
 }
 
