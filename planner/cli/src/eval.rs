@@ -10,12 +10,12 @@ use clap::Args;
 use pgcem_planner::backend::in_process::InProcessBackend;
 use pgcem_planner::config::{ControllerKind, PlannerConfig};
 use pgcem_planner::episode::{run_episode, EpisodeSetup};
-use pgcem_worker::assets::default_policy_path;
 use pgcem_worker::policy::Prior;
-use pgcem_worker::task::sampling::{BoundaryBand, TargetSampling};
-use pgcem_worker::task::PushModel;
+use pgcem_worker::task::plant::PlantTask;
+use pgcem_worker::task::push::sampling::{BoundaryBand, TargetSampling};
+use pgcem_worker::with_task;
 
-use crate::common::{load_policy_opt, stop_on_signal};
+use crate::common::{load_task_policy_opt, stop_on_signal};
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
@@ -48,7 +48,8 @@ pub struct EvalArgs {
     pub cells: Vec<String>,
 }
 
-/// Runs the episode an evaluation suite asks for, in-process.
+/// Runs the episode an evaluation suite asks for, in-process, on the task its
+/// planner config names.
 pub fn run_spec_episode(
     spec: &pgcem_eval::suite::EpisodeSpec,
     prior: Option<Arc<dyn Prior>>,
@@ -57,15 +58,26 @@ pub fn run_spec_episode(
 ) -> Result<pgcem_planner::summary::EpisodeSummary> {
     let toml_text = spec.planner_config_toml()?;
     let cfg = PlannerConfig::from_toml_str(&toml_text).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let task = cfg.task.name.clone();
+    with_task!(&task, T => run_spec_episode_of::<T>(spec, cfg, prior, threads, cancel))?
+}
+
+fn run_spec_episode_of<T: PlantTask>(
+    spec: &pgcem_eval::suite::EpisodeSpec,
+    cfg: PlannerConfig,
+    prior: Option<Arc<dyn Prior>>,
+    threads: usize,
+    cancel: Option<Arc<AtomicBool>>,
+) -> Result<pgcem_planner::summary::EpisodeSummary> {
     let object = spec.object.clone();
     let condition = spec.condition;
-    let nominal = Arc::new(PushModel::load(&object).with_context(|| format!("loading the {object} scene"))?);
+    let nominal = Arc::new(T::load(&object).with_context(|| format!("loading the {object} scene"))?);
     let target_sampling = match spec.target_sampling {
         pgcem_eval::suite::TargetSampling::Default => TargetSampling::Standard,
         pgcem_eval::suite::TargetSampling::NearBoundary => spec
             .boundary_band
             .unwrap_or(BoundaryBand::NEAR)
-            .sampling(spec.workspace.unwrap_or(cfg.cost_params().workspace)),
+            .sampling(spec.workspace.unwrap_or(cfg.workspace())),
     };
     let setup = EpisodeSetup {
         config: cfg,
@@ -93,9 +105,16 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         .filter(|c| a.cells.is_empty() || a.cells.contains(&c.id))
         .any(|c| c.controller != ControllerKind::Cem);
     let policy_path = a.policy.clone().or_else(|| suite.policy.clone());
-    let prior = load_policy_opt(policy_path.as_deref(), needs_prior)?;
+    // The prior is the suite's task's (its planner config names the task).
+    let base = PlannerConfig::load(&suite.planner_config)
+        .with_context(|| format!("loading the suite's planner config {}", suite.planner_config.display()))?;
+    let prior =
+        with_task!(&base.task.name, T => load_task_policy_opt::<T>(policy_path.as_deref(), needs_prior))??;
     let policy = prior.as_ref().map(|p| pgcem_eval::runner::PolicyRecord {
-        path: policy_path.clone().unwrap_or_else(default_policy_path),
+        path: policy_path
+            .clone()
+            .or_else(|| with_task!(&base.task.name, T => T::default_prior()).ok().flatten())
+            .unwrap_or_default(),
         checksum: format!("{:016x}", p.checksum()),
     });
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from("results").join(&suite.name).join("run"));

@@ -10,14 +10,26 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use pgcem_protocol::ACTION_DIM;
-use pgcem_worker::task::cost::{approach_point, is_success, orientation_error, position_error, PoseState};
-use pgcem_worker::task::observation::OBS_DIM;
-use pgcem_worker::task::sampling::{sample_episode, TargetSampling};
-use pgcem_worker::task::sim::PushSim;
-use pgcem_worker::task::PushModel;
+use pgcem_worker::task::push::cost::{
+    approach_point, is_success, orientation_error, position_error, PoseState,
+};
+use pgcem_worker::task::push::observation::OBS_DIM;
+use pgcem_worker::task::push::sampling::{sample_episode, TargetSampling};
+use pgcem_worker::task::push::sim::PushSim;
+use pgcem_worker::task::push::PushModel;
+use pgcem_worker::task::push::ACTION_DIM;
 
 use super::env::{Done, StepOut, VecEnv};
+
+/// The push task's default approach offset (its `[cost] approach_offset`).
+pub fn default_approach_offset() -> f64 {
+    use pgcem_worker::task::plant::PlantTask;
+    <PushModel as PlantTask>::COST_WEIGHTS
+        .iter()
+        .find(|(name, _)| *name == "approach_offset")
+        .map(|&(_, v)| v)
+        .expect("the push task has an approach offset")
+}
 
 /// Reward shaping and episode settings of the push environment.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]

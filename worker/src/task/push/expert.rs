@@ -39,8 +39,8 @@ use super::sampling::EpisodeInit;
 use super::scripted::{action_toward, PusherGains};
 use super::sim::PushSim;
 use super::PushModel;
+use super::ACTION_DIM;
 use crate::assets::ObjectSpec;
-use pgcem_protocol::ACTION_DIM;
 
 /// The final state of one scripted episode, against the paper's success test.
 #[derive(Clone, Copy, Debug)]
@@ -583,4 +583,10 @@ fn planar_norm(v: Vector2<f64>) -> f64 {
 /// `d` turned by +90 deg about z (`z x d`): exact, unlike `Rotation2::new(FRAC_PI_2) * d`.
 fn perp(d: Vector2<f64>) -> Vector2<f64> {
     Vector2::new(-d.y, d.x)
+}
+
+impl crate::task::plant::Expert<PushModel> for PushExpert {
+    fn action(&mut self, sim: &mut PushSim, out: &mut [f64]) {
+        out.copy_from_slice(&PushExpert::action(self, sim));
+    }
 }

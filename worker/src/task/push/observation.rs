@@ -18,8 +18,8 @@
 use nalgebra::{Quaternion, UnitQuaternion};
 
 use super::PushModel;
+use super::ACTION_DIM;
 use crate::mujoco::Data;
-use pgcem_protocol::ACTION_DIM;
 
 /// Length of the observation vector.
 pub const OBS_DIM: usize = 48;

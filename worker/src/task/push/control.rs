@@ -3,15 +3,15 @@
 //! torque = clip(0.1 * a * gear, -8, 8) N m with gear 150 for joints 1-4 and 20
 //! for joints 5-7. The gripper is rigid and closed.
 //!
-//! With [`Physics::EulerBias`](super::Physics) (MuJoCo 2.2.2 has no `gravcomp`) the
+//! With [`Physics::EulerBias`](crate::task::Physics) (MuJoCo 2.2.2 has no `gravcomp`) the
 //! environment compensates gravity (and the Coriolis/centrifugal terms) of the arm
 //! itself: each physics step is split into `mj_step1`, which computes `qfrc_bias`
 //! for the current state, then `qfrc_applied = qfrc_bias` on the arm dofs, then
 //! `mj_step2`. With `ImplicitGravcomp` MuJoCo compensates gravity (body `gravcomp`).
 
+use super::ACTION_DIM;
 use super::{PushModel, SUBSTEPS};
 use crate::mujoco::Data;
-use pgcem_protocol::ACTION_DIM;
 
 /// Actuator gears of Playground's Panda (joints 1-4, then 5-7).
 pub const GEAR: [f64; ACTION_DIM] = [150.0, 150.0, 150.0, 150.0, 20.0, 20.0, 20.0];
@@ -28,13 +28,6 @@ pub fn action_to_torque(action: &[f64; ACTION_DIM]) -> [f64; ACTION_DIM] {
         tau[i] = (ACTION_SCALE * a * GEAR[i]).clamp(-TORQUE_LIMIT, TORQUE_LIMIT);
     }
     tau
-}
-
-/// Clips a normalised action to [-1, 1]; NaN becomes 0.
-pub fn clip_action(action: &mut [f64; ACTION_DIM]) {
-    for a in action.iter_mut() {
-        *a = if a.is_nan() { 0.0 } else { a.clamp(-1.0, 1.0) };
-    }
 }
 
 /// One control step: `SUBSTEPS` physics steps with the torques of `action` and
