@@ -100,6 +100,17 @@ named_enum! {
 }
 
 named_enum! {
+    /// What the plant's time follows (`[episode] clock`).
+    Clock, "clock" {
+        /// The plant waits for every plan step: an episode is a function of its seed.
+        LockStep => "lock-step",
+        /// The plant steps on the wall clock at the control period, the planner plans
+        /// from its newest state as fast as it can (`pgcem episode --clock wall`).
+        Wall => "wall",
+    }
+}
+
+named_enum! {
     /// What the planner does when a domain's worker stops answering.
     WorkerLossPolicy, "worker-loss policy" {
         /// Score the surviving domains and go on.
@@ -259,14 +270,32 @@ impl Default for RandomizationSection {
 pub struct EpisodeSection {
     pub duration_s: f64,
     pub seed: u64,
+    /// `lock-step` (the default) or `wall`. Written out only when not the default, so
+    /// a lock-step run's stored config is what it was before the wall clock existed.
+    #[serde(skip_serializing_if = "Clock::is_lock_step")]
+    pub clock: Clock,
+    /// Wall clock only: a delay (ms) added to every plan step before its plan is sent,
+    /// standing in for a slower planner (the latency study).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub plan_delay_ms: f64,
 }
 
 impl Default for EpisodeSection {
     fn default() -> Self {
         // Seed 4: the object starts 17 cm and 34 deg from its target (the policy alone
         // ends 7 cm off), so the default episode shows a push and a turn.
-        Self { duration_s: 10.0, seed: 4 }
+        Self { duration_s: 10.0, seed: 4, clock: Clock::LockStep, plan_delay_ms: 0.0 }
     }
+}
+
+impl Clock {
+    fn is_lock_step(&self) -> bool {
+        *self == Clock::LockStep
+    }
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 /// `[runtime]`: where rollouts run and what happens when a worker dies.
@@ -518,6 +547,14 @@ impl PlannerConfig {
         )?;
 
         positive("episode.duration_s", self.episode.duration_s)?;
+        let delay = self.episode.plan_delay_ms;
+        check(delay.is_finite() && delay >= 0.0, "episode.plan_delay_ms", delay, "must be a number >= 0")?;
+        check(
+            delay == 0.0 || self.episode.clock == Clock::Wall,
+            "episode.plan_delay_ms",
+            delay,
+            "delays plans on the wall clock only; set episode.clock = \"wall\" (--clock wall)",
+        )?;
         check(
             self.episode.duration_s >= p.control_dt * (1.0 - 1e-9),
             "episode.duration_s",
@@ -879,10 +916,30 @@ mod tests {
         assert_eq!(invalid_field(with("episode", "duration_s = 0.0")), "episode.duration_s");
         assert_eq!(invalid_field(with("episode", "duration_s = 0.001")), "episode.duration_s");
         assert!(with("episode", "duration_s = 0.02").is_ok(), "one control step");
+        assert_eq!(
+            invalid_field(with("episode", "plan_delay_ms = 50.0")),
+            "episode.plan_delay_ms",
+            "lock-step"
+        );
+        assert_eq!(
+            invalid_field(with("episode", "clock = \"wall\"\nplan_delay_ms = -1.0")),
+            "episode.plan_delay_ms"
+        );
+        assert!(with("episode", "clock = \"wall\"\nplan_delay_ms = 50.0").is_ok());
         assert_eq!(invalid_field(with("runtime", "worker_deadline_ms = 0")), "runtime.worker_deadline_ms");
         assert_eq!(invalid_field(with("runtime", "workers_per_domain = 0")), "runtime.workers_per_domain");
         // D = 1 by default: 17 workers exceed the 16 a run has.
         assert_eq!(invalid_field(with("runtime", "workers_per_domain = 17")), "runtime.workers_per_domain");
+    }
+
+    #[test]
+    fn a_lock_step_config_is_stored_as_before_the_wall_clock_and_a_wall_one_says_so() {
+        let lock_step = PlannerConfig::default().to_toml_string();
+        assert!(!lock_step.contains("clock") && !lock_step.contains("plan_delay_ms"), "{lock_step}");
+        let wall = with("episode", "clock = \"wall\"\nplan_delay_ms = 30.0").unwrap();
+        let text = wall.to_toml_string();
+        assert!(text.contains("clock = \"wall\"") && text.contains("plan_delay_ms = 30.0"), "{text}");
+        assert_eq!(PlannerConfig::from_toml_str(&text).unwrap(), wall.resolved());
     }
 
     #[test]

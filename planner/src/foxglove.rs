@@ -8,6 +8,7 @@
 
 use std::sync::Arc;
 
+use crate::nominal::NominalPlayer;
 use pgcem_worker::policy::Prior;
 use pgcem_worker::task::plant::{PlantTask, Sim};
 use pgcem_worker::task::scene::{geom_poses, geoms, GeomInfo, GeomShape};
@@ -169,20 +170,18 @@ pub struct SceneUpdate {
 /// of a plan on a private copy of the planner's model.
 pub struct SceneDrawer<T: PlantTask> {
     geoms: Vec<GeomInfo>,
-    /// Simulation for the predicted path (the planner's nominal model).
-    preview: Sim<T>,
-    obs: Vec<f32>,
+    /// Plays the plan for the predicted path (the planner's nominal model).
+    preview: NominalPlayer<T>,
 }
 
 impl<T: PlantTask> SceneDrawer<T> {
     pub fn new(nominal: Arc<T>) -> Self {
-        let obs = vec![0.0; nominal.obs_dim()];
-        SceneDrawer { geoms: geoms(nominal.model()), preview: Sim::new(nominal), obs }
+        SceneDrawer { geoms: geoms(nominal.model()), preview: NominalPlayer::new(nominal) }
     }
 
     /// Length of one action of the task drawn.
     pub fn action_dim(&self) -> usize {
-        self.preview.pm.action_dim()
+        self.preview.action_dim()
     }
 
     /// Every geom of `sim`'s model at its current pose, plus `path` as a line.
@@ -230,11 +229,9 @@ impl<T: PlantTask> SceneDrawer<T> {
         SceneUpdate { deletions: Vec::new(), entities }
     }
 
-    /// The object positions x_1..x_T that the plan `mean` (`T x action_dim`) leads to
-    /// from state `x0` on the planner's model: u_t = mu_pi(x_t) + mean_t for a
-    /// residual plan (Eq. (10)), u_t = mean_t for CEM. A preview for the viewer only: the
-    /// costs that rank samples come from the rollout engine (`pgcem_worker::rollout`), which
-    /// is where Eq. (10) is applied to every sample.
+    /// The object positions x_0..x_T that the plan `mean` (`T x action_dim`) leads to
+    /// from state `x0` on the planner's model ([`NominalPlayer::play`]): a preview for
+    /// the viewer only.
     pub fn planned_object_path(
         &mut self,
         x0: &[f64],
@@ -242,27 +239,9 @@ impl<T: PlantTask> SceneDrawer<T> {
         residual: bool,
         prior: Option<&dyn Prior>,
     ) -> Vec<[f64; 3]> {
-        self.preview.restore(x0);
-        let a = self.action_dim();
-        let (mut mu, mut inv_var, mut u) = (vec![0f32; a], vec![0f32; a], vec![0f64; a]);
-        let mut path = Vec::with_capacity(mean.len() / a + 1);
-        path.push(self.preview.poses().obj_pos);
-        for step in mean.chunks_exact(a) {
-            match (residual, prior) {
-                (true, Some(p)) => {
-                    self.preview.observe(&mut self.obs);
-                    p.eval_batch(&self.obs, 1, &mut mu, &mut inv_var);
-                }
-                _ => mu.fill(0.0),
-            }
-            for k in 0..a {
-                u[k] = mu[k] as f64 + step[k];
-            }
-            if !self.preview.step(&u) {
-                break;
-            }
-            path.push(self.preview.poses().obj_pos);
-        }
+        let mut path = Vec::with_capacity(mean.len() / self.action_dim() + 1);
+        path.push(self.preview.start(x0).poses().obj_pos);
+        self.preview.play(mean, residual, prior, |_, sim| path.push(sim.poses().obj_pos));
         path
     }
 }

@@ -14,6 +14,7 @@ pub mod episode;
 pub mod foxglove;
 pub mod mcap_log;
 pub mod names;
+pub mod nominal;
 pub mod out_dir;
 pub mod provenance;
 pub mod randomization;

@@ -169,6 +169,57 @@ pub struct StepRecord {
     /// Domains without a result in some iteration of this step (a late or lost worker).
     #[serde(default)]
     pub missing_domains: Vec<usize>,
+    /// On the wall clock: when the state was measured, how long the plan took to
+    /// reach the plant and what the plant applied meanwhile; absent in lock-step.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub realtime: Option<RealtimeStep>,
+}
+
+/// A wall-clock plan step ([`StepRecord::realtime`]). The record's `step` is the
+/// control step the plan's first action applies at, its poses those of the
+/// measured state.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct RealtimeStep {
+    /// Control step and plant time (s) of the measured state the plan started from.
+    pub state_step: u64,
+    pub state_t_s: f64,
+    /// Control steps the state was predicted ahead over (the expected latency).
+    pub lead_steps: u64,
+    /// Control steps since the previous plan's measured state.
+    pub steps_elapsed: u64,
+    /// From the state's measurement to the plan's dispatch (ms), the injected delay included.
+    pub latency_ms: f64,
+    /// The distance (m) between the object position measured at this state's step
+    /// and the one the plan in force there (the newest starting at or before it)
+    /// predicted: model error, plus timing error where that plan reached the plant
+    /// after its first step (0 on a nominal plant with plans on time); `None` where
+    /// no plan covers the step.
+    pub prediction_err_m: Option<f64>,
+    /// The actions the plant applied since the previous plan step, oldest first.
+    pub applied: Vec<Applied>,
+}
+
+/// Where an applied action came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActionSource {
+    /// The first action of a plan, at the step it was planned for.
+    Fresh,
+    /// A later action of a plan (no newer plan had arrived for this step).
+    Older,
+    /// No plan covers the step: the hold action (zero, the task's rest command).
+    Hold,
+}
+
+/// One action the plant applied, and its origin.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct Applied {
+    /// Control step it was applied at.
+    pub step: u64,
+    pub source: ActionSource,
+    /// The plan it came from and its index there (`None` for a hold).
+    pub plan: Option<u64>,
+    pub index: Option<usize>,
 }
 
 /// What replaying any step of the episode needs once (`/episode/setup`).

@@ -34,7 +34,7 @@ pub enum ReplayError {
     #[error("{path} lacks {what}, which replay needs (logs written before replay support do not have it)")]
     Missing { path: PathBuf, what: String },
     #[error("{path} has no plan step {step} ({})", held_steps(.have))]
-    NoStep { path: PathBuf, step: u64, have: u64 },
+    NoStep { path: PathBuf, step: u64, have: Vec<u64> },
     #[error("{path}: a {topic} message is malformed: {reason}")]
     Malformed { path: PathBuf, topic: &'static str, reason: String },
     #[error("the logged config does not match its checksum {logged} (found {found}): the log was altered")]
@@ -50,12 +50,21 @@ pub enum ReplayError {
     Setup(String),
 }
 
-/// "it holds steps 0 to 4" for a log of `have` = 5 plan steps.
-fn held_steps(have: &u64) -> String {
-    match *have {
-        0 => "it holds no plan step".into(),
-        1 => "it holds step 0 only".into(),
-        n => format!("it holds steps 0 to {}", n - 1),
+/// "it holds steps 0 to 4" for a lock-step log of 5 plan steps; a wall-clock log
+/// plans for some steps only: "it holds plan steps 1, 35, 48".
+fn held_steps(have: &[u64]) -> String {
+    const SHOWN: usize = 8;
+    let contiguous = have.iter().enumerate().all(|(i, &s)| s == i as u64);
+    match have {
+        [] => "it holds no plan step".into(),
+        [only] => format!("it holds step {only} only"),
+        [.., last] if contiguous => format!("it holds steps 0 to {last}"),
+        _ => {
+            let shown: Vec<String> = have.iter().take(SHOWN).map(u64::to_string).collect();
+            let more =
+                if have.len() > SHOWN { format!(", ... ({} in all)", have.len()) } else { String::new() };
+            format!("it holds plan steps {}{more}", shown.join(", "))
+        }
     }
 }
 
@@ -115,7 +124,7 @@ pub fn replay_step(
     let log = read_log(mcap, None)?;
     let missing = |what: &str| ReplayError::Missing { path: mcap.to_owned(), what: what.to_owned() };
     let mut setup: Option<SetupRecord> = None;
-    let (mut record, mut logged, mut steps) = (None, None, 0u64);
+    let (mut record, mut logged, mut steps) = (None, None, Vec::new());
     for m in log.messages {
         match m.topic.as_str() {
             TOPIC_SETUP => setup = Some(parse(mcap, TOPIC_SETUP, m.json)?),
@@ -123,7 +132,7 @@ pub fn replay_step(
                 record = Some(parse::<ReplayRecord>(mcap, TOPIC_REPLAY, m.json)?)
             }
             TOPIC_STEP => {
-                steps += 1;
+                steps.extend(m.json["step"].as_u64());
                 if m.json["step"] == step {
                     logged = Some(m.json);
                 }

@@ -69,6 +69,34 @@ pub struct EpisodeSummary {
     pub target_pose: [f64; 3],
     /// Wall time of the episode (s).
     pub wall_s: f64,
+    /// The wall clock's figures; absent in lock-step (`[episode] clock`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub realtime: Option<RealtimeSummary>,
+}
+
+/// How a wall-clock episode kept up ([`EpisodeSummary::realtime`]).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct RealtimeSummary {
+    /// Plans sent to the plant.
+    pub plans: u64,
+    /// Plans per second of wall time.
+    pub replan_hz: f64,
+    /// From a state's measurement to its plan's dispatch (ms): median and 99th percentile.
+    pub latency_ms_p50: f64,
+    pub latency_ms_p99: f64,
+    /// Mean control steps the planner predicted the state ahead over.
+    pub lead_steps_mean: f64,
+    /// Percent of control steps whose action was not fresh (a later action of a
+    /// plan, or a hold), and those that were holds.
+    pub stale_pct: f64,
+    pub hold_pct: f64,
+    /// The injected plan delay (ms).
+    pub plan_delay_ms: f64,
+    /// How late the plant started its control steps against their deadlines (ms):
+    /// 99th percentile and worst; steps started more than half a period late.
+    pub plant_late_ms_p99: f64,
+    pub plant_late_ms_max: f64,
+    pub plant_overruns: u64,
 }
 
 /// Table VI's constraint violation of one episode: the percentage of its control steps

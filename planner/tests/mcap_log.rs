@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 use pgcem_planner::condition::Condition;
 use pgcem_planner::config::{ControllerKind, RiskKind};
 use pgcem_planner::mcap_log::{
-    json_schema, read_topic, LogOptions, McapLogger, SamplesRecord, StepRecord, TOPIC_POSES, TOPIC_SAMPLES,
-    TOPIC_STEP, TOPIC_SUMMARY,
+    json_schema, read_topic, ActionSource, Applied, LogOptions, McapLogger, RealtimeStep, SamplesRecord,
+    StepRecord, TOPIC_POSES, TOPIC_SAMPLES, TOPIC_STEP, TOPIC_SUMMARY,
 };
 use pgcem_planner::summary::EpisodeSummary;
 use pgcem_worker::assets::ObjectSpec;
@@ -46,6 +46,16 @@ fn step(i: u64) -> StepRecord {
         ori_err_deg: 30.0 - f,
         violation: i == 3,
         missing_domains: vec![],
+        // Step 1 is a wall-clock plan step: the optional block round-trips too.
+        realtime: (i == 1).then(|| RealtimeStep {
+            state_step: 0,
+            state_t_s: 0.0,
+            lead_steps: 1,
+            steps_elapsed: 0,
+            latency_ms: 12.5,
+            prediction_err_m: None,
+            applied: vec![Applied { step: 0, source: ActionSource::Hold, plan: None, index: None }],
+        }),
     }
 }
 
@@ -78,6 +88,7 @@ fn summary() -> EpisodeSummary {
         initial_pose: [0.5, -0.02, 0.3],
         target_pose: [0.6, 0.01, 0.9],
         wall_s: 1.5,
+        realtime: None,
     }
 }
 
@@ -163,7 +174,8 @@ fn mcap_log_round_trips_through_the_mcap_crate() {
 fn mcap_step_schema_lists_exactly_the_record_fields() {
     let schema = json_schema::<StepRecord>();
     let schema_keys: BTreeSet<String> = schema["properties"].as_object().unwrap().keys().cloned().collect();
-    let record = serde_json::to_value(step(0)).unwrap();
+    // Step 1 has every optional block (a lock-step record leaves `realtime` out).
+    let record = serde_json::to_value(step(1)).unwrap();
     let record_keys: BTreeSet<String> = record.as_object().unwrap().keys().cloned().collect();
     assert_eq!(schema_keys, record_keys);
     // Costs that may be non-finite are written as null: the schema must allow it.

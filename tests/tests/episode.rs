@@ -436,3 +436,42 @@ fn a_push_t_pg_cem_episode_through_the_supervisor_is_the_in_process_episode() {
     // PG-CEM with the task's own shipped prior (no --policy): its mean is logged every step.
     assert!(steps.iter().all(|s| s.json["policy_mean"].as_array().is_some_and(|m| m.len() == 2)));
 }
+
+#[test]
+fn a_wall_clock_episode_runs_under_the_supervisor_with_two_workers_and_in_process() {
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let run = RunId::unique();
+    let args = |dir: &Path| -> Vec<String> {
+        ["--clock", "wall", "--controller", "cem", "--risk", "average", "--duration", "1", "--seed", "4"]
+            .iter()
+            .map(|s| s.to_string())
+            .chain(["--out".into(), dir.display().to_string()])
+            .collect()
+    };
+    let ipc = supervise(&run, "2", &args(a.path())).output().unwrap();
+    assert!(ipc.status.success(), "{}", String::from_utf8_lossy(&ipc.stderr));
+    assert!(
+        String::from_utf8_lossy(&ipc.stdout).contains("wall clock: "),
+        "the summary line of the wall clock"
+    );
+    let local = Command::new(bin("pgcem"))
+        .arg("episode")
+        .args(args(b.path()))
+        .args(["--domains", "2", "--backend", "in-process"])
+        .output()
+        .unwrap();
+    assert!(local.status.success(), "{}", String::from_utf8_lossy(&local.stderr));
+    for (dir, backend) in [(a.path(), "iceoryx2"), (b.path(), "in-process")] {
+        let s = read_summary(dir);
+        assert_eq!((s.backend.as_str(), s.domains, s.plan_steps), (backend, 2, 50));
+        let rt = s.realtime.unwrap_or_else(|| panic!("{backend}: no wall-clock figures"));
+        assert!(rt.plans >= 1 && s.wall_s >= 1.0, "{backend}: {rt:?}");
+        let steps = read_topic(dir.join("plan.mcap"), Some("/plan/step")).unwrap();
+        assert_eq!(steps.len() as u64, rt.plans, "{backend}");
+        assert!(steps.iter().all(|m| m.json["realtime"]["latency_ms"].as_f64().is_some()), "{backend}");
+        if backend == "iceoryx2" {
+            let pids = steps[0].json["domain_worker_pid"].as_array().unwrap();
+            assert!(pids.len() == 2 && pids[0] != pids[1], "two worker processes: {pids:?}");
+        }
+    }
+}

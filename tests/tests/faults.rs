@@ -376,11 +376,12 @@ fn a_full_disk_leaves_a_log_that_reads_up_to_its_last_complete_step() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = small_config(dir.path(), "");
     let out = dir.path().join("out");
-    // A 16 KB file-size limit stands in for a full disk (no mount needed): writes
+    // A 32 KB file-size limit stands in for a full disk (no mount needed; the log
+    // reaches it after about 5 of the 100 steps, its schemas and first chunks): writes
     // past it fail with EFBIG. No `trap '' XFSZ`: pgcem ignores SIGXFSZ itself, so it
     // reports the write error instead of dying of the signal (issue 43, defect 6).
     let script = format!(
-        "ulimit -f 16; exec {} episode --controller cem --config {} --duration 2 --out {}",
+        "ulimit -f 32; exec {} episode --controller cem --config {} --duration 2 --out {}",
         s(&bin("pgcem")),
         s(&cfg),
         s(&out)

@@ -11,7 +11,7 @@ use pgcem_eval::plots::{PlotError, Tolerances, TraceSeries};
 use pgcem_planner::backend::in_process::InProcessBackend;
 use pgcem_planner::backend::RolloutBackend;
 use pgcem_planner::condition::Condition;
-use pgcem_planner::config::{BackendKind, ControllerKind, PlannerConfig, RiskKind};
+use pgcem_planner::config::{BackendKind, Clock, ControllerKind, PlannerConfig, RiskKind};
 use pgcem_planner::episode::{run_episode_with_progress, EpisodeSetup};
 use pgcem_planner::out_dir::OutDir;
 use pgcem_planner::summary::EpisodeSummary;
@@ -73,6 +73,14 @@ pub struct EpisodeArgs {
     /// Episode length in seconds (overrides the config).
     #[arg(long)]
     pub duration: Option<f64>,
+    /// lock-step (the plant waits for every plan: reproducible) | wall (the plant steps
+    /// at the control period on the wall clock; overrides [episode] clock).
+    #[arg(long)]
+    pub clock: Option<Clock>,
+    /// Wall clock: delay every plan by this many ms before it is sent, standing in
+    /// for a slower planner (overrides [episode] plan_delay_ms).
+    #[arg(long, value_name = "MS")]
+    pub plan_delay_ms: Option<f64>,
     /// Output folder (default: runs/<controller>-<object>-<condition>-s<seed>).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -145,6 +153,12 @@ pub fn apply_episode_overrides(cfg: &mut PlannerConfig, a: &EpisodeArgs) -> Resu
     }
     if let Some(d) = a.duration {
         cfg.episode.duration_s = d;
+    }
+    if let Some(c) = a.clock {
+        cfg.episode.clock = c;
+    }
+    if let Some(d) = a.plan_delay_ms {
+        cfg.episode.plan_delay_ms = d;
     }
     cfg.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
@@ -223,6 +237,22 @@ fn run_task<T: PlantTask>(a: &EpisodeArgs, cfg: PlannerConfig) -> Result<()> {
         s.plan_ms_p99,
         s.ipc_overhead_pct
     );
+    if let Some(r) = &s.realtime {
+        println!(
+            "wall clock: {} plans ({:.1} per s), latency p50 {:.1} ms / p99 {:.1} ms (+{} ms injected), \
+             lead {:.1} steps, stale actions {:.1}% (holds {:.1}%), plant late by at most {:.1} ms ({} steps over half a period)",
+            r.plans,
+            r.replan_hz,
+            r.latency_ms_p50,
+            r.latency_ms_p99,
+            r.plan_delay_ms,
+            r.lead_steps_mean,
+            r.stale_pct,
+            r.hold_pct,
+            r.plant_late_ms_max,
+            r.plant_overruns
+        );
+    }
     println!("summary: {}", out.join("summary.json").display());
     println!(
         "mcap:    {} (open it in Foxglove: 3D panel on /scene/entities, Plot panel on /plan/step)",

@@ -48,6 +48,7 @@ fn fake_episode(spec: &EpisodeSpec) -> EpisodeSummary {
         initial_pose: [0.5 + 0.01 * i, -0.1 + 0.02 * i, 0.3],
         target_pose: [0.6 + 0.02 * i, 0.22 - 0.01 * i, 0.7],
         wall_s: 0.1,
+        realtime: None,
     }
 }
 
