@@ -8,15 +8,20 @@
 #                                               (libmujoco.so.4.1.0, its headers, the Python bindings)
 #   bash deploy/setup.sh --mujoco4 --print-dir  only print the folder of libmujoco.so.4.1.0
 #                                               (what PGCEM_MUJOCO4_DIR may point to)
+#   bash deploy/setup.sh --plant                also .venv-plant/ (or $PGCEM_PLANT_VENV) with PyPI's
+#                                               mujoco, eclipse-zenoh and numpy for the reference
+#                                               plant deploy/plant.py (docs/realtime.md)
 # The venv goes to $PGCEM_MUJOCO4_VENV if set, else .venv-mujoco4/ in the repository.
 set -euo pipefail
 mujoco4=0
 print_dir=0
+plant=0
 for arg in "$@"; do
   case "$arg" in
     --mujoco4) mujoco4=1 ;;
     --print-dir) print_dir=1 ;;
-    *) echo "setup: unknown option $arg (known: --mujoco4, --print-dir)" >&2; exit 64 ;;
+    --plant) plant=1 ;;
+    *) echo "setup: unknown option $arg (known: --mujoco4, --print-dir, --plant)" >&2; exit 64 ;;
   esac
 done
 MUJOCO4_VERSION=4.1.0
@@ -60,6 +65,17 @@ if [ "$mujoco4" = 1 ]; then
   fi
   dir="$(mujoco4_dir)" || { echo "setup: mujoco-core installed no libmujoco.so.$MUJOCO4_VERSION under $venv" >&2; exit 1; }
   [ -f "$dir/include/mujoco/mujoco.h" ] || { echo "setup: $dir has no include/mujoco/mujoco.h" >&2; exit 1; }
+fi
+
+if [ "$plant" = 1 ]; then
+  # Pinned: the reference plant is checked against these versions.
+  plant_venv="${PGCEM_PLANT_VENV:-$(cd "$(dirname "$0")/.." && pwd)/.venv-plant}"
+  plant_pkgs=(mujoco==4.1.0 eclipse-zenoh==1.10.2 numpy)
+  if ! "$plant_venv/bin/python" -c 'import mujoco, zenoh, numpy; assert mujoco.__version__ == "4.1.0"' 2>/dev/null; then
+    echo "setup: installing ${plant_pkgs[*]} (PyPI) into $plant_venv for deploy/plant.py" >&2
+    [ -x "$plant_venv/bin/pip" ] || python3 -m venv "$plant_venv"
+    "$plant_venv/bin/pip" install -q --disable-pip-version-check "${plant_pkgs[@]}"
+  fi
 fi
 
 # deploy/read_mcap.py (and the fault tests that run it) need the Python mcap package; best effort.

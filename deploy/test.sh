@@ -30,6 +30,8 @@ shm_files() {
 before=$(shm_files)
 cargo test --release --workspace --exclude pgcem-e2e
 phase "workspace tests"
+# The reference plant of tests/tests/plant.rs: PyPI's mujoco and eclipse-zenoh in .venv-plant/.
+bash deploy/setup.sh --plant
 # End-to-end tests one at a time: each runs several processes with worker
 # deadlines, which two at once on a loaded 2-core machine can miss.
 cargo test --release -p pgcem-e2e -- --test-threads=1

@@ -10,7 +10,7 @@ use pgcem_planner::backend::in_process::InProcessBackend;
 use pgcem_planner::backend::{BackendError, Batch, BatchResult, RolloutBackend};
 use pgcem_planner::condition::Condition;
 use pgcem_planner::config::PlannerConfig;
-use pgcem_planner::episode::{run_episode, EpisodeSetup};
+use pgcem_planner::episode::{run_episode, EpisodeSetup, PlantSource};
 use pgcem_planner::out_dir::OutDir;
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::task::push::sampling::TargetSampling;
@@ -57,6 +57,7 @@ fn episode(cancel: Option<Arc<AtomicBool>>) -> String {
         out_dir: Some(Arc::new(OutDir::lock(dir.path()).unwrap())),
         log_samples: false,
         cancel: cancel.clone(),
+        plant: PlantSource::Thread,
     };
     let inner = InProcessBackend::new(nominal.clone(), None, 1).unwrap();
     let mut backend = SignalledAt { inner, fail_at: 3, cancel };

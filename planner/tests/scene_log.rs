@@ -7,7 +7,7 @@ use std::sync::Arc;
 use pgcem_planner::backend::in_process::InProcessBackend;
 use pgcem_planner::condition::Condition;
 use pgcem_planner::config::PlannerConfig;
-use pgcem_planner::episode::{run_episode, EpisodeSetup};
+use pgcem_planner::episode::{run_episode, EpisodeSetup, PlantSource};
 use pgcem_planner::foxglove::PLANNED_PATH_ID;
 use pgcem_planner::mcap_log::{read_topic, TOPIC_ENTITIES, TOPIC_SAMPLES, TOPIC_STEP};
 use pgcem_planner::out_dir::OutDir;
@@ -45,6 +45,7 @@ fn the_log_draws_every_geom_and_the_samples_of_every_step() {
         out_dir: Some(Arc::new(OutDir::lock(dir.path()).unwrap())),
         log_samples: true,
         cancel: None,
+        plant: PlantSource::Thread,
     };
     let mut backend = InProcessBackend::new(nominal.clone(), Some(prior.clone()), 1).unwrap();
     let summary = run_episode(&setup, &nominal, Some(prior), &mut backend).unwrap();

@@ -10,7 +10,7 @@ use std::time::Duration;
 use pgcem_planner::backend::in_process::InProcessBackend;
 use pgcem_planner::condition::Condition;
 use pgcem_planner::config::PlannerConfig;
-use pgcem_planner::episode::{run_episode, EpisodeSetup};
+use pgcem_planner::episode::{run_episode, EpisodeSetup, PlantSource};
 use pgcem_planner::mcap_log::{read_topic, StepRecord, TOPIC_STEP};
 use pgcem_planner::out_dir::OutDir;
 use pgcem_planner::summary::EpisodeSummary;
@@ -39,6 +39,7 @@ fn wall_episode(delay_ms: f64, horizon_s: f64) -> (EpisodeSummary, Vec<StepRecor
             out_dir: Some(Arc::new(OutDir::lock(dir.path()).unwrap())),
             log_samples: false,
             cancel: None,
+            plant: PlantSource::Thread,
         };
         let mut backend = InProcessBackend::new(nominal.clone(), None, 1).unwrap();
         let summary = run_episode(&setup, &nominal, None, &mut backend).unwrap();

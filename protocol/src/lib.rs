@@ -19,5 +19,6 @@ pub mod frame;
 pub mod ipc;
 pub mod lifecycle;
 pub mod params;
+pub mod plant;
 pub mod transport;
 pub mod wire;

@@ -12,9 +12,10 @@ use pgcem_planner::backend::in_process::InProcessBackend;
 use pgcem_planner::backend::RolloutBackend;
 use pgcem_planner::condition::Condition;
 use pgcem_planner::config::{BackendKind, Clock, ControllerKind, PlannerConfig, RiskKind};
-use pgcem_planner::episode::{run_episode_with_progress, EpisodeSetup};
+use pgcem_planner::episode::{run_episode_with_progress, EpisodeSetup, PlantSource};
 use pgcem_planner::out_dir::OutDir;
 use pgcem_planner::summary::EpisodeSummary;
+use pgcem_protocol::ipc::RunId;
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::policy::Prior;
 use pgcem_worker::task::plant::PlantTask;
@@ -81,6 +82,16 @@ pub struct EpisodeArgs {
     /// for a slower planner (overrides [episode] plan_delay_ms).
     #[arg(long, value_name = "MS")]
     pub plan_delay_ms: Option<f64>,
+    /// Wall clock: where the plant runs: thread (a simulation in this process) | zenoh
+    /// (any process that speaks the plant messages, e.g. deploy/plant.py; docs/realtime.md).
+    #[arg(long, default_value = "thread")]
+    pub plant: PlantKind,
+    /// --plant zenoh: an endpoint to listen on for the plant, e.g. tcp/0.0.0.0:7448 (repeatable).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub plant_listen: Vec<String>,
+    /// --plant zenoh: an endpoint to connect to, e.g. the plant's host tcp/ROBOT:7448 or a router (repeatable).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub plant_connect: Vec<String>,
     /// Output folder (default: runs/<controller>-<object>-<condition>-s<seed>).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -94,7 +105,8 @@ pub struct EpisodeArgs {
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
     /// Run id shared with the workers started elsewhere (iceoryx2 and zenoh backends);
-    /// without one the planner starts its own workers.
+    /// without one the planner starts its own workers. With --plant zenoh the plant
+    /// uses it too (one is made up and printed when none is given).
     #[arg(long)]
     pub run_id: Option<String>,
     /// Draw targets near the workspace boundary (the constraint experiment).
@@ -160,8 +172,55 @@ pub fn apply_episode_overrides(cfg: &mut PlannerConfig, a: &EpisodeArgs) -> Resu
     if let Some(d) = a.plan_delay_ms {
         cfg.episode.plan_delay_ms = d;
     }
+    let plant_flags = !a.plant_listen.is_empty() || !a.plant_connect.is_empty();
+    match a.plant {
+        PlantKind::Thread if plant_flags => {
+            anyhow::bail!(
+                "--plant-listen and --plant-connect are settings of --plant zenoh (the plant is a thread)"
+            )
+        }
+        PlantKind::Zenoh if cfg.episode.clock != Clock::Wall => {
+            anyhow::bail!(
+                "--plant zenoh: a plant in another process runs on the wall clock; add --clock wall"
+            )
+        }
+        PlantKind::Zenoh if !plant_flags => {
+            anyhow::bail!("--plant zenoh needs an endpoint: --plant-listen tcp/0.0.0.0:7448 or --plant-connect tcp/HOST:PORT")
+        }
+        _ => {}
+    }
+    for e in a.plant_listen.iter().chain(&a.plant_connect) {
+        pgcem_zenoh::check_endpoint(e).map_err(|e| anyhow::anyhow!("--plant-listen/--plant-connect: {e}"))?;
+    }
     cfg.validate().map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
+}
+
+/// Where the plant of a wall-clock episode runs (`--plant`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PlantKind {
+    Thread,
+    Zenoh,
+}
+
+/// The plant `--plant` names, with its run id for Zenoh.
+fn plant_source(a: &EpisodeArgs) -> Result<PlantSource> {
+    Ok(match a.plant {
+        PlantKind::Thread => PlantSource::Thread,
+        PlantKind::Zenoh => {
+            let run = match &a.run_id {
+                Some(id) => RunId::parse(id).map_err(|e| anyhow::anyhow!("--run-id {id}: {e}"))?,
+                None => RunId::unique(),
+            };
+            let options = pgcem_zenoh::ZenohOptions {
+                listen: a.plant_listen.clone(),
+                connect: a.plant_connect.clone(),
+                config_file: None,
+            };
+            println!("plant: over Zenoh, run id {}, {}", run.as_str(), options.describe());
+            PlantSource::Zenoh { options, run }
+        }
+    })
 }
 
 /// `pgcem episode`.
@@ -213,6 +272,7 @@ fn run_task<T: PlantTask>(a: &EpisodeArgs, cfg: PlannerConfig) -> Result<()> {
         target_sampling,
         out_dir: Some(out_dir),
         log_samples: a.log_samples,
+        plant: plant_source(a)?,
         cancel: Some(stop_on_signal(
             "interrupt: ending the episode at the next control step and finishing plan.mcap (again to exit at once)",
             "second interrupt: exiting; plan.mcap is readable up to its last flushed step",

@@ -9,7 +9,7 @@ use clap::Args;
 
 use pgcem_planner::backend::in_process::InProcessBackend;
 use pgcem_planner::config::{ControllerKind, PlannerConfig};
-use pgcem_planner::episode::{run_episode, EpisodeSetup};
+use pgcem_planner::episode::{run_episode, EpisodeSetup, PlantSource};
 use pgcem_worker::policy::Prior;
 use pgcem_worker::task::plant::PlantTask;
 use pgcem_worker::task::push::sampling::{BoundaryBand, TargetSampling};
@@ -88,6 +88,7 @@ fn run_spec_episode_of<T: PlantTask>(
         out_dir: None,
         log_samples: false,
         cancel,
+        plant: PlantSource::Thread,
     };
     let mut backend =
         InProcessBackend::new(nominal.clone(), prior.clone(), threads).map_err(|e| anyhow::anyhow!("{e}"))?;

@@ -14,6 +14,7 @@
 //! | `wall_clock.rs` | the wall-clock loop: prediction over the latency, timed plans |
 //! | `plant.rs` | the plant as the wall-clock loop sees it: states in, plans out |
 //! | `thread_plant.rs` | the plant thread of the wall clock |
+//! | `zenoh_plant.rs` | a plant in another process over Zenoh (`--plant zenoh`) |
 //! | `plan_queue.rs` | which plan's action the plant applies at a step |
 //! | `metrics.rs` | the plant's and the planner's running metrics, the summary |
 //! | `log.rs` | `plan.mcap`: setup, per-step records, summary |
@@ -26,6 +27,7 @@ pub mod plan_queue;
 mod plant;
 mod thread_plant;
 mod wall_clock;
+mod zenoh_plant;
 
 use std::sync::Arc;
 
@@ -39,7 +41,7 @@ use crate::config::Clock;
 use crate::summary::EpisodeSummary;
 
 pub use log::OUTPUT_FILES;
-pub use parts::{episode_init, EpisodeSetup, StepProgress, TRACE_DT};
+pub use parts::{episode_init, EpisodeSetup, PlantSource, StepProgress, TRACE_DT};
 pub use wall_clock::PLANT_TIMEOUT;
 
 /// Runs one episode on `backend`. `nominal` is the planner's scene; the plant is
@@ -63,6 +65,9 @@ pub fn run_episode_with_progress<T: PlantTask>(
     progress: &mut dyn FnMut(&StepProgress),
 ) -> Result<EpisodeSummary> {
     match setup.config.episode.clock {
+        Clock::LockStep if !matches!(setup.plant, PlantSource::Thread) => {
+            anyhow::bail!("a plant in another process runs on the wall clock: add --clock wall")
+        }
         Clock::LockStep => lock_step::run_lock_step(setup, nominal, prior, backend, progress),
         Clock::Wall => wall_clock::run_wall_clock(setup, nominal, prior, backend, progress),
     }

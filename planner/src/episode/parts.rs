@@ -9,6 +9,7 @@ use anyhow::{bail, Context, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use pgcem_protocol::ipc::RunId;
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::atomic_write::write_atomic;
 use pgcem_worker::policy::Prior;
@@ -21,6 +22,7 @@ use crate::config::PlannerConfig;
 use crate::controller::{build_controller, Controller};
 use crate::out_dir::OutDir;
 use crate::summary::EpisodeSummary;
+use pgcem_zenoh::ZenohOptions;
 
 /// Everything that defines one episode besides the backend.
 #[derive(Clone, Debug)]
@@ -37,6 +39,18 @@ pub struct EpisodeSetup {
     /// Raised from outside (a signal handler): the episode ends at its next
     /// control step with an error and no summary.
     pub cancel: Option<Arc<AtomicBool>>,
+    /// Where a wall-clock episode's plant runs.
+    pub plant: PlantSource,
+}
+
+/// Where a wall-clock episode's plant runs (`--plant`).
+#[derive(Clone, Debug, Default)]
+pub enum PlantSource {
+    /// A thread of the planner, stepping the episode's simulated plant.
+    #[default]
+    Thread,
+    /// Another process or host, over Zenoh ([`pgcem_protocol::plant`]), e.g. `deploy/plant.py`.
+    Zenoh { options: ZenohOptions, run: RunId },
 }
 
 /// Seconds between trace samples in the summary.

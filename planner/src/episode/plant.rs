@@ -1,5 +1,6 @@
 //! The plant as the wall-clock planner sees it: a source of measured states and a
-//! sink of plans; today a thread of this process ([`super::thread_plant`]).
+//! sink of plans, in a thread of this process ([`super::thread_plant`]) or in another
+//! process over Zenoh ([`super::zenoh_plant`]).
 
 use std::time::{Duration, Instant};
 

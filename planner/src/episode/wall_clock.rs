@@ -24,10 +24,11 @@ use pgcem_worker::task::pose::{orientation_error, position_error};
 
 use super::log::{step_record, StepOutcome, StepTiming};
 use super::metrics::{summary, EpisodeEnd, PlanMetrics};
-use super::parts::{prepare, widen, write_summary, EpisodeSetup, PriorInput, StepProgress};
+use super::parts::{prepare, widen, write_summary, EpisodeSetup, PlantSource, PriorInput, StepProgress};
 use super::plan_queue::{PlanQueue, TimedPlan};
 use super::plant::{Plant, PlantEvent, PlantRun};
 use super::thread_plant::ThreadPlant;
+use super::zenoh_plant::ZenohPlant;
 use crate::backend::RolloutBackend;
 use crate::controller::{EvaluatedBatch, PlanContext, PlanOutput};
 use crate::mcap_log::{RealtimeStep, ReplayRecord};
@@ -77,7 +78,12 @@ pub(super) fn run_wall_clock<T: PlantTask>(
     let horizon = cfg.horizon_steps();
     let delay = Duration::from_secs_f64(cfg.episode.plan_delay_ms / 1e3);
     let wall0 = Instant::now();
-    let mut plant: Box<dyn Plant<T>> = Box::new(ThreadPlant::start(run.plant, params, steps)?);
+    let mut plant: Box<dyn Plant<T>> = match &setup.plant {
+        PlantSource::Thread => Box::new(ThreadPlant::start(run.plant, params, steps)?),
+        PlantSource::Zenoh { options, run: id } => {
+            Box::new(ZenohPlant::start(options, id, run.plant, params, steps)?)
+        }
+    };
     let (mut sent, mut lead) = (PlanQueue::default(), Lead::default());
     let mut player = NominalPlayer::new(nominal.clone());
     let mut view = Sim::new(nominal.clone());

@@ -10,6 +10,7 @@
 //! | `pgcem/<run>/alive/planner/<pid>`   | liveliness token of the planner            | |
 //! | `pgcem/<run>/alive/worker-<slot>/<pid>` | liveliness token of a worker           | |
 //! | `pgcem/<run>/bye/worker-<slot>/<pid>`   | a worker's clean exit, just before it leaves | worker -> planner |
+//! | `pgcem/<run>/plant/...`             | a plant in another process ([`plant`])      | |
 //!
 //! A worker slot is `domain * W + shard`, as over iceoryx2. Plans are published
 //! with congestion control `Drop` (a worker that stops reading never stalls the
@@ -36,6 +37,7 @@
 //! background, so start order does not matter.
 
 mod planner;
+pub mod plant;
 mod silence;
 mod slots;
 mod worker;

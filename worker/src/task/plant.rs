@@ -179,6 +179,18 @@ impl<T: PlantTask> Sim<T> {
         x
     }
 
+    /// Takes a state measured outside (a plant in another process): time, generalised
+    /// positions and velocities, and the action applied last; the rest of the flat
+    /// state (targets, the solver's warm start, ...) stays as it is. Recomputes body
+    /// poses. Panics on lengths other than the model's (callers check them first).
+    pub fn set_measured(&mut self, t_s: f64, qpos: &[f64], qvel: &[f64], last_action: &[f64]) {
+        self.data.set_time(t_s);
+        self.data.qpos_mut().copy_from_slice(qpos);
+        self.data.qvel_mut().copy_from_slice(qvel);
+        self.last_action.copy_from_slice(last_action);
+        self.data.kinematics(self.pm.model());
+    }
+
     /// Restores a flat state and recomputes body poses.
     pub fn restore(&mut self, x: &[f64]) {
         self.pm.restore(&mut self.data, x, &mut self.last_action);
