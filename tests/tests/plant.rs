@@ -145,7 +145,10 @@ fn plant_flags_that_do_not_fit_are_refused_with_one_line() {
         (&["--plant", "zenoh", "--plant-listen", "tcp/127.0.0.1:7448"][..], "add --clock wall"),
         (&["--clock", "wall", "--plant", "zenoh"][..], "needs an endpoint"),
         (&["--clock", "wall", "--plant-connect", "tcp/127.0.0.1:7448"][..], "settings of --plant zenoh"),
-        (&["--clock", "wall", "--plant", "zenoh", "--plant-listen", "127.0.0.1:7448"][..], "<protocol>/<address>"),
+        (
+            &["--clock", "wall", "--plant", "zenoh", "--plant-listen", "127.0.0.1:7448"][..],
+            "<protocol>/<address>",
+        ),
     ] {
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("out");
