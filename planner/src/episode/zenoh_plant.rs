@@ -15,7 +15,7 @@ use anyhow::{anyhow, bail, Result};
 
 use pgcem_protocol::ipc::RunId;
 use pgcem_protocol::plant::{PlantPlan, PlantSetup, PlantState};
-use pgcem_worker::task::plant::{PlantTask, Sim};
+use pgcem_worker::task::plant::{clip_action, PlantTask, Sim};
 use pgcem_zenoh::plant::{PlantEvent as LinkEvent, ZenohPlantLink};
 use pgcem_zenoh::ZenohOptions;
 
@@ -142,10 +142,16 @@ impl<T: PlantTask> ZenohPlant<T> {
         let action = if s.step < self.steps {
             self.metrics.trace(s.step, &self.sim.poses());
             let (action, source) = self.action_of(s.applied);
-            self.counts[source as usize] += 1;
+            self.counts[match source {
+                ActionSource::Fresh => 0,
+                ActionSource::Older => 1,
+                ActionSource::Hold => 2,
+            }] += 1;
             let (plan, index) = s.applied.map_or((None, None), |(p, r)| (Some(p), Some(r as usize)));
             self.applied.push(Applied { step: s.step, source, plan, index });
+            // The plant applies it clipped, as the thread plant's simulation does.
             self.previous.copy_from_slice(&action);
+            clip_action(&mut self.previous);
             Some(action)
         } else {
             self.finished = true;
