@@ -186,6 +186,19 @@ fn key(run: &RunId, leaf: &str) -> String {
     format!("pgcem/{}/{leaf}", run.as_str())
 }
 
+/// The planner's liveliness token `pgcem/<run>/alive/planner/<pid>`, which workers and
+/// plants follow.
+fn planner_token(
+    session: &zenoh::Session,
+    run: &RunId,
+) -> Result<zenoh::liveliness::LivelinessToken, ZenohError> {
+    session
+        .liveliness()
+        .declare_token(key(run, &format!("alive/planner/{}", std::process::id())))
+        .wait()
+        .map_err(|e| ZenohError::zenoh("declaring the planner's liveliness token", e))
+}
+
 fn worker_name(slot: usize) -> String {
     format!("worker-{slot}")
 }

@@ -15,7 +15,7 @@ use zenoh::Wait;
 
 use crate::silence::OwnPauses;
 use crate::slots::Slots;
-use crate::{key, parse_worker_key, ZenohError, ZenohOptions};
+use crate::{key, parse_worker_key, planner_token, ZenohError, ZenohOptions};
 
 /// The planner side of a run over Zenoh: publishes plan frames, gathers result
 /// frames, follows the workers' liveliness tokens.
@@ -78,11 +78,7 @@ impl ZenohPlanner {
             })
             .wait()
             .map_err(|e| ZenohError::zenoh("subscribing to the workers' exits", e))?;
-        let token = session
-            .liveliness()
-            .declare_token(key(run, &format!("alive/planner/{}", std::process::id())))
-            .wait()
-            .map_err(|e| ZenohError::zenoh("declaring the planner's liveliness token", e))?;
+        let token = planner_token(&session, run)?;
         Ok(Self {
             run: run.clone(),
             plan_publisher,

@@ -21,7 +21,7 @@ use zenoh::qos::CongestionControl;
 use zenoh::sample::{Sample, SampleKind};
 use zenoh::Wait;
 
-use crate::{key, ZenohError, ZenohOptions};
+use crate::{key, planner_token, ZenohError, ZenohOptions};
 
 /// What the link has for the planner.
 pub enum PlantEvent {
@@ -38,7 +38,6 @@ pub struct ZenohPlantLink {
     setup: Publisher<'static>,
     plan: Publisher<'static>,
     states: Receiver<(Instant, Vec<u8>)>,
-    seen: Arc<AtomicBool>,
     gone: Arc<AtomicBool>,
     _state_sub: Subscriber<()>,
     _alive_sub: Subscriber<()>,
@@ -70,28 +69,24 @@ impl ZenohPlantLink {
             })
             .wait()
             .map_err(|e| ZenohError::zenoh("subscribing to the plant's state", e))?;
-        let (seen, gone) = (Arc::new(AtomicBool::new(false)), Arc::new(AtomicBool::new(false)));
-        let (seen2, gone2) = (seen.clone(), gone.clone());
+        let gone = Arc::new(AtomicBool::new(false));
+        let gone2 = gone.clone();
         let alive_sub = session
             .liveliness()
             .declare_subscriber(key(run, "plant/alive/*"))
             .history(true)
-            .callback(move |sample: Sample| match sample.kind() {
-                SampleKind::Put => seen2.store(true, Ordering::SeqCst),
-                SampleKind::Delete => gone2.store(true, Ordering::SeqCst),
+            .callback(move |sample: Sample| {
+                if sample.kind() == SampleKind::Delete {
+                    gone2.store(true, Ordering::SeqCst);
+                }
             })
             .wait()
             .map_err(|e| ZenohError::zenoh("subscribing to the plant's liveliness", e))?;
-        let token = session
-            .liveliness()
-            .declare_token(key(run, &format!("alive/planner/{}", std::process::id())))
-            .wait()
-            .map_err(|e| ZenohError::zenoh("declaring the planner's liveliness token", e))?;
+        let token = planner_token(&session, run)?;
         Ok(Self {
             setup,
             plan,
             states,
-            seen,
             gone,
             _state_sub: state_sub,
             _alive_sub: alive_sub,
@@ -106,11 +101,6 @@ impl ZenohPlantLink {
 
     pub fn send_plan(&self, bytes: Vec<u8>) -> Result<(), ZenohError> {
         self.plan.put(bytes).wait().map_err(|e| ZenohError::zenoh("publishing a plan", e))
-    }
-
-    /// Whether a plant's liveliness token has been seen.
-    pub fn plant_seen(&self) -> bool {
-        self.seen.load(Ordering::SeqCst)
     }
 
     /// A state message already received, if any, and when it arrived.
