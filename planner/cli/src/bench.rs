@@ -193,22 +193,14 @@ pub fn policy(a: &BenchPolicyArgs) -> Result<()> {
 
 /// `pgcem bench-ipc`.
 pub fn ipc(a: &BenchIpcArgs) -> Result<()> {
-    use pgcem_planner::backend::ipc::{TransportChoice, ZenohOptions};
     let pm = scene(&a.object)?;
-    let mut transports = Vec::new();
-    for name in &a.transports {
-        transports.push(match name.as_str() {
-            "iceoryx2" => TransportChoice::Iceoryx2,
-            "zenoh" => {
-                let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
-                TransportChoice::Zenoh(ZenohOptions {
-                    listen: vec![format!("tcp/127.0.0.1:{port}")],
-                    ..Default::default()
-                })
-            }
-            other => anyhow::bail!("--transports: unknown transport {other:?} (iceoryx2, zenoh)"),
-        });
-    }
+    let transports = a
+        .transports
+        .iter()
+        .map(|name| {
+            pgcem_eval::scaling::loopback_transport(name).map_err(|e| anyhow::anyhow!("--transports: {e}"))
+        })
+        .collect::<Result<Vec<_>>>()?;
     for &d in &a.domains {
         for transport in &transports {
             let r = pgcem_eval::scaling::bench_ipc(pm.clone(), a.n, a.horizon, d, a.repeats, transport)?;

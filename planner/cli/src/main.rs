@@ -43,8 +43,10 @@ enum Command {
     Report(report::ReportArgs),
     /// Plan-step time with the iceoryx2 backend against the in-process backend, same work.
     BenchIpc(bench::BenchIpcArgs),
-    /// Plan-step latency and rollout throughput against D (and N): CSV + PNG.
+    /// Plan-step latency and rollout throughput against D, W, threads and N per backend: CSV + PNG.
     Scaling(scaling::ScalingArgs),
+    /// The scaling model fitted to a scaling.csv, checked against it, projected to H hosts x C cores.
+    ScalingModel(scaling::ScalingModelArgs),
     /// Re-plan one logged step from DIR/plan.mcap and check the action bit for bit.
     Replay(replay::ReplayArgs),
     /// The prior's standard deviation along a logged episode: plot and coefficient of variation.
@@ -82,6 +84,7 @@ fn main() -> ExitCode {
         Command::Report(a) => report::run(a),
         Command::BenchIpc(a) => bench::ipc(a),
         Command::Scaling(a) => scaling::run(a),
+        Command::ScalingModel(a) => scaling::model(a),
         Command::Replay(a) => replay::run(a),
         Command::PriorSpread(a) => prior_spread::run(a),
     };
