@@ -112,6 +112,9 @@ pub struct ScalingModelArgs {
     /// Where to write the Markdown report (also printed).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Also redraw the study's figure from the CSV into this PNG.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
 }
 
 /// `pgcem scaling-model`.
@@ -137,6 +140,10 @@ pub fn model(a: &ScalingModelArgs) -> Result<()> {
     if let Some(out) = &a.out {
         std::fs::write(out, &md).with_context(|| format!("writing {}", out.display()))?;
         eprintln!("wrote {}", out.display());
+    }
+    if let Some(png) = &a.plot {
+        pgcem_eval::scaling::plot::plot(&rows, png)?;
+        eprintln!("wrote {}", png.display());
     }
     Ok(())
 }
@@ -191,13 +198,22 @@ fn check_section(md: &mut String, inputs: &model::Inputs, rows: &[ScalingRow]) -
     writeln!(md, "## The model against the measured rows\n")?;
     writeln!(md, "| backend | D | W | threads | N | measured ms (p50) | model ms | model / measured |")?;
     writeln!(md, "|---|---|---|---|---|---|---|---|")?;
-    let mut ratios = Vec::new();
+    let mut groups: Vec<(&str, Vec<f64>)> = vec![
+        ("in process, 2 or more threads", Vec::new()),
+        ("iceoryx2 and Zenoh, D W <= cores (a core per worker)", Vec::new()),
+        ("iceoryx2 and Zenoh, D W > cores (workers share cores)", Vec::new()),
+    ];
     for r in rows {
         let predicted = model::predict_row_ms(inputs, r);
         let ratio = predicted / r.plan_ms_median;
         let fitted = r.backend == "in-process" && r.threads == 1;
+        let group = match (r.backend.as_str(), r.domains * r.workers_per_domain <= r.cores) {
+            ("in-process", _) => 0,
+            (_, true) => 1,
+            (_, false) => 2,
+        };
         if !fitted {
-            ratios.push(ratio);
+            groups[group].1.push(ratio);
         }
         writeln!(
             md,
@@ -213,17 +229,24 @@ fn check_section(md: &mut String, inputs: &model::Inputs, rows: &[ScalingRow]) -
             if fitted { " (fitted)" } else { "" }
         )?;
     }
-    if !ratios.is_empty() {
-        let sorted = pgcem_worker::stats::sorted(&ratios);
+    writeln!(
+        md,
+        "
+Model / measured on the rows not fitted:
+"
+    )?;
+    for (name, ratios) in groups.iter().filter(|g| !g.1.is_empty()) {
+        let sorted = pgcem_worker::stats::sorted(ratios);
         writeln!(
             md,
-            "\nOn the {} rows not fitted: model / measured median {:.3}, range {:.3}-{:.3}.\n",
+            "- {name}: {} rows, median {:.3}, range {:.3}-{:.3};",
             ratios.len(),
-            pgcem_worker::stats::median(&ratios),
+            pgcem_worker::stats::median(ratios),
             sorted[0],
             sorted[sorted.len() - 1]
         )?;
     }
+    writeln!(md)?;
     Ok(())
 }
 

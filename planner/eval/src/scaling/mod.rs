@@ -6,7 +6,7 @@
 //! [`model`] projects the measured rows to H hosts x C cores (`pgcem scaling-model`).
 
 pub mod model;
-mod plot;
+pub mod plot;
 
 use std::path::Path;
 use std::sync::Arc;

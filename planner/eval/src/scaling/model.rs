@@ -105,29 +105,41 @@ pub fn predict_row_ms(inputs: &Inputs, row: &ScalingRow) -> f64 {
     inputs.batch_fixed_ms + compute + transport
 }
 
-/// Least-squares line `y = a + b x`; `None` for fewer than two distinct x.
-pub fn fit_line(points: &[(f64, f64)]) -> Option<(f64, f64)> {
-    let n = points.len() as f64;
-    let mx = points.iter().map(|p| p.0).sum::<f64>() / n;
-    let my = points.iter().map(|p| p.1).sum::<f64>() / n;
-    let sxx: f64 = points.iter().map(|p| (p.0 - mx).powi(2)).sum();
-    let sxy: f64 = points.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
-    if points.len() < 2 || sxx <= 0.0 {
+/// Weighted least-squares line `y = a + b x` through `(x, y, weight)`; `None` for fewer
+/// than two distinct x.
+pub fn fit_line(points: &[(f64, f64, f64)]) -> Option<(f64, f64)> {
+    let sw: f64 = points.iter().map(|p| p.2).sum();
+    if points.len() < 2 || sw <= 0.0 {
+        return None;
+    }
+    let mx = points.iter().map(|p| p.2 * p.0).sum::<f64>() / sw;
+    let my = points.iter().map(|p| p.2 * p.1).sum::<f64>() / sw;
+    let sxx: f64 = points.iter().map(|p| p.2 * (p.0 - mx).powi(2)).sum();
+    let sxy: f64 = points.iter().map(|p| p.2 * (p.0 - mx) * (p.1 - my)).sum();
+    if sxx <= 0.0 {
         return None;
     }
     let b = sxy / sxx;
     Some((my - b * mx, b))
 }
 
-/// Fits the inputs: `r` and `t0` to the in-process one-thread rows (plan step
-/// against physics steps), each transport's `l` and `beta` to its rows' transport
-/// times against the bytes they moved (a slope at or below zero reads as no cost
-/// per byte, the intercept then is the median).
+/// Fits the inputs. `r` and `t0`: to the in-process one-thread rows, plan step against
+/// physics steps, weighted by 1 / plan step^2 (relative errors, so the longest rows do
+/// not set the intercept). Each transport's `l` and `beta`: to the transport times of its
+/// rows with no more workers than cores (D W <= cores: each worker on its own core, so
+/// the time is the transport's, not the scheduler's) against the bytes they moved; a
+/// slope at or below zero reads as no cost per byte, the intercept then is the median.
 pub fn fit(rows: &[ScalingRow]) -> Result<Inputs, String> {
-    let single: Vec<(f64, f64)> = rows
+    let single: Vec<(f64, f64, f64)> = rows
         .iter()
         .filter(|r| r.backend == "in-process" && r.threads == 1)
-        .map(|r| ((r.domains * r.n_samples * r.horizon * SUBSTEPS) as f64, r.plan_ms_median))
+        .map(|r| {
+            (
+                (r.domains * r.n_samples * r.horizon * SUBSTEPS) as f64,
+                r.plan_ms_median,
+                r.plan_ms_median.powi(-2),
+            )
+        })
         .collect();
     let (t0, ms_per_step) = fit_line(&single).ok_or_else(|| {
         "the model needs in-process rows with 1 thread at two or more work sizes \
@@ -141,10 +153,10 @@ pub fn fit(rows: &[ScalingRow]) -> Result<Inputs, String> {
     }
     let mut links = BTreeMap::new();
     for transport in ["iceoryx2", "zenoh"] {
-        let points: Vec<(f64, f64)> = rows
+        let points: Vec<(f64, f64, f64)> = rows
             .iter()
-            .filter(|r| r.backend == transport)
-            .filter_map(|r| r.transport_ms_median.map(|t| (bytes_moved(r), t)))
+            .filter(|r| r.backend == transport && r.domains * r.workers_per_domain <= r.cores)
+            .filter_map(|r| r.transport_ms_median.map(|t| (bytes_moved(r), t, 1.0)))
             .collect();
         if points.is_empty() {
             continue;

@@ -1,4 +1,5 @@
-//! `scaling.png`: plan-step latency and physics throughput against D, one line per layout.
+//! `scaling.png`: plan-step latency and physics throughput against D at one N (96, Table
+//! I's, when measured, else the largest), one line per layout.
 
 use std::path::Path;
 
@@ -7,15 +8,22 @@ use plotters::prelude::*;
 
 use super::ScalingRow;
 
-/// The line a row belongs to: backend, W and threads, N.
+/// The line a row belongs to: backend, and W or threads.
 fn series_key(r: &ScalingRow) -> String {
     match r.backend.as_str() {
-        "in-process" => format!("in-process {}t N={}", r.threads, r.n_samples),
-        b => format!("{b} W={} N={}", r.workers_per_domain, r.n_samples),
+        "in-process" => format!("in-process, {} thread(s)", r.threads),
+        b => format!("{b}, W = {}", r.workers_per_domain),
     }
 }
 
-pub(super) fn plot(rows: &[ScalingRow], path: &Path) -> Result<()> {
+/// Draws the figure of `all`'s rows into `path` (also `pgcem scaling-model --plot`).
+pub fn plot(all: &[ScalingRow], path: &Path) -> Result<()> {
+    let n = if all.iter().any(|r| r.n_samples == 96) {
+        96
+    } else {
+        all.iter().map(|r| r.n_samples).max().unwrap_or(0)
+    };
+    let rows: Vec<&ScalingRow> = all.iter().filter(|r| r.n_samples == n).collect();
     let root = BitMapBackend::new(path, (1000, 420)).into_drawing_area();
     root.fill(&WHITE)?;
     let (left, right) = root.split_horizontally(500);
@@ -23,22 +31,30 @@ pub(super) fn plot(rows: &[ScalingRow], path: &Path) -> Result<()> {
     let tmax = rows.iter().map(|r| r.plan_ms_median).fold(1.0, f64::max) * 1.15;
     let smax = rows.iter().map(|r| r.steps_per_s).fold(1.0, f64::max) * 1.15;
     let mut series: Vec<(String, Vec<&ScalingRow>)> = Vec::new();
-    for r in rows {
+    for &r in &rows {
         let key = series_key(r);
         match series.iter_mut().find(|(k, _)| *k == key) {
             Some((_, v)) => v.push(r),
             None => series.push((key, vec![r])),
         }
     }
-    for (area, title, ymax, ylabel, pick) in [
+    for (area, title, ymax, ylabel, pick, legend_at) in [
         (
             &left,
-            "plan-step latency vs D",
+            &format!("plan-step latency vs D (N = {n})"),
             tmax,
             "plan step (ms, median)",
             (|r: &ScalingRow| r.plan_ms_median) as fn(&ScalingRow) -> f64,
+            SeriesLabelPosition::UpperLeft,
         ),
-        (&right, "rollout throughput vs D", smax, "physics steps / s", |r: &ScalingRow| r.steps_per_s),
+        (
+            &right,
+            &format!("rollout throughput vs D (N = {n})"),
+            smax,
+            "physics steps / s",
+            |r: &ScalingRow| r.steps_per_s,
+            SeriesLabelPosition::LowerRight,
+        ),
     ] {
         let mut chart = ChartBuilder::on(area)
             .caption(title, ("sans-serif", 18))
@@ -62,6 +78,7 @@ pub(super) fn plot(rows: &[ScalingRow], path: &Path) -> Result<()> {
         }
         chart
             .configure_series_labels()
+            .position(legend_at)
             .label_font(crate::plots::legend_font())
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK)
