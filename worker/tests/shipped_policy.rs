@@ -44,7 +44,8 @@ fn fixed_observations() -> Vec<Vec<f32>> {
 /// The engine the golden files were recorded on: their observations come from its physics.
 const REFERENCE_ENGINE: &str = "MuJoCo 2.2.2 (euler-bias)";
 
-/// Every policy file shipped in `assets/policy/`: the default prior (PPO-trained,
+/// Every policy file shipped in `assets/policy/`: the default prior (the behaviour clone
+/// of the scripted expert with a learned log-std head, its bounds shifted by +2.414;
 /// docs/prior.md), the first prior that the committed experiments pin (see
 /// `configs/suites/*.toml`), the second, which `results/policy/eval-v2*` and `pgcem-v2`
 /// used, and the third, the behaviour clone that was the default before the PPO prior

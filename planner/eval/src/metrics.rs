@@ -6,14 +6,15 @@
 //!   Q(p) = x_floor(h) + (h - floor(h)) (x_floor(h)+1 - x_floor(h)).
 //! - Tables report "median (Q1-Q3)", the interquartile range as its two ends.
 //! - Success rates come with the Wilson score 95% interval.
-//! - Time to success: the paper's "Time (s)" row is the median (IQR) over the
-//!   episodes that reached the success test at some time (`time_to_success_s`
-//!   set), whether or not they still held it at the end; the number of such
-//!   episodes is reported beside it. [`TimeToSuccess::censored_median`] is the
-//!   alternative that counts never-reached episodes as censored at the episode
-//!   end: with one common episode length, the Kaplan-Meier median is the median
-//!   of all episodes with never-reached ones set to +inf; it is `None` when
-//!   that median is not finite (half or more never reached).
+//! - Time to success, two ways. Over all episodes, never-reached ones censored
+//!   at the episode end ([`TimeToSuccess::censored`]): with one common episode
+//!   length the Kaplan-Meier median is the median of all episodes with
+//!   never-reached ones set to +inf, and so are the quartiles; a quantile that
+//!   falls on a censored episode is `None` (printed "end+"). This is how the
+//!   paper's Table II reads (CEM 4.45 s, Q3 = the 10 s episode end).
+//!   Over the episodes that reached the success test at some time
+//!   (`time_to_success_s` set, whether or not they still held it at the end;
+//!   [`TimeToSuccess::reached_stats`]), with their number beside it.
 //! - NaN values are left out of every statistic (and so out of `n`).
 
 use serde::{Deserialize, Serialize};
@@ -91,8 +92,21 @@ pub struct TimeToSuccess {
     pub n: usize,
     /// Median (IQR) over the episodes that reached it.
     pub reached_stats: Option<MedianIqr>,
-    /// Median with never-reached episodes censored at the episode end.
+    /// Median with never-reached episodes censored at the episode end (`None`: half or
+    /// more never reached); `censored.median`, kept for the readers of older metrics files.
     pub censored_median: Option<f64>,
+    /// Median and quartiles over all episodes, never-reached ones censored at the
+    /// episode end; `None` when there are no episodes.
+    pub censored: Option<CensoredQuartiles>,
+}
+
+/// Quartiles of a time with censored values: `None` where the quantile falls on a
+/// censored value (beyond the episode end).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CensoredQuartiles {
+    pub median: Option<f64>,
+    pub q1: Option<f64>,
+    pub q3: Option<f64>,
 }
 
 /// Time-to-success statistics of one cell; `None` entries never reached success.
@@ -101,12 +115,15 @@ pub fn time_to_success(times: &[Option<f64>]) -> TimeToSuccess {
     let mut censored: Vec<f64> =
         times.iter().map(|t| t.filter(|t| !t.is_nan()).unwrap_or(f64::INFINITY)).collect();
     censored.sort_by(f64::total_cmp);
-    let censored_median = quantile_sorted(&censored, 0.5).filter(|m| m.is_finite());
+    let at = |p: f64| quantile_sorted(&censored, p).filter(|m| m.is_finite());
+    let quartiles =
+        (!censored.is_empty()).then(|| CensoredQuartiles { median: at(0.5), q1: at(0.25), q3: at(0.75) });
     TimeToSuccess {
         reached: reached.len(),
         n: times.len(),
         reached_stats: median_iqr(&reached),
-        censored_median,
+        censored_median: at(0.5),
+        censored: quartiles,
     }
 }
 

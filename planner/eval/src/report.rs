@@ -3,7 +3,7 @@
 //! Per suite, into `<out_dir>/<suite>/`:
 //! - `report.md`: one table per group (the suite's `report.group_by`) in the
 //!   layout of Tables II-IV / VI: rows Final Pos. Err (m), Final Ori. Err
-//!   (deg), Total Cost, Time (s), [Constr. Viol. (%)], Success Rate (with the
+//!   (deg), Total Cost, Time, all (s), Time, reached (s), [Constr. Viol. (%)], Success Rate (with the
 //!   Wilson 95% interval), Episodes; one column per series; entries
 //!   "median (Q1-Q3)";
 //! - `episodes.csv`, `episodes.json`: the raw per-episode numbers;
@@ -24,7 +24,7 @@ use serde::Serialize;
 use pgcem_planner::condition::Condition;
 use pgcem_planner::config::{ControllerKind, RiskKind};
 
-use super::metrics::{mean_std_band, CellMetrics, MedianIqr};
+use super::metrics::{mean_std_band, CellMetrics, CensoredQuartiles, MedianIqr};
 use super::plots::{self, BarSeries, TraceSeries};
 use super::runner::{read_records, write_json_file, EpisodeRecord, EPISODES_FILE, SUITE_FILE};
 use super::suite::{Cell, GroupBy, PlotKind, Suite};
@@ -291,6 +291,13 @@ fn file_stem(s: &str) -> String {
     s.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect()
 }
 
+/// "median (Q1-Q3)" of a censored time, "end+" for a quantile beyond the episode end.
+fn fmt_censored(c: Option<CensoredQuartiles>, decimals: usize) -> String {
+    let Some(c) = c else { return "–".into() };
+    let q = |v: Option<f64>| v.map_or("end+".to_string(), |v| format!("{v:.decimals$}"));
+    format!("{} ({}-{})", q(c.median), q(c.q1), q(c.q3))
+}
+
 fn fmt_median_iqr(m: Option<MedianIqr>, decimals: usize) -> String {
     match m {
         Some(m) => format!("{:.d$} ({:.d$}-{:.d$})", m.median, m.q1, m.q3, d = decimals),
@@ -313,7 +320,9 @@ fn markdown(suite: &Suite, groups: &[String], metrics: &[CellMetrics]) -> String
         out,
         "\nEntries are median (Q1-Q3), quartiles by linear interpolation (type 7). Success: final position error \
          < 0.05 m and orientation error < 15 deg; the interval is the Wilson 95% interval. Time (s): first time \
-         the success test held, over the episodes that reached it (their number r beside it). Seed {}.",
+         the success test held: over all episodes with the never-reached ones censored at the episode end \
+         (as the paper's Table II; end+: beyond it), and over the episodes that reached it (their number r \
+         beside it). Seed {}.",
         suite.seed
     );
     let missing: Vec<String> = suite.groups().into_iter().filter(|g| !groups.contains(g)).collect();
@@ -338,7 +347,8 @@ fn markdown(suite: &Suite, groups: &[String], metrics: &[CellMetrics]) -> String
         row("Final Pos. Err (m)", &|i| fmt_median_iqr(metrics[i].final_pos_err_m, 3));
         row("Final Ori. Err (deg)", &|i| fmt_median_iqr(metrics[i].final_ori_err_deg, 1));
         row("Total Cost", &|i| fmt_median_iqr(metrics[i].total_cost, 0));
-        row("Time (s)", &|i| {
+        row("Time, all (s)", &|i| fmt_censored(metrics[i].time_to_success_s.censored, 2));
+        row("Time, reached (s)", &|i| {
             let t = &metrics[i].time_to_success_s;
             format!("{}, r={}", fmt_median_iqr(t.reached_stats, 2), t.reached)
         });

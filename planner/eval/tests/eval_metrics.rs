@@ -2,7 +2,7 @@
 
 use pgcem_eval::metrics::{
     mean_std_band, median_iqr, quantile_sorted, success_rate, time_to_success, violation_pct,
-    wilson_interval, Z_95,
+    wilson_interval, CensoredQuartiles, Z_95,
 };
 
 fn close(a: f64, b: f64) -> bool {
@@ -75,8 +75,12 @@ fn eval_time_to_success_conditional_and_censored() {
     assert_eq!((t.reached, t.n), (3, 5));
     let r = t.reached_stats.unwrap();
     assert!(close(r.median, 2.0) && close(r.q1, 1.5) && close(r.q3, 3.0));
-    // Censored: 1 2 4 inf inf, h = 2 -> 4.
+    // Censored: 1 2 4 inf inf, h = 2 -> 4; Q1 at h = 1 -> 2; Q3 at h = 3 -> inf: beyond the end.
     assert_eq!(t.censored_median, Some(4.0));
+    assert_eq!(t.censored, Some(CensoredQuartiles { median: Some(4.0), q1: Some(2.0), q3: None }));
+    // All reached: the censored quartiles are the plain ones (1 2 4 8: 1.75, 3, 5).
+    let all = time_to_success(&[Some(8.0), Some(1.0), Some(4.0), Some(2.0)]);
+    assert_eq!(all.censored, Some(CensoredQuartiles { median: Some(3.0), q1: Some(1.75), q3: Some(5.0) }));
     // Half never reached: 1 3 inf inf, h = 1.5 -> between 3 and inf: not finite.
     let t = time_to_success(&[Some(1.0), Some(3.0), None, None]);
     assert_eq!(t.censored_median, None);
@@ -84,6 +88,8 @@ fn eval_time_to_success_conditional_and_censored() {
     // Nobody reached.
     let t = time_to_success(&[None, None]);
     assert_eq!((t.reached, t.reached_stats, t.censored_median), (0, None, None));
+    assert_eq!(t.censored, Some(CensoredQuartiles { median: None, q1: None, q3: None }));
+    assert_eq!(time_to_success(&[]).censored, None);
 }
 
 #[test]

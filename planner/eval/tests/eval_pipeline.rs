@@ -433,7 +433,12 @@ fn eval_report_writes_tables_and_figures() {
     );
     assert_eq!(row("Final Ori. Err (deg)"), "| Final Ori. Err (deg) | 6.0 (4.0-8.0) | 6.0 (4.0-8.0) |");
     assert_eq!(row("Total Cost"), "| Total Cost | 300 (200-400) | 300 (200-400) |");
-    assert_eq!(row("Time (s)"), "| Time (s) | 2.00 (1.50-2.50), r=3 | 2.00 (1.50-2.50), r=3 |");
+    // over all 5, the 2 never-reached at +inf: 1 2 3 inf inf -> 3.00 (2.00-end+)
+    assert_eq!(row("Time, all (s)"), "| Time, all (s) | 3.00 (2.00-end+) | 3.00 (2.00-end+) |");
+    assert_eq!(
+        row("Time, reached (s)"),
+        "| Time, reached (s) | 2.00 (1.50-2.50), r=3 | 2.00 (1.50-2.50), r=3 |"
+    );
     assert_eq!(row("Constr. Viol. (%)"), "| Constr. Viol. (%) | 0.00 (0.00-0.00) | 50.00 (50.00-50.00) |");
     assert_eq!(row("Success Rate"), "| Success Rate | 60.0% (23.1-88.2) | 60.0% (23.1-88.2) |");
     assert_eq!(row("Episodes (n)"), "| Episodes (n) | 5 | 5 |");
