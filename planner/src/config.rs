@@ -193,6 +193,16 @@ impl Default for TaskSection {
 pub struct CostSection {
     /// eta of Eq. (12); 0 disables the KL penalty.
     pub eta: f64,
+    /// phi(x_T) of Eqs. (2)/(19): `task` (the task's terminal cost, the default) or
+    /// `value` (`value_weight` V(x_T), the learned value of `value_file`).
+    #[serde(skip_serializing_if = "TerminalCost::is_task")]
+    pub terminal: TerminalCost,
+    /// w of phi(x_T) = w V(x_T) with `terminal = "value"` (default 1).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub value_weight: Option<f64>,
+    /// The learned value (a `pgcem-value` safetensors file) with `terminal = "value"`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub value_file: Option<std::path::PathBuf>,
     /// The task's weights that the file sets, by name; checked against the task.
     #[serde(flatten)]
     pub weights: BTreeMap<String, f64>,
@@ -200,7 +210,40 @@ pub struct CostSection {
 
 impl Default for CostSection {
     fn default() -> Self {
-        Self { eta: 0.01, weights: BTreeMap::new() }
+        Self {
+            eta: 0.01,
+            terminal: TerminalCost::Task,
+            value_weight: None,
+            value_file: None,
+            weights: BTreeMap::new(),
+        }
+    }
+}
+
+/// `[cost] terminal`: what phi(x_T) is.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TerminalCost {
+    /// The task's terminal cost (the push task: Eq. (19) with its terminal weight).
+    #[default]
+    Task,
+    /// `value_weight` V(x_T), a learned value ([`pgcem_worker::value`]).
+    Value,
+}
+
+impl TerminalCost {
+    pub fn is_task(&self) -> bool {
+        *self == TerminalCost::Task
+    }
+}
+
+impl CostSection {
+    /// The batch's `value_weight`: w with `terminal = "value"`, else 0.
+    pub fn value_weight(&self) -> f64 {
+        match self.terminal {
+            TerminalCost::Task => 0.0,
+            TerminalCost::Value => self.value_weight.unwrap_or(1.0),
+        }
     }
 }
 
@@ -466,6 +509,26 @@ impl PlannerConfig {
 
         let c = &self.cost;
         non_negative("cost.eta", c.eta)?;
+        match c.terminal {
+            TerminalCost::Value => {
+                let w = c.value_weight();
+                check(w.is_finite() && w > 0.0, "cost.value_weight", w, "must be a finite number > 0")?;
+                check(
+                    c.value_file.is_some(),
+                    "cost.value_file",
+                    "(none)",
+                    "terminal = \"value\" needs the learned value's file",
+                )?;
+            }
+            TerminalCost::Task => {
+                if let Some(w) = c.value_weight {
+                    check(false, "cost.value_weight", w, "is set but cost.terminal is \"task\"")?;
+                }
+                if let Some(f) = &c.value_file {
+                    check(false, "cost.value_file", f.display(), "is set but cost.terminal is \"task\"")?;
+                }
+            }
+        }
         let known = with_task!(task, T => T::COST_WEIGHTS).expect("the task name was checked above");
         for (name, &value) in &c.weights {
             check(
@@ -800,6 +863,31 @@ mod tests {
         assert_eq!(cfg.planner.n_elites, 8);
         assert!(cfg.constraint_scoring());
         assert_eq!(cfg.risk_aggregator(), RiskAggregator::Cvar { beta: 0.75 });
+    }
+
+    #[test]
+    fn the_terminal_value_is_off_by_default_and_checked_when_on() {
+        let d = PlannerConfig::default();
+        assert_eq!((d.cost.terminal, d.cost.value_weight()), (TerminalCost::Task, 0.0));
+        // the default stores no terminal keys (stored configs of earlier runs stay the same)
+        let stored = toml::to_string(&d).unwrap();
+        assert!(!stored.contains("terminal") && !stored.contains("value_"), "{stored}");
+        let on = PlannerConfig::from_toml_str(
+            "[cost]\nterminal = \"value\"\nvalue_file = \"v.safetensors\"\nvalue_weight = 2.5\n",
+        )
+        .unwrap();
+        assert_eq!(on.cost.value_weight(), 2.5);
+        let unit =
+            PlannerConfig::from_toml_str("[cost]\nterminal = \"value\"\nvalue_file = \"v.safetensors\"\n")
+                .unwrap();
+        assert_eq!(unit.cost.value_weight(), 1.0);
+        assert_eq!(invalid_field(with("cost", "terminal = \"value\"")), "cost.value_file");
+        assert_eq!(invalid_field(with("cost", "value_weight = 2.0")), "cost.value_weight");
+        assert_eq!(invalid_field(with("cost", "value_file = \"v.safetensors\"")), "cost.value_file");
+        let negative = "terminal = \"value\"\nvalue_file = \"v\"\nvalue_weight = -1.0";
+        assert_eq!(invalid_field(with("cost", negative)), "cost.value_weight");
+        // the cost weights of the task are still checked beside the new keys
+        assert_eq!(invalid_field(with("cost", "w_nonsense = 1.0")), "cost.w_nonsense");
     }
 
     #[test]

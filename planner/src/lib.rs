@@ -23,3 +23,4 @@ pub mod risk;
 pub mod scoring;
 pub mod summary;
 pub mod task_spec;
+pub mod terminal_value;

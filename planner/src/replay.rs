@@ -212,8 +212,10 @@ fn replan<T: PlantTask>(
     } else if controller.warm_start().is_some() {
         return Err(missing(&format!("the warm-start distribution of plan step {step}")));
     }
-    let mut backend =
-        InProcessBackend::new(nominal, prior, threads).map_err(|e| ReplayError::Setup(e.to_string()))?;
+    let value = crate::terminal_value::load_terminal_value::<T>(&cfg).map_err(ReplayError::Setup)?;
+    let mut backend = InProcessBackend::new(nominal, prior, threads)
+        .map_err(|e| ReplayError::Setup(e.to_string()))?
+        .with_value(value);
     // The logged f64 is the f32 action widened: narrowing gives it back exactly.
     let prior_action: Option<Vec<f32>> = record.prior_action.map(|a| a.iter().map(|&v| v as f32).collect());
     let out = controller

@@ -35,6 +35,10 @@ pub struct Batch<'a> {
     /// eta, the weight of the KL term of Eq. (12) (the algorithm's, not the task's);
     /// 0 disables it.
     pub kl_weight: f64,
+    /// The weight w of a learned terminal value: phi(x_T) = w V(x_T) in place of the
+    /// task's terminal cost (Eqs. 2, 19; `pgcem_worker::value`). 0: the task's terminal
+    /// cost (the default). The rollout must then be given the value.
+    pub value_weight: f64,
 }
 
 /// What one domain returned for a batch: J and C of every sample.
@@ -68,6 +72,7 @@ impl Batch<'static> {
         domains: &[],
         task_params: TaskParams::EMPTY,
         kl_weight: 0.0,
+        value_weight: 0.0,
     };
 }
 
@@ -129,6 +134,7 @@ mod tests {
             domains: &[DomainParams::new(&[1.0]).unwrap()],
             task_params: TaskParams::EMPTY,
             kl_weight: 0.0,
+            value_weight: 0.0,
         };
         let s = batch.shard(3..5);
         assert_eq!((s.n_samples, s.horizon, s.step), (2, 2, 1));

@@ -121,6 +121,11 @@ pub enum WireError {
     StateTooLong(usize),
     #[error("{0} domains given; the protocol supports 1..={MAX_DOMAINS}")]
     DomainCount(usize),
+    #[error(
+        "the learned terminal value (value_weight {0}) does not travel to workers yet: \
+         plan with it in process (runtime.backend = \"in-process\")"
+    )]
+    ValueNotCarried(f64),
     #[error("payload holds {found} values, the header announces {expected}")]
     PayloadLength { expected: usize, found: usize },
     #[error("the batch announces an action length of 0")]
@@ -307,6 +312,9 @@ impl PlanHeader {
         if batch.domains.is_empty() || batch.domains.len() > MAX_DOMAINS {
             return Err(WireError::DomainCount(batch.domains.len()));
         }
+        if batch.value_weight != 0.0 {
+            return Err(WireError::ValueNotCarried(batch.value_weight));
+        }
         let mut header = Self {
             kind: PlanKind::Batch as u32,
             batch_id: tag.batch_id,
@@ -346,6 +354,7 @@ impl PlanHeader {
             domains: self.domains(),
             task_params: self.task_params,
             kl_weight: self.kl_weight,
+            value_weight: 0.0,
         }
     }
 
@@ -678,6 +687,7 @@ mod tests {
             domains: &domains,
             task_params: task_params(),
             kl_weight: 0.01,
+            value_weight: 0.0,
         };
         let tag =
             BatchTag { batch_id: 9, policy_checksum: 77, scene_hash: 6, shards_per_domain: 2, run_nonce: 5 };
@@ -724,6 +734,7 @@ mod tests {
             domains: &one,
             task_params: task_params(),
             kl_weight: 0.0,
+            value_weight: 0.0,
         };
         let tag = BatchTag::default();
         assert_eq!(PlanHeader::batch("r", &batch, tag).unwrap_err(), WireError::StateTooLong(257));
@@ -733,6 +744,10 @@ mod tests {
         let many = [nominal(); MAX_DOMAINS + 1];
         batch.domains = &many;
         assert_eq!(PlanHeader::batch("r", &batch, tag).unwrap_err(), WireError::DomainCount(17));
+        // a learned terminal value does not travel (yet): refused, not dropped
+        batch.domains = &one;
+        batch.value_weight = 0.5;
+        assert_eq!(PlanHeader::batch("r", &batch, tag).unwrap_err(), WireError::ValueNotCarried(0.5));
     }
 
     #[test]

@@ -171,6 +171,7 @@ impl BatchData {
             domains: &self.domains,
             task_params: test_task_params(),
             kl_weight: TEST_KL_WEIGHT,
+            value_weight: 0.0,
         }
     }
 }

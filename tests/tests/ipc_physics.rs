@@ -108,6 +108,7 @@ fn iceoryx2_and_in_process_backends_give_identical_costs() {
                 domains: &domains,
                 task_params: pgcem_e2e::test_task_params(),
                 kl_weight: pgcem_e2e::TEST_KL_WEIGHT,
+                value_weight: 0.0,
             };
             let a = in_process.evaluate(&batch).unwrap();
             let b = ipc.evaluate(&batch).unwrap();
@@ -153,6 +154,7 @@ fn bench_ipc_overhead() {
             domains: &domains,
             task_params: pgcem_e2e::test_task_params(),
             kl_weight: pgcem_e2e::TEST_KL_WEIGHT,
+            value_weight: 0.0,
         };
         let mut in_process = InProcessBackend::new(pm.clone(), None, threads).unwrap();
         let args: Vec<String> = vec!["--threads".into(), threads.to_string()];

@@ -11,6 +11,7 @@ use crate::policy::Prior;
 use crate::rollout::{RolloutEngine, RolloutError, SampleOutcome};
 use crate::task::domain_cache::DomainCache;
 use crate::task::Task;
+use crate::value::TerminalValue;
 
 /// Errors while setting a worker up.
 #[derive(Debug, thiserror::Error)]
@@ -45,6 +46,7 @@ pub struct DomainRollouts<T: Task> {
     /// Domain models, rebuilt only when theta_d changes.
     models: DomainCache<T>,
     policy: Option<Arc<dyn Prior>>,
+    value: Option<Arc<dyn TerminalValue>>,
     engine: RolloutEngine,
     outcomes: Vec<SampleOutcome>,
 }
@@ -52,7 +54,19 @@ pub struct DomainRollouts<T: Task> {
 impl<T: Task> DomainRollouts<T> {
     /// From loaded parts: the nominal model, the prior (if any) and an engine.
     pub fn from_parts(nominal: Arc<T>, policy: Option<Arc<dyn Prior>>, engine: RolloutEngine) -> Self {
-        Self { models: DomainCache::new(nominal, CACHED_DOMAIN_MODELS), policy, engine, outcomes: Vec::new() }
+        Self {
+            models: DomainCache::new(nominal, CACHED_DOMAIN_MODELS),
+            policy,
+            value: None,
+            engine,
+            outcomes: Vec::new(),
+        }
+    }
+
+    /// With a learned terminal value, used by batches whose `value_weight` is above 0.
+    pub fn with_value(mut self, value: Option<Arc<dyn TerminalValue>>) -> Self {
+        self.value = value;
+        self
     }
 
     /// Evaluates `batch` in its domain `domain` into `out` (J, C and the divergence
@@ -82,10 +96,13 @@ impl<T: Task> DomainRollouts<T> {
         } else {
             None
         };
-        self.engine.rollout(&*model, batch, prior, &mut self.outcomes).map_err(|e| match e {
-            RolloutError::Shape(m) => ComputeError::Protocol(m),
-            other => ComputeError::Compute(other.to_string()),
-        })?;
+        let value = self.value.as_deref();
+        self.engine.rollout_with_value(&*model, batch, prior, value, &mut self.outcomes).map_err(
+            |e| match e {
+                RolloutError::Shape(m) => ComputeError::Protocol(m),
+                other => ComputeError::Compute(other.to_string()),
+            },
+        )?;
         out.domain = domain;
         out.costs.clear();
         out.violations.clear();

@@ -14,6 +14,7 @@ pub mod policy_bench;
 pub mod rollout;
 pub mod stats;
 pub mod task;
+pub mod value;
 
 pub use pgcem_protocol::{DomainParams, TaskParams};
 

@@ -8,6 +8,9 @@
 //! J = sum_{t=0}^{T-1} [ l(x_t) + eta du_t^T Sigma_pi^-1(x_t) du_t ] + phi(x_T)   (Eqs. 2, 12, 19)
 //! C = sum_{t=1}^{T} max(0, c(x_t))                                              (Eq. 13)
 //!
+//! phi(x_T) is the task's terminal cost, or with a learned value and a batch's
+//! `value_weight` w > 0, w V(x_T) ([`crate::value::value_terminal_cost`]).
+//!
 //! The constraint is evaluated on the states the controls lead to (x_1..x_T):
 //! x_0 is common to every sample and would shift all scores equally. With a
 //! prior, u_t = clip(mu_pi(x_t) + du_t, -1, 1) (Algorithm 2 line 6), where the
@@ -22,6 +25,7 @@ use std::sync::Mutex;
 use crate::mujoco::{Data, KINEMATICS_WRITES_QPOS};
 use crate::policy::Prior;
 use crate::task::Task;
+use crate::value::{value_terminal_cost, TerminalValue};
 use pgcem_protocol::Batch;
 
 /// Result of one rollout.
@@ -92,10 +96,16 @@ impl RolloutEngine {
     }
 
     /// Scratch for a task of `len` samples of `task` from the pool (new where it runs short).
-    fn take_scratch<T: Task>(&self, task: &T, len: usize, with_prior: bool) -> ChunkScratch {
+    fn take_scratch<T: Task>(
+        &self,
+        task: &T,
+        len: usize,
+        with_prior: bool,
+        with_value: bool,
+    ) -> ChunkScratch {
         let popped = self.scratch.lock().unwrap_or_else(|e| e.into_inner()).pop();
         let mut s = popped.unwrap_or_default();
-        s.prepare(task, len, with_prior);
+        s.prepare(task, len, with_prior, with_value);
         s
     }
 
@@ -113,7 +123,20 @@ impl RolloutEngine {
         prior: Option<&dyn Prior>,
         out: &mut Vec<SampleOutcome>,
     ) -> Result<(), RolloutError> {
-        self.run_batch(task, batch, prior, out, None)
+        self.run_batch(task, batch, Guides { prior, value: None }, out, None)
+    }
+
+    /// [`RolloutEngine::rollout`] with a learned terminal value, used when the batch's
+    /// `value_weight` is above 0 (phi(x_T) = w V(x_T)).
+    pub fn rollout_with_value<T: Task>(
+        &self,
+        task: &T,
+        batch: &Batch<'_>,
+        prior: Option<&dyn Prior>,
+        value: Option<&dyn TerminalValue>,
+        out: &mut Vec<SampleOutcome>,
+    ) -> Result<(), RolloutError> {
+        self.run_batch(task, batch, Guides { prior, value }, out, None)
     }
 
     /// [`RolloutEngine::rollout`] that also records the applied actions
@@ -130,18 +153,20 @@ impl RolloutEngine {
     ) -> Result<(), RolloutError> {
         applied.clear();
         applied.resize(batch.n_samples * batch.horizon * batch.action_dim, 0.0);
-        self.run_batch(task, batch, prior, out, Some(applied))
+        self.run_batch(task, batch, Guides { prior, value: None }, out, Some(applied))
     }
 
     fn run_batch<T: Task>(
         &self,
         task: &T,
         batch: &Batch<'_>,
-        prior: Option<&dyn Prior>,
+        guides: Guides<'_>,
         out: &mut Vec<SampleOutcome>,
         applied: Option<&mut [f64]>,
     ) -> Result<(), RolloutError> {
+        let prior = guides.prior;
         check_shape(task, batch, prior)?;
+        let value = check_value(task, batch, guides.value)?;
         let params = T::decode_params(&batch.task_params).map_err(RolloutError::Shape)?;
         let (n, horizon, adim) = (batch.n_samples, batch.horizon, batch.action_dim);
         out.clear();
@@ -149,13 +174,22 @@ impl RolloutEngine {
         if n == 0 {
             return Ok(());
         }
-        // Without a prior every sample runs start to finish on its own; with one,
-        // a task steps a chunk of samples in lockstep so the prior sees a batch.
-        let chunk = if prior.is_some() { self.samples_per_task } else { 1 };
+        // Without a network every sample runs start to finish on its own; with one,
+        // a task steps a chunk of samples in lockstep so the network sees a batch.
+        let chunk = if prior.is_some() || value.is_some() { self.samples_per_task } else { 1 };
         let step_len = horizon * adim;
-        let run = ChunkRun { task, x0: batch.x0, horizon, prior, params: &params, eta: batch.kl_weight };
+        let run = ChunkRun {
+            task,
+            x0: batch.x0,
+            horizon,
+            prior,
+            params: &params,
+            eta: batch.kl_weight,
+            value,
+            value_weight: batch.value_weight,
+        };
         let work = |outs: &mut [SampleOutcome], ctrls: &[f32], applied: Option<&mut [f64]>| {
-            let mut scratch = self.take_scratch(task, outs.len(), prior.is_some());
+            let mut scratch = self.take_scratch(task, outs.len(), prior.is_some(), value.is_some());
             run.run(&mut scratch, ctrls, outs, applied);
             self.give_scratch(scratch);
         };
@@ -171,6 +205,42 @@ impl RolloutEngine {
         });
         Ok(())
     }
+}
+
+/// The networks that guide a batch: the prior (residual batches) and the terminal value.
+#[derive(Clone, Copy)]
+struct Guides<'a> {
+    prior: Option<&'a dyn Prior>,
+    value: Option<&'a dyn TerminalValue>,
+}
+
+/// The value to use: `Some` when the batch asks for it (`value_weight` > 0), which then
+/// must be given and read the task's observation; `None` when the weight is 0.
+fn check_value<'a, T: Task>(
+    task: &T,
+    batch: &Batch<'_>,
+    value: Option<&'a dyn TerminalValue>,
+) -> Result<Option<&'a dyn TerminalValue>, RolloutError> {
+    let w = batch.value_weight;
+    if w == 0.0 {
+        return Ok(None);
+    }
+    if !(w.is_finite() && w > 0.0) {
+        return Err(RolloutError::Shape(format!("value_weight must be finite and >= 0, got {w}")));
+    }
+    let v = value.ok_or_else(|| {
+        RolloutError::Shape(format!(
+            "the batch asks for the terminal value (value_weight {w}), but none is loaded"
+        ))
+    })?;
+    if v.obs_dim() != task.obs_dim() {
+        return Err(RolloutError::Shape(format!(
+            "the terminal value expects {} observations, the task gives {}",
+            v.obs_dim(),
+            task.obs_dim()
+        )));
+    }
+    Ok(Some(v))
 }
 
 /// Refuses a batch that does not fit the task or the prior.
@@ -234,6 +304,8 @@ struct ChunkScratch {
     obs: Vec<f32>,
     mean: Vec<f32>,
     inv_var: Vec<f32>,
+    /// V(x_T) of each sample, with a terminal value.
+    value: Vec<f32>,
     alive: Vec<bool>,
     /// The action and residual of the sample being stepped.
     u: Vec<f64>,
@@ -243,7 +315,7 @@ struct ChunkScratch {
 impl ChunkScratch {
     /// Sizes the buffers for `len` samples of `task`; keeps the `mjData` that fit its model
     /// (more than `len` of them stay for a later, longer chunk).
-    fn prepare<T: Task>(&mut self, task: &T, len: usize, with_prior: bool) {
+    fn prepare<T: Task>(&mut self, task: &T, len: usize, with_prior: bool, with_value: bool) {
         let m = task.model();
         if self.datas.iter().any(|d| !d.fits(m)) {
             self.datas.clear();
@@ -253,8 +325,10 @@ impl ChunkScratch {
         }
         let (adim, odim) = (task.action_dim(), task.obs_dim());
         let nprior = if with_prior { len } else { 0 };
+        let nobs = if with_prior || with_value { len } else { 0 };
         resize(&mut self.last, len * adim);
-        resize(&mut self.obs, nprior * odim);
+        resize(&mut self.obs, nobs * odim);
+        resize(&mut self.value, if with_value { len } else { 0 });
         resize(&mut self.mean, nprior * adim);
         resize(&mut self.inv_var, nprior * adim);
         self.alive.clear();
@@ -278,6 +352,9 @@ struct ChunkRun<'a, T: Task> {
     prior: Option<&'a dyn Prior>,
     params: &'a T::Params,
     eta: f64,
+    /// The terminal value, when the batch asks for it, and its weight.
+    value: Option<&'a dyn TerminalValue>,
+    value_weight: f64,
 }
 
 impl<T: Task> ChunkRun<'_, T> {
@@ -356,11 +433,22 @@ impl<T: Task> ChunkRun<'_, T> {
                 let terms =
                     if terminal { task.terminal(d, self.params) } else { task.running(d, self.params) };
                 outs[i].violation += terms.violation.max(0.0);
-                outs[i].cost += terms.cost;
-                // (After the last step it is unused; it is kept unconditional so the
-                // loop has no branch that only saves time.)
-                if prior.is_some() {
+                // With a terminal value, phi(x_T) is w V(x_T), added below.
+                if !(terminal && self.value.is_some()) {
+                    outs[i].cost += terms.cost;
+                }
+                // (After the last step the prior does not use it; it is kept unconditional
+                // so the loop has no branch that only saves time. The value reads it.)
+                if prior.is_some() || (terminal && self.value.is_some()) {
                     task.observe(d, &s.last[i * adim..(i + 1) * adim], &mut s.obs[i * odim..(i + 1) * odim]);
+                }
+            }
+        }
+        if let Some(v) = self.value {
+            v.value_batch(&s.obs[..len * odim], len, &mut s.value[..len]);
+            for (i, o) in outs.iter_mut().enumerate() {
+                if s.alive[i] {
+                    o.cost += value_terminal_cost(self.value_weight, s.value[i]);
                 }
             }
         }
@@ -397,10 +485,10 @@ mod tests {
         let engine = RolloutEngine::new(1).unwrap();
         let first_sizes = crate::with_task!(names[0], T => {
             let m = T::load(&T::DEFAULT_OBJECT).unwrap();
-            let first = engine.take_scratch(&m, 2, true);
+            let first = engine.take_scratch(&m, 2, true, false);
             let seen = addresses(&first.datas);
             engine.give_scratch(first);
-            let again = engine.take_scratch(&m, 2, false);
+            let again = engine.take_scratch(&m, 2, false, false);
             assert_eq!(addresses(&again.datas), seen, "a second batch reuses the pooled mjData");
             engine.give_scratch(again);
             Data::new(m.model())
@@ -409,7 +497,7 @@ mod tests {
         crate::with_task!(names[1], T => {
             let m = T::load(&T::DEFAULT_OBJECT).unwrap();
             assert!(!first_sizes.fits(m.model()), "the test needs models of other sizes");
-            let other = engine.take_scratch(&m, 3, true);
+            let other = engine.take_scratch(&m, 3, true, false);
             assert!(other.datas.len() >= 3);
             assert!(other.datas.iter().all(|d| d.fits(m.model())), "data of another model's sizes was handed out");
             let (a, o) = (m.action_dim(), m.obs_dim());

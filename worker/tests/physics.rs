@@ -7,6 +7,9 @@ use std::sync::Arc;
 use pgcem_protocol::Batch;
 use pgcem_worker::assets::ObjectSpec;
 use pgcem_worker::mujoco::{Data, MjError, Model, ObjType};
+use pgcem_worker::policy::features::Features;
+use pgcem_worker::policy::gaussian::ObsNormaliser;
+use pgcem_worker::policy::mlp::Mlp;
 use pgcem_worker::policy::Prior;
 use pgcem_worker::rollout::{kl_penalty, RolloutEngine, SampleOutcome};
 use pgcem_worker::task::push::cost::{
@@ -20,6 +23,7 @@ use pgcem_worker::task::push::scripted::{action_toward, PusherGains};
 use pgcem_worker::task::push::sim::PushSim;
 use pgcem_worker::task::push::{PushModel, ACTION_DIM};
 use pgcem_worker::task::Physics;
+use pgcem_worker::value::ValueNet;
 
 fn model(object: ObjectSpec) -> Arc<PushModel> {
     Arc::new(PushModel::load(&object).expect("scene loads"))
@@ -68,6 +72,7 @@ fn batch<'a>(
         residual,
         task_params: c.encode(),
         kl_weight: ETA,
+        value_weight: 0.0,
         ..Batch::EMPTY
     }
 }
@@ -589,6 +594,11 @@ struct Direct {
     final_state: Vec<f64>,
     /// The actions u_t applied, horizon x 7.
     applied: Vec<f64>,
+    /// The terminal cost terminal_weight * l(x_T) (part of `state_cost`).
+    terminal_cost: f64,
+    /// The observation at x_{T-1} and at x_T.
+    obs_before_last: Vec<f32>,
+    final_obs: Vec<f32>,
 }
 
 fn simulate_directly(
@@ -607,8 +617,15 @@ fn simulate_directly(
         violation: 0.0,
         final_state: vec![],
         applied: vec![],
+        terminal_cost: 0.0,
+        obs_before_last: vec![],
+        final_obs: vec![],
     };
     for t in 0..horizon {
+        if t + 1 == horizon {
+            d.obs_before_last = vec![0f32; OBS_DIM];
+            sim.observe(&mut d.obs_before_last);
+        }
         let r = &du[t * 7..(t + 1) * 7];
         let (mut mean, mut inv_var) = ([0f32; 7], [0f32; 7]);
         if let Some(p) = prior {
@@ -624,8 +641,13 @@ fn simulate_directly(
         d.violation += constraint(&p, &c.workspace);
         let weight = if t + 1 < horizon { 1.0 } else { c.terminal_weight };
         d.state_cost += weight * stage_cost(&p, c);
+        if t + 1 == horizon {
+            d.terminal_cost = weight * stage_cost(&p, c);
+        }
     }
     d.final_state = sim.state();
+    d.final_obs = vec![0f32; OBS_DIM];
+    sim.observe(&mut d.final_obs);
     d
 }
 
@@ -1012,4 +1034,100 @@ fn the_exported_replay_reproduces_the_batch_final_states_step_by_step() {
         // the samples went different ways (the check is not vacuous)
         assert_ne!(finals[..nq], finals[nq + nv..2 * nq + nv]);
     }
+}
+
+/// A linear value of one observation entry: V(obs) = 0.5 + 3 obs[k] (no hidden layer,
+/// identity normaliser, target mean 0.5 and std 1).
+fn linear_value(k: usize) -> ValueNet {
+    let mut params = vec![0f32; OBS_DIM + 1];
+    params[k] = 3.0;
+    let mlp = Mlp::from_params(&[OBS_DIM, 1], params).unwrap();
+    ValueNet::new(
+        mlp,
+        ObsNormaliser::identity(OBS_DIM),
+        Features::None,
+        OBS_DIM,
+        0.5,
+        1.0,
+        "playground-push-48",
+    )
+    .unwrap()
+}
+
+#[test]
+fn a_learned_terminal_value_replaces_the_terminal_cost_by_hand() {
+    let pm = model(ObjectSpec::Prism);
+    let x0 = pushing_state(&pm);
+    let horizon = 10;
+    let controls: Vec<f32> = (0..horizon * 7).map(|k| ((k as f32) * 0.37).sin() * 0.3).collect();
+    let c = CostParams {
+        terminal_weight: 2.5,
+        workspace: Workspace { x_min: 0.0, x_max: 0.2, y_min: -0.5, y_max: 0.5 },
+        ..cost_params()
+    };
+    let direct = simulate_directly(&pm, &x0, &controls, None, &c);
+    // The entry of the observation that moves most over the last control step: a value of
+    // x_{T-1} (or of any earlier state) instead of x_T would show.
+    let k = (0..OBS_DIM)
+        .max_by(|&a, &b| {
+            let da = (direct.final_obs[a] - direct.obs_before_last[a]).abs();
+            let db = (direct.final_obs[b] - direct.obs_before_last[b]).abs();
+            da.total_cmp(&db)
+        })
+        .unwrap();
+    assert!((direct.final_obs[k] - direct.obs_before_last[k]).abs() > 1e-4, "nothing moved");
+    let value = linear_value(k);
+    let v_t = f64::from(0.5f32 + 3.0f32 * direct.final_obs[k]); // V is computed in f32
+    let engine = RolloutEngine::new(1).unwrap();
+    let mut out = Vec::new();
+    // phi(x_T) = w V(x_T) in place of terminal_weight * l(x_T), w = 2; C unchanged
+    let w = 2.0;
+    let valued = Batch { value_weight: w, ..batch(&x0, &controls, 1, horizon, &c, false) };
+    engine.rollout_with_value(&*pm, &valued, None, Some(&value), &mut out).unwrap();
+    let want = direct.state_cost - direct.terminal_cost + w * v_t;
+    assert!(close(out[0].cost, want), "J = {} but the stage costs + w V(x_T) = {want}", out[0].cost);
+    assert_eq!(out[0].violation, horizon as f64);
+    // the value given but a weight of 0: the task's terminal cost, as without it
+    engine
+        .rollout_with_value(&*pm, &batch(&x0, &controls, 1, horizon, &c, false), None, Some(&value), &mut out)
+        .unwrap();
+    assert_eq!(out[0].cost, direct.state_cost);
+
+    // with the prior: the KL terms stay, the terminal term is the value's
+    let prior =
+        ConstPrior { mean: [0.2, 0.9, -0.3, 0.0, 0.5, -0.6, 0.1], inv_var: [1., 2., 3., 4., 5., 6., 7.] };
+    let direct = simulate_directly(&pm, &x0, &controls, Some(&prior), &c);
+    let v_t = f64::from(0.5f32 + 3.0f32 * direct.final_obs[k]); // V is computed in f32
+    let valued = Batch { value_weight: w, ..batch(&x0, &controls, 1, horizon, &c, true) };
+    engine.rollout_with_value(&*pm, &valued, Some(&prior), Some(&value), &mut out).unwrap();
+    let want = direct.state_cost - direct.terminal_cost + direct.kl + w * v_t;
+    assert!(close(out[0].cost, want), "J = {} but stage + KL + w V(x_T) = {want}", out[0].cost);
+}
+
+#[test]
+fn a_valued_batch_is_the_same_for_any_thread_count_and_refused_without_its_value() {
+    let pm = model(ObjectSpec::Prism);
+    let x0 = pushing_state(&pm);
+    let (n, horizon) = (13, 6);
+    let controls: Vec<f32> = (0..n * horizon * 7).map(|k| ((k as f32) * 0.61).sin() * 0.4).collect();
+    let c = cost_params();
+    let value = linear_value(3);
+    let valued = Batch { value_weight: 1.5, ..batch(&x0, &controls, n, horizon, &c, false) };
+    let mut first = None;
+    for threads in [1, 2, 3] {
+        let mut out = Vec::new();
+        RolloutEngine::new(threads)
+            .unwrap()
+            .rollout_with_value(&*pm, &valued, None, Some(&value), &mut out)
+            .unwrap();
+        let b = bits(&out);
+        assert_eq!(first.get_or_insert(b.clone()), &b, "{threads} threads differ");
+    }
+    let engine = RolloutEngine::new(1).unwrap();
+    let mut out = Vec::new();
+    let e = engine.rollout_with_value(&*pm, &valued, None, None, &mut out).unwrap_err().to_string();
+    assert!(e.contains("asks for the terminal value") && e.contains("none is loaded"), "{e}");
+    let negative = Batch { value_weight: -1.0, ..valued };
+    let e = engine.rollout_with_value(&*pm, &negative, None, Some(&value), &mut out).unwrap_err().to_string();
+    assert!(e.contains("value_weight must be finite and >= 0"), "{e}");
 }

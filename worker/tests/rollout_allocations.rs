@@ -78,6 +78,7 @@ fn a_warm_engine_allocates_nothing_per_batch() {
         action_dim: ACTION_DIM,
         task_params: cost.encode(),
         kl_weight: 0.01,
+        value_weight: 0.0,
         ..Batch::EMPTY
     };
     let residual = Batch { residual: true, ..raw };

@@ -106,6 +106,7 @@ fn default_batch() -> Batch<'static> {
         action_dim: pgcem_worker::task::push::ACTION_DIM,
         task_params: cfg.task_params::<pgcem_worker::task::push::PushModel>(),
         kl_weight: cfg.cost.eta,
+        value_weight: 0.0,
         ..Batch::EMPTY
     }
 }

@@ -338,10 +338,18 @@ pub fn make_backend<T: PlantTask>(
     prior: Option<Arc<dyn Prior>>,
     cancel: Option<Arc<std::sync::atomic::AtomicBool>>,
 ) -> Result<Box<dyn RolloutBackend>> {
+    let value =
+        pgcem_planner::terminal_value::load_terminal_value::<T>(cfg).map_err(|e| anyhow::anyhow!("{e}"))?;
     match cfg.runtime.backend {
         BackendKind::InProcess => Ok(Box::new(
-            InProcessBackend::new(nominal.clone(), prior, a.threads).map_err(|e| anyhow::anyhow!("{e}"))?,
+            InProcessBackend::new(nominal.clone(), prior, a.threads)
+                .map_err(|e| anyhow::anyhow!("{e}"))?
+                .with_value(value),
         )),
+        BackendKind::Iceoryx2 | BackendKind::Zenoh if value.is_some() => anyhow::bail!(
+            "cost.terminal = \"value\" plans in process only for now (the value's file does not travel to \
+             workers yet): use --backend in-process"
+        ),
         BackendKind::Iceoryx2 | BackendKind::Zenoh => {
             use pgcem_planner::backend::ipc::{
                 describe_run, sibling_worker_exe, CancelFlag, IpcBackend, IpcOptions, TransportChoice,

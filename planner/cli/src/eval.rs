@@ -79,6 +79,8 @@ fn run_spec_episode_of<T: PlantTask>(
             .unwrap_or(BoundaryBand::NEAR)
             .sampling(spec.workspace.unwrap_or(cfg.workspace())),
     };
+    let value =
+        pgcem_planner::terminal_value::load_terminal_value::<T>(&cfg).map_err(|e| anyhow::anyhow!("{e}"))?;
     let setup = EpisodeSetup {
         config: cfg,
         object,
@@ -90,8 +92,9 @@ fn run_spec_episode_of<T: PlantTask>(
         cancel,
         plant: PlantSource::Thread,
     };
-    let mut backend =
-        InProcessBackend::new(nominal.clone(), prior.clone(), threads).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut backend = InProcessBackend::new(nominal.clone(), prior.clone(), threads)
+        .map_err(|e| anyhow::anyhow!("{e}"))?
+        .with_value(value);
     run_episode(&setup, &nominal, prior, &mut backend)
 }
 

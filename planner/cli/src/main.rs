@@ -6,6 +6,7 @@ mod bench;
 mod common;
 mod episode;
 mod eval;
+mod fit_value;
 mod prior_spread;
 mod progress;
 mod replay;
@@ -37,6 +38,8 @@ enum Command {
     Train(train::TrainArgs),
     /// Behaviour-clone the scripted push expert into a policy file (PPO warm start).
     Bc(bc::BcArgs),
+    /// Fit the learned terminal value V(x) (`[cost] terminal = "value"`) to the prior's episodes.
+    FitValue(fit_value::FitValueArgs),
     /// Run (or resume) an evaluation suite: seeded episodes for every cell.
     Eval(eval::EvalArgs),
     /// Merge suite run folders (shards) and write tables, CSV/JSON and plots.
@@ -80,6 +83,7 @@ fn main() -> ExitCode {
         Command::BenchPolicy(a) => bench::policy(a),
         Command::Train(a) => train::run(a),
         Command::Bc(a) => bc::run(a),
+        Command::FitValue(a) => fit_value::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Report(a) => report::run(a),
         Command::BenchIpc(a) => bench::ipc(a),

@@ -9,6 +9,7 @@ use pgcem_worker::domain_rollouts::DomainRollouts;
 use pgcem_worker::policy::Prior;
 use pgcem_worker::rollout::RolloutEngine;
 use pgcem_worker::task::Task;
+use pgcem_worker::value::TerminalValue;
 
 use super::{BackendError, Batch, BatchResult, DomainResult, RolloutBackend};
 
@@ -22,6 +23,11 @@ impl<T: Task> InProcessBackend<T> {
     pub fn new(nominal: Arc<T>, prior: Option<Arc<dyn Prior>>, threads: usize) -> Result<Self, BackendError> {
         let engine = RolloutEngine::new(threads).map_err(|e| BackendError::Other(e.to_string()))?;
         Ok(InProcessBackend { rollouts: DomainRollouts::from_parts(nominal, prior, engine) })
+    }
+
+    /// With a learned terminal value, for batches whose `value_weight` is above 0.
+    pub fn with_value(self, value: Option<Arc<dyn TerminalValue>>) -> Self {
+        InProcessBackend { rollouts: self.rollouts.with_value(value) }
     }
 }
 

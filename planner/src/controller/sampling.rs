@@ -54,6 +54,7 @@ pub struct SamplingController {
     action_dim: usize,
     task_params: TaskParams,
     kl_weight: f64,
+    value_weight: f64,
     domain_names: Vec<&'static str>,
     on_worker_loss: WorkerLossPolicy,
     randomization: RandomizationSection,
@@ -103,6 +104,7 @@ impl SamplingController {
             action_dim: task.action_dim,
             task_params: task.params,
             kl_weight: cfg.cost.eta,
+            value_weight: cfg.cost.value_weight(),
             domain_names: task.domain.names.clone(),
             on_worker_loss: cfg.runtime.on_worker_loss,
             randomization: cfg.randomization.clone(),
@@ -253,6 +255,7 @@ impl Controller for SamplingController {
                 domains: &self.domains,
                 task_params: self.task_params,
                 kl_weight: self.kl_weight,
+                value_weight: self.value_weight,
             };
             let started = Instant::now();
             let result = backend.evaluate(&batch)?;

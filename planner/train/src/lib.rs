@@ -26,6 +26,7 @@ pub mod ppo;
 pub mod ppo_config;
 pub mod push_env;
 pub mod stats;
+pub mod value_fit;
 
 pub use env::{Done, StepOut, VecEnv};
 pub use point_mass::PointMass;

@@ -66,6 +66,7 @@ impl BenchBatch {
             domains: &self.domains,
             task_params: PlannerConfig::default().task_params::<PushModel>(),
             kl_weight: PlannerConfig::default().cost.eta,
+            value_weight: 0.0,
         }
     }
 }

@@ -672,6 +672,7 @@ mod tests {
             domains: &domains,
             task_params: TaskParams::new(1, &[1.0; 9]).unwrap(),
             kl_weight: 0.0,
+            value_weight: 0.0,
         };
         backend.evaluate(&batch)
     }

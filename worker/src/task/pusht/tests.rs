@@ -130,6 +130,7 @@ fn a_rollout_from_the_plants_state_reproduces_the_plant_bit_for_bit() {
         residual: false,
         task_params: p.encode(),
         kl_weight: 0.0,
+        value_weight: 0.0,
         ..Batch::EMPTY
     };
     let mut out = Vec::new();
