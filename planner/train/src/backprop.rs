@@ -117,6 +117,18 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
     s
 }
 
+/// The summed loss and gradient of parallel chunks' `(loss, gradient)` parts
+/// (`n_params` long each).
+pub fn sum_parts(parts: Vec<(f64, Vec<f32>)>, n_params: usize) -> (f64, Vec<f32>) {
+    let mut grad = vec![0.0f32; n_params];
+    let mut total = 0.0;
+    for (l, g) in parts {
+        total += l;
+        grad.iter_mut().zip(&g).for_each(|(a, b)| *a += b);
+    }
+    (total, grad)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use pgcem_worker::policy::gaussian::HeadConfig;
 use pgcem_worker::policy::mlp::{Mlp, Workspace};
 
-use crate::backprop::Backprop;
+use crate::backprop::{sum_parts, Backprop};
 
 /// Which loss [`loss_and_grad`] fits.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -117,12 +117,7 @@ pub fn loss_and_grad(mlp: &Mlp, loss: BcLoss, head: &HeadConfig, x: &[f32], y: &
             },
         )
         .collect();
-    let mut grad = vec![0.0f32; mlp.num_params()];
-    let mut total = 0.0;
-    for (l, g) in parts {
-        total += l;
-        grad.iter_mut().zip(&g).for_each(|(a, b)| *a += b);
-    }
+    let (total, mut grad) = sum_parts(parts, mlp.num_params());
     if loss == BcLoss::LogStdNll {
         keep_log_std_head_only(mlp, act, &mut grad);
     }

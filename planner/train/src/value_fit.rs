@@ -24,7 +24,7 @@ use pgcem_worker::task::plant::{PlantTask, Sim, TargetSampling};
 use pgcem_worker::value::ValueNet;
 
 use crate::adam::Adam;
-use crate::backprop::Backprop;
+use crate::backprop::{sum_parts, Backprop};
 use crate::stats::RunningStats;
 
 /// Settings of a fit.
@@ -134,12 +134,7 @@ fn mse_and_grad(mlp: &Mlp, x: &[f32], y: &[f32]) -> (f64, Vec<f32>) {
             },
         )
         .collect();
-    let mut grad = vec![0.0f32; mlp.num_params()];
-    let mut total = 0.0;
-    for (l, g) in parts {
-        total += l;
-        grad.iter_mut().zip(&g).for_each(|(a, b)| *a += b);
-    }
+    let (total, grad) = sum_parts(parts, mlp.num_params());
     (total * scale as f64, grad)
 }
 
