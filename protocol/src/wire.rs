@@ -43,7 +43,7 @@ use crate::params::{DomainParams, TaskParams};
 
 /// Version of the planner <-> worker protocol. Bump it whenever a wire type
 /// changes layout or meaning; peers with different versions refuse each other.
-pub const PROTOCOL_VERSION: u32 = 4;
+pub const PROTOCOL_VERSION: u32 = 5;
 
 /// Largest flat simulation state (x0) a batch can carry.
 pub const MAX_STATE_LEN: usize = 256;
@@ -121,11 +121,7 @@ pub enum WireError {
     StateTooLong(usize),
     #[error("{0} domains given; the protocol supports 1..={MAX_DOMAINS}")]
     DomainCount(usize),
-    #[error(
-        "the learned terminal value (value_weight {0}) does not travel to workers yet: \
-         plan with it in process (runtime.backend = \"in-process\")"
-    )]
-    ValueNotCarried(f64),
+
     #[error("payload holds {found} values, the header announces {expected}")]
     PayloadLength { expected: usize, found: usize },
     #[error("the batch announces an action length of 0")]
@@ -155,6 +151,11 @@ pub struct RunDescription {
     pub policy_path: String,
     /// Checksum of the planner's prior (`Prior::checksum`); 0 without one.
     pub policy_checksum: u64,
+    /// Absolute path of the planner's learned terminal value (`pgcem-value` safetensors);
+    /// empty without one.
+    pub value_path: String,
+    /// Checksum of that value (`TerminalValue::checksum`); 0 without one.
+    pub value_checksum: u64,
     /// W: workers per domain, each rolling out one contiguous shard of the samples
     /// ([`crate::shard_range`]); 1 without sharding.
     pub shards_per_domain: u32,
@@ -204,6 +205,8 @@ pub struct PlanHeader {
     pub object: [u8; RUN_TEXT_BYTES],
     /// [`RunDescription::policy_path`], in a `Hello` (NUL padded UTF-8).
     pub policy_path: [u8; RUN_TEXT_BYTES],
+    /// [`RunDescription::value_path`], in a `Hello` (NUL padded UTF-8).
+    pub value_path: [u8; RUN_TEXT_BYTES],
     /// [`RunDescription::task`], in a `Hello` (NUL padded UTF-8).
     pub task: [u8; TASK_NAME_BYTES],
     /// [`RunDescription::task_layout`], in a `Hello` (NUL padded UTF-8).
@@ -212,6 +215,10 @@ pub struct PlanHeader {
     pub task_params: TaskParams,
     /// eta of Eq. (12).
     pub kl_weight: f64,
+    /// [`Batch::value_weight`]: w of phi(x_T) = w V(x_T); 0: the task's terminal cost.
+    pub value_weight: f64,
+    /// [`RunDescription::value_checksum`], in a `Hello`.
+    pub value_checksum: u64,
     /// theta_d of domain d at index d.
     pub domains: [DomainParams; MAX_DOMAINS],
     /// The start state, bit-exact.
@@ -240,10 +247,13 @@ impl Default for PlanHeader {
             scene_hash: 0,
             object: [0; RUN_TEXT_BYTES],
             policy_path: [0; RUN_TEXT_BYTES],
+            value_path: [0; RUN_TEXT_BYTES],
             task: [0; TASK_NAME_BYTES],
             task_layout: [0; RUN_TEXT_BYTES],
             task_params: TaskParams::EMPTY,
             kl_weight: 0.0,
+            value_weight: 0.0,
+            value_checksum: 0,
             domains: [DomainParams::zeroed(); MAX_DOMAINS],
             x0: [0.0; MAX_STATE_LEN],
         }
@@ -285,6 +295,8 @@ impl PlanHeader {
             object: whole_text("object", &run.object)?,
             policy_path: whole_text("policy path", &run.policy_path)?,
             policy_checksum: run.policy_checksum,
+            value_path: whole_text("value path", &run.value_path)?,
+            value_checksum: run.value_checksum,
             shards_per_domain: run.shards_per_domain,
             ..Self::control(PlanKind::Hello, run_id, run_nonce).with_engine(engine)
         })
@@ -299,6 +311,8 @@ impl PlanHeader {
             scene_hash: self.scene_hash,
             policy_path: decode_text(&self.policy_path).to_owned(),
             policy_checksum: self.policy_checksum,
+            value_path: decode_text(&self.value_path).to_owned(),
+            value_checksum: self.value_checksum,
             shards_per_domain: self.shards(),
         }
     }
@@ -311,9 +325,6 @@ impl PlanHeader {
         }
         if batch.domains.is_empty() || batch.domains.len() > MAX_DOMAINS {
             return Err(WireError::DomainCount(batch.domains.len()));
-        }
-        if batch.value_weight != 0.0 {
-            return Err(WireError::ValueNotCarried(batch.value_weight));
         }
         let mut header = Self {
             kind: PlanKind::Batch as u32,
@@ -333,6 +344,7 @@ impl PlanHeader {
             run_id: encode_text(run_id),
             task_params: batch.task_params,
             kl_weight: batch.kl_weight,
+            value_weight: batch.value_weight,
             ..Self::default()
         };
         header.x0[..batch.x0.len()].copy_from_slice(batch.x0);
@@ -354,7 +366,7 @@ impl PlanHeader {
             domains: self.domains(),
             task_params: self.task_params,
             kl_weight: self.kl_weight,
-            value_weight: 0.0,
+            value_weight: self.value_weight,
         }
     }
 
@@ -744,10 +756,6 @@ mod tests {
         let many = [nominal(); MAX_DOMAINS + 1];
         batch.domains = &many;
         assert_eq!(PlanHeader::batch("r", &batch, tag).unwrap_err(), WireError::DomainCount(17));
-        // a learned terminal value does not travel (yet): refused, not dropped
-        batch.domains = &one;
-        batch.value_weight = 0.5;
-        assert_eq!(PlanHeader::batch("r", &batch, tag).unwrap_err(), WireError::ValueNotCarried(0.5));
     }
 
     #[test]
@@ -792,6 +800,8 @@ mod tests {
             scene_hash: 0xfeed_beef_0123_4567,
             policy_path: "/opt/pgcem/assets/policy/stack.safetensors".into(),
             policy_checksum: 0xd78f_1a23_7f91_c4d0,
+            value_path: "/opt/pgcem/assets/policy/stack_value.safetensors".into(),
+            value_checksum: 0x0edb_d0b0_83b8_5e9d,
             shards_per_domain: 3,
         };
         let hello = PlanHeader::hello("r", 7, "MuJoCo 2.2.2 (euler-bias)", &run).unwrap();

@@ -1,12 +1,12 @@
 //! `pgcem fit-value` writes a value file and its report; an episode plans with it as
-//! phi(x_T) in process; the distributed backends refuse it in one line.
+//! phi(x_T), the same bits in process and over iceoryx2 worker processes.
 
 use std::process::Command;
 
 use pgcem_e2e::release_bin;
 
 #[test]
-fn a_fitted_value_plans_an_episode_in_process_and_is_refused_over_iceoryx2() {
+fn a_fitted_value_plans_the_same_episode_in_process_and_over_iceoryx2() {
     let dir = tempfile::tempdir().unwrap();
     let value = dir.path().join("v.safetensors");
     let o = Command::new(release_bin("pgcem"))
@@ -79,8 +79,14 @@ fn a_fitted_value_plans_an_episode_in_process_and_is_refused_over_iceoryx2() {
     // the same seed plans other actions when phi(x_T) is the value's
     assert_ne!(total_cost("ep"), total_cost("ep-task"));
     let o = run(&config, "iceoryx2", "ep2");
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success());
-    assert!(stderr.contains("plans in process only for now"), "{stderr}");
-    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(
+        o.status.success(),
+        "episode with the value over iceoryx2 failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert_eq!(
+        total_cost("ep2").to_bits(),
+        total_cost("ep").to_bits(),
+        "the workers' V differs from the planner's"
+    );
 }

@@ -346,19 +346,18 @@ pub fn make_backend<T: PlantTask>(
                 .map_err(|e| anyhow::anyhow!("{e}"))?
                 .with_value(value),
         )),
-        BackendKind::Iceoryx2 | BackendKind::Zenoh if value.is_some() => anyhow::bail!(
-            "cost.terminal = \"value\" plans in process only for now (the value's file does not travel to \
-             workers yet): use --backend in-process"
-        ),
         BackendKind::Iceoryx2 | BackendKind::Zenoh => {
             use pgcem_planner::backend::ipc::{
-                describe_run, sibling_worker_exe, CancelFlag, IpcBackend, IpcOptions, TransportChoice,
-                ZenohOptions,
+                describe_run, describe_value, sibling_worker_exe, CancelFlag, IpcBackend, IpcOptions,
+                TransportChoice, ZenohOptions,
             };
             let prior_path = a.policy.clone().or_else(T::default_prior).unwrap_or_default();
             let mut run = describe_run(&**nominal, prior.as_deref().map(|p| (p, prior_path.as_path())))
                 .map_err(|e| anyhow::anyhow!("{e}"))?;
             run.shards_per_domain = cfg.runtime.workers_per_domain as u32;
+            if let (Some(v), Some(path)) = (&value, &cfg.cost.value_file) {
+                describe_value(&mut run, v.as_ref(), path).map_err(|e| anyhow::anyhow!("{e}"))?;
+            }
             let options = IpcOptions {
                 deadline_s: cfg.runtime.worker_deadline_ms as f64 / 1000.0,
                 on_worker_loss: cfg.runtime.on_worker_loss,

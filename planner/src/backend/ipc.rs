@@ -212,8 +212,23 @@ pub fn describe_run<T: PlantTask>(
         scene_hash: nominal.model().content_hash(),
         policy_path,
         policy_checksum,
+        value_path: String::new(),
+        value_checksum: 0,
         shards_per_domain: 1,
     })
+}
+
+/// Adds the learned terminal value at `path` to the run its workers must serve.
+pub fn describe_value(
+    run: &mut RunDescription,
+    value: &dyn pgcem_worker::value::TerminalValue,
+    path: &Path,
+) -> Result<(), BackendError> {
+    run.value_path = std::fs::canonicalize(path)
+        .map(|p| p.display().to_string())
+        .map_err(|e| BackendError::Other(format!("cannot resolve the value path {}: {e}", path.display())))?;
+    run.value_checksum = value.checksum();
+    Ok(())
 }
 
 fn open_planner(run: &RunId, transport: &TransportChoice) -> Result<Box<dyn PlannerTransport>, BackendError> {

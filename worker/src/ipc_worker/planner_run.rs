@@ -142,10 +142,42 @@ impl PlannerRun {
             scene_hash,
             policy_checksum: prior.as_ref().map(|p| p.prior.checksum()),
         };
+        let value = terminal_value::<T>(run)?;
         let engine =
             RolloutEngine::new(self.threads).map_err(|e| format!("cannot start the rollout threads: {e}"))?;
-        Ok((setup, Box::new(DomainRollouts::from_parts(model, prior.map(|p| p.prior), engine))))
+        let rollouts = DomainRollouts::from_parts(model, prior.map(|p| p.prior), engine).with_value(value);
+        Ok((setup, Box::new(rollouts)))
     }
+}
+
+/// The planner's learned terminal value, if it plans with one: loaded from the path its
+/// `Hello` names, for task `T`'s observation, with the planner's checksum.
+fn terminal_value<T: PlantTask>(
+    run: &RunDescription,
+) -> Result<Option<std::sync::Arc<dyn crate::value::TerminalValue>>, String> {
+    if run.value_checksum == 0 {
+        return Ok(None);
+    }
+    let (value, meta) = crate::value::load_value(std::path::Path::new(&run.value_path))
+        .map_err(|e| format!("cannot load the planner's terminal value {}: {e}", run.value_path))?;
+    if meta.observation_layout != T::OBS_LAYOUT || meta.obs_dim != T::OBS_DIM {
+        return Err(format!(
+            "the planner's terminal value {} reads {} observations of layout {:?}, the {} task gives {}",
+            run.value_path,
+            meta.obs_dim,
+            meta.observation_layout,
+            T::NAME,
+            T::OBS_DIM
+        ));
+    }
+    let ours = crate::value::TerminalValue::checksum(&value);
+    if ours != run.value_checksum {
+        return Err(format!(
+            "terminal value mismatch: the planner's {} has checksum {:016x}, this worker read {:016x}",
+            run.value_path, run.value_checksum, ours
+        ));
+    }
+    Ok(Some(std::sync::Arc::new(value)))
 }
 
 /// The run is refused unless it is of this worker's task with its parameter layouts.
@@ -236,6 +268,41 @@ mod tests {
 
     fn run_of(task: &str, layout: String) -> RunDescription {
         RunDescription { task: task.into(), task_layout: layout, ..RunDescription::default() }
+    }
+
+    #[test]
+    fn the_planners_terminal_value_is_loaded_only_with_its_checksum() {
+        use crate::policy::{features::Features, gaussian::ObsNormaliser, mlp::Mlp};
+        use crate::value::{save_value, TerminalValue, ValueInfo, ValueNet};
+        let obs = crate::task::push::observation::OBS_DIM;
+        let mlp = Mlp::from_params(&[obs, 1], vec![0.25; obs + 1]).unwrap();
+        let v = ValueNet::new(
+            mlp,
+            ObsNormaliser::identity(obs),
+            Features::None,
+            obs,
+            1.0,
+            2.0,
+            PushModel::OBS_LAYOUT,
+        )
+        .unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("v.safetensors");
+        save_value(&v, &ValueInfo::default(), &path).unwrap();
+        let mut run = run_of("push", PushModel::layout());
+        assert!(terminal_value::<PushModel>(&run).unwrap().is_none(), "no value without a checksum");
+        run.value_path = path.display().to_string();
+        run.value_checksum = v.checksum();
+        let loaded = terminal_value::<PushModel>(&run).unwrap().unwrap();
+        assert_eq!(loaded.checksum(), v.checksum());
+        run.value_checksum ^= 1;
+        let err = terminal_value::<PushModel>(&run).err().unwrap();
+        assert!(err.starts_with("terminal value mismatch") && !err.contains('\n'), "{err}");
+        run.value_path = dir.path().join("missing.safetensors").display().to_string();
+        assert!(terminal_value::<PushModel>(&run)
+            .err()
+            .unwrap()
+            .contains("cannot load the planner's terminal value"));
     }
 
     #[test]
