@@ -194,6 +194,51 @@ pub fn bench_rollout(
     })
 }
 
+/// [`bench_value`]: the with-prior batch with and without a learned terminal value.
+#[derive(Clone, Debug, Serialize)]
+pub struct ValueBench {
+    pub repeats: usize,
+    /// Median batch time (ms), the prior alone / the prior and phi(x_T) = w V(x_T).
+    pub with_prior_ms: f64,
+    pub with_prior_and_value_ms: f64,
+    /// Median over repeats of (with value / without), the two a moment apart.
+    pub ratio: f64,
+}
+
+/// Times the residual `batch` with `prior`, with and without `value` (weight 1),
+/// alternating, after one warm-up of each.
+pub fn bench_value(
+    pm: Arc<PushModel>,
+    batch: &Batch<'_>,
+    threads: usize,
+    repeats: usize,
+    prior: &dyn Prior,
+    value: &dyn crate::value::TerminalValue,
+) -> Result<ValueBench, RolloutError> {
+    let engine = RolloutEngine::new(threads)?;
+    let plain = Batch { residual: true, value_weight: 0.0, ..*batch };
+    let valued = Batch { value_weight: 1.0, ..plain };
+    let mut out = Vec::new();
+    engine.rollout(&*pm, &plain, Some(prior), &mut out)?;
+    engine.rollout_with_value(&*pm, &valued, Some(prior), Some(value), &mut out)?;
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    for _ in 0..repeats.max(1) {
+        let t0 = Instant::now();
+        engine.rollout(&*pm, &plain, Some(prior), &mut out)?;
+        a.push(t0.elapsed().as_secs_f64() * 1e3);
+        let t0 = Instant::now();
+        engine.rollout_with_value(&*pm, &valued, Some(prior), Some(value), &mut out)?;
+        b.push(t0.elapsed().as_secs_f64() * 1e3);
+    }
+    let paired: Vec<f64> = b.iter().zip(&a).map(|(v, p)| v / p).collect();
+    Ok(ValueBench {
+        repeats: repeats.max(1),
+        with_prior_ms: crate::stats::median(&a),
+        with_prior_and_value_ms: crate::stats::median(&b),
+        ratio: crate::stats::median(&paired),
+    })
+}
+
 /// What [`export_peer_input`] writes to `state.json`: the flat state x and the raw
 /// benchmark's start data by field, as MuJoCo's `mj_setState` takes them.
 #[derive(Clone, Debug, Serialize, serde::Deserialize)]

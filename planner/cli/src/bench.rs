@@ -34,6 +34,10 @@ pub struct BenchRolloutArgs {
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Also time the with-prior batch with this learned terminal value (a `pgcem fit-value`
+    /// file) against the same batch without it, alternating.
+    #[arg(long)]
+    pub value: Option<PathBuf>,
     /// Start from the flat state of this state.json (written by --export) instead of the scripted push.
     #[arg(long)]
     pub state: Option<PathBuf>,
@@ -126,8 +130,19 @@ pub fn rollout(a: &BenchRolloutArgs) -> Result<()> {
         pgcem_worker::bench::export_replay(pm.clone(), &batch, a.threads, prior.as_ref(), dir)
             .map_err(anyhow::Error::msg)?;
     }
-    let r = pgcem_worker::bench::bench_rollout(pm, &batch, a.threads, a.repeats, Some(prior.as_ref()))
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let r =
+        pgcem_worker::bench::bench_rollout(pm.clone(), &batch, a.threads, a.repeats, Some(prior.as_ref()))
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let value_bench = match &a.value {
+        Some(path) => {
+            let (value, _) = pgcem_worker::value::load_value(path)?;
+            Some(
+                pgcem_worker::bench::bench_value(pm, &batch, a.threads, a.repeats, prior.as_ref(), &value)
+                    .map_err(|e| anyhow::anyhow!("{e}"))?,
+            )
+        }
+        None => None,
+    };
     if a.json {
         println!("{}", serde_json::to_string(&r)?);
     } else {
@@ -153,6 +168,16 @@ pub fn rollout(a: &BenchRolloutArgs) -> Result<()> {
             println!(
                 "  its physics alone (replayed) {:>10.0} steps/s   with policy / its physics {:.3}",
                 p, rp
+            );
+        }
+    }
+    if let Some(v) = value_bench {
+        if a.json {
+            println!("{}", serde_json::json!({ "value": v }));
+        } else {
+            println!(
+                "  with the prior {:.2} ms a batch, plus the terminal value {:.2} ms: ratio {:.4} (paired median of {})",
+                v.with_prior_ms, v.with_prior_and_value_ms, v.ratio, v.repeats
             );
         }
     }
