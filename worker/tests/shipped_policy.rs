@@ -61,6 +61,16 @@ fn the_shipped_policy_is_the_default_prior() {
 }
 
 #[test]
+fn every_shipped_policy_reads_the_push_observation_and_gives_the_arms_seven_actions() {
+    for name in SHIPPED {
+        let p = load_prior(&assets_dir().join("policy").join(format!("{name}.safetensors"))).unwrap();
+        // through the trait, as the rollout's shape check reads them
+        let prior: &dyn Prior = &p;
+        assert_eq!((prior.obs_dim(), prior.action_dim()), (OBS_DIM, 7), "{name}");
+    }
+}
+
+#[test]
 fn the_shipped_policies_reproduce_their_recorded_outputs() {
     let obs = fixed_observations();
     // On another engine (MuJoCo 4, see docs/mujoco4.md) the simulated observations differ
