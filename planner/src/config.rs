@@ -193,14 +193,16 @@ impl Default for TaskSection {
 pub struct CostSection {
     /// eta of Eq. (12); 0 disables the KL penalty.
     pub eta: f64,
-    /// phi(x_T) of Eqs. (2)/(19): `task` (the task's terminal cost, the default) or
-    /// `value` (`value_weight` V(x_T), the learned value of `value_file`).
+    /// phi(x_T) of Eqs. (2)/(19): `task` (the task's terminal cost, the default),
+    /// `value` (`value_weight` V(x_T), the learned value of `value_file`) or `task+value`
+    /// (the sum of both).
     #[serde(skip_serializing_if = "TerminalCost::is_task")]
     pub terminal: TerminalCost,
-    /// w of phi(x_T) = w V(x_T) with `terminal = "value"` (default 1).
+    /// w of w V(x_T) with `terminal = "value"` or `"task+value"` (default 1).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub value_weight: Option<f64>,
-    /// The learned value (a `pgcem-value` safetensors file) with `terminal = "value"`.
+    /// The learned value (a `pgcem-value` safetensors file) with `terminal = "value"` or
+    /// `"task+value"`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub value_file: Option<std::path::PathBuf>,
     /// The task's weights that the file sets, by name; checked against the task.
@@ -229,6 +231,9 @@ pub enum TerminalCost {
     Task,
     /// `value_weight` V(x_T), a learned value ([`pgcem_worker::value`]).
     Value,
+    /// `task+value`: the task's terminal cost plus `value_weight` V(x_T).
+    #[serde(rename = "task+value")]
+    TaskPlusValue,
 }
 
 impl TerminalCost {
@@ -242,7 +247,7 @@ impl CostSection {
     pub fn value_weight(&self) -> f64 {
         match self.terminal {
             TerminalCost::Task => 0.0,
-            TerminalCost::Value => self.value_weight.unwrap_or(1.0),
+            TerminalCost::Value | TerminalCost::TaskPlusValue => self.value_weight.unwrap_or(1.0),
         }
     }
 }
@@ -510,14 +515,14 @@ impl PlannerConfig {
         let c = &self.cost;
         non_negative("cost.eta", c.eta)?;
         match c.terminal {
-            TerminalCost::Value => {
+            TerminalCost::Value | TerminalCost::TaskPlusValue => {
                 let w = c.value_weight();
                 check(w.is_finite() && w > 0.0, "cost.value_weight", w, "must be a finite number > 0")?;
                 check(
                     c.value_file.is_some(),
                     "cost.value_file",
                     "(none)",
-                    "terminal = \"value\" needs the learned value's file",
+                    "terminal = \"value\" or \"task+value\" needs the learned value's file",
                 )?;
             }
             TerminalCost::Task => {
@@ -881,6 +886,13 @@ mod tests {
             PlannerConfig::from_toml_str("[cost]\nterminal = \"value\"\nvalue_file = \"v.safetensors\"\n")
                 .unwrap();
         assert_eq!(unit.cost.value_weight(), 1.0);
+        let sum = PlannerConfig::from_toml_str(
+            "[cost]\nterminal = \"task+value\"\nvalue_file = \"v.safetensors\"\nvalue_weight = 0.5\n",
+        )
+        .unwrap();
+        assert_eq!((sum.cost.terminal, sum.cost.value_weight()), (TerminalCost::TaskPlusValue, 0.5));
+        assert!(toml::to_string(&sum).unwrap().contains("terminal = \"task+value\""));
+        assert_eq!(invalid_field(with("cost", "terminal = \"task+value\"")), "cost.value_file");
         assert_eq!(invalid_field(with("cost", "terminal = \"value\"")), "cost.value_file");
         assert_eq!(invalid_field(with("cost", "value_weight = 2.0")), "cost.value_weight");
         assert_eq!(invalid_field(with("cost", "value_file = \"v.safetensors\"")), "cost.value_file");

@@ -39,6 +39,9 @@ pub struct Batch<'a> {
     /// task's terminal cost (Eqs. 2, 19; `pgcem_worker::value`). 0: the task's terminal
     /// cost (the default). The rollout must then be given the value.
     pub value_weight: f64,
+    /// With a terminal value: true adds w V(x_T) to the task's terminal cost
+    /// (phi(x_T) = phi_task(x_T) + w V(x_T)), false puts it in its place.
+    pub value_adds: bool,
 }
 
 /// What one domain returned for a batch: J and C of every sample.
@@ -73,6 +76,7 @@ impl Batch<'static> {
         task_params: TaskParams::EMPTY,
         kl_weight: 0.0,
         value_weight: 0.0,
+        value_adds: false,
     };
 }
 
@@ -135,6 +139,7 @@ mod tests {
             task_params: TaskParams::EMPTY,
             kl_weight: 0.0,
             value_weight: 0.0,
+            value_adds: false,
         };
         let s = batch.shard(3..5);
         assert_eq!((s.n_samples, s.horizon, s.step), (2, 2, 1));

@@ -43,7 +43,7 @@ use crate::params::{DomainParams, TaskParams};
 
 /// Version of the planner <-> worker protocol. Bump it whenever a wire type
 /// changes layout or meaning; peers with different versions refuse each other.
-pub const PROTOCOL_VERSION: u32 = 5;
+pub const PROTOCOL_VERSION: u32 = 6;
 
 /// Largest flat simulation state (x0) a batch can carry.
 pub const MAX_STATE_LEN: usize = 256;
@@ -219,6 +219,10 @@ pub struct PlanHeader {
     pub value_weight: f64,
     /// [`RunDescription::value_checksum`], in a `Hello`.
     pub value_checksum: u64,
+    /// [`Batch::value_adds`] as `u32` (1: w V(x_T) is added to the task's terminal cost).
+    pub value_adds: u32,
+    /// Zero (keeps the header free of implicit padding).
+    pub reserved: u32,
     /// theta_d of domain d at index d.
     pub domains: [DomainParams; MAX_DOMAINS],
     /// The start state, bit-exact.
@@ -254,6 +258,8 @@ impl Default for PlanHeader {
             kl_weight: 0.0,
             value_weight: 0.0,
             value_checksum: 0,
+            value_adds: 0,
+            reserved: 0,
             domains: [DomainParams::zeroed(); MAX_DOMAINS],
             x0: [0.0; MAX_STATE_LEN],
         }
@@ -345,6 +351,7 @@ impl PlanHeader {
             task_params: batch.task_params,
             kl_weight: batch.kl_weight,
             value_weight: batch.value_weight,
+            value_adds: batch.value_adds as u32,
             ..Self::default()
         };
         header.x0[..batch.x0.len()].copy_from_slice(batch.x0);
@@ -367,6 +374,7 @@ impl PlanHeader {
             task_params: self.task_params,
             kl_weight: self.kl_weight,
             value_weight: self.value_weight,
+            value_adds: self.value_adds != 0,
         }
     }
 
@@ -700,6 +708,7 @@ mod tests {
             task_params: task_params(),
             kl_weight: 0.01,
             value_weight: 0.0,
+            value_adds: false,
         };
         let tag =
             BatchTag { batch_id: 9, policy_checksum: 77, scene_hash: 6, shards_per_domain: 2, run_nonce: 5 };
@@ -747,6 +756,7 @@ mod tests {
             task_params: task_params(),
             kl_weight: 0.0,
             value_weight: 0.0,
+            value_adds: false,
         };
         let tag = BatchTag::default();
         assert_eq!(PlanHeader::batch("r", &batch, tag).unwrap_err(), WireError::StateTooLong(257));

@@ -17,9 +17,10 @@
 #                 CEM / PG-CEM loop), tested by the planner crate's unit tests, toy problems and
 #                 scoring limits
 #   rollout-cost  worker/src/rollout.rs, worker/src/task/pose.rs, worker/src/task/push/cost.rs,
-#                 worker/src/task/pusht/cost.rs (Eqs. 12, 13, 19, 20, the rollout's accumulation
-#                 and both shipped tasks' costs), tested by the worker's unit tests (each task's
-#                 own tests among them) and physics tests
+#                 worker/src/task/pusht/cost.rs, worker/src/value/mod.rs (Eqs. 12, 13, 19, 20, the
+#                 rollout's accumulation, both shipped tasks' costs and the learned terminal
+#                 value's phi(x_T)), tested by the worker's unit tests (each task's own tests
+#                 among them) and physics tests
 #   policy        worker/src/policy/*.rs (the prior: the MLP layers, the Gaussian head's mu_pi and
 #                 Sigma_pi^-1, observation features, the safetensors loader), tested by the
 #                 worker's unit tests, the shipped-prior and loader property tests and policy_layer
@@ -64,7 +65,7 @@ run_part() {
       tests=(--lib --test toy_problems --test scoring_limits --test gaussian --test sampling_controller) ;;
     rollout-cost)
       files=(worker/src/rollout.rs worker/src/task/pose.rs worker/src/task/push/cost.rs
-             worker/src/task/pusht/cost.rs)
+             worker/src/task/pusht/cost.rs worker/src/value/mod.rs)
       tests=(--lib --test physics) ;;
     policy)
       files=(worker/src/policy/*.rs)

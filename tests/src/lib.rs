@@ -172,6 +172,7 @@ impl BatchData {
             task_params: test_task_params(),
             kl_weight: TEST_KL_WEIGHT,
             value_weight: 0.0,
+            value_adds: false,
         }
     }
 }

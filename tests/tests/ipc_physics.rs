@@ -109,6 +109,7 @@ fn iceoryx2_and_in_process_backends_give_identical_costs() {
                 task_params: pgcem_e2e::test_task_params(),
                 kl_weight: pgcem_e2e::TEST_KL_WEIGHT,
                 value_weight: 0.0,
+                value_adds: false,
             };
             let a = in_process.evaluate(&batch).unwrap();
             let b = ipc.evaluate(&batch).unwrap();
@@ -155,6 +156,7 @@ fn bench_ipc_overhead() {
             task_params: pgcem_e2e::test_task_params(),
             kl_weight: pgcem_e2e::TEST_KL_WEIGHT,
             value_weight: 0.0,
+            value_adds: false,
         };
         let mut in_process = InProcessBackend::new(pm.clone(), None, threads).unwrap();
         let args: Vec<String> = vec!["--threads".into(), threads.to_string()];

@@ -187,6 +187,7 @@ impl RolloutEngine {
             eta: batch.kl_weight,
             value,
             value_weight: batch.value_weight,
+            value_adds: batch.value_adds,
         };
         let work = |outs: &mut [SampleOutcome], ctrls: &[f32], applied: Option<&mut [f64]>| {
             let mut scratch = self.take_scratch(task, outs.len(), prior.is_some(), value.is_some());
@@ -355,6 +356,8 @@ struct ChunkRun<'a, T: Task> {
     /// The terminal value, when the batch asks for it, and its weight.
     value: Option<&'a dyn TerminalValue>,
     value_weight: f64,
+    /// phi(x_T) = phi_task(x_T) + w V(x_T) (true) or w V(x_T) alone.
+    value_adds: bool,
 }
 
 impl<T: Task> ChunkRun<'_, T> {
@@ -433,8 +436,9 @@ impl<T: Task> ChunkRun<'_, T> {
                 let terms =
                     if terminal { task.terminal(d, self.params) } else { task.running(d, self.params) };
                 outs[i].violation += terms.violation.max(0.0);
-                // With a terminal value, phi(x_T) is w V(x_T), added below.
-                if !(terminal && self.value.is_some()) {
+                // With a terminal value, w V(x_T) is added below, in place of the task's
+                // terminal cost or (value_adds) beside it.
+                if !(terminal && self.value.is_some() && !self.value_adds) {
                     outs[i].cost += terms.cost;
                 }
                 // (After the last step the prior does not use it; it is kept unconditional

@@ -73,6 +73,7 @@ fn batch<'a>(
         task_params: c.encode(),
         kl_weight: ETA,
         value_weight: 0.0,
+        value_adds: false,
         ..Batch::EMPTY
     }
 }
@@ -1055,7 +1056,7 @@ fn linear_value(k: usize) -> ValueNet {
 }
 
 #[test]
-fn a_learned_terminal_value_replaces_the_terminal_cost_by_hand() {
+fn a_learned_terminal_value_replaces_or_adds_to_the_terminal_cost_by_hand() {
     let pm = model(ObjectSpec::Prism);
     let x0 = pushing_state(&pm);
     let horizon = 10;
@@ -1087,6 +1088,12 @@ fn a_learned_terminal_value_replaces_the_terminal_cost_by_hand() {
     let want = direct.state_cost - direct.terminal_cost + w * v_t;
     assert!(close(out[0].cost, want), "J = {} but the stage costs + w V(x_T) = {want}", out[0].cost);
     assert_eq!(out[0].violation, horizon as f64);
+    // `task+value`: phi(x_T) = terminal_weight * l(x_T) + w V(x_T), the terminal cost kept
+    let summed = Batch { value_adds: true, ..valued };
+    engine.rollout_with_value(&*pm, &summed, None, Some(&value), &mut out).unwrap();
+    let want = direct.state_cost + w * v_t;
+    assert!(close(out[0].cost, want), "J = {} but all task costs + w V(x_T) = {want}", out[0].cost);
+    assert!(direct.terminal_cost.abs() > 1e-3, "the terminal cost must count for the two cases to differ");
     // the value given but a weight of 0: the task's terminal cost, as without it
     engine
         .rollout_with_value(&*pm, &batch(&x0, &controls, 1, horizon, &c, false), None, Some(&value), &mut out)

@@ -79,6 +79,7 @@ fn a_warm_engine_allocates_nothing_per_batch() {
         task_params: cost.encode(),
         kl_weight: 0.01,
         value_weight: 0.0,
+        value_adds: false,
         ..Batch::EMPTY
     };
     let residual = Batch { residual: true, ..raw };

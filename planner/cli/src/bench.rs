@@ -111,6 +111,7 @@ fn default_batch() -> Batch<'static> {
         task_params: cfg.task_params::<pgcem_worker::task::push::PushModel>(),
         kl_weight: cfg.cost.eta,
         value_weight: 0.0,
+        value_adds: false,
         ..Batch::EMPTY
     }
 }

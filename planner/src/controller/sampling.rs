@@ -32,7 +32,7 @@ use super::{
     TaskSpec, WarmStart, WarmStartError,
 };
 use crate::backend::{BackendError, Batch, BatchResult, RolloutBackend};
-use crate::config::{ControllerKind, PlannerConfig, RandomizationSection, WorkerLossPolicy};
+use crate::config::{ControllerKind, PlannerConfig, RandomizationSection, TerminalCost, WorkerLossPolicy};
 use crate::randomization::{stream_rng, DomainSampler, RngStream};
 use crate::risk::RiskAggregator;
 use crate::scoring::{aggregate_domains, is_feasible, select_elites, Scoring};
@@ -55,6 +55,7 @@ pub struct SamplingController {
     task_params: TaskParams,
     kl_weight: f64,
     value_weight: f64,
+    value_adds: bool,
     domain_names: Vec<&'static str>,
     on_worker_loss: WorkerLossPolicy,
     randomization: RandomizationSection,
@@ -105,6 +106,7 @@ impl SamplingController {
             task_params: task.params,
             kl_weight: cfg.cost.eta,
             value_weight: cfg.cost.value_weight(),
+            value_adds: cfg.cost.terminal == TerminalCost::TaskPlusValue,
             domain_names: task.domain.names.clone(),
             on_worker_loss: cfg.runtime.on_worker_loss,
             randomization: cfg.randomization.clone(),
@@ -256,6 +258,7 @@ impl Controller for SamplingController {
                 task_params: self.task_params,
                 kl_weight: self.kl_weight,
                 value_weight: self.value_weight,
+                value_adds: self.value_adds,
             };
             let started = Instant::now();
             let result = backend.evaluate(&batch)?;

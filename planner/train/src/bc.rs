@@ -461,6 +461,12 @@ fn initial_policy(path: &Path, features: Features, head: &HeadConfig) -> Result<
         features
     );
     anyhow::ensure!(
+        policy.log_std_shift().is_empty(),
+        "the initial policy {} has a per-joint log_std_shift, which training would not keep: \
+         start from the file it was shifted from",
+        path.display()
+    );
+    anyhow::ensure!(
         policy.head() == head,
         "the initial policy {} has the head {:?}, the config {:?}",
         path.display(),

@@ -312,6 +312,13 @@ fn fresh_state(cfg: &PpoConfig, obs_dim: usize, act_dim: usize) -> Result<Traine
     let mut stats = RunningStats::new(obs_dim);
     if let Some(path) = &cfg.init_policy {
         let (init, _meta) = io::load_policy(path)?;
+        if !init.log_std_shift().is_empty() {
+            bail!(
+                "warm-start policy {} has a per-joint log_std_shift, which training would not keep: \
+                 warm-start from the file it was shifted from",
+                path.display()
+            );
+        }
         if init.features() != features {
             bail!(
                 "warm-start policy {} computes input features '{}', this run is configured for '{features}' \

@@ -25,6 +25,9 @@ declare -A prior=(
   # The same construction on the clone without the steering feature (issue 20 item 4;
   # ../bc-v3-nosteer-logstd/).
   [nosteer-logstd-shifted]=results/policy/bc-v3-nosteer-logstd/logstd-s2-shifted.safetensors
+  # The shipped prior with a per-joint log-std shift, so that each joint's median Sigma_pi^-1
+  # is the constant head's on selection states (issue 41 item 3; ../bc-v3-logstd-perjoint/).
+  [perjoint-shifted]=results/policy/bc-v3-logstd-perjoint/perjoint.safetensors
 )
 # (source eta) in the order they run: the 3 x 3 design first, then the later sources.
 variants=(
@@ -32,7 +35,10 @@ variants=(
   "constant eta0" "logstd-head eta0" "ppo eta0"
   "constant eta0.1" "logstd-head eta0.1" "ppo eta0.1"
   "logstd-shifted eta0.01" "nosteer-logstd-shifted eta0.01" "ppo-nosteer eta0" "ppo-nosteer eta0.1"
+  "perjoint-shifted eta0.01"
 )
+# ONLY="source eta" runs that one variant (e.g. ONLY="perjoint-shifted eta0.01").
+if [ -n "${ONLY:-}" ]; then variants=("$ONLY"); fi
 for v in "${variants[@]}"; do
   read -r source eta <<< "$v"
   cells="pg-cem:prism:nominal:d1:nominal+$eta,pg-cem:cube:nominal:d1:nominal+$eta"

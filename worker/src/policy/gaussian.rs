@@ -217,6 +217,9 @@ pub struct GaussianPolicy {
     normaliser: ObsNormaliser,
     head: HeadConfig,
     features: Features,
+    /// Per-joint constants added to the head's log-std (empty: none), so a file can move
+    /// each joint's Sigma_pi by its own factor without retraining ([`Self::with_log_std_shift`]).
+    log_std_shift: Vec<f32>,
     checksum: u64,
 }
 
@@ -254,7 +257,34 @@ impl GaussianPolicy {
             h.update(features.name().as_bytes());
             checksum = h.finish();
         }
-        Ok(Self { mlp, normaliser, head, features, checksum })
+        Ok(Self { mlp, normaliser, head, features, log_std_shift: Vec::new(), checksum })
+    }
+
+    /// The same policy with `shift[j]` added to joint j's log-std in every state: its
+    /// pre-squash std times `exp(shift[j])`, the mean untouched. One value per action
+    /// dimension, all finite; an all-zero shift is none (the checksum stays the
+    /// unshifted one), any other changes the checksum.
+    pub fn with_log_std_shift(mut self, shift: Vec<f32>) -> Result<Self, PolicyError> {
+        if shift.len() != self.head.act_dim || shift.iter().any(|c| !c.is_finite()) {
+            return Err(PolicyError::Head(format!(
+                "log_std_shift needs {} finite values (one per action dimension), got {shift:?}",
+                self.head.act_dim
+            )));
+        }
+        if shift.iter().all(|&c| c == 0.0) {
+            return Ok(self);
+        }
+        let mut h = Fnv1a::resume(self.checksum);
+        h.update(b"log_std_shift");
+        h.update_f32s(&shift);
+        self.checksum = h.finish();
+        self.log_std_shift = shift;
+        Ok(self)
+    }
+
+    /// The per-joint log-std shift (empty: none).
+    pub fn log_std_shift(&self) -> &[f32] {
+        &self.log_std_shift
     }
 
     pub fn features(&self) -> Features {
@@ -312,6 +342,11 @@ impl GaussianPolicy {
                 &mut m[r * a..(r + 1) * a],
                 &mut log_std[r * a..(r + 1) * a],
             );
+            if !self.log_std_shift.is_empty() {
+                for (ls, c) in log_std[r * a..(r + 1) * a].iter_mut().zip(&self.log_std_shift) {
+                    *ls += c;
+                }
+            }
         }
     }
 

@@ -83,6 +83,9 @@ pub struct PolicyMetadata {
     pub action_scaling: String,
     pub log_std_min: f32,
     pub log_std_max: f32,
+    /// Per-joint constants added to the log-std after the bounds (absent: none).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub log_std_shift: Vec<f32>,
     pub var_floor: f32,
     pub obs_std_min: f32,
     pub obs_clip: f32,
@@ -111,9 +114,14 @@ impl PolicyMetadata {
             act_dim: head.act_dim,
             layer_sizes: policy.mlp().sizes().to_vec(),
             activation: ACTIVATION.into(),
-            action_scaling: ACTION_SCALING_NOTE.into(),
+            action_scaling: if policy.log_std_shift().is_empty() {
+                ACTION_SCALING_NOTE.into()
+            } else {
+                format!("{ACTION_SCALING_NOTE}; log_std[j] += log_std_shift[j] after the bounds")
+            },
             log_std_min: head.log_std_min,
             log_std_max: head.log_std_max,
+            log_std_shift: policy.log_std_shift().to_vec(),
             var_floor: head.var_floor,
             obs_std_min: policy.normaliser().std_min(),
             obs_clip: policy.normaliser().clip(),
@@ -389,8 +397,11 @@ pub fn policy_from_bytes(
         log_std_max: meta.log_std_max,
         var_floor: meta.var_floor,
     };
-    let policy =
+    let mut policy =
         GaussianPolicy::with_features(mlp, norm, head, features).map_err(|e| r.invalid(e.to_string()))?;
+    if !meta.log_std_shift.is_empty() {
+        policy = policy.with_log_std_shift(meta.log_std_shift.clone()).map_err(|e| r.invalid(e.to_string()))?;
+    }
     Ok((policy, meta))
 }
 
@@ -543,6 +554,47 @@ mod tests {
         assert!(!serde_json::to_string(&PolicyMetadata::describe(&policy(48, 7), &info()))
             .unwrap()
             .contains("features"));
+    }
+
+    #[test]
+    fn a_per_joint_log_std_shift_scales_each_joints_std_and_round_trips() {
+        let p = policy(48, 3);
+        let shift = vec![0.5f32, 0.0, -1.25];
+        let q = p.clone().with_log_std_shift(shift.clone()).unwrap();
+        assert_ne!(q.checksum(), p.checksum(), "the shift is part of the checksum");
+        let zero = p.clone().with_log_std_shift(vec![0.0; 3]).unwrap();
+        assert_eq!((zero.checksum(), zero.log_std_shift().is_empty()), (p.checksum(), true));
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let obs: Vec<f32> = (0..4 * 48).map(|_| rng.random_range(-2.0f32..2.0)).collect();
+        let (mut s0, mut s1) = (vec![0.0f32; 12], vec![0.0f32; 12]);
+        assert!(p.pre_squash_std(&obs, 4, &mut s0) && q.pre_squash_std(&obs, 4, &mut s1));
+        for (i, (a, b)) in s0.iter().zip(&s1).enumerate() {
+            let want = a * shift[i % 3].exp();
+            assert!((b - want).abs() <= 1e-5 * want, "joint {}: {b} != {a} * e^{}", i % 3, shift[i % 3]);
+        }
+        let (mut m0, mut v0, mut m1, mut v1) = (vec![0.0; 12], vec![0.0; 12], vec![0.0; 12], vec![0.0; 12]);
+        p.eval_batch(&obs, 4, &mut m0, &mut v0);
+        q.eval_batch(&obs, 4, &mut m1, &mut v1);
+        assert_eq!(m0, m1, "the mean is untouched");
+        for i in (1..12).step_by(3) {
+            assert_eq!(v0[i].to_bits(), v1[i].to_bits(), "an unshifted joint keeps its Sigma_pi^-1");
+        }
+        assert!(v1[0] < v0[0] && v1[2] > v0[2], "a positive shift weakens the KL weight, a negative one strengthens it");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("shifted.safetensors");
+        save_policy(&q, &info(), &path).unwrap();
+        let (r, meta) = load_policy(&path).unwrap();
+        assert_eq!((meta.log_std_shift.clone(), r.checksum()), (shift, q.checksum()));
+        let (mut m2, mut v2) = (vec![0.0; 12], vec![0.0; 12]);
+        r.eval_batch(&obs, 4, &mut m2, &mut v2);
+        assert_eq!((m2, v2), (m1, v1));
+        assert!(!serde_json::to_string(&PolicyMetadata::describe(&p, &info())).unwrap().contains("log_std_shift"));
+        let mut meta = PolicyMetadata::describe(&p, &info());
+        meta.log_std_shift = vec![0.1; 2];
+        let bytes = policy_to_bytes(&p, &info()).unwrap();
+        let bad = rewrite(&bytes, |_, s, v| Some((s, v)), Some(serde_json::to_string(&meta).unwrap()));
+        assert!(err_text(&bad).contains("log_std_shift needs 3 finite values"), "{}", err_text(&bad));
+        assert!(p.with_log_std_shift(vec![f32::NAN, 0.0, 0.0]).is_err());
     }
 
     #[test]

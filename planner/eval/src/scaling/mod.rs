@@ -67,6 +67,7 @@ impl BenchBatch {
             task_params: PlannerConfig::default().task_params::<PushModel>(),
             kl_weight: PlannerConfig::default().cost.eta,
             value_weight: 0.0,
+            value_adds: false,
         }
     }
 }

@@ -673,6 +673,7 @@ mod tests {
             task_params: TaskParams::new(1, &[1.0; 9]).unwrap(),
             kl_weight: 0.0,
             value_weight: 0.0,
+            value_adds: false,
         };
         backend.evaluate(&batch)
     }

@@ -131,6 +131,7 @@ fn a_rollout_from_the_plants_state_reproduces_the_plant_bit_for_bit() {
         task_params: p.encode(),
         kl_weight: 0.0,
         value_weight: 0.0,
+        value_adds: false,
         ..Batch::EMPTY
     };
     let mut out = Vec::new();
