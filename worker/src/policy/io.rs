@@ -218,6 +218,31 @@ impl<'a> TensorReader<'a> {
         &self.path
     }
 
+    /// Refuses a file whose metadata names another format or version than `want`
+    /// (`hint` is appended to the message).
+    pub fn check_format(
+        &self,
+        found: (&str, u32),
+        want: (&str, u32),
+        hint: &str,
+    ) -> Result<(), PolicyIoError> {
+        if found == want {
+            return Ok(());
+        }
+        Err(self.invalid(format!(
+            "format '{}' version {} is not {} version {}{hint}",
+            found.0, found.1, want.0, want.1
+        )))
+    }
+
+    /// Refuses a network whose activation is not the one [`Mlp`] computes.
+    pub fn check_activation(&self, activation: &str) -> Result<(), PolicyIoError> {
+        if activation == ACTIVATION {
+            return Ok(());
+        }
+        Err(self.invalid(format!("activation '{activation}' is not supported (only '{ACTIVATION}')")))
+    }
+
     /// An error about this file.
     pub fn invalid(&self, reason: impl Into<String>) -> PolicyIoError {
         PolicyIoError::Invalid { path: self.path.clone(), reason: reason.into() }
@@ -351,17 +376,8 @@ pub fn policy_from_bytes(
 ) -> Result<(GaussianPolicy, PolicyMetadata), PolicyIoError> {
     let r = TensorReader::parse(bytes, path)?;
     let meta: PolicyMetadata = r.metadata_json(METADATA_KEY)?;
-    if meta.format != FORMAT_NAME || meta.format_version != FORMAT_VERSION {
-        return Err(r.invalid(format!(
-            "format '{}' version {} is not {FORMAT_NAME} version {FORMAT_VERSION}",
-            meta.format, meta.format_version
-        )));
-    }
-    if meta.activation != ACTIVATION {
-        return Err(
-            r.invalid(format!("activation '{}' is not supported (only '{ACTIVATION}')", meta.activation))
-        );
-    }
+    r.check_format((&meta.format, meta.format_version), (FORMAT_NAME, FORMAT_VERSION), "")?;
+    r.check_activation(&meta.activation)?;
     let features = meta.features;
     let sizes = &meta.layer_sizes;
     if sizes.len() < 2 {
@@ -400,7 +416,8 @@ pub fn policy_from_bytes(
     let mut policy =
         GaussianPolicy::with_features(mlp, norm, head, features).map_err(|e| r.invalid(e.to_string()))?;
     if !meta.log_std_shift.is_empty() {
-        policy = policy.with_log_std_shift(meta.log_std_shift.clone()).map_err(|e| r.invalid(e.to_string()))?;
+        policy =
+            policy.with_log_std_shift(meta.log_std_shift.clone()).map_err(|e| r.invalid(e.to_string()))?;
     }
     Ok((policy, meta))
 }
@@ -579,7 +596,10 @@ mod tests {
         for i in (1..12).step_by(3) {
             assert_eq!(v0[i].to_bits(), v1[i].to_bits(), "an unshifted joint keeps its Sigma_pi^-1");
         }
-        assert!(v1[0] < v0[0] && v1[2] > v0[2], "a positive shift weakens the KL weight, a negative one strengthens it");
+        assert!(
+            v1[0] < v0[0] && v1[2] > v0[2],
+            "a positive shift weakens the KL weight, a negative one strengthens it"
+        );
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("shifted.safetensors");
         save_policy(&q, &info(), &path).unwrap();
@@ -588,7 +608,9 @@ mod tests {
         let (mut m2, mut v2) = (vec![0.0; 12], vec![0.0; 12]);
         r.eval_batch(&obs, 4, &mut m2, &mut v2);
         assert_eq!((m2, v2), (m1, v1));
-        assert!(!serde_json::to_string(&PolicyMetadata::describe(&p, &info())).unwrap().contains("log_std_shift"));
+        assert!(!serde_json::to_string(&PolicyMetadata::describe(&p, &info()))
+            .unwrap()
+            .contains("log_std_shift"));
         let mut meta = PolicyMetadata::describe(&p, &info());
         meta.log_std_shift = vec![0.1; 2];
         let bytes = policy_to_bytes(&p, &info()).unwrap();

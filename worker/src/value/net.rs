@@ -247,17 +247,12 @@ pub fn load_value(path: &Path) -> Result<(ValueNet, ValueMetadata), PolicyIoErro
         std::fs::read(path).map_err(|source| PolicyIoError::Read { path: path.to_path_buf(), source })?;
     let r = TensorReader::parse(&bytes, path)?;
     let meta: ValueMetadata = r.metadata_json(METADATA_KEY)?;
-    if meta.format != FORMAT_NAME || meta.format_version != FORMAT_VERSION {
-        return Err(r.invalid(format!(
-            "format '{}' version {} is not {FORMAT_NAME} version {FORMAT_VERSION} (is it a policy file?)",
-            meta.format, meta.format_version
-        )));
-    }
-    if meta.activation != ACTIVATION {
-        return Err(
-            r.invalid(format!("activation '{}' is not supported (only '{ACTIVATION}')", meta.activation))
-        );
-    }
+    r.check_format(
+        (&meta.format, meta.format_version),
+        (FORMAT_NAME, FORMAT_VERSION),
+        " (is it a policy file?)",
+    )?;
+    r.check_activation(&meta.activation)?;
     if meta.layer_sizes.len() < 2 {
         return Err(r.invalid(format!("layer sizes {:?} need an input and an output", meta.layer_sizes)));
     }
