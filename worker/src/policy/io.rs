@@ -349,16 +349,28 @@ pub fn read_mlp(r: &TensorReader<'_>, prefix: &str, sizes: &[usize]) -> Result<M
     Mlp::from_params(sizes, params).map_err(|e| r.invalid(e.to_string()))
 }
 
+/// The bytes of a network file (a policy's or a value's): the MLP's tensors under `prefix`,
+/// the observation normaliser's, and `meta` as JSON under `metadata_key`.
+pub fn network_file_bytes(
+    prefix: &str,
+    mlp: &Mlp,
+    normaliser: &ObsNormaliser,
+    metadata_key: &str,
+    meta: &impl Serialize,
+) -> Result<Vec<u8>, String> {
+    let mut w = TensorWriter::new();
+    add_mlp(&mut w, prefix, mlp);
+    let d = normaliser.dim();
+    w.add_f32("obs_norm.mean", &[d], normaliser.mean());
+    w.add_f32("obs_norm.var", &[d], normaliser.var());
+    let json = serde_json::to_string(meta).map_err(|e| e.to_string())?;
+    w.to_bytes(HashMap::from([(metadata_key.to_string(), json)]))
+}
+
 /// The bytes of a policy file for `policy` with provenance `info`.
 pub fn policy_to_bytes(policy: &GaussianPolicy, info: &TrainingInfo) -> Result<Vec<u8>, String> {
     let meta = PolicyMetadata::describe(policy, info);
-    let mut w = TensorWriter::new();
-    add_mlp(&mut w, "policy", policy.mlp());
-    let d = policy.normaliser().dim();
-    w.add_f32("obs_norm.mean", &[d], policy.normaliser().mean());
-    w.add_f32("obs_norm.var", &[d], policy.normaliser().var());
-    let json = serde_json::to_string(&meta).map_err(|e| e.to_string())?;
-    w.to_bytes(HashMap::from([(METADATA_KEY.to_string(), json)]))
+    network_file_bytes("policy", policy.mlp(), policy.normaliser(), METADATA_KEY, &meta)
 }
 
 /// Saves `policy` to `path` (atomically).

@@ -7,7 +7,6 @@
 //! `V(x) = target_mean + target_std * y(normalise(x ++ features(x)))`.
 
 use std::cell::RefCell;
-use std::collections::HashMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -17,7 +16,7 @@ use crate::checksum::Fnv1a;
 use crate::policy::features::Features;
 use crate::policy::gaussian::ObsNormaliser;
 use crate::policy::io::{
-    add_mlp, read_mlp, write_atomic, PolicyIoError, TensorReader, TensorWriter, ACTIVATION,
+    network_file_bytes, read_mlp, write_atomic, PolicyIoError, TensorReader, ACTIVATION,
 };
 use crate::policy::mlp::{Mlp, Workspace};
 
@@ -225,13 +224,7 @@ pub fn value_to_bytes(v: &ValueNet, info: &ValueInfo) -> Result<Vec<u8>, String>
         target_std: v.target_std,
         info: info.clone(),
     };
-    let mut w = TensorWriter::new();
-    add_mlp(&mut w, "value", &v.mlp);
-    let d = v.normaliser.dim();
-    w.add_f32("obs_norm.mean", &[d], v.normaliser.mean());
-    w.add_f32("obs_norm.var", &[d], v.normaliser.var());
-    let json = serde_json::to_string(&meta).map_err(|e| e.to_string())?;
-    w.to_bytes(HashMap::from([(METADATA_KEY.to_string(), json)]))
+    network_file_bytes("value", &v.mlp, &v.normaliser, METADATA_KEY, &meta)
 }
 
 /// Saves `v` to `path` (atomically).
