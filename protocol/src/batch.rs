@@ -35,9 +35,10 @@ pub struct Batch<'a> {
     /// eta, the weight of the KL term of Eq. (12) (the algorithm's, not the task's);
     /// 0 disables it.
     pub kl_weight: f64,
-    /// The weight w of a learned terminal value: phi(x_T) = w V(x_T) in place of the
-    /// task's terminal cost (Eqs. 2, 19; `pgcem_worker::value`). 0: the task's terminal
-    /// cost (the default). The rollout must then be given the value.
+    /// The weight w of a learned terminal value: w V(x_T) in place of the task's terminal
+    /// cost, or beside it with [`Self::value_adds`] (Eqs. 2, 19; `pgcem_worker::value`).
+    /// 0: the task's terminal cost alone (the default). The rollout must then be given
+    /// the value.
     pub value_weight: f64,
     /// With a terminal value: true adds w V(x_T) to the task's terminal cost
     /// (phi(x_T) = phi_task(x_T) + w V(x_T)), false puts it in its place.

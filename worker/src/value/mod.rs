@@ -1,9 +1,9 @@
 //! A learned terminal value V(x): the cost-to-go past the horizon, used as phi(x_T) of
 //! Eqs. (2)/(19) (the paper's Section VI names it as its future work).
 //!
-//! The rollout adds `value_weight * V(x_T)` in place of the task's terminal cost when a
-//! batch asks for it ([`pgcem_protocol::Batch::value_weight`] > 0); the constraint of
-//! x_T still counts. V sees the observation the prior sees (the task's `observe`), so
+//! The rollout adds `value_weight * V(x_T)` in place of the task's terminal cost, or
+//! beside it ([`pgcem_protocol::Batch::value_adds`]), when a batch asks for it
+//! ([`pgcem_protocol::Batch::value_weight`] > 0); the constraint of x_T still counts. V sees the observation the prior sees (the task's `observe`), so
 //! one network serves any domain.
 
 pub mod net;
@@ -23,8 +23,9 @@ pub trait TerminalValue: Send + Sync {
     fn checksum(&self) -> u64;
 }
 
-/// phi(x_T) with a learned value: `value_weight * V(x_T)` (Eqs. 2 and 19, the terminal
-/// term; the task's terminal cost is left out, its constraint is not).
+/// The learned value's part of phi(x_T): `value_weight * V(x_T)` (Eqs. 2 and 19, the
+/// terminal term; the rollout leaves the task's terminal cost out unless the batch's
+/// `value_adds`, and keeps its constraint either way).
 pub fn value_terminal_cost(value_weight: f64, v: f32) -> f64 {
     value_weight * v as f64
 }
